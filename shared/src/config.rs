@@ -1,0 +1,370 @@
+//! `ArmConfig`: the arm as a TOML file describes it (geometry, limits, control, safety), validated
+//! on load. Every validation error names the field and the bad value.
+//!
+//! Per-joint lists take either one value (applied to every joint) or exactly one per joint.
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::kinematics::Chain;
+use crate::{JointVec, MAX_JOINTS, MIN_JOINTS};
+
+/// The default arm, `assets/arm.toml`, compiled in.
+pub const BUILTIN_ARM_TOML: &str = include_str!("../../assets/arm.toml");
+
+/// Standard gravity, m/s².
+pub const STANDARD_GRAVITY_M_S2: f64 = 9.806_65;
+
+/// Why a config was refused.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ConfigError {
+    /// Not valid TOML, or a field of the wrong type, or an unknown field.
+    #[error("config is not valid: {0}")]
+    Parse(String),
+    /// A field with a value outside its allowed range.
+    #[error("config field `{field}` = {value}: {reason}")]
+    Invalid {
+        /// Dotted path of the field, e.g. `chain.pitch_m[3]`.
+        field: String,
+        /// The rejected value, as written.
+        value: String,
+        /// What the value must be.
+        reason: String,
+    },
+}
+
+impl ConfigError {
+    /// Shorthand for an [`ConfigError::Invalid`].
+    pub fn invalid(
+        field: impl Into<String>,
+        value: impl ToString,
+        reason: impl Into<String>,
+    ) -> Self {
+        Self::Invalid {
+            field: field.into(),
+            value: value.to_string(),
+            reason: reason.into(),
+        }
+    }
+}
+
+/// How the base is fixed in the world; sets gravity in the base frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Mounting {
+    /// Vertical plane, gravity along −y of the base frame (with base 90° the arm stands up).
+    #[default]
+    Upright,
+    /// Vertical plane, base mounted upside down: gravity along +y of the base frame.
+    Hanging,
+    /// Horizontal plane: gravity is normal to the plane and exerts no joint torque.
+    Horizontal,
+}
+
+impl Mounting {
+    /// Gravity vector in the base frame (m/s²).
+    pub fn gravity_in_base_m_s2(self) -> [f64; 2] {
+        match self {
+            Mounting::Upright => [0.0, -STANDARD_GRAVITY_M_S2],
+            Mounting::Hanging => [0.0, STANDARD_GRAVITY_M_S2],
+            Mounting::Horizontal => [0.0, 0.0],
+        }
+    }
+}
+
+/// `[chain]`: the planar chain's geometry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChainConfig {
+    /// Number of segments (= joints), 2..=12.
+    pub segments: usize,
+    /// Joint-to-joint pitch per segment, m (one value for all, or one per segment).
+    pub pitch_m: Vec<f64>,
+    /// Base angle φ_base from +x of the base frame, degrees.
+    #[serde(default)]
+    pub base_deg: f64,
+    /// How the base is mounted.
+    #[serde(default)]
+    pub mounting: Mounting,
+}
+
+/// `[limits]`: fixed joint limits (the paper's design range) and the mechanical stops.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// Symmetric design limit q_max per joint for fixed-limit IK, degrees.
+    pub qmax_deg: Vec<f64>,
+    /// Mechanical stop per joint, degrees (|q| can never exceed it); ≥ `qmax_deg`.
+    pub mechanical_deg: Vec<f64>,
+}
+
+/// What the valves do in an e-stop (DESIGN.md §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SafeState {
+    /// Close the valves and keep the enclosed air: an upright arm does not collapse.
+    #[default]
+    Hold,
+    /// Exhaust both muscles: the arm goes limp.
+    Vent,
+}
+
+/// `[control]`: the control loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Loop rate in Hz.
+    #[serde(default = "default_rate_hz")]
+    pub rate_hz: f64,
+}
+
+fn default_rate_hz() -> f64 {
+    500.0
+}
+
+impl Default for ControlConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: default_rate_hz(),
+        }
+    }
+}
+
+/// `[safety]`: supervisor settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyConfig {
+    /// Valve state on e-stop.
+    #[serde(default)]
+    pub safe_state: SafeState,
+    /// Teleop goals must arrive at least this often or the arm holds, ms.
+    #[serde(default = "default_watchdog_ms")]
+    pub teleop_watchdog_ms: f64,
+}
+
+fn default_watchdog_ms() -> f64 {
+    250.0
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            safe_state: SafeState::default(),
+            teleop_watchdog_ms: default_watchdog_ms(),
+        }
+    }
+}
+
+/// The whole arm, as loaded from TOML and validated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmConfig {
+    /// Geometry.
+    pub chain: ChainConfig,
+    /// Fixed limits and mechanical stops.
+    pub limits: LimitsConfig,
+    /// Control loop.
+    #[serde(default)]
+    pub control: ControlConfig,
+    /// Supervisor.
+    #[serde(default)]
+    pub safety: SafetyConfig,
+}
+
+/// Expands a per-joint list (one value for all, or one per joint) and checks every value.
+pub fn per_joint(
+    field: &str,
+    values: &[f64],
+    n: usize,
+    check: impl Fn(f64) -> Result<(), String>,
+) -> Result<JointVec, ConfigError> {
+    let out: JointVec = match values.len() {
+        1 => std::iter::repeat_n(values[0], n).collect(),
+        len if len == n => values.iter().copied().collect(),
+        len => {
+            return Err(ConfigError::invalid(
+                field,
+                format!("{len} values"),
+                format!("give one value or one per joint ({n})"),
+            ));
+        }
+    };
+    for (i, &v) in out.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(ConfigError::invalid(
+                format!("{field}[{}]", i + 1),
+                v,
+                "must be finite",
+            ));
+        }
+        check(v)
+            .map_err(|reason| ConfigError::invalid(format!("{field}[{}]", i + 1), v, reason))?;
+    }
+    Ok(out)
+}
+
+fn positive(v: f64) -> Result<(), String> {
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err("must be > 0".into())
+    }
+}
+
+impl ArmConfig {
+    /// The built-in default arm.
+    pub fn builtin() -> Result<Self, ConfigError> {
+        Self::from_toml_str(BUILTIN_ARM_TOML)
+    }
+
+    /// Parses and validates a TOML document.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: ArmConfig = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every field; the first problem found is returned.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let n = self.chain.segments;
+        if !(MIN_JOINTS..=MAX_JOINTS).contains(&n) {
+            return Err(ConfigError::invalid(
+                "chain.segments",
+                n,
+                format!("must be in {MIN_JOINTS}..={MAX_JOINTS}"),
+            ));
+        }
+        per_joint("chain.pitch_m", &self.chain.pitch_m, n, positive)?;
+        if !self.chain.base_deg.is_finite() {
+            return Err(ConfigError::invalid(
+                "chain.base_deg",
+                self.chain.base_deg,
+                "must be finite",
+            ));
+        }
+        let qmax = per_joint("limits.qmax_deg", &self.limits.qmax_deg, n, |v| {
+            if v > 0.0 && v < 90.0 {
+                Ok(())
+            } else {
+                Err("must be in (0, 90)".into())
+            }
+        })?;
+        let mech = per_joint(
+            "limits.mechanical_deg",
+            &self.limits.mechanical_deg,
+            n,
+            |v| {
+                if v > 0.0 && v < 180.0 {
+                    Ok(())
+                } else {
+                    Err("must be in (0, 180)".into())
+                }
+            },
+        )?;
+        for (i, (m, q)) in mech.iter().zip(&qmax).enumerate() {
+            if m < q {
+                return Err(ConfigError::invalid(
+                    format!("limits.mechanical_deg[{}]", i + 1),
+                    m,
+                    format!("must be ≥ limits.qmax_deg[{}] = {q}", i + 1),
+                ));
+            }
+        }
+        let rate = self.control.rate_hz;
+        if !(rate.is_finite() && (1.0..=5000.0).contains(&rate)) {
+            return Err(ConfigError::invalid(
+                "control.rate_hz",
+                rate,
+                "must be in 1..=5000",
+            ));
+        }
+        let wd = self.safety.teleop_watchdog_ms;
+        if !(wd.is_finite() && wd > 0.0) {
+            return Err(ConfigError::invalid(
+                "safety.teleop_watchdog_ms",
+                wd,
+                "must be > 0",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Number of joints.
+    pub fn n(&self) -> usize {
+        self.chain.segments
+    }
+
+    /// The kinematic chain. Infallible after [`ArmConfig::validate`].
+    pub fn chain(&self) -> Result<Chain, ConfigError> {
+        let pitch = per_joint("chain.pitch_m", &self.chain.pitch_m, self.n(), positive)?;
+        Chain::new(&pitch, self.chain.base_deg.to_radians())
+            .map_err(|e| ConfigError::invalid("chain", "", e.to_string()))
+    }
+
+    /// Fixed symmetric limits q_max per joint, rad.
+    pub fn qmax_rad(&self) -> JointVec {
+        self.expand(&self.limits.qmax_deg)
+            .iter()
+            .map(|d| d.to_radians())
+            .collect()
+    }
+
+    /// Mechanical stops per joint, rad.
+    pub fn mechanical_rad(&self) -> JointVec {
+        self.expand(&self.limits.mechanical_deg)
+            .iter()
+            .map(|d| d.to_radians())
+            .collect()
+    }
+
+    fn expand(&self, values: &[f64]) -> JointVec {
+        let n = self.n();
+        if values.len() == 1 {
+            std::iter::repeat_n(values[0], n).collect()
+        } else {
+            values.iter().copied().take(n).collect()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_loads() {
+        let cfg = ArmConfig::builtin().unwrap();
+        assert_eq!(cfg.n(), 6);
+        assert_eq!(cfg.chain().unwrap().n(), 6);
+        assert_eq!(cfg.qmax_rad().len(), 6);
+    }
+
+    fn with(edit: impl Fn(&mut ArmConfig)) -> Result<(), ConfigError> {
+        let mut cfg = ArmConfig::builtin().unwrap();
+        edit(&mut cfg);
+        cfg.validate()
+    }
+
+    #[test]
+    fn errors_name_field_and_value() {
+        let e = with(|c| c.chain.pitch_m = vec![0.1, 0.1, -0.2, 0.1, 0.1, 0.1]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "config field `chain.pitch_m[3]` = -0.2: must be > 0"
+        );
+        let e = with(|c| c.chain.segments = 13).unwrap_err();
+        assert!(e.to_string().contains("chain.segments` = 13"), "{e}");
+        let e = with(|c| c.limits.qmax_deg = vec![30.0, 30.0]).unwrap_err();
+        assert!(e.to_string().contains("limits.qmax_deg` = 2 values"), "{e}");
+        let e = with(|c| c.limits.mechanical_deg = vec![10.0]).unwrap_err();
+        assert!(e.to_string().contains("limits.mechanical_deg[1]"), "{e}");
+    }
+
+    #[test]
+    fn unknown_fields_are_refused() {
+        let text = BUILTIN_ARM_TOML.replace("[chain]", "[chain]\nsegmnets = 3");
+        assert!(
+            matches!(ArmConfig::from_toml_str(&text), Err(ConfigError::Parse(m)) if m.contains("segmnets"))
+        );
+    }
+}

@@ -1,0 +1,419 @@
+//! Wire types of the REST API and the `/ws` WebSocket, versioned (DESIGN.md §4).
+//!
+//! Organised by direction: [`ServerMsg`] flows server → client, [`ClientMsg`] client → server.
+//! Both are tagged by `"type"`; [`PROTOCOL_VERSION`] is sent in the first message (`hello`).
+//! Encode and decode only through [`ServerMsg::to_json`] / [`ServerMsg::from_json`] and the
+//! [`ClientMsg`] twins, so both sides agree on one form. Units are SI and in every field name.
+
+use serde::{Deserialize, Serialize};
+
+/// The protocol version in `hello`; bump on any incompatible change.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// Supervisor mode (DESIGN.md §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Powered, not yet commanded.
+    #[default]
+    Idle,
+    /// Holding a reference.
+    Holding,
+    /// Following a trajectory.
+    Moving,
+    /// Following a stream of teleop goals.
+    Teleop,
+    /// Protective stop: holds the measured position, latched until reset.
+    Stopped,
+    /// Emergency stop: valves in the safe state, latched until reset.
+    Estop,
+    /// A fault: valves in the safe state, latched until reset.
+    Fault,
+}
+
+impl Mode {
+    /// True while a stop, e-stop or fault is latched (commands are refused until reset).
+    pub fn is_latched(self) -> bool {
+        matches!(self, Mode::Stopped | Mode::Estop | Mode::Fault)
+    }
+}
+
+/// Which joint controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// Feed-forward from the torque surface, gain-scheduled PI, delay compensation (section V).
+    #[default]
+    Proposed,
+    /// Biased complementary PI, P_bias = p_max / 2 (the paper's comparison).
+    Baseline,
+}
+
+/// A fault as published.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fault {
+    /// Machine-readable code, e.g. `heartbeat_lost`.
+    pub code: String,
+    /// What happened, for a person.
+    pub message: String,
+}
+
+/// Control-loop timing as published.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct LoopStats {
+    /// Configured rate, Hz.
+    pub rate_hz: f64,
+    /// Median period, µs.
+    pub period_p50_us: f64,
+    /// 99th-percentile period, µs.
+    pub period_p99_us: f64,
+    /// Longest period seen, µs.
+    pub period_max_us: f64,
+    /// Cycles that missed their deadline.
+    pub overruns: u64,
+}
+
+/// The published state of the arm (REST `GET /api/state`, WebSocket `state`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct State {
+    /// Seconds since the server started.
+    pub time_s: f64,
+    /// Supervisor mode.
+    pub mode: Mode,
+    /// Active controller.
+    pub controller: ControllerKind,
+    /// Measured joint angles, rad.
+    pub q_rad: Vec<f64>,
+    /// Joint references, rad.
+    pub q_ref_rad: Vec<f64>,
+    /// Measured joint rates, rad/s.
+    pub qd_rad_s: Vec<f64>,
+    /// Current load-dependent limits per joint, `[lo, hi]` rad.
+    pub q_limit_rad: Vec<[f64; 2]>,
+    /// Measured pressures per joint, `[muscle 1, muscle 2]` Pa (gauge).
+    pub pressure_pa: Vec<[f64; 2]>,
+    /// Commanded pressures per joint, Pa (gauge).
+    pub pressure_ref_pa: Vec<[f64; 2]>,
+    /// Tool position in the base frame, m.
+    pub tool_m: [f64; 2],
+    /// Active end-effector goal, m.
+    pub goal_m: Option<[f64; 2]>,
+    /// Loop timing.
+    #[serde(rename = "loop")]
+    pub loop_stats: LoopStats,
+    /// Active faults.
+    pub faults: Vec<Fault>,
+}
+
+/// What an event reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum EventKind {
+    /// The supervisor changed mode.
+    ModeChanged {
+        /// Previous mode.
+        from: Mode,
+        /// New mode.
+        to: Mode,
+    },
+    /// A fault was raised.
+    Fault(Fault),
+    /// The active controller changed.
+    ControllerChanged {
+        /// New controller.
+        controller: ControllerKind,
+    },
+    /// A goal was reached (tool within tolerance, arm settled).
+    GoalReached {
+        /// The goal, m.
+        goal_m: [f64; 2],
+    },
+}
+
+/// Server → client WebSocket messages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum ServerMsg {
+    /// First message on every connection.
+    Hello {
+        /// [`PROTOCOL_VERSION`].
+        protocol: u32,
+        /// Server version.
+        version: String,
+        /// Number of joints of the arm in use.
+        joints: usize,
+        /// Segment pitches, m (for drawing the arm to scale).
+        pitch_m: Vec<f64>,
+        /// Base angle, rad.
+        base_rad: f64,
+        /// Whether commands need a token on this connection.
+        #[serde(default)]
+        token_required: bool,
+    },
+    /// The latest state, at the subscribed rate.
+    State(State),
+    /// A mode change, fault or similar; never dropped.
+    Event {
+        /// Monotonic event sequence number.
+        seq: u64,
+        /// Time of the event, s since start.
+        time_s: f64,
+        /// What happened.
+        #[serde(flatten)]
+        kind: EventKind,
+    },
+    /// Answer to a `ping`.
+    Pong {
+        /// The ping's id.
+        id: u64,
+    },
+    /// A command was accepted.
+    Ack {
+        /// The command's id, if it had one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        id: Option<u64>,
+    },
+    /// A message was malformed or refused; the connection stays up.
+    Error {
+        /// Machine-readable code (`bad_message`, `unreachable`, `latched`, ...).
+        code: String,
+        /// What was wrong, for a person.
+        message: String,
+        /// The refused message's id, if it had one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        id: Option<u64>,
+        /// For `unreachable`: the closest reachable point, m.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        closest_m: Option<[f64; 2]>,
+    },
+}
+
+/// Client → server WebSocket messages.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ClientMsg {
+    /// Set the state rate (1-100 Hz).
+    Subscribe {
+        /// Requested rate, Hz.
+        rate_hz: f64,
+    },
+    /// Move the tool to a goal along a planned trajectory.
+    Goal {
+        /// Goal x, m.
+        x_m: f64,
+        /// Goal y, m.
+        y_m: f64,
+        /// Optional id echoed in the answer.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// One goal of a teleop stream (must keep coming, or the arm holds).
+    TeleopGoal {
+        /// Goal x, m.
+        x_m: f64,
+        /// Goal y, m.
+        y_m: f64,
+        /// Optional id echoed in the answer.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Protective stop.
+    Stop {
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Emergency stop.
+    Estop {
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Clear a latched stop (never starts motion).
+    Reset {
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Choose the controller.
+    SetController {
+        /// Which.
+        kind: ControllerKind,
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Latency probe, answered by `pong`.
+    Ping {
+        /// Echoed in the pong.
+        id: u64,
+    },
+}
+
+impl ServerMsg {
+    /// Encodes to JSON text.
+    pub fn to_json(&self) -> String {
+        // Serialising these plain data types cannot fail (no maps with non-string keys).
+        serde_json::to_string(self).unwrap_or_else(|e| {
+            format!(r#"{{"type":"error","code":"internal","message":"encode: {e}"}}"#)
+        })
+    }
+
+    /// Decodes JSON text.
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+}
+
+impl ClientMsg {
+    /// Encodes to JSON text.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).unwrap_or_default()
+    }
+
+    /// Decodes JSON text.
+    pub fn from_json(text: &str) -> Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
+}
+
+/// REST `POST /api/goal` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GoalRequest {
+    /// Goal x, m.
+    pub x_m: f64,
+    /// Goal y, m.
+    pub y_m: f64,
+    /// Move duration, s; planned from the velocity limits when absent.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+}
+
+/// REST `POST /api/goal` answer (202).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GoalAccepted {
+    /// Planned duration, s.
+    pub duration_s: f64,
+    /// Joint goal, rad.
+    pub q_goal_rad: Vec<f64>,
+}
+
+/// REST `POST /api/joints` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointsRequest {
+    /// Joint goal, rad.
+    pub q_rad: Vec<f64>,
+    /// Move duration, s; planned when absent.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+}
+
+/// REST `GET /api/ik` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IkAnswer {
+    /// Joint solution, rad.
+    pub q_rad: Vec<f64>,
+    /// Load-dependent limits at that solution, `[lo, hi]` rad.
+    pub q_limit_rad: Vec<[f64; 2]>,
+    /// Newton iterations used.
+    pub iterations: u32,
+}
+
+/// REST `PUT /api/controller` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerRequest {
+    /// Which controller.
+    pub kind: ControllerKind,
+}
+
+/// REST `GET /api/health` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Health {
+    /// `ok`.
+    pub status: String,
+    /// Server version.
+    pub version: String,
+}
+
+/// The one REST error shape: `{"error":{"code":..,"message":..}}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorBody {
+    /// The error.
+    pub error: ErrorDetail,
+}
+
+/// Inside [`ErrorBody`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorDetail {
+    /// Machine-readable code.
+    pub code: String,
+    /// For a person.
+    pub message: String,
+    /// For `unreachable`: the closest reachable point, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub closest_m: Option<[f64; 2]>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn client_messages_round_trip() {
+        let msgs = [
+            ClientMsg::Subscribe { rate_hz: 30.0 },
+            ClientMsg::Goal {
+                x_m: 0.1,
+                y_m: 0.5,
+                id: Some(3),
+            },
+            ClientMsg::TeleopGoal {
+                x_m: 0.1,
+                y_m: 0.5,
+                id: None,
+            },
+            ClientMsg::Estop { id: None },
+            ClientMsg::Ping { id: 7 },
+            ClientMsg::SetController {
+                kind: ControllerKind::Baseline,
+                id: None,
+            },
+        ];
+        for m in msgs {
+            assert_eq!(ClientMsg::from_json(&m.to_json()).unwrap(), m);
+        }
+        assert_eq!(
+            ClientMsg::from_json(r#"{"type":"ping","id":5}"#).unwrap(),
+            ClientMsg::Ping { id: 5 }
+        );
+        assert!(ClientMsg::from_json(r#"{"type":"goal","x_m":"a","y_m":0}"#).is_err());
+    }
+
+    #[test]
+    fn server_messages_are_tagged() {
+        let s = ServerMsg::State(State {
+            mode: Mode::Holding,
+            ..State::default()
+        })
+        .to_json();
+        assert!(s.starts_with(r#"{"type":"state","#), "{s}");
+        assert!(
+            s.contains(r#""mode":"holding""#) && s.contains(r#""loop":{"#),
+            "{s}"
+        );
+        let e = ServerMsg::Event {
+            seq: 1,
+            time_s: 0.5,
+            kind: EventKind::ModeChanged {
+                from: Mode::Idle,
+                to: Mode::Estop,
+            },
+        };
+        let text = e.to_json();
+        assert!(text.contains(r#""kind":"mode_changed""#), "{text}");
+        assert_eq!(ServerMsg::from_json(&text).unwrap(), e);
+    }
+}

@@ -1,19 +1,21 @@
-//! `pneumarm-console`: the operator console. View logic lives in plain functions testable on the
-//! host; the eframe app and its wasm entry point build only for wasm32.
+//! `pneumarm-console`: the operator console (DESIGN.md §6).
+//!
+//! Everything that decides what the operator sees lives in plain modules that build and test on
+//! the host: [`view`] (arm-to-screen transform, margins, colours, bar scaling), [`history`] (plot
+//! buffers), [`link`] (connection state, reconnect back-off, staleness, latency), [`throttle`]
+//! (teleop and preview rate limits) and [`model`] (the console's state fed by server messages).
+//! The eframe app (`app`) and its browser glue (`web`) build only for wasm32, so `cargo test` on
+//! the host needs no window system.
 
-/// The arm-to-screen scale: pixels per metre that fit a chain of `reach_m` into `size_px`.
-pub fn fit_scale(reach_m: f64, size_px: f64) -> f64 {
-    if reach_m > 0.0 {
-        0.45 * size_px / reach_m
-    } else {
-        1.0
-    }
-}
+pub mod history;
+pub mod link;
+pub mod model;
+pub mod throttle;
+pub mod view;
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn scale_fits_reach() {
-        assert!((super::fit_scale(0.6, 600.0) - 450.0).abs() < 1e-9);
-    }
-}
+#[cfg(target_arch = "wasm32")]
+mod app;
+#[cfg(target_arch = "wasm32")]
+mod draw;
+#[cfg(target_arch = "wasm32")]
+mod web;

@@ -1,0 +1,363 @@
+//! The eframe app (wasm32 only): each frame pumps the link, draws the panels and turns the
+//! operator's input into commands. Drawing helpers are in `draw`; decisions in the host modules.
+
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::rc::Rc;
+
+use eframe::egui::{self, Color32, RichText};
+use pneumarm::protocol::{ClientMsg, ControllerKind};
+
+use crate::draw;
+use crate::link::{Action, Phase};
+use crate::model::{self, Command, Console, PageState, Sent};
+use crate::throttle::{PreviewThrottle, TeleopThrottle};
+use crate::view::ArmTransform;
+use crate::web::{self, HttpDone, Socket, SocketEvent};
+
+/// What an HTTP request was for.
+pub enum HttpTag {
+    /// An IK preview of a hovered goal.
+    Ik([f64; 2]),
+    /// The REST fallback of a command that could not go over the socket.
+    Rest(&'static str),
+}
+
+/// The operator console.
+pub struct ConsoleApp {
+    console: Console,
+    socket: Option<Socket>,
+    http: Rc<RefCell<VecDeque<HttpDone<HttpTag>>>>,
+    teleop: TeleopThrottle,
+    preview: PreviewThrottle,
+    frames: u64,
+    first_arm_ms: Option<f64>,
+    arm_view: Option<ArmTransform>,
+    joints_px: Vec<[f32; 2]>,
+    estop_px: Option<[f32; 2]>,
+}
+
+impl ConsoleApp {
+    /// A console that starts connecting at its first frame.
+    pub fn new(ctx: &egui::Context) -> Self {
+        ctx.set_theme(egui::Theme::Dark);
+        Self {
+            console: Console::new(),
+            socket: None,
+            http: Rc::default(),
+            teleop: TeleopThrottle::default(),
+            preview: PreviewThrottle::default(),
+            frames: 0,
+            first_arm_ms: None,
+            arm_view: None,
+            joints_px: Vec::new(),
+            estop_px: None,
+        }
+    }
+
+    /// Socket events, link timers and HTTP answers.
+    fn pump(&mut self, ctx: &egui::Context, now_s: f64) {
+        if let Some(socket) = &self.socket {
+            for ev in socket.drain() {
+                match ev {
+                    SocketEvent::Open => {
+                        for m in self.console.link.opened(now_s) {
+                            self.console.queue(m);
+                        }
+                    }
+                    // Stamped on arrival, not at this (possibly much later) frame, so that the
+                    // latency and staleness shown are the link's and not the renderer's.
+                    SocketEvent::Text(t, at_s) => self.console.handle_text(&t, at_s),
+                    SocketEvent::Closed(reason) => {
+                        self.console.link_lost(now_s, &reason);
+                        self.socket = None;
+                        break;
+                    }
+                }
+            }
+        }
+        match self.console.link.poll(now_s) {
+            Action::Connect => match Socket::connect(&web::ws_url(), ctx) {
+                Ok(s) => {
+                    self.console.link.connecting(now_s);
+                    self.socket = Some(s);
+                }
+                Err(e) => self
+                    .console
+                    .link_lost(now_s, &format!("cannot open a socket: {e:?}")),
+            },
+            Action::Close => self.socket = None,
+            Action::None => {}
+        }
+        if let Some(ping) = self.console.link.ping(now_s) {
+            self.console.queue(ping);
+        }
+        let done: Vec<_> = self.http.borrow_mut().drain(..).collect();
+        for d in done {
+            match d.tag {
+                HttpTag::Ik(target) => {
+                    self.preview.done();
+                    self.console.ik_answer(target, d.status, &d.body);
+                }
+                HttpTag::Rest(what) => {
+                    let ok = (200..300).contains(&d.status);
+                    let text = if ok {
+                        format!("{what}: sent over REST (the link is down)")
+                    } else {
+                        format!("{what} over REST failed ({}): {}", d.status, d.body)
+                    };
+                    self.console.note(now_s, !ok, text);
+                }
+            }
+        }
+    }
+
+    fn send_outbox(&mut self) {
+        let out = self.console.take_outbox();
+        if let Some(s) = &self.socket {
+            for m in out {
+                if s.send(&m.to_json())
+                    && let ClientMsg::Ping { id } = m
+                {
+                    self.console.link.ping_sent(id, web::now_s());
+                }
+            }
+        }
+    }
+
+    fn command(&mut self, ctx: &egui::Context, cmd: Command, now_s: f64) {
+        let sent = self.console.command(cmd, now_s);
+        // E-stop must get through if anything can: without the socket, try the REST route.
+        if sent == Sent::LinkDown && cmd == Command::Estop {
+            web::http(
+                "POST",
+                "/api/estop",
+                HttpTag::Rest("e-stop"),
+                &self.http,
+                ctx,
+            );
+        }
+    }
+
+    fn top_bar(&mut self, ui: &mut egui::Ui, now_s: f64) {
+        let ctx = ui.ctx().clone();
+        ui.horizontal(|ui| {
+            ui.heading("pneumarm");
+            let (mode, controller) = self
+                .console
+                .state
+                .as_ref()
+                .map_or((None, None), |s| (Some(s.mode), Some(s.controller)));
+            let mode_text = mode.map_or("—", model::mode_name);
+            ui.label(
+                RichText::new(format!(" {} ", mode_text.to_uppercase()))
+                    .strong()
+                    .color(Color32::BLACK)
+                    .background_color(draw::mode_colour(mode)),
+            );
+            ui.separator();
+            let estop = ui.add(
+                egui::Button::new(RichText::new("E-STOP (Esc)").strong().color(Color32::WHITE))
+                    .fill(Color32::from_rgb(200, 30, 30))
+                    .min_size(egui::vec2(130.0, 30.0)),
+            );
+            let c = estop.rect.center();
+            self.estop_px = Some([c.x, c.y]);
+            if estop.clicked() {
+                self.command(&ctx, Command::Estop, now_s);
+            }
+            if ui
+                .add(egui::Button::new("Stop").min_size(egui::vec2(60.0, 30.0)))
+                .clicked()
+            {
+                self.command(&ctx, Command::Stop, now_s);
+            }
+            if ui
+                .add(egui::Button::new("Reset").min_size(egui::vec2(60.0, 30.0)))
+                .clicked()
+            {
+                self.command(&ctx, Command::Reset, now_s);
+            }
+            ui.separator();
+            ui.label("controller");
+            let mut choice = controller.unwrap_or_default();
+            egui::ComboBox::from_id_salt("controller")
+                .selected_text(model::controller_name(choice))
+                .show_ui(ui, |ui| {
+                    for k in [ControllerKind::Proposed, ControllerKind::Baseline] {
+                        ui.selectable_value(&mut choice, k, model::controller_name(k));
+                    }
+                });
+            if controller.is_some_and(|c| c != choice) {
+                self.command(&ctx, Command::Controller(choice), now_s);
+            }
+            ui.separator();
+            let latency = self
+                .console
+                .link
+                .latency_s()
+                .map_or("—".to_string(), |l| format!("{:.1} ms", l * 1e3));
+            ui.label(format!(
+                "link {} · rtt {latency}",
+                model::link_word(&self.console.link)
+            ));
+            if let Some(s) = &self.console.state {
+                let l = &s.loop_stats;
+                ui.label(format!(
+                    "loop {:.0} Hz · p50 {:.0} µs · p99 {:.0} µs · max {:.0} µs · overruns {}",
+                    l.rate_hz, l.period_p50_us, l.period_p99_us, l.period_max_us, l.overruns
+                ));
+            }
+        });
+        self.banner(ui, now_s);
+        if let Some(n) = &self.console.notice {
+            let colour = if n.error {
+                Color32::from_rgb(240, 170, 60)
+            } else {
+                Color32::LIGHT_GRAY
+            };
+            ui.label(RichText::new(&n.text).color(colour));
+        }
+        if let Some(s) = &self.console.state
+            && !s.faults.is_empty()
+        {
+            for f in &s.faults {
+                ui.label(
+                    RichText::new(format!("FAULT {}: {}", f.code, f.message))
+                        .color(Color32::from_rgb(240, 80, 80)),
+                );
+            }
+        }
+    }
+
+    fn banner(&self, ui: &mut egui::Ui, now_s: f64) {
+        let link = &self.console.link;
+        let text = match link.phase() {
+            Phase::Down { retry_at_s, reason } => Some(format!(
+                "LINK DOWN — {reason}; reconnecting in {:.1} s (attempt {})",
+                (retry_at_s - now_s).max(0.0),
+                link.failures() + 1
+            )),
+            Phase::Connecting { .. } => Some("LINK DOWN — connecting…".to_string()),
+            Phase::Open { .. } if link.is_stale(now_s) => Some(match link.state_age_s(now_s) {
+                Some(age) => format!("STALE — no state for {age:.1} s"),
+                None => "waiting for the first state…".to_string(),
+            }),
+            Phase::Open { .. } => None,
+        };
+        if let Some(text) = text {
+            egui::Frame::new()
+                .fill(Color32::from_rgb(150, 20, 20))
+                .inner_margin(6.0)
+                .show(ui, |ui| {
+                    ui.set_width(ui.available_width());
+                    ui.label(RichText::new(text).strong().color(Color32::WHITE));
+                });
+        }
+    }
+
+    fn arm_panel(&mut self, ui: &mut egui::Ui, now_s: f64) {
+        let ctx = ui.ctx().clone();
+        let size = ui.available_size();
+        let (response, painter) = ui.allocate_painter(size, egui::Sense::click_and_drag());
+        let drawn = draw::arm_view(&painter, response.rect, &self.console, now_s);
+        self.arm_view = drawn.transform;
+        self.joints_px = drawn.joints_px;
+        if drawn.arm && self.first_arm_ms.is_none() {
+            self.first_arm_ms = Some(now_s * 1e3);
+        }
+        let Some(t) = self.arm_view else {
+            return;
+        };
+        let to_arm = |p: egui::Pos2| t.to_arm([p.x, p.y]);
+        if response.dragged() {
+            if let Some(p) = response.interact_pointer_pos()
+                && let Some(goal) = self.teleop.drag(now_s, to_arm(p))
+            {
+                self.command(&ctx, Command::Teleop(goal), now_s);
+            }
+            // Keep frames coming while the pointer rests, for the teleop keep-alive.
+            ctx.request_repaint_after(std::time::Duration::from_millis(30));
+        } else if response.drag_stopped() {
+            if let Some(p) = response.interact_pointer_pos()
+                && let Some(goal) = self.teleop.release(to_arm(p))
+            {
+                self.command(&ctx, Command::Teleop(goal), now_s);
+            }
+        } else if response.clicked()
+            && let Some(p) = response.interact_pointer_pos()
+        {
+            self.command(&ctx, Command::Goal(to_arm(p)), now_s);
+        }
+        if let Some(p) = response.hover_pos() {
+            let target = to_arm(p);
+            if self.preview.hover(now_s, target) {
+                web::http(
+                    "GET",
+                    &model::ik_url(target),
+                    HttpTag::Ik(target),
+                    &self.http,
+                    &ctx,
+                );
+            }
+        }
+    }
+
+    fn page_state(&self, now_s: f64) -> PageState {
+        let link = &self.console.link;
+        PageState {
+            frames: self.frames,
+            mode: self
+                .console
+                .state
+                .as_ref()
+                .map(|s| model::mode_name(s.mode).to_string()),
+            link: model::link_word(link).to_string(),
+            stale: link.is_stale(now_s),
+            arm_drawn: self.first_arm_ms.is_some() && !self.joints_px.is_empty(),
+            first_arm_ms: self.first_arm_ms,
+            joints_px: self.joints_px.clone(),
+            origin_px: self.arm_view.map(|t| t.origin_px),
+            px_per_m: self.arm_view.map(|t| t.px_per_m),
+            estop_px: self.estop_px,
+            latency_ms: link.latency_s().map(|l| l * 1e3),
+            notice: self.console.notice.as_ref().map(|n| n.text.clone()),
+            connects: link.connects(),
+        }
+    }
+}
+
+impl eframe::App for ConsoleApp {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        let ctx = ui.ctx().clone();
+        let now_s = web::now_s();
+        self.frames += 1;
+        self.pump(&ctx, now_s);
+
+        // Esc is used by no widget here, so it can always mean e-stop (Space would press the
+        // focused button instead).
+        if ctx.input(|i| i.key_pressed(egui::Key::Escape)) {
+            self.command(&ctx, Command::Estop, now_s);
+        }
+
+        egui::Panel::top("top").show(ui, |ui| self.top_bar(ui, now_s));
+        egui::Panel::bottom("plots")
+            .resizable(false)
+            .exact_size(220.0)
+            .show(ui, |ui| draw::plots(ui, &self.console));
+        egui::Panel::right("side")
+            .resizable(false)
+            .exact_size(370.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| draw::side_panel(ui, &self.console));
+            });
+        egui::CentralPanel::no_frame().show(ui, |ui| self.arm_panel(ui, now_s));
+
+        self.send_outbox();
+        if let Ok(json) = serde_json::to_string(&self.page_state(now_s)) {
+            web::set_page_state(&json);
+        }
+        // Timers (back-off, pings, staleness) need frames even when nothing arrives.
+        ctx.request_repaint_after(std::time::Duration::from_millis(200));
+    }
+}

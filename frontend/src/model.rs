@@ -1,0 +1,722 @@
+//! The console's state, fed by server messages and operator commands, with no UI or browser in
+//! sight: the app draws from it, the web glue carries its outbox, and tests drive it directly.
+
+use std::collections::VecDeque;
+
+use pneumarm::kinematics::Chain;
+use pneumarm::protocol::{
+    ClientMsg, ControllerKind, ErrorBody, EventKind, IkAnswer, PROTOCOL_VERSION, ServerMsg, State,
+};
+use serde::Serialize;
+
+use crate::history::History;
+use crate::link::Link;
+use crate::view;
+
+/// How many event lines the console keeps.
+const EVENT_LINES: usize = 12;
+/// How many commands with an id are remembered to name a refusal.
+const PENDING_IDS: usize = 32;
+
+/// The arm in use, from the server's `hello`.
+#[derive(Debug, Clone)]
+pub struct ArmInfo {
+    /// The chain, for drawing to scale.
+    pub chain: Chain,
+    /// Server version.
+    pub version: String,
+    /// Whether commands need a token on this connection.
+    pub token_required: bool,
+}
+
+/// A line for the operator: a refusal, an error, or a plain note.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Notice {
+    /// What to say.
+    pub text: String,
+    /// True for refusals and errors (drawn in the warning colour).
+    pub error: bool,
+    /// When, s (console clock).
+    pub at_s: f64,
+}
+
+/// The IK preview of a hovered point.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Preview {
+    /// The server solved it: the arm would end in `q_rad`.
+    Reachable {
+        /// Hovered goal, m.
+        target_m: [f64; 2],
+        /// The solution, rad.
+        q_rad: Vec<f64>,
+    },
+    /// Out of reach (or refused): why, and the closest reachable point if the server said.
+    Unreachable {
+        /// Hovered goal, m.
+        target_m: [f64; 2],
+        /// The server's reason.
+        message: String,
+        /// Closest reachable point, m.
+        closest_m: Option<[f64; 2]>,
+    },
+}
+
+impl Preview {
+    /// The hovered goal this preview is for.
+    pub fn target_m(&self) -> [f64; 2] {
+        match self {
+            Self::Reachable { target_m, .. } | Self::Unreachable { target_m, .. } => *target_m,
+        }
+    }
+}
+
+/// What the operator asked for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Command {
+    /// Move the tool to a goal, m.
+    Goal([f64; 2]),
+    /// One goal of a drag's teleop stream, m.
+    Teleop([f64; 2]),
+    /// Protective stop.
+    Stop,
+    /// Emergency stop.
+    Estop,
+    /// Clear a latch.
+    Reset,
+    /// Choose the controller.
+    Controller(ControllerKind),
+}
+
+impl Command {
+    fn describe(self) -> String {
+        match self {
+            Self::Goal([x, y]) => format!("goal ({:.0}, {:.0}) mm", x * 1e3, y * 1e3),
+            Self::Teleop(_) => "teleop".into(),
+            Self::Stop => "stop".into(),
+            Self::Estop => "e-stop".into(),
+            Self::Reset => "reset".into(),
+            Self::Controller(k) => format!("controller {}", controller_name(k)),
+        }
+    }
+}
+
+/// Whether a command went into the outbox.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Sent {
+    /// Queued for the socket.
+    Queued,
+    /// Not sent: the link is down (the caller may use the REST fallback for e-stop).
+    LinkDown,
+}
+
+/// The display name of a controller.
+pub fn controller_name(kind: ControllerKind) -> &'static str {
+    match kind {
+        ControllerKind::Proposed => "proposed",
+        ControllerKind::Baseline => "baseline",
+    }
+}
+
+/// The console's whole state.
+#[derive(Debug, Default)]
+pub struct Console {
+    /// The WebSocket link.
+    pub link: Link,
+    /// The arm, once the server said hello.
+    pub arm: Option<ArmInfo>,
+    /// The latest state.
+    pub state: Option<State>,
+    /// Plot history.
+    pub history: History,
+    /// Recent events, newest last.
+    pub events: VecDeque<String>,
+    /// The latest notice.
+    pub notice: Option<Notice>,
+    /// The latest IK preview.
+    pub preview: Option<Preview>,
+    /// Messages that could not be decoded (a newer or broken server).
+    pub bad_messages: u64,
+    outbox: Vec<ClientMsg>,
+    next_id: u64,
+    pending: VecDeque<(u64, String)>,
+}
+
+impl Console {
+    /// A console with nothing known yet.
+    pub fn new() -> Self {
+        Self {
+            next_id: 1,
+            ..Self::default()
+        }
+    }
+
+    /// Handles one text frame from the socket.
+    pub fn handle_text(&mut self, text: &str, now_s: f64) {
+        match ServerMsg::from_json(text) {
+            Ok(msg) => self.handle(msg, now_s),
+            Err(e) => {
+                self.link.message(now_s);
+                self.bad_messages += 1;
+                self.note(now_s, true, format!("could not read a server message: {e}"));
+            }
+        }
+    }
+
+    /// Handles one decoded server message.
+    pub fn handle(&mut self, msg: ServerMsg, now_s: f64) {
+        match msg {
+            ServerMsg::Hello {
+                protocol,
+                version,
+                pitch_m,
+                base_rad,
+                token_required,
+                ..
+            } => {
+                self.link.message(now_s);
+                if protocol != PROTOCOL_VERSION {
+                    self.note(
+                        now_s,
+                        true,
+                        format!(
+                            "server speaks protocol {protocol}, this console {PROTOCOL_VERSION}: reload the page"
+                        ),
+                    );
+                }
+                match Chain::new(&pitch_m, base_rad) {
+                    Ok(chain) => {
+                        self.arm = Some(ArmInfo {
+                            chain,
+                            version,
+                            token_required,
+                        });
+                    }
+                    Err(e) => self.note(
+                        now_s,
+                        true,
+                        format!("server sent an arm I cannot draw: {e}"),
+                    ),
+                }
+            }
+            ServerMsg::State(state) => {
+                self.link.state(now_s);
+                self.history.push(&state);
+                self.state = Some(state);
+            }
+            ServerMsg::Event { kind, .. } => {
+                self.link.message(now_s);
+                let line = match kind {
+                    EventKind::ModeChanged { from, to } => {
+                        format!("mode {} → {}", mode_name(from), mode_name(to))
+                    }
+                    EventKind::Fault(f) => format!("fault {}: {}", f.code, f.message),
+                    EventKind::ControllerChanged { controller } => {
+                        format!("controller → {}", controller_name(controller))
+                    }
+                    EventKind::GoalReached { goal_m } => {
+                        format!(
+                            "goal reached ({:.0}, {:.0}) mm",
+                            goal_m[0] * 1e3,
+                            goal_m[1] * 1e3
+                        )
+                    }
+                };
+                if self.events.len() == EVENT_LINES {
+                    self.events.pop_front();
+                }
+                self.events.push_back(line);
+            }
+            ServerMsg::Pong { id } => self.link.pong(id, now_s),
+            ServerMsg::Ack { id } => {
+                self.link.message(now_s);
+                if let Some(what) = id.and_then(|id| self.take_pending(id)) {
+                    self.note(now_s, false, format!("{what}: accepted"));
+                }
+            }
+            ServerMsg::Error {
+                code,
+                message,
+                id,
+                closest_m,
+            } => {
+                self.link.message(now_s);
+                let what = id
+                    .and_then(|id| self.take_pending(id))
+                    .unwrap_or_else(|| "command".into());
+                let mut text = format!("{what} refused ({code}): {message}");
+                if let Some([x, y]) = closest_m {
+                    text.push_str(&format!(
+                        " — closest reachable ({:.0}, {:.0}) mm",
+                        x * 1e3,
+                        y * 1e3
+                    ));
+                }
+                self.note(now_s, true, text);
+            }
+        }
+    }
+
+    /// Queues an operator command for the socket.
+    pub fn command(&mut self, cmd: Command, now_s: f64) -> Sent {
+        if !self.link.is_open() {
+            if !matches!(cmd, Command::Teleop(_)) {
+                self.note(
+                    now_s,
+                    true,
+                    format!("{}: not sent, the link is down", cmd.describe()),
+                );
+            }
+            return Sent::LinkDown;
+        }
+        // Teleop goals stream at 20 Hz and carry no id: a refusal is named "command".
+        let id = if matches!(cmd, Command::Teleop(_)) {
+            None
+        } else {
+            let id = self.next_id;
+            self.next_id += 1;
+            if self.pending.len() == PENDING_IDS {
+                self.pending.pop_front();
+            }
+            self.pending.push_back((id, cmd.describe()));
+            Some(id)
+        };
+        let msg = match cmd {
+            Command::Goal([x_m, y_m]) => ClientMsg::Goal { x_m, y_m, id },
+            Command::Teleop([x_m, y_m]) => ClientMsg::TeleopGoal { x_m, y_m, id },
+            Command::Stop => ClientMsg::Stop { id },
+            Command::Estop => ClientMsg::Estop { id },
+            Command::Reset => ClientMsg::Reset { id },
+            Command::Controller(kind) => ClientMsg::SetController { kind, id },
+        };
+        self.outbox.push(msg);
+        Sent::Queued
+    }
+
+    /// Queues a message the link wants sent (subscription, ping).
+    pub fn queue(&mut self, msg: ClientMsg) {
+        self.outbox.push(msg);
+    }
+
+    /// Everything queued for the socket, oldest first.
+    pub fn take_outbox(&mut self) -> Vec<ClientMsg> {
+        std::mem::take(&mut self.outbox)
+    }
+
+    /// The socket went away: whatever was queued is dropped (a goal must not fire minutes later
+    /// on reconnect) and the operator is told.
+    pub fn link_lost(&mut self, now_s: f64, reason: &str) {
+        self.link.closed(now_s, reason);
+        let dropped = std::mem::take(&mut self.outbox)
+            .into_iter()
+            .filter(|m| !matches!(m, ClientMsg::Ping { .. } | ClientMsg::Subscribe { .. }))
+            .count();
+        if dropped > 0 {
+            self.note(
+                now_s,
+                true,
+                format!("link lost, {dropped} command(s) not sent"),
+            );
+        }
+        self.pending.clear();
+    }
+
+    /// An answer to `GET /api/ik` for `target_m` arrived with HTTP `status` and `body`.
+    pub fn ik_answer(&mut self, target_m: [f64; 2], status: u16, body: &str) {
+        self.preview = Some(if status == 200 {
+            match serde_json::from_str::<IkAnswer>(body) {
+                Ok(a) => Preview::Reachable {
+                    target_m,
+                    q_rad: a.q_rad,
+                },
+                Err(e) => Preview::Unreachable {
+                    target_m,
+                    message: format!("unreadable IK answer: {e}"),
+                    closest_m: None,
+                },
+            }
+        } else {
+            match serde_json::from_str::<ErrorBody>(body) {
+                Ok(b) => Preview::Unreachable {
+                    target_m,
+                    message: b.error.message,
+                    closest_m: b.error.closest_m,
+                },
+                Err(_) => Preview::Unreachable {
+                    target_m,
+                    message: format!("HTTP {status}"),
+                    closest_m: None,
+                },
+            }
+        });
+    }
+
+    /// A notice for the operator.
+    pub fn note(&mut self, now_s: f64, error: bool, text: String) {
+        self.notice = Some(Notice {
+            text,
+            error,
+            at_s: now_s,
+        });
+    }
+
+    fn take_pending(&mut self, id: u64) -> Option<String> {
+        let i = self.pending.iter().position(|(p, _)| *p == id)?;
+        self.pending.remove(i).map(|(_, what)| what)
+    }
+
+    /// Joint positions (base first, tool last) of the measured arm, m.
+    pub fn arm_points_m(&self) -> Option<Vec<[f64; 2]>> {
+        self.points_for(&self.state.as_ref()?.q_rad)
+    }
+
+    /// Joint positions of the reference (the ghost), m.
+    pub fn ref_points_m(&self) -> Option<Vec<[f64; 2]>> {
+        self.points_for(&self.state.as_ref()?.q_ref_rad)
+    }
+
+    /// Joint positions of the IK preview, m.
+    pub fn preview_points_m(&self) -> Option<Vec<[f64; 2]>> {
+        match self.preview.as_ref()? {
+            Preview::Reachable { q_rad, .. } => self.points_for(q_rad),
+            Preview::Unreachable { .. } => None,
+        }
+    }
+
+    /// Joint positions for angles `q_rad`, m; `None` if they do not fit the arm.
+    pub fn points_for(&self, q_rad: &[f64]) -> Option<Vec<[f64; 2]>> {
+        let chain = &self.arm.as_ref()?.chain;
+        if q_rad.len() != chain.n() || q_rad.iter().any(|q| !q.is_finite()) {
+            return None;
+        }
+        Some(
+            chain
+                .joint_positions(q_rad)
+                .iter()
+                .map(|p| [p.x, p.y])
+                .collect(),
+        )
+    }
+
+    /// Per joint: the margin to the current limits (0..=1).
+    pub fn margins(&self) -> Vec<f64> {
+        let Some(s) = &self.state else {
+            return Vec::new();
+        };
+        s.q_rad
+            .iter()
+            .zip(&s.q_limit_rad)
+            .map(|(q, lim)| view::margin(*q, *lim))
+            .collect()
+    }
+}
+
+/// The display name of a mode, as on the wire.
+pub fn mode_name(mode: pneumarm::protocol::Mode) -> &'static str {
+    use pneumarm::protocol::Mode;
+    match mode {
+        Mode::Idle => "idle",
+        Mode::Holding => "holding",
+        Mode::Moving => "moving",
+        Mode::Teleop => "teleop",
+        Mode::Stopped => "stopped",
+        Mode::Estop => "estop",
+        Mode::Fault => "fault",
+    }
+}
+
+/// The URL of the IK preview request for a goal.
+pub fn ik_url(target_m: [f64; 2]) -> String {
+    format!("/api/ik?x_m={:.5}&y_m={:.5}", target_m[0], target_m[1])
+}
+
+/// What the page exposes for tests (`#console-state`, JSON): enough to wait on state instead of
+/// sleeping, and to know where on screen the arm and the buttons are.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PageState {
+    /// Frames drawn so far.
+    pub frames: u64,
+    /// Supervisor mode, as on the wire, or `null` before the first state.
+    pub mode: Option<String>,
+    /// `connecting`, `open` or `down`.
+    pub link: String,
+    /// True when the shown data is stale.
+    pub stale: bool,
+    /// True once a frame has drawn the measured arm.
+    pub arm_drawn: bool,
+    /// Milliseconds from page navigation to the first frame that drew the arm.
+    pub first_arm_ms: Option<f64>,
+    /// The drawn arm's joints on screen, CSS px, base first.
+    pub joints_px: Vec<[f32; 2]>,
+    /// Screen position of the base origin, CSS px.
+    pub origin_px: Option<[f32; 2]>,
+    /// Pixels per metre of the arm view.
+    pub px_per_m: Option<f64>,
+    /// Centre of the e-stop button, CSS px.
+    pub estop_px: Option<[f32; 2]>,
+    /// Last ping round trip, ms.
+    pub latency_ms: Option<f64>,
+    /// The latest notice.
+    pub notice: Option<String>,
+    /// How often the socket has opened.
+    pub connects: u32,
+}
+
+/// The link phase as a word.
+pub fn link_word(link: &Link) -> &'static str {
+    match link.phase() {
+        crate::link::Phase::Connecting { .. } => "connecting",
+        crate::link::Phase::Open { .. } => "open",
+        crate::link::Phase::Down { .. } => "down",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pneumarm::protocol::{Fault, Mode};
+
+    fn hello() -> ServerMsg {
+        ServerMsg::Hello {
+            protocol: PROTOCOL_VERSION,
+            version: "0.1.0".into(),
+            joints: 3,
+            pitch_m: vec![0.1, 0.1, 0.1],
+            base_rad: std::f64::consts::FRAC_PI_2,
+            token_required: false,
+        }
+    }
+
+    fn open_console() -> Console {
+        let mut c = Console::new();
+        c.link.connecting(0.0);
+        for m in c.link.opened(0.0) {
+            c.queue(m);
+        }
+        c.handle_text(&hello().to_json(), 0.01);
+        c
+    }
+
+    fn state(q: Vec<f64>) -> State {
+        State {
+            time_s: 1.0,
+            mode: Mode::Holding,
+            q_ref_rad: q.iter().map(|q| q * 0.5).collect(),
+            q_limit_rad: vec![[-0.5, 0.5]; q.len()],
+            q_rad: q,
+            ..State::default()
+        }
+    }
+
+    #[test]
+    fn hello_then_state_gives_the_arm_to_draw() {
+        let mut c = open_console();
+        assert_eq!(
+            c.take_outbox(),
+            vec![ClientMsg::Subscribe { rate_hz: 30.0 }]
+        );
+        assert!(c.arm_points_m().is_none(), "no state yet");
+        c.handle_text(&ServerMsg::State(state(vec![0.0, 0.0, 0.0])).to_json(), 0.1);
+        let pts = c.arm_points_m().unwrap();
+        assert_eq!(pts.len(), 4);
+        assert!(
+            (pts[3][0]).abs() < 1e-12 && (pts[3][1] - 0.3).abs() < 1e-12,
+            "{pts:?}"
+        );
+        c.handle(ServerMsg::State(state(vec![0.3, 0.2, -0.45])), 0.2);
+        let ghost = c.ref_points_m().unwrap();
+        assert_ne!(
+            ghost,
+            c.arm_points_m().unwrap(),
+            "the reference is its own pose"
+        );
+        let m = c.margins();
+        assert!(
+            (m[0] - 0.4).abs() < 1e-12 && (m[2] - 0.1).abs() < 1e-12,
+            "{m:?}"
+        );
+        assert!(!c.link.is_stale(0.3));
+        assert_eq!(c.history.len(), 1, "same time_s: kept once");
+    }
+
+    #[test]
+    fn states_of_the_wrong_length_are_not_drawn() {
+        let mut c = open_console();
+        c.handle(ServerMsg::State(state(vec![0.0, 0.0])), 0.1);
+        assert!(c.arm_points_m().is_none());
+        c.handle(ServerMsg::State(state(vec![0.0, f64::NAN, 0.0])), 0.2);
+        assert!(c.arm_points_m().is_none());
+    }
+
+    #[test]
+    fn a_refusal_names_the_command_and_the_reason() {
+        let mut c = open_console();
+        c.take_outbox();
+        assert_eq!(c.command(Command::Goal([0.9, 0.1]), 1.0), Sent::Queued);
+        let out = c.take_outbox();
+        let Some(ClientMsg::Goal { id: Some(id), .. }) = out.first().cloned() else {
+            panic!("{out:?}");
+        };
+        let refusal = ServerMsg::Error {
+            code: "unreachable".into(),
+            message: "goal is 0.905 m from the base, reach is 0.3 m".into(),
+            id: Some(id),
+            closest_m: Some([0.29, 0.03]),
+        };
+        c.handle_text(&refusal.to_json(), 1.1);
+        let n = c.notice.clone().unwrap();
+        assert!(n.error);
+        assert!(
+            n.text
+                .starts_with("goal (900, 100) mm refused (unreachable)"),
+            "{}",
+            n.text
+        );
+        assert!(
+            n.text.contains("reach is 0.3 m") && n.text.contains("(290, 30) mm"),
+            "{}",
+            n.text
+        );
+        c.command(Command::Reset, 2.0);
+        c.command(Command::Estop, 2.0);
+        let ids: Vec<_> = c
+            .take_outbox()
+            .into_iter()
+            .map(|m| match m {
+                ClientMsg::Reset { id } | ClientMsg::Estop { id } => id,
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert!(ids[0].is_some() && ids[0] != ids[1], "{ids:?}");
+        c.handle(ServerMsg::Ack { id: ids[1] }, 2.1);
+        assert_eq!(c.notice.as_ref().unwrap().text, "e-stop: accepted");
+        c.handle(
+            ServerMsg::Error {
+                code: "latched".into(),
+                message: "e-stop is latched; reset first".into(),
+                id: None,
+                closest_m: None,
+            },
+            2.2,
+        );
+        assert!(
+            c.notice
+                .as_ref()
+                .unwrap()
+                .text
+                .starts_with("command refused (latched)")
+        );
+    }
+
+    #[test]
+    fn commands_need_an_open_link() {
+        let mut c = Console::new();
+        assert_eq!(c.command(Command::Estop, 0.0), Sent::LinkDown);
+        assert!(c.take_outbox().is_empty());
+        assert!(c.notice.as_ref().unwrap().text.contains("link is down"));
+        c.notice = None;
+        assert_eq!(c.command(Command::Teleop([0.1, 0.2]), 0.0), Sent::LinkDown);
+        assert!(c.notice.is_none(), "a drag does not flood the notice");
+    }
+
+    #[test]
+    fn a_lost_link_drops_queued_commands() {
+        let mut c = open_console();
+        c.command(Command::Goal([0.1, 0.2]), 1.0);
+        c.link_lost(1.1, "closed");
+        assert!(c.take_outbox().is_empty());
+        assert!(
+            c.notice
+                .as_ref()
+                .unwrap()
+                .text
+                .contains("1 command(s) not sent")
+        );
+        assert!(c.link.is_stale(1.2));
+    }
+
+    #[test]
+    fn events_are_kept_in_order_and_bounded() {
+        let mut c = open_console();
+        for i in 0..20 {
+            c.handle(
+                ServerMsg::Event {
+                    seq: i,
+                    time_s: 0.0,
+                    kind: EventKind::Fault(Fault {
+                        code: format!("f{i}"),
+                        message: "x".into(),
+                    }),
+                },
+                0.1,
+            );
+        }
+        c.handle(
+            ServerMsg::Event {
+                seq: 20,
+                time_s: 0.0,
+                kind: EventKind::ModeChanged {
+                    from: Mode::Moving,
+                    to: Mode::Estop,
+                },
+            },
+            0.1,
+        );
+        assert_eq!(c.events.len(), EVENT_LINES);
+        assert_eq!(c.events.back().unwrap(), "mode moving → estop");
+        assert_eq!(c.events.front().unwrap(), "fault f9: x");
+    }
+
+    #[test]
+    fn ik_previews() {
+        let mut c = open_console();
+        c.ik_answer(
+            [0.1, 0.25],
+            200,
+            r#"{"q_rad":[0.1,0.2,0.3],"q_limit_rad":[[-0.5,0.5],[-0.5,0.5],[-0.5,0.5]],"iterations":7}"#,
+        );
+        assert_eq!(c.preview_points_m().unwrap().len(), 4);
+        c.ik_answer(
+            [1.0, 0.0],
+            422,
+            r#"{"error":{"code":"unreachable","message":"too far","closest_m":[0.3,0.0]}}"#,
+        );
+        assert_eq!(
+            c.preview,
+            Some(Preview::Unreachable {
+                target_m: [1.0, 0.0],
+                message: "too far".into(),
+                closest_m: Some([0.3, 0.0])
+            })
+        );
+        assert!(c.preview_points_m().is_none());
+        c.ik_answer([1.0, 0.0], 502, "<html>bad gateway</html>");
+        assert!(
+            matches!(&c.preview, Some(Preview::Unreachable { message, .. }) if message == "HTTP 502")
+        );
+        assert_eq!(ik_url([0.1, -0.25]), "/api/ik?x_m=0.10000&y_m=-0.25000");
+    }
+
+    #[test]
+    fn bad_input_is_reported_not_fatal() {
+        let mut c = open_console();
+        c.handle_text("{not json", 0.5);
+        c.handle_text(r#"{"type":"from_the_future"}"#, 0.6);
+        assert_eq!(c.bad_messages, 2);
+        c.handle(
+            ServerMsg::Hello {
+                protocol: 99,
+                version: "9".into(),
+                joints: 1,
+                pitch_m: vec![-1.0],
+                base_rad: 0.0,
+                token_required: false,
+            },
+            0.7,
+        );
+        assert!(c.notice.as_ref().unwrap().text.contains("cannot draw"));
+        assert!(c.arm.is_some(), "the previous arm stays");
+        let json = serde_json::to_string(&PageState::default()).unwrap();
+        assert!(json.contains(r#""arm_drawn":false"#));
+        assert_eq!(link_word(&c.link), "open");
+    }
+}

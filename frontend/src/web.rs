@@ -1,0 +1,229 @@
+//! Browser glue (wasm32 only): the entry point, the WebSocket, `fetch`, the clock and the page
+//! state element. Everything here only moves data; decisions live in the host-tested modules.
+
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::rc::Rc;
+
+use eframe::egui;
+use wasm_bindgen::JsCast as _;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen_futures::JsFuture;
+use web_sys::{
+    CloseEvent, HtmlCanvasElement, MessageEvent, Request, RequestInit, Response, WebSocket,
+};
+
+use crate::app::ConsoleApp;
+
+/// Starts the console on the page's `#console` canvas.
+#[wasm_bindgen(start)]
+pub fn start() -> Result<(), JsValue> {
+    let document = web_sys::window()
+        .and_then(|w| w.document())
+        .ok_or_else(|| JsValue::from_str("no document"))?;
+    let canvas = document
+        .get_element_by_id("console")
+        .ok_or_else(|| JsValue::from_str("the page has no #console canvas"))?
+        .dyn_into::<HtmlCanvasElement>()?;
+    let runner = eframe::WebRunner::new();
+    wasm_bindgen_futures::spawn_local(async move {
+        let started = runner
+            .start(
+                canvas,
+                eframe::WebOptions::default(),
+                Box::new(|cc| Ok(Box::new(ConsoleApp::new(&cc.egui_ctx)))),
+            )
+            .await;
+        let text = match started {
+            Ok(()) => None,
+            Err(e) => Some(format!("the console failed to start: {e:?}")),
+        };
+        if let Some(el) = document.get_element_by_id("loading") {
+            match text {
+                None => el.remove(),
+                Some(t) => el.set_text_content(Some(&t)),
+            }
+        }
+    });
+    Ok(())
+}
+
+/// Seconds since the page was opened (`performance.now()`), the console's one clock.
+pub fn now_s() -> f64 {
+    web_sys::window()
+        .and_then(|w| w.performance())
+        .map_or(0.0, |p| p.now() / 1000.0)
+}
+
+/// The WebSocket URL of the server that served this page.
+pub fn ws_url() -> String {
+    let loc = web_sys::window().map(|w| w.location());
+    let proto = loc
+        .as_ref()
+        .and_then(|l| l.protocol().ok())
+        .unwrap_or_default();
+    let host = loc
+        .as_ref()
+        .and_then(|l| l.host().ok())
+        .unwrap_or_else(|| "127.0.0.1:8080".into());
+    let scheme = if proto == "https:" { "wss" } else { "ws" };
+    format!("{scheme}://{host}/ws")
+}
+
+/// Writes the page state for tests into `#console-state`.
+pub fn set_page_state(json: &str) {
+    if let Some(el) = web_sys::window()
+        .and_then(|w| w.document())
+        .and_then(|d| d.get_element_by_id("console-state"))
+    {
+        el.set_text_content(Some(json));
+    }
+}
+
+/// What a socket reported.
+pub enum SocketEvent {
+    /// It opened.
+    Open,
+    /// A text frame arrived, at this time (s, [`now_s`]).
+    Text(String, f64),
+    /// It closed or failed, with a reason for the banner.
+    Closed(String),
+}
+
+type Queue<T> = Rc<RefCell<VecDeque<T>>>;
+
+/// A browser WebSocket whose callbacks queue events for the next frame. Dropping it closes the
+/// socket and detaches the callbacks, so a replaced socket can never report into the new one.
+pub struct Socket {
+    ws: WebSocket,
+    events: Queue<SocketEvent>,
+    _on_open: Closure<dyn FnMut()>,
+    _on_message: Closure<dyn FnMut(MessageEvent)>,
+    _on_close: Closure<dyn FnMut(CloseEvent)>,
+    _on_error: Closure<dyn FnMut()>,
+}
+
+impl Socket {
+    /// Opens a socket to `url`; `ctx` is asked to repaint whenever something arrives.
+    pub fn connect(url: &str, ctx: &egui::Context) -> Result<Self, JsValue> {
+        let ws = WebSocket::new(url)?;
+        let events: Queue<SocketEvent> = Rc::default();
+        let push = |events: &Queue<SocketEvent>, ctx: &egui::Context| {
+            let (events, ctx) = (events.clone(), ctx.clone());
+            move |e: SocketEvent| {
+                events.borrow_mut().push_back(e);
+                ctx.request_repaint();
+            }
+        };
+        let on_open = {
+            let push = push(&events, ctx);
+            Closure::<dyn FnMut()>::new(move || push(SocketEvent::Open))
+        };
+        let on_message = {
+            let push = push(&events, ctx);
+            Closure::<dyn FnMut(MessageEvent)>::new(move |e: MessageEvent| {
+                // The protocol is JSON text; a binary frame is not ours and is ignored.
+                if let Some(text) = e.data().as_string() {
+                    push(SocketEvent::Text(text, now_s()));
+                }
+            })
+        };
+        let on_close = {
+            let push = push(&events, ctx);
+            Closure::<dyn FnMut(CloseEvent)>::new(move |e: CloseEvent| {
+                let reason = if e.reason().is_empty() {
+                    format!("closed (code {})", e.code())
+                } else {
+                    format!("closed (code {}: {})", e.code(), e.reason())
+                };
+                push(SocketEvent::Closed(reason));
+            })
+        };
+        let on_error = {
+            let push = push(&events, ctx);
+            Closure::<dyn FnMut()>::new(move || {
+                push(SocketEvent::Closed("connection failed".into()))
+            })
+        };
+        ws.set_onopen(Some(on_open.as_ref().unchecked_ref()));
+        ws.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
+        ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
+        ws.set_onerror(Some(on_error.as_ref().unchecked_ref()));
+        Ok(Self {
+            ws,
+            events,
+            _on_open: on_open,
+            _on_message: on_message,
+            _on_close: on_close,
+            _on_error: on_error,
+        })
+    }
+
+    /// Sends a text frame; false if the socket is not open.
+    pub fn send(&self, text: &str) -> bool {
+        self.ws.ready_state() == WebSocket::OPEN && self.ws.send_with_str(text).is_ok()
+    }
+
+    /// Everything that happened since the last call.
+    pub fn drain(&self) -> Vec<SocketEvent> {
+        self.events.borrow_mut().drain(..).collect()
+    }
+}
+
+impl Drop for Socket {
+    fn drop(&mut self) {
+        self.ws.set_onopen(None);
+        self.ws.set_onmessage(None);
+        self.ws.set_onclose(None);
+        self.ws.set_onerror(None);
+        // Closing an already closed socket is harmless; nothing to report if it fails.
+        let _ = self.ws.close();
+    }
+}
+
+/// A finished HTTP request: status (0 if it never got an answer) and body text.
+pub struct HttpDone<T> {
+    /// What the caller tagged the request with.
+    pub tag: T,
+    /// HTTP status, 0 for a network failure.
+    pub status: u16,
+    /// Body text, or the failure.
+    pub body: String,
+}
+
+/// Sends `method url` without a body; the answer is pushed to `done` and `ctx` repainted.
+pub fn http<T: 'static>(
+    method: &str,
+    url: &str,
+    tag: T,
+    done: &Queue<HttpDone<T>>,
+    ctx: &egui::Context,
+) {
+    let (method, url, done, ctx) = (
+        method.to_string(),
+        url.to_string(),
+        done.clone(),
+        ctx.clone(),
+    );
+    wasm_bindgen_futures::spawn_local(async move {
+        let answer = async {
+            let window = web_sys::window().ok_or_else(|| JsValue::from_str("no window"))?;
+            let init = RequestInit::new();
+            init.set_method(&method);
+            let request = Request::new_with_str_and_init(&url, &init)?;
+            let response: Response = JsFuture::from(window.fetch_with_request(&request))
+                .await?
+                .dyn_into()?;
+            let status = response.status();
+            let body = JsFuture::from(response.text()?)
+                .await?
+                .as_string()
+                .unwrap_or_default();
+            Ok::<_, JsValue>((status, body))
+        }
+        .await;
+        let (status, body) = answer.unwrap_or_else(|e| (0, format!("request failed: {e:?}")));
+        done.borrow_mut().push_back(HttpDone { tag, status, body });
+        ctx.request_repaint();
+    });
+}

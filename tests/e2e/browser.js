@@ -1,0 +1,66 @@
+// Launches Debian's Chromium through playwright-core (never a downloaded browser) with the flags
+// that give wgpu a working WebGL2 in headless mode (DESIGN.md §6), and reads the console's page
+// state (#console-state, JSON) so tests wait on state, not on sleeps.
+"use strict";
+const fs = require("node:fs");
+const os = require("node:os");
+const path = require("node:path");
+const { chromium } = require("playwright-core");
+
+const CHROMIUM = process.env.CHROMIUM || "/usr/bin/chromium";
+
+// Base flags: headless as root, no network chatter (this machine's network is closed), and
+// SwiftShader for WebGL2 (headless Chromium has no WebGPU adapter).
+const FLAGS = [
+  "--headless",
+  "--no-sandbox",
+  "--disable-gpu",
+  "--disable-quic",
+  "--no-first-run",
+  "--disable-background-networking",
+  "--disable-component-update",
+  "--disable-sync",
+  "--disable-dev-shm-usage",
+  "--enable-unsafe-swiftshader",
+];
+
+async function launch() {
+  if (!fs.existsSync(CHROMIUM)) {
+    throw new Error(`${CHROMIUM} not found: install Debian's chromium (scripts/setup.sh does)`);
+  }
+  const userDataDir = fs.mkdtempSync(path.join(os.tmpdir(), "pneumarm-chromium-"));
+  const context = await chromium.launchPersistentContext(userDataDir, {
+    executablePath: CHROMIUM,
+    headless: true,
+    args: FLAGS,
+    viewport: { width: 1280, height: 800 },
+  });
+  const close = async () => {
+    await context.close();
+    fs.rmSync(userDataDir, { recursive: true, force: true });
+  };
+  return { context, close };
+}
+
+async function pageState(page) {
+  const text = await page.locator("#console-state").textContent();
+  try {
+    return JSON.parse(text || "{}");
+  } catch {
+    return {};
+  }
+}
+
+// Polls the page state until `pred` holds; fails with the last state seen.
+async function waitForState(page, pred, what, timeoutMs = 60000) {
+  const t0 = Date.now();
+  let last = {};
+  while (Date.now() - t0 < timeoutMs) {
+    last = await pageState(page);
+    if (pred(last)) return last;
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  throw new Error(`timed out after ${timeoutMs} ms waiting for ${what}; last page state: ${JSON.stringify(last)}`);
+}
+
+module.exports = { launch, pageState, waitForState, FLAGS };

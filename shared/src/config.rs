@@ -98,6 +98,22 @@ pub struct LimitsConfig {
     pub mechanical_deg: Vec<f64>,
 }
 
+/// `[masses]`: what the muscles must hold (DESIGN.md §2.2); read by [`crate::masses::MassModel`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MassesConfig {
+    /// Mass per segment (link, both muscles, fittings, valve block), kg.
+    pub segment_kg: Vec<f64>,
+    /// Centre of mass of each segment as a fraction of its pitch from its joint, in [0, 1].
+    pub com_fraction: Vec<f64>,
+    /// Rotational inertia of each segment about its centre of mass, kg·m²; default: a slender rod.
+    #[serde(default)]
+    pub inertia_kg_m2: Option<Vec<f64>>,
+    /// Point mass at the tool, kg.
+    #[serde(default)]
+    pub payload_kg: f64,
+}
+
 /// What the valves do in an e-stop (DESIGN.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -163,6 +179,8 @@ pub struct ArmConfig {
     pub chain: ChainConfig,
     /// Fixed limits and mechanical stops.
     pub limits: LimitsConfig,
+    /// Segment masses and payload.
+    pub masses: MassesConfig,
     /// Control loop.
     #[serde(default)]
     pub control: ControlConfig,
@@ -270,6 +288,7 @@ impl ArmConfig {
                 ));
             }
         }
+        crate::masses::MassModel::from_config(self)?;
         let rate = self.control.rate_hz;
         if !(rate.is_finite() && (1.0..=5000.0).contains(&rate)) {
             return Err(ConfigError::invalid(

@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod kinematics;
+pub mod masses;
 pub mod plant;
 pub mod protocol;
 

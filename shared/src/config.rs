@@ -181,6 +181,10 @@ pub struct ArmConfig {
     pub limits: LimitsConfig,
     /// Segment masses and payload.
     pub masses: MassesConfig,
+    /// The muscle every joint uses.
+    pub muscle: crate::muscle::MuscleConfig,
+    /// The attachment geometry every joint shares.
+    pub joint: crate::joint::JointConfig,
     /// Control loop.
     #[serde(default)]
     pub control: ControlConfig,
@@ -289,6 +293,7 @@ impl ArmConfig {
             }
         }
         crate::masses::MassModel::from_config(self)?;
+        crate::joint::JointModel::from_config(self)?;
         let rate = self.control.rate_hz;
         if !(rate.is_finite() && (1.0..=5000.0).contains(&rate)) {
             return Err(ConfigError::invalid(

@@ -5,8 +5,10 @@
 //! no threads, so the same code runs in the control loop, in tests and in wasm32.
 
 pub mod config;
+pub mod joint;
 pub mod kinematics;
 pub mod masses;
+pub mod muscle;
 pub mod plant;
 pub mod protocol;
 

@@ -224,20 +224,14 @@ mod tests {
     /// Two links, hand-computed: base up, q = (+90°, 0): the arm lies along −x.
     #[test]
     fn two_link_by_hand() {
-        let text = r#"
-            [chain]
-            segments = 2
-            pitch_m = [0.3, 0.2]
-            base_deg = 90.0
-            [limits]
-            qmax_deg = [30.0]
-            mechanical_deg = [100.0]
-            [masses]
-            segment_kg = [1.0, 0.5]
-            com_fraction = [0.5, 0.25]
-            payload_kg = 0.2
-        "#;
-        let cfg = ArmConfig::from_toml_str(text).unwrap();
+        let mut cfg = ArmConfig::builtin().unwrap();
+        cfg.chain.segments = 2;
+        cfg.chain.pitch_m = vec![0.3, 0.2];
+        cfg.chain.base_deg = 90.0;
+        cfg.chain.mounting = Mounting::Upright;
+        cfg.masses.segment_kg = vec![1.0, 0.5];
+        cfg.masses.com_fraction = vec![0.5, 0.25];
+        cfg.masses.payload_kg = 0.2;
         let m = MassModel::from_config(&cfg).unwrap();
         let c = cfg.chain().unwrap();
         let g = STANDARD_GRAVITY_M_S2;

@@ -185,6 +185,8 @@ pub struct ArmConfig {
     pub muscle: crate::muscle::MuscleConfig,
     /// The attachment geometry every joint shares.
     pub joint: crate::joint::JointConfig,
+    /// Pressure-pair and load-dependent limit settings.
+    pub load_limits: crate::limits::LoadLimitsConfig,
     /// Control loop.
     #[serde(default)]
     pub control: ControlConfig,
@@ -293,7 +295,7 @@ impl ArmConfig {
             }
         }
         crate::masses::MassModel::from_config(self)?;
-        crate::joint::JointModel::from_config(self)?;
+        crate::limits::check_config(self)?;
         let rate = self.control.rate_hz;
         if !(rate.is_finite() && (1.0..=5000.0).contains(&rate)) {
             return Err(ConfigError::invalid(

@@ -7,6 +7,7 @@
 pub mod config;
 pub mod joint;
 pub mod kinematics;
+pub mod limits;
 pub mod masses;
 pub mod muscle;
 pub mod plant;

@@ -172,6 +172,50 @@ impl MassModel {
         }
         jac
     }
+
+    /// Per joint the least and the largest τ_req,i over the box |q_j| ≤ qmax_j, N·m.
+    ///
+    /// τ_req,i = Σ_{j≥i} w_ij |g| sin(φ_j − γ) with w_ij = L_j (f_j m_j + distal mass): each
+    /// segment direction pulls on its own, and the best direction is reachable for every segment
+    /// at once (segment j turns by up to Q_j = Σ_{l≤j} qmax_l from the base, and clamping one
+    /// target angle into growing intervals never steps by more than qmax_j). Exact, O(n²).
+    pub fn torque_bounds_nm(
+        &self,
+        chain: &Chain,
+        qmax_rad: &[f64],
+    ) -> ArrayVec<(f64, f64), MAX_JOINTS> {
+        let n = self.n();
+        let g = self.gravity_m_s2;
+        let g_abs = g.norm();
+        if g_abs == 0.0 {
+            return std::iter::repeat_n((0.0, 0.0), n).collect();
+        }
+        let gamma = g.y.atan2(g.x);
+        let base = chain.base_rad();
+        let wrap = |a: f64| {
+            (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+        };
+        let delta_max = wrap(gamma + std::f64::consts::FRAC_PI_2 - base);
+        let delta_min = wrap(gamma - std::f64::consts::FRAC_PI_2 - base);
+        // Mass beyond the start of segment j's centre: its own share plus everything distal.
+        let mut distal = self.payload_kg;
+        let mut weight = JointVec::new();
+        for j in (0..n).rev() {
+            weight.push(chain.link_m()[j] * (self.com_fraction[j] * self.segment_kg[j] + distal));
+            distal += self.segment_kg[j];
+        }
+        weight.reverse();
+        let mut reach = 0.0;
+        let (mut hi, mut lo) = (JointVec::new(), JointVec::new());
+        for j in 0..n {
+            reach += qmax_rad[j].abs();
+            hi.push(g_abs * weight[j] * (base + delta_max.clamp(-reach, reach) - gamma).sin());
+            lo.push(g_abs * weight[j] * (base + delta_min.clamp(-reach, reach) - gamma).sin());
+        }
+        (0..n)
+            .map(|i| (lo[i..].iter().sum(), hi[i..].iter().sum()))
+            .collect()
+    }
 }
 
 #[cfg(test)]
@@ -262,6 +306,51 @@ mod tests {
         let mut cfg = ArmConfig::builtin().unwrap();
         cfg.masses.segment_kg = vec![0.2, 0.2];
         assert!(MassModel::from_config(&cfg).is_err());
+    }
+
+    /// Upright: joint 1's torque is largest leaning by −30° per joint until horizontal.
+    #[test]
+    fn torque_bounds_are_attained_and_hold() {
+        let (m, c) = model(Mounting::Upright);
+        let qmax = [30f64.to_radians(); 6];
+        let bounds = m.torque_bounds_nm(&c, &qmax);
+        let q = [
+            -30f64.to_radians(),
+            -30f64.to_radians(),
+            -30f64.to_radians(),
+            0.0,
+            0.0,
+            0.0,
+        ];
+        let tau = m.gravity_torque_nm(&c, &q);
+        assert!(
+            (bounds[0].1 - tau[0]).abs() < 1e-12,
+            "{bounds:?} vs {tau:?}"
+        );
+        assert!((bounds[0].0 + tau[0]).abs() < 1e-12, "symmetric");
+        // Joint 4 needs only its own and the distal joints' lean to reach horizontal... but
+        // the proximal lean counts too: the same pose maximises it.
+        assert!((bounds[3].1 - tau[3]).abs() < 1e-12);
+        let mut seed = 12345u64;
+        for _ in 0..2000 {
+            let q: Vec<f64> = (0..6)
+                .map(|_| {
+                    seed = seed
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    qmax[0] * (2.0 * (seed >> 11) as f64 / (1u64 << 53) as f64 - 1.0)
+                })
+                .collect();
+            for (t, (lo, hi)) in m.gravity_torque_nm(&c, &q).iter().zip(&bounds) {
+                assert!(*lo - 1e-12 <= *t && *t <= *hi + 1e-12);
+            }
+        }
+        let (h, c) = model(Mounting::Horizontal);
+        assert!(
+            h.torque_bounds_nm(&c, &qmax)
+                .iter()
+                .all(|b| *b == (0.0, 0.0))
+        );
     }
 
     proptest! {

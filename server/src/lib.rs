@@ -2,5 +2,6 @@
 //! later the real-time runtime, CAN and the HTTP/WebSocket API. Clocks, sockets and threads live
 //! here, never in the `pneumarm` crate.
 
+pub mod can;
 pub mod cli;
 pub mod plant;

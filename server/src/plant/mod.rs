@@ -1,6 +1,8 @@
 //! The hardware boundary: [`Plant`] reads sensors, writes valve set-points and reports health.
 //! Backends: [`IdealPlant`] (a stand-in for tests), the simulator and, later, CAN.
 
+pub mod can;
+
 use pneumarm::config::SafeState;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 

@@ -6,7 +6,10 @@
 
 pub mod config;
 pub mod ik;
+pub mod joint;
 pub mod kinematics;
+pub mod masses;
+pub mod muscle;
 pub mod plant;
 pub mod protocol;
 

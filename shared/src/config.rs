@@ -169,6 +169,9 @@ pub struct ArmConfig {
     /// Supervisor.
     #[serde(default)]
     pub safety: SafetyConfig,
+    /// Plant simulation.
+    #[serde(default)]
+    pub sim: crate::sim::params::SimConfig,
 }
 
 /// Expands a per-joint list (one value for all, or one per joint) and checks every value.
@@ -286,6 +289,7 @@ impl ArmConfig {
                 "must be > 0",
             ));
         }
+        self.sim.validate()?;
         Ok(())
     }
 

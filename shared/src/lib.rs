@@ -6,8 +6,10 @@
 
 pub mod config;
 pub mod kinematics;
+pub mod nominal;
 pub mod plant;
 pub mod protocol;
+pub mod sim;
 
 /// Largest number of joints any chain may have; sizes every fixed-capacity vector.
 pub const MAX_JOINTS: usize = 12;

@@ -9,7 +9,6 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod dynamics;
-pub mod hysteresis;
 pub mod params;
 pub mod sensors;
 pub mod valves;
@@ -17,17 +16,15 @@ pub mod valves;
 use thiserror::Error;
 
 use crate::config::ArmConfig;
+use crate::muscle::PressureHysteresis;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
 use crate::{JointVec, PressureVec};
 use dynamics::Bodies;
-use hysteresis::PressureHysteresis;
 use params::{SimConfig, ValvePreset};
 use sensors::{Noise, quantise};
 use valves::Valve;
 
-/// Hysteresis pressure offset of the DMSP-10 (Hunt et al.), Pa.
-pub const HYSTERESIS_OFFSET_PA: f64 = 15_600.0;
 /// Stiffness of the mechanical stops beyond `limits.mechanical_deg`, N·m/rad.
 const STOP_STIFFNESS_NM_RAD: f64 = 50.0;
 /// Damping of the mechanical stops, N·m·s/rad.
@@ -101,6 +98,7 @@ pub struct Simulator {
     opts: SimOptions,
     bodies: Bodies,
     force_scale: f64,
+    hyst_pa: f64,
     mech_rad: JointVec,
     q: JointVec,
     qd: JointVec,
@@ -140,12 +138,17 @@ impl Simulator {
         bodies.payload_kg *= mass_scale;
         let timing = cfg.sim.timing(opts.valves);
         let h = cfg.sim.substep_s;
-        let offset = if hyst_on { HYSTERESIS_OFFSET_PA } else { 0.0 };
+        let offset = if hyst_on {
+            model.joint().muscle().hysteresis_pa()
+        } else {
+            0.0
+        };
         let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
         let mut sim = Self {
             cfg: cfg.sim.clone(),
             bodies,
             force_scale,
+            hyst_pa: offset,
             mech_rad: cfg.mechanical_rad(),
             q: zeros.clone(),
             qd: zeros.clone(),
@@ -208,7 +211,7 @@ impl Simulator {
                 .unwrap_or([half, half]);
             for m in 0..2 {
                 self.valves[i][m].reset(pair[m]);
-                self.hyst[i][m].reset(pair[m]);
+                self.hyst[i][m] = PressureHysteresis::new(self.hyst_pa, pair[m]);
                 self.effective_pa[i][m] = pair[m];
             }
             cmd.pressure_pa.push(pair);

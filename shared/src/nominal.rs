@@ -1,0 +1,166 @@
+//! The nominal arm model as the controllers and the simulator see it: masses and gravity load,
+//! joint torque from muscle pressures, feed-forward pressure pairs, the gain-schedule slopes and
+//! the current joint limits. A façade over `masses`, `joint` and `limits`, so the controllers and
+//! the plant depend on one small interface.
+
+use arrayvec::ArrayVec;
+use thiserror::Error;
+
+use crate::config::ArmConfig;
+use crate::joint::JointModel;
+use crate::kinematics::Chain;
+use crate::masses::MassModel;
+use crate::sim::dynamics::Bodies;
+use crate::{JointVec, MAX_JOINTS};
+
+/// Why the nominal model could not be built.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ModelError {
+    /// The config does not describe a usable arm.
+    #[error("arm model: {0}")]
+    Config(#[from] crate::config::ConfigError),
+}
+
+/// Joint limits per joint, `[lo, hi]` rad.
+pub type LimitPairs = ArrayVec<[f64; 2], MAX_JOINTS>;
+
+/// Pretension floor of the feed-forward pair until `limits` provides its configured one, Pa.
+const FLOOR_PA: f64 = 50_000.0;
+
+/// The arm's nominal model.
+#[derive(Debug, Clone)]
+pub struct NominalModel {
+    chain: Chain,
+    masses: MassModel,
+    joint: JointModel,
+    qmax_rad: JointVec,
+}
+
+impl NominalModel {
+    /// Builds the model of `cfg`.
+    pub fn from_config(cfg: &ArmConfig) -> Result<Self, ModelError> {
+        Ok(Self {
+            chain: cfg.chain()?,
+            masses: MassModel::from_config(cfg)?,
+            joint: JointModel::from_config(cfg)?,
+            qmax_rad: cfg.qmax_rad(),
+        })
+    }
+
+    /// The kinematic chain.
+    pub fn chain(&self) -> &Chain {
+        &self.chain
+    }
+
+    /// Number of joints.
+    pub fn n(&self) -> usize {
+        self.chain.n()
+    }
+
+    /// The joint model (every joint has the same muscles and geometry).
+    pub fn joint(&self) -> &JointModel {
+        &self.joint
+    }
+
+    /// Highest working pressure of a muscle, Pa gauge.
+    pub fn p_max_pa(&self) -> f64 {
+        self.joint.muscle().p_max_pa()
+    }
+
+    /// Nominal inertial data of the bodies.
+    pub fn bodies(&self) -> Bodies {
+        Bodies {
+            mass_kg: self.masses.segment_mass_kg().iter().copied().collect(),
+            com_fraction: self.masses.com_fraction().iter().copied().collect(),
+            inertia_kg_m2: self
+                .masses
+                .inertia_about_com_kg_m2()
+                .iter()
+                .copied()
+                .collect(),
+            payload_kg: self.masses.payload_kg(),
+            gravity_m_s2: self.masses.gravity_m_s2(),
+        }
+    }
+
+    /// τ_req(q): the torque the muscles must supply to hold the arm at q, N·m (DESIGN.md §2.2).
+    pub fn gravity_torque_nm(&self, q_rad: &[f64]) -> JointVec {
+        self.masses.gravity_torque_nm(&self.chain, q_rad)
+    }
+
+    /// Net muscle torque of a joint at angle θ and pressures `[p1, p2]`, N·m.
+    #[inline]
+    pub fn joint_torque_nm(&self, _joint: usize, theta_rad: f64, pressure_pa: [f64; 2]) -> f64 {
+        self.joint.torque_nm(theta_rad, pressure_pa)
+    }
+
+    /// Lever arms `[d(θ), d(−θ)]` of the two muscles, m.
+    #[inline]
+    pub fn lever_arms_m(&self, _joint: usize, theta_rad: f64) -> [f64; 2] {
+        self.joint.lever_arms_m(theta_rad)
+    }
+
+    /// The minimal-pressure pair that gives torque `torque_nm` at θ (the feed-forward), or `None`
+    /// where no pair in the working area does. One muscle stays at the pretension floor, the
+    /// other supplies the rest.
+    pub fn pressures_for_torque(
+        &self,
+        _joint: usize,
+        theta_rad: f64,
+        torque_nm: f64,
+    ) -> Option<[f64; 2]> {
+        let muscle = self.joint.muscle();
+        let [k1, k2] = self.joint.contractions(theta_rad);
+        let [d1, d2] = self.joint.lever_arms_m(theta_rad);
+        let [t1, t2] = self
+            .joint
+            .muscle_torques_nm(theta_rad, [FLOOR_PA, FLOOR_PA]);
+        let pair = if torque_nm >= t1 - t2 {
+            let f1 = (torque_nm + t2) / d1.max(1e-6);
+            [
+                muscle.pressure_for_force_pa(f1, k1)?.max(FLOOR_PA),
+                FLOOR_PA,
+            ]
+        } else {
+            let f2 = (t1 - torque_nm) / d2.max(1e-6);
+            [
+                FLOOR_PA,
+                muscle.pressure_for_force_pa(f2, k2)?.max(FLOOR_PA),
+            ]
+        };
+        let p_max = muscle.p_max_pa();
+        (pair[0] <= p_max && pair[1] <= p_max).then_some(pair)
+    }
+
+    /// Gain-schedule slopes at the working point (θ, pressures), Pa/rad, both ≥ 0:
+    /// `[contracting, stretching]` for a move towards +θ: how much muscle 1 must rise, or muscle 2
+    /// fall, each alone, to move the torque balance by one radian (−∂τ/∂θ over ∂τ/∂P_m on the
+    /// torque surface). The contracting muscle needs more than the stretching one (section V).
+    pub fn slopes_pa_per_rad(
+        &self,
+        joint: usize,
+        theta_rad: f64,
+        pressure_pa: [f64; 2],
+    ) -> [f64; 2] {
+        const DTH: f64 = 1e-4;
+        const DP: f64 = 1_000.0;
+        let [p1, p2] = pressure_pa;
+        let tau = |th: f64, a: f64, b: f64| self.joint_torque_nm(joint, th, [a, b]);
+        let dtau_dth = (tau(theta_rad + DTH, p1, p2) - tau(theta_rad - DTH, p1, p2)) / (2.0 * DTH);
+        let dtau_dp1 = (tau(theta_rad, p1 + DP, p2) - tau(theta_rad, p1, p2)) / DP;
+        let dtau_dp2 = (tau(theta_rad, p1, p2) - tau(theta_rad, p1, p2 + DP)) / DP;
+        let stiffness = (-dtau_dth).max(1e-3);
+        // A slack muscle has no authority (∂τ/∂P ≈ 0): cap the slope at the full working range
+        // per 10° so the scheduled gain stays finite.
+        let cap = self.p_max_pa() / 10f64.to_radians();
+        [
+            (stiffness / dtau_dp1.max(1e-12)).min(cap),
+            (stiffness / dtau_dp2.max(1e-12)).min(cap),
+        ]
+    }
+
+    /// Current joint limits at q, `[lo, hi]` rad per joint.
+    pub fn limits_rad(&self, _q_rad: &[f64]) -> LimitPairs {
+        self.qmax_rad.iter().map(|&m| [-m, m]).collect()
+    }
+}

@@ -5,9 +5,15 @@
 //! no threads, so the same code runs in the control loop, in tests and in wasm32.
 
 pub mod config;
+pub mod ik;
+pub mod joint;
 pub mod kinematics;
+pub mod masses;
+pub mod muscle;
+pub mod nominal;
 pub mod plant;
 pub mod protocol;
+pub mod sim;
 
 /// Largest number of joints any chain may have; sizes every fixed-capacity vector.
 pub const MAX_JOINTS: usize = 12;

@@ -52,19 +52,24 @@ pub struct NodeSet {
 
 impl NodeSet {
     /// One node per joint of `plant`, each configured by `cfg(node_id)`.
-    pub fn new(plant: Box<dyn Plant>, cfg: impl Fn(u8) -> NodeConfig) -> Self {
+    /// Nodes power up holding: the pressures the plant has now stay enclosed until commanded.
+    pub fn new(
+        mut plant: Box<dyn Plant>,
+        cfg: impl Fn(u8) -> NodeConfig,
+    ) -> Result<Self, PlantError> {
         let n = plant.joints();
         let nodes: Vec<NodeEmu> = (1..=n as u8).map(|id| NodeEmu::new(cfg(id))).collect();
-        Self {
+        let meas = plant.read()?;
+        Ok(Self {
             last_mode: nodes.iter().map(NodeEmu::valve).collect(),
             last_hb_sent_us: vec![None; n],
-            held_pa: vec![[0.0, 0.0]; n],
+            held_pa: meas.pressure_pa.iter().copied().collect(),
             nodes,
             plant,
-            meas: Measurement::default(),
+            meas,
             cmd: PressureCommand::default(),
             events: Vec::new(),
-        }
+        })
     }
 
     /// The nodes.

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod can_nodes;
 pub mod config;
 
 /// An error that ends the command.
@@ -39,6 +40,8 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
+    CanNodes(can_nodes::CanNodesArgs),
 }
 
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
@@ -61,5 +64,6 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::CanNodes(args) => can_nodes::run(&args),
     }
 }

@@ -26,6 +26,7 @@ pub struct CanPlant {
     out: Vec<CanFrame>,
     meas: Measurement,
     link_errors: u64,
+    last_drain_us: u64,
 }
 
 impl CanPlant {
@@ -38,6 +39,7 @@ impl CanPlant {
             out: Vec::with_capacity(64),
             meas: Measurement::default(),
             link_errors: 0,
+            last_drain_us: 0,
         }
     }
 
@@ -83,13 +85,18 @@ impl CanPlant {
     }
 
     fn cycle(&mut self) {
-        let mut now = self.clock.now_us();
+        let now = self.clock.now_us();
+        // Frames drained now arrived at some time since the last drain: stamp them with the
+        // earliest, so that a timeout never runs late by the up-to-one-cycle wait in the queue
+        // (a lost heartbeat is then declared 3 periods after the last one, give or take a
+        // cycle, and the safe state follows within 3 periods plus one cycle).
+        let stamp = self
+            .last_drain_us
+            .max(now.saturating_sub(self.master.config().sync_period_us));
+        self.last_drain_us = now;
         for _ in 0..MAX_RX_PER_CYCLE {
             match self.transport.recv(Duration::ZERO) {
-                Ok(Some(frame)) => {
-                    now = self.clock.now_us();
-                    self.master.on_frame(now, &frame, &mut self.out);
-                }
+                Ok(Some(frame)) => self.master.on_frame(stamp, &frame, &mut self.out),
                 Ok(None) => break,
                 Err(crate::can::transport::TransportError::Malformed(_)) => self.link_errors += 1,
                 Err(e) => {

@@ -446,7 +446,7 @@ impl Master {
             let v = &self.nodes[i];
             let hb_age = now_us.saturating_sub(v.last_hb_us.unwrap_or(0));
             let fb_age = now_us.saturating_sub(v.last_fb_us);
-            if hb_age > hb_timeout {
+            if hb_age >= hb_timeout {
                 let msg = format!(
                     "node {node} heartbeat lost: none for {:.1} ms (timeout {} ms)",
                     hb_age as f64 / 1e3,

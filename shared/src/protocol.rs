@@ -12,6 +12,7 @@ pub const PROTOCOL_VERSION: u32 = 1;
 
 /// Supervisor mode (DESIGN.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// Powered, not yet commanded.
@@ -40,6 +41,7 @@ impl Mode {
 
 /// Which joint controller runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ControllerKind {
     /// Feed-forward from the torque surface, gain-scheduled PI, delay compensation (section V).
@@ -51,6 +53,7 @@ pub enum ControllerKind {
 
 /// A fault as published.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Fault {
     /// Machine-readable code, e.g. `heartbeat_lost`.
     pub code: String,
@@ -60,6 +63,7 @@ pub struct Fault {
 
 /// Control-loop timing as published.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct LoopStats {
     /// Configured rate, Hz.
     pub rate_hz: f64,
@@ -69,12 +73,16 @@ pub struct LoopStats {
     pub period_p99_us: f64,
     /// Longest period seen, µs.
     pub period_max_us: f64,
+    /// 99th-percentile of |period − nominal period|, µs (the timing target of DESIGN.md §7).
+    #[serde(default)]
+    pub period_error_p99_us: f64,
     /// Cycles that missed their deadline.
     pub overruns: u64,
 }
 
 /// The published state of the arm (REST `GET /api/state`, WebSocket `state`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct State {
     /// Seconds since the server started.
     pub time_s: f64,
@@ -107,6 +115,7 @@ pub struct State {
 
 /// What an event reports.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum EventKind {
     /// The supervisor changed mode.
@@ -132,6 +141,7 @@ pub enum EventKind {
 
 /// Server → client WebSocket messages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ServerMsg {
     /// First message on every connection.
@@ -190,6 +200,7 @@ pub enum ServerMsg {
 
 /// Client → server WebSocket messages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMsg {
     /// Set the state rate (1-100 Hz).
@@ -279,6 +290,7 @@ impl ClientMsg {
 
 /// REST `POST /api/goal` body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct GoalRequest {
     /// Goal x, m.
@@ -292,6 +304,7 @@ pub struct GoalRequest {
 
 /// REST `POST /api/goal` answer (202).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct GoalAccepted {
     /// Planned duration, s.
     pub duration_s: f64,
@@ -301,6 +314,7 @@ pub struct GoalAccepted {
 
 /// REST `POST /api/joints` body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct JointsRequest {
     /// Joint goal, rad.
@@ -312,6 +326,7 @@ pub struct JointsRequest {
 
 /// REST `GET /api/ik` answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct IkAnswer {
     /// Joint solution, rad.
     pub q_rad: Vec<f64>,
@@ -323,14 +338,54 @@ pub struct IkAnswer {
 
 /// REST `PUT /api/controller` body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ControllerRequest {
     /// Which controller.
     pub kind: ControllerKind,
 }
 
+/// One recorded loop sample of `GET /api/history`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct HistorySample {
+    /// Seconds since the server started.
+    pub time_s: f64,
+    /// Supervisor mode.
+    pub mode: Mode,
+    /// Measured joint angles, rad.
+    pub q_rad: Vec<f64>,
+    /// Joint references, rad.
+    pub q_ref_rad: Vec<f64>,
+    /// Measured pressures per joint, Pa (gauge).
+    pub pressure_pa: Vec<[f64; 2]>,
+    /// Commanded pressures per joint, Pa (gauge).
+    pub pressure_ref_pa: Vec<[f64; 2]>,
+    /// Tool position, m.
+    pub tool_m: [f64; 2],
+}
+
+/// REST `GET /api/history` answer: samples oldest first, decimated to `rate_hz`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct History {
+    /// Sample rate of `samples`, Hz.
+    pub rate_hz: f64,
+    /// The samples, oldest first.
+    pub samples: Vec<HistorySample>,
+}
+
+/// REST `POST /api/stop|estop|reset` and `PUT /api/controller` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct CommandAccepted {
+    /// Mode after the command.
+    pub mode: Mode,
+}
+
 /// REST `GET /api/health` answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Health {
     /// `ok`.
     pub status: String,
@@ -340,6 +395,7 @@ pub struct Health {
 
 /// The one REST error shape: `{"error":{"code":..,"message":..}}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorBody {
     /// The error.
     pub error: ErrorDetail,
@@ -347,6 +403,7 @@ pub struct ErrorBody {
 
 /// Inside [`ErrorBody`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorDetail {
     /// Machine-readable code.
     pub code: String,

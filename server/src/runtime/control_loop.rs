@@ -1,0 +1,457 @@
+//! One control cycle ([`ControlLoop::cycle`]) and the fixed-rate thread around it ([`run`]).
+//!
+//! The cycle allocates nothing in steady state: every vector is fixed-capacity, the snapshot is
+//! written in place into the `watch` channel, history goes to a preallocated ring. Only rare
+//! paths (a command's reply, an event, a fault) touch the heap.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::Receiver;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use pneumarm::config::{ArmConfig, SafeState};
+use pneumarm::kinematics::Chain;
+use pneumarm::plant::{Measurement, PressureCommand};
+use pneumarm::protocol::{ControllerKind, EventKind, Fault, Mode};
+use pneumarm::{JointVec, MAX_JOINTS};
+use tokio::sync::{broadcast, watch};
+
+use super::clock::Clock;
+use super::controller::{Controllers, zero_pressures};
+use super::history::{HistoryWriter, Sample, SharedRing};
+use super::planner::LimitVec;
+use super::stats::PeriodStats;
+use super::supervisor::{Refusal, Request, Supervisor};
+use super::trajectory::Reference;
+use super::{Command, CommandKind, Event, STATS_WINDOW_S, Snapshot, StartError, zeros};
+use crate::plant::Plant;
+
+/// Commands handled per cycle at most, so a flood cannot stretch a cycle.
+const COMMANDS_PER_CYCLE: usize = 8;
+/// A move counts as reached when the tool is this close to its goal, m.
+const GOAL_TOL_M: f64 = 1e-3;
+/// Joint goals count as reached within this, rad.
+const JOINT_TOL_RAD: f64 = 2e-3;
+/// After a move's reference ends, wait at most this long for the arm to settle, s.
+const SETTLE_S: f64 = 3.0;
+/// Loop statistics are summarised every this many cycles.
+const STATS_EVERY: u64 = 50;
+
+/// The loop's state: plant, supervisor, reference, controllers and the outgoing channels.
+pub struct ControlLoop {
+    n: usize,
+    chain: Chain,
+    plant: Box<dyn Plant>,
+    controllers: Controllers,
+    kind: ControllerKind,
+    sup: Supervisor,
+    safe_state: SafeState,
+    reference: Reference,
+    move_end_s: f64,
+    goal_m: Option<[f64; 2]>,
+    goal_q: JointVec,
+    q_ref: JointVec,
+    limits: LimitVec,
+    meas: Measurement,
+    cmd: PressureCommand,
+    started: bool,
+    stats: PeriodStats,
+    cycles: u64,
+    cmd_rx: Receiver<Command>,
+    state_tx: watch::Sender<Snapshot>,
+    events_tx: broadcast::Sender<Event>,
+    history: HistoryWriter,
+    faults: Arc<Mutex<Vec<Fault>>>,
+    seq: u64,
+}
+
+impl ControlLoop {
+    /// A loop for `cfg` on `plant`, idle at the plant's first reading.
+    pub(crate) fn new(
+        cfg: &ArmConfig,
+        plant: Box<dyn Plant>,
+        cmd_rx: Receiver<Command>,
+        state_tx: watch::Sender<Snapshot>,
+        events_tx: broadcast::Sender<Event>,
+        history: SharedRing,
+        faults: Arc<Mutex<Vec<Fault>>>,
+    ) -> Result<Self, StartError> {
+        let n = cfg.n();
+        let limits = cfg.qmax_rad().iter().map(|&m| [-m, m]).collect();
+        Ok(Self {
+            n,
+            chain: cfg.chain()?,
+            plant,
+            controllers: Controllers::new(cfg),
+            kind: ControllerKind::default(),
+            sup: Supervisor::new(cfg.safety.teleop_watchdog_ms / 1000.0),
+            safe_state: cfg.safety.safe_state,
+            reference: Reference::Hold,
+            move_end_s: 0.0,
+            goal_m: None,
+            goal_q: zeros(n),
+            q_ref: zeros(n),
+            limits,
+            meas: Measurement::default(),
+            cmd: PressureCommand {
+                pressure_pa: zero_pressures(n),
+            },
+            started: false,
+            stats: PeriodStats::new(cfg.control.rate_hz, STATS_WINDOW_S),
+            cycles: 0,
+            cmd_rx,
+            state_tx,
+            events_tx,
+            history: HistoryWriter::new(history),
+            faults,
+            seq: 0,
+        })
+    }
+
+    /// The supervisor's mode.
+    pub fn mode(&self) -> Mode {
+        self.sup.mode()
+    }
+
+    /// Records a period (start to start) for the published statistics, µs.
+    pub fn record_period(&mut self, period_us: f64) {
+        self.stats.record(period_us);
+    }
+
+    /// Counts a missed deadline.
+    pub fn record_overrun(&mut self) {
+        self.stats.overrun();
+    }
+
+    /// One cycle at `now_s`, `dt_s` after the previous one.
+    pub fn cycle(&mut self, now_s: f64, dt_s: f64) {
+        if let Err(e) = self.sense(dt_s) {
+            self.raise_fault(now_s, "plant", &e.to_string());
+        }
+        if !self.started {
+            // Idle holds wherever the arm is found.
+            self.started = true;
+            self.hold_measured();
+        }
+        let health = self.plant.health();
+        if !health.is_ok() && self.sup.mode() != Mode::Fault {
+            for f in &health.faults {
+                self.raise_fault(now_s, &f.code, &f.message);
+            }
+        }
+        for _ in 0..COMMANDS_PER_CYCLE {
+            match self.cmd_rx.try_recv() {
+                Ok(c) => self.handle(c, now_s),
+                Err(_) => break,
+            }
+        }
+        if self.sup.tick(now_s) {
+            self.hold_measured();
+            self.emit(
+                now_s,
+                EventKind::ModeChanged {
+                    from: Mode::Teleop,
+                    to: Mode::Holding,
+                },
+            );
+        }
+        self.track(now_s, dt_s);
+        self.actuate(now_s, dt_s);
+        self.publish(now_s);
+    }
+
+    fn sense(&mut self, dt_s: f64) -> Result<(), crate::plant::PlantError> {
+        self.plant.advance(dt_s)?;
+        self.meas = self.plant.read()?;
+        if self.meas.q_rad.len() != self.n {
+            return Err(crate::plant::PlantError::Link(format!(
+                "{} angles for {} joints",
+                self.meas.q_rad.len(),
+                self.n
+            )));
+        }
+        Ok(())
+    }
+
+    fn hold_measured(&mut self) {
+        self.reference = Reference::Hold;
+        self.goal_m = None;
+        self.q_ref.clear();
+        self.q_ref.extend(self.meas.q_rad.iter().copied());
+        self.clamp_ref();
+    }
+
+    fn clamp_ref(&mut self) {
+        for (q, [lo, hi]) in self.q_ref.iter_mut().zip(&self.limits) {
+            *q = q.clamp(*lo, *hi);
+        }
+    }
+
+    fn handle(&mut self, c: Command, now_s: f64) {
+        let before = self.sup.mode();
+        let result = self.apply(&c.kind, now_s);
+        let after = self.sup.mode();
+        if after != before {
+            self.emit(
+                now_s,
+                EventKind::ModeChanged {
+                    from: before,
+                    to: after,
+                },
+            );
+        }
+        if let Some(reply) = c.reply {
+            // The requester may have gone away; nothing to do then.
+            let _ = reply.send(result.map(|()| after));
+        }
+    }
+
+    fn apply(&mut self, kind: &CommandKind, now_s: f64) -> Result<(), Refusal> {
+        match kind {
+            CommandKind::Move {
+                q_goal_rad,
+                duration_s,
+                goal_m,
+            } => {
+                if q_goal_rad.len() != self.n {
+                    return Err(Refusal::BadGoal);
+                }
+                self.sup.request(Request::Move, now_s)?;
+                self.goal_q.clone_from(q_goal_rad);
+                self.reference = Reference::Move {
+                    from: self.q_ref.clone(),
+                    to: q_goal_rad.clone(),
+                    t0_s: now_s,
+                    duration_s: *duration_s,
+                };
+                self.move_end_s = now_s + duration_s;
+                self.goal_m = *goal_m;
+            }
+            CommandKind::Teleop { q_goal_rad, goal_m } => {
+                if q_goal_rad.len() != self.n {
+                    return Err(Refusal::BadGoal);
+                }
+                self.sup.request(Request::Teleop, now_s)?;
+                self.reference = Reference::Track {
+                    target: q_goal_rad.clone(),
+                };
+                self.goal_m = Some(*goal_m);
+            }
+            CommandKind::Stop => {
+                self.sup.request(Request::Stop, now_s)?;
+                if self.sup.mode() == Mode::Stopped {
+                    self.hold_measured();
+                }
+            }
+            CommandKind::Estop => {
+                let was = self.sup.mode();
+                self.sup.request(Request::Estop, now_s)?;
+                if was != Mode::Estop && self.sup.mode() == Mode::Estop {
+                    self.enter_safe_state(now_s);
+                }
+            }
+            CommandKind::Reset => {
+                let was_latched = self.sup.mode().is_latched();
+                self.sup.request(Request::Reset, now_s)?;
+                if was_latched {
+                    self.hold_measured();
+                    self.controllers.get(self.kind).reset();
+                    if let Ok(mut f) = self.faults.lock() {
+                        f.clear();
+                    }
+                }
+            }
+            CommandKind::SetController(k) => {
+                self.sup.request(Request::Controller, now_s)?;
+                if *k != self.kind {
+                    self.kind = *k;
+                    // Bumpless: the new controller starts from a clean state at the current reference.
+                    self.controllers.get(self.kind).reset();
+                    self.emit(now_s, EventKind::ControllerChanged { controller: *k });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn enter_safe_state(&mut self, now_s: f64) {
+        self.reference = Reference::Hold;
+        self.goal_m = None;
+        if let Err(e) = self.plant.safe_state(self.safe_state) {
+            // Nothing safer is left to do in software; report it.
+            self.push_fault(now_s, "safe_state", &e.to_string());
+        }
+        if self.safe_state == SafeState::Vent {
+            self.cmd
+                .pressure_pa
+                .iter_mut()
+                .for_each(|p| *p = [0.0, 0.0]);
+        }
+    }
+
+    fn push_fault(&mut self, now_s: f64, code: &str, message: &str) {
+        let fault = Fault {
+            code: code.into(),
+            message: message.into(),
+        };
+        if let Ok(mut f) = self.faults.lock() {
+            f.push(fault.clone());
+        }
+        self.emit(now_s, EventKind::Fault(fault));
+    }
+
+    fn raise_fault(&mut self, now_s: f64, code: &str, message: &str) {
+        let before = self.sup.mode();
+        if before == Mode::Fault {
+            return;
+        }
+        self.sup.fault();
+        tracing::error!(code, message, "fault: valves to the safe state");
+        self.push_fault(now_s, code, message);
+        self.emit(
+            now_s,
+            EventKind::ModeChanged {
+                from: before,
+                to: Mode::Fault,
+            },
+        );
+        self.enter_safe_state(now_s);
+    }
+
+    fn track(&mut self, now_s: f64, dt_s: f64) {
+        let done = self.reference.sample(now_s, dt_s, &mut self.q_ref);
+        self.clamp_ref();
+        if self.sup.mode() != Mode::Moving || !done {
+            return;
+        }
+        let tool = self.chain.forward(&self.meas.q_rad);
+        let reached = match self.goal_m {
+            Some(g) => (tool.x - g[0]).hypot(tool.y - g[1]) < GOAL_TOL_M,
+            None => self
+                .meas
+                .q_rad
+                .iter()
+                .zip(&self.goal_q)
+                .all(|(q, g)| (q - g).abs() < JOINT_TOL_RAD),
+        };
+        if reached || now_s > self.move_end_s + SETTLE_S {
+            self.reference = Reference::Hold;
+            self.sup.move_done();
+            self.emit(
+                now_s,
+                EventKind::ModeChanged {
+                    from: Mode::Moving,
+                    to: Mode::Holding,
+                },
+            );
+            if reached && let Some(g) = self.goal_m {
+                self.emit(now_s, EventKind::GoalReached { goal_m: g });
+            }
+        }
+    }
+
+    fn actuate(&mut self, now_s: f64, dt_s: f64) {
+        if matches!(self.sup.mode(), Mode::Estop | Mode::Fault) {
+            return;
+        }
+        self.controllers
+            .get(self.kind)
+            .step(dt_s, &self.meas, &self.q_ref, &mut self.cmd);
+        if let Err(e) = self.plant.write(&self.cmd) {
+            self.raise_fault(now_s, "plant", &e.to_string());
+        }
+    }
+
+    fn publish(&mut self, now_s: f64) {
+        self.cycles += 1;
+        let tool = self.chain.forward(&self.meas.q_rad);
+        let mut sample = Sample {
+            time_s: now_s,
+            mode: self.sup.mode(),
+            n: self.n.min(MAX_JOINTS) as u8,
+            tool_m: [tool.x, tool.y],
+            ..Sample::default()
+        };
+        for i in 0..self.n {
+            sample.q_rad[i] = self.meas.q_rad[i];
+            sample.q_ref_rad[i] = self.q_ref[i];
+            sample.pressure_pa[i] = self.meas.pressure_pa.get(i).copied().unwrap_or_default();
+            sample.pressure_ref_pa[i] = self.cmd.pressure_pa.get(i).copied().unwrap_or_default();
+        }
+        self.history.push(sample);
+        let summarise = self.cycles % STATS_EVERY == 1;
+        let stats = summarise.then(|| self.stats.summary());
+        let overruns = self.stats.overruns();
+        self.state_tx.send_modify(|s| {
+            s.time_s = now_s;
+            s.cycle = self.cycles;
+            s.mode = self.sup.mode();
+            s.controller = self.kind;
+            s.q_rad.clone_from(&self.meas.q_rad);
+            s.q_ref_rad.clone_from(&self.q_ref);
+            s.qd_rad_s.clone_from(&self.meas.qd_rad_s);
+            s.q_limit_rad.clone_from(&self.limits);
+            s.pressure_pa.clone_from(&self.meas.pressure_pa);
+            s.pressure_ref_pa.clone_from(&self.cmd.pressure_pa);
+            s.tool_m = [tool.x, tool.y];
+            s.goal_m = self.goal_m;
+            if let Some(st) = stats {
+                s.loop_stats = st;
+            }
+            s.loop_stats.overruns = overruns;
+        });
+    }
+
+    fn emit(&mut self, now_s: f64, kind: EventKind) {
+        self.seq += 1;
+        if let EventKind::ModeChanged { from, to } = &kind {
+            tracing::info!(?from, ?to, "mode");
+        }
+        // No subscriber is fine: events are for whoever listens.
+        let _ = self.events_tx.send(Event {
+            seq: self.seq,
+            time_s: now_s,
+            kind,
+        });
+    }
+
+    /// Final act: valves to the safe state (graceful shutdown).
+    pub fn shutdown(&mut self) {
+        if let Err(e) = self.plant.safe_state(self.safe_state) {
+            tracing::error!("safe state on shutdown: {e}");
+        } else {
+            tracing::info!(state = ?self.safe_state, "valves in the safe state");
+        }
+    }
+}
+
+/// The fixed-rate thread body: absolute deadlines `t_k = t_0 + k·period`; an overrun starts the
+/// next cycle at once and re-bases the deadlines (no burst catch-up).
+pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &AtomicBool) {
+    let period_s = period.as_secs_f64();
+    let mut deadline = clock.now();
+    let mut last_start: Option<Duration> = None;
+    while !stop.load(Ordering::Relaxed) {
+        let start = clock.now();
+        let dt_s = match last_start {
+            Some(prev) => {
+                let p = start.saturating_sub(prev);
+                core.record_period(p.as_secs_f64() * 1e6);
+                // A stalled thread must not make the simulator take one giant step.
+                p.as_secs_f64().min(5.0 * period_s)
+            }
+            None => period_s,
+        };
+        last_start = Some(start);
+        core.cycle(start.as_secs_f64(), dt_s);
+        deadline += period;
+        let now = clock.now();
+        if now > deadline {
+            core.record_overrun();
+            deadline = now;
+        } else {
+            clock.sleep_until(deadline);
+        }
+    }
+    core.shutdown();
+}

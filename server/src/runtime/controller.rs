@@ -1,0 +1,137 @@
+//! The joint controller seam. The loop holds one [`JointController`] per [`ControllerKind`], built
+//! at start, so switching allocates nothing. Until `pneumarm::control` lands, both kinds run the
+//! same stand-in: a biased complementary PI (the paper's baseline form) with anti-windup.
+
+use pneumarm::config::ArmConfig;
+use pneumarm::plant::{Measurement, PressureCommand};
+use pneumarm::protocol::ControllerKind;
+use pneumarm::{JointVec, PressureVec};
+
+/// Valve supply limit until the muscle config lands: DMSP-10 default p_max (DESIGN.md §2.3), Pa.
+pub const P_MAX_PA: f64 = 600_000.0;
+
+/// A per-cycle joint controller: measurement and reference in, valve set-points out.
+pub trait JointController: Send {
+    /// One step of `dt_s`; writes one pressure pair per joint into `out` (no allocation).
+    fn step(&mut self, dt_s: f64, meas: &Measurement, q_ref_rad: &[f64], out: &mut PressureCommand);
+    /// Clears internal state (integrators) for a bumpless start from the current measurement.
+    fn reset(&mut self);
+}
+
+/// Stand-in biased complementary PI: P1 = P_bias + u, P2 = P_bias − u, u = PI(q_ref − q),
+/// saturated to [0, p_max] with conditional integration (no wind-up while saturated).
+#[derive(Debug, Clone)]
+pub struct BiasedPi {
+    /// Proportional gain, Pa/rad.
+    pub kp_pa_per_rad: f64,
+    /// Integral gain, Pa/(rad·s).
+    pub ki_pa_per_rad_s: f64,
+    /// Bias pressure, Pa.
+    pub p_bias_pa: f64,
+    /// Upper pressure limit, Pa.
+    pub p_max_pa: f64,
+    integral: JointVec,
+}
+
+impl BiasedPi {
+    /// A controller for `n` joints with gains tuned for the ideal stand-in plant.
+    pub fn new(n: usize) -> Self {
+        Self {
+            kp_pa_per_rad: 1.5e6,
+            ki_pa_per_rad_s: 1.5e7,
+            p_bias_pa: P_MAX_PA / 2.0,
+            p_max_pa: P_MAX_PA,
+            integral: std::iter::repeat_n(0.0, n).collect(),
+        }
+    }
+}
+
+impl JointController for BiasedPi {
+    fn step(
+        &mut self,
+        dt_s: f64,
+        meas: &Measurement,
+        q_ref_rad: &[f64],
+        out: &mut PressureCommand,
+    ) {
+        let n = self.integral.len();
+        let u_max = self.p_max_pa - self.p_bias_pa;
+        out.pressure_pa.clear();
+        for i in 0..n {
+            let e = q_ref_rad.get(i).copied().unwrap_or(0.0)
+                - meas.q_rad.get(i).copied().unwrap_or(0.0);
+            let trial = self.integral[i] + self.ki_pa_per_rad_s * e * dt_s;
+            let u_unsat = self.kp_pa_per_rad * e + trial;
+            if u_unsat.abs() <= u_max || u_unsat.signum() != e.signum() {
+                self.integral[i] = trial;
+            }
+            let u = (self.kp_pa_per_rad * e + self.integral[i]).clamp(-u_max, u_max);
+            out.pressure_pa.push([
+                (self.p_bias_pa + u).clamp(0.0, self.p_max_pa),
+                (self.p_bias_pa - u).clamp(0.0, self.p_max_pa),
+            ]);
+        }
+    }
+
+    fn reset(&mut self) {
+        self.integral.iter_mut().for_each(|v| *v = 0.0);
+    }
+}
+
+/// Both controllers, indexed by kind.
+pub struct Controllers {
+    proposed: Box<dyn JointController>,
+    baseline: Box<dyn JointController>,
+}
+
+impl Controllers {
+    /// Builds every controller for the arm (the one place to plug in `pneumarm::control`).
+    pub fn new(cfg: &ArmConfig) -> Self {
+        Self {
+            proposed: Box::new(BiasedPi::new(cfg.n())),
+            baseline: Box::new(BiasedPi::new(cfg.n())),
+        }
+    }
+
+    /// The controller of `kind`.
+    pub fn get(&mut self, kind: ControllerKind) -> &mut dyn JointController {
+        match kind {
+            ControllerKind::Proposed => self.proposed.as_mut(),
+            ControllerKind::Baseline => self.baseline.as_mut(),
+        }
+    }
+}
+
+/// Zero pressures for `n` joints.
+pub fn zero_pressures(n: usize) -> PressureVec {
+    std::iter::repeat_n([0.0, 0.0], n).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::plant::{IdealPlant, Plant};
+
+    #[test]
+    fn pi_drives_the_ideal_plant_to_its_reference() {
+        let mut plant = IdealPlant::new(2);
+        let mut pi = BiasedPi::new(2);
+        let mut cmd = PressureCommand::default();
+        let q_ref = [0.3, -0.2];
+        for _ in 0..2000 {
+            plant.advance(0.002).unwrap();
+            let m = plant.read().unwrap();
+            pi.step(0.002, &m, &q_ref, &mut cmd);
+            plant.write(&cmd).unwrap();
+        }
+        let m = plant.read().unwrap();
+        assert!((m.q_rad[0] - 0.3).abs() < 1e-5, "{:?}", m.q_rad);
+        assert!((m.q_rad[1] + 0.2).abs() < 1e-5, "{:?}", m.q_rad);
+        assert!(
+            cmd.pressure_pa
+                .iter()
+                .flatten()
+                .all(|p| (0.0..=P_MAX_PA).contains(p))
+        );
+    }
+}

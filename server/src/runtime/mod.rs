@@ -1,0 +1,343 @@
+//! The real-time runtime (DESIGN.md §3): a named OS thread runs read sensors → supervisor →
+//! reference → controller → write valves at `control.rate_hz` with absolute deadlines; the
+//! simulated plant steps in the same thread on the same clock.
+//!
+//! Talking to it: [`RuntimeHandle`] sends [`Command`]s through a bounded channel (never blocks the
+//! loop: it `try_recv`s), reads the latest [`Snapshot`] from a `watch` channel, subscribes to
+//! [`Event`]s on a bounded `broadcast` channel, and reads the 60 s [`history`] ring. Planning (IK,
+//! durations) happens in [`planner`] on the caller's side, off the loop.
+
+pub mod clock;
+pub mod control_loop;
+pub mod controller;
+pub mod history;
+pub mod planner;
+pub mod stats;
+pub mod supervisor;
+pub mod trajectory;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use pneumarm::config::ArmConfig;
+use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
+use pneumarm::{JointVec, PressureVec};
+use tokio::sync::{broadcast, oneshot, watch};
+
+use crate::plant::Plant;
+use clock::Clock;
+pub use control_loop::ControlLoop;
+use history::{Ring, SharedRing};
+use planner::LimitVec;
+pub use supervisor::Refusal;
+
+/// Commands waiting for the loop; a full queue refuses more (the API answers 503).
+pub const COMMAND_QUEUE: usize = 64;
+/// Events a subscriber may fall behind by before it is cut off.
+pub const EVENT_QUEUE: usize = 256;
+/// Seconds of history kept at loop rate.
+pub const HISTORY_S: f64 = 60.0;
+/// Seconds of periods the published percentiles cover.
+pub const STATS_WINDOW_S: f64 = 10.0;
+
+/// What a command asks of the loop.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CommandKind {
+    /// A planned minimum-jerk move.
+    Move {
+        /// Joint goal, rad.
+        q_goal_rad: JointVec,
+        /// Duration, s.
+        duration_s: f64,
+        /// The end-effector goal it came from, if any.
+        goal_m: Option<[f64; 2]>,
+    },
+    /// One teleop target.
+    Teleop {
+        /// Joint target, rad.
+        q_goal_rad: JointVec,
+        /// The end-effector goal, m.
+        goal_m: [f64; 2],
+    },
+    /// Protective stop.
+    Stop,
+    /// Emergency stop.
+    Estop,
+    /// Clear a latch.
+    Reset,
+    /// Switch the controller.
+    SetController(ControllerKind),
+}
+
+/// The loop's answer to a command: the mode after it, or why it was refused.
+pub type Reply = Result<Mode, Refusal>;
+
+/// A command with an optional reply slot.
+#[derive(Debug)]
+pub struct Command {
+    /// What to do.
+    pub kind: CommandKind,
+    /// Where the loop answers (a oneshot send never blocks).
+    pub reply: Option<oneshot::Sender<Reply>>,
+}
+
+/// A published event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Event {
+    /// Sequence number, from 1, without gaps.
+    pub seq: u64,
+    /// Seconds since start.
+    pub time_s: f64,
+    /// What happened.
+    pub kind: EventKind,
+}
+
+/// The loop's latest state: fixed-size, so publishing it never allocates.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Snapshot {
+    /// Seconds since start.
+    pub time_s: f64,
+    /// Cycles run.
+    pub cycle: u64,
+    /// Supervisor mode.
+    pub mode: Mode,
+    /// Active controller.
+    pub controller: ControllerKind,
+    /// Measured angles, rad.
+    pub q_rad: JointVec,
+    /// References, rad.
+    pub q_ref_rad: JointVec,
+    /// Measured rates, rad/s.
+    pub qd_rad_s: JointVec,
+    /// Current limits, rad.
+    pub q_limit_rad: LimitVec,
+    /// Measured pressures, Pa.
+    pub pressure_pa: PressureVec,
+    /// Commanded pressures, Pa.
+    pub pressure_ref_pa: PressureVec,
+    /// Tool position, m.
+    pub tool_m: [f64; 2],
+    /// Active end-effector goal, m.
+    pub goal_m: Option<[f64; 2]>,
+    /// Loop timing.
+    pub loop_stats: LoopStats,
+}
+
+impl Snapshot {
+    /// The wire form, with the active faults.
+    pub fn to_state(&self, faults: &[Fault]) -> State {
+        State {
+            time_s: self.time_s,
+            mode: self.mode,
+            controller: self.controller,
+            q_rad: self.q_rad.to_vec(),
+            q_ref_rad: self.q_ref_rad.to_vec(),
+            qd_rad_s: self.qd_rad_s.to_vec(),
+            q_limit_rad: self.q_limit_rad.to_vec(),
+            pressure_pa: self.pressure_pa.to_vec(),
+            pressure_ref_pa: self.pressure_ref_pa.to_vec(),
+            tool_m: self.tool_m,
+            goal_m: self.goal_m,
+            loop_stats: self.loop_stats,
+            faults: faults.to_vec(),
+        }
+    }
+}
+
+/// Why a command did not reach the loop.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SendError {
+    /// The command queue is full.
+    #[error("the control loop's command queue is full")]
+    Busy,
+    /// The loop has stopped.
+    #[error("the control loop is not running")]
+    Stopped,
+    /// The loop refused the command.
+    #[error(transparent)]
+    Refused(#[from] Refusal),
+}
+
+/// Why the runtime did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// The plant does not fit the config.
+    #[error("the plant has {plant} joints; the config has {config}")]
+    JointCount {
+        /// Joints of the plant.
+        plant: usize,
+        /// Joints of the config.
+        config: usize,
+    },
+    /// The config is unusable.
+    #[error(transparent)]
+    Config(#[from] pneumarm::config::ConfigError),
+    /// The thread could not be started.
+    #[error("cannot start the control thread: {0}")]
+    Thread(#[from] std::io::Error),
+}
+
+/// The cheap, cloneable side of the runtime that the API holds.
+#[derive(Debug, Clone)]
+pub struct RuntimeHandle {
+    cmd_tx: SyncSender<Command>,
+    state_rx: watch::Receiver<Snapshot>,
+    events_tx: broadcast::Sender<Event>,
+    history: SharedRing,
+    faults: Arc<Mutex<Vec<Fault>>>,
+}
+
+impl RuntimeHandle {
+    /// Queues `kind` without waiting; the receiver gets the loop's answer.
+    pub fn send(&self, kind: CommandKind) -> Result<oneshot::Receiver<Reply>, SendError> {
+        let (tx, rx) = oneshot::channel();
+        self.cmd_tx
+            .try_send(Command {
+                kind,
+                reply: Some(tx),
+            })
+            .map_err(|e| match e {
+                TrySendError::Full(_) => SendError::Busy,
+                TrySendError::Disconnected(_) => SendError::Stopped,
+            })?;
+        Ok(rx)
+    }
+
+    /// Sends `kind` and waits for the loop's answer.
+    pub async fn request(&self, kind: CommandKind) -> Result<Mode, SendError> {
+        let rx = self.send(kind)?;
+        Ok(rx.await.map_err(|_| SendError::Stopped)??)
+    }
+
+    /// The latest snapshot.
+    pub fn snapshot(&self) -> Snapshot {
+        self.state_rx.borrow().clone()
+    }
+
+    /// A receiver that sees every new snapshot.
+    pub fn watch(&self) -> watch::Receiver<Snapshot> {
+        self.state_rx.clone()
+    }
+
+    /// Subscribes to events from now on.
+    pub fn events(&self) -> broadcast::Receiver<Event> {
+        self.events_tx.subscribe()
+    }
+
+    /// The active faults.
+    pub fn faults(&self) -> Vec<Fault> {
+        self.faults.lock().map(|f| f.clone()).unwrap_or_default()
+    }
+
+    /// The latest state in wire form.
+    pub fn state(&self) -> State {
+        self.snapshot().to_state(&self.faults())
+    }
+
+    /// Recorded samples of the last `seconds`, decimated to `rate_hz`.
+    pub fn history(&self, seconds: f64, rate_hz: f64) -> Vec<pneumarm::protocol::HistorySample> {
+        history::read(&self.history, seconds, rate_hz)
+    }
+}
+
+/// The running control thread.
+pub struct Runtime {
+    handle: RuntimeHandle,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Runtime {
+    /// Starts the control thread on `plant` with `clock`.
+    pub fn start(
+        cfg: &ArmConfig,
+        plant: Box<dyn Plant>,
+        clock: Arc<dyn Clock>,
+    ) -> Result<Self, StartError> {
+        let (cmd_tx, cmd_rx) = sync_channel(COMMAND_QUEUE);
+        let (core, handle) = Self::build(cfg, plant, cmd_tx, cmd_rx)?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop_flag = stop.clone();
+        let period = std::time::Duration::from_nanos((1e9 / cfg.control.rate_hz).round() as u64);
+        let thread = std::thread::Builder::new()
+            .name("control-loop".into())
+            .spawn(move || control_loop::run(core, clock.as_ref(), period, &stop_flag))?;
+        Ok(Self {
+            handle,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Builds the loop and its handle without starting a thread (tests drive
+    /// [`ControlLoop::cycle`] directly).
+    pub fn build(
+        cfg: &ArmConfig,
+        plant: Box<dyn Plant>,
+        cmd_tx: SyncSender<Command>,
+        cmd_rx: Receiver<Command>,
+    ) -> Result<(ControlLoop, RuntimeHandle), StartError> {
+        if plant.joints() != cfg.n() {
+            return Err(StartError::JointCount {
+                plant: plant.joints(),
+                config: cfg.n(),
+            });
+        }
+        let (state_tx, state_rx) = watch::channel(Snapshot::default());
+        let (events_tx, _) = broadcast::channel(EVENT_QUEUE);
+        let capacity = (cfg.control.rate_hz * HISTORY_S).ceil() as usize;
+        let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
+        let faults = Arc::new(Mutex::new(Vec::new()));
+        let core = ControlLoop::new(
+            cfg,
+            plant,
+            cmd_rx,
+            state_tx,
+            events_tx.clone(),
+            history.clone(),
+            faults.clone(),
+        )?;
+        Ok((
+            core,
+            RuntimeHandle {
+                cmd_tx,
+                state_rx,
+                events_tx,
+                history,
+                faults,
+            },
+        ))
+    }
+
+    /// The handle for the API.
+    pub fn handle(&self) -> RuntimeHandle {
+        self.handle.clone()
+    }
+
+    /// Stops the loop: valves to the safe state, then the thread ends.
+    pub fn shutdown(mut self) {
+        self.stop_and_join();
+    }
+
+    fn stop_and_join(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = self.thread.take()
+            && t.join().is_err()
+        {
+            tracing::error!("the control thread panicked");
+        }
+    }
+}
+
+impl Drop for Runtime {
+    fn drop(&mut self) {
+        self.stop_and_join();
+    }
+}
+
+/// Fixed-size joint vector of `n` zeros.
+pub(crate) fn zeros(n: usize) -> JointVec {
+    std::iter::repeat_n(0.0, n).collect()
+}

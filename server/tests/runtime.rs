@@ -1,0 +1,389 @@
+//! The runtime driven cycle by cycle with time passed in (a fake clock), and the fixed-rate
+//! thread on a [`FakeClock`]: supervisor latches, watchdog, goals, timing statistics.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
+
+use std::sync::Arc;
+use std::sync::mpsc::sync_channel;
+use std::time::Duration;
+
+use pneumarm::JointVec;
+use pneumarm::config::{ArmConfig, SafeState};
+use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
+use pneumarm::protocol::{EventKind, Mode};
+use pneumarm_server::plant::{IdealPlant, Plant, PlantError};
+use pneumarm_server::runtime::clock::{Clock, FakeClock};
+use pneumarm_server::runtime::{
+    COMMAND_QUEUE, CommandKind, ControlLoop, Refusal, Runtime, RuntimeHandle, SendError,
+};
+
+const DT: f64 = 0.002;
+
+fn cfg() -> ArmConfig {
+    ArmConfig::builtin().unwrap()
+}
+
+fn build(cfg: &ArmConfig) -> (ControlLoop, RuntimeHandle) {
+    let (tx, rx) = sync_channel(COMMAND_QUEUE);
+    Runtime::build(cfg, Box::new(IdealPlant::new(cfg.n())), tx, rx).unwrap()
+}
+
+/// Runs cycles from `t` for `secs`, returning the new time.
+fn run_for(core: &mut ControlLoop, t: &mut f64, secs: f64) {
+    let end = *t + secs;
+    while *t < end {
+        *t += DT;
+        core.cycle(*t, DT);
+    }
+}
+
+fn q(v: &[f64]) -> JointVec {
+    v.iter().copied().collect()
+}
+
+fn answer(
+    core: &mut ControlLoop,
+    h: &RuntimeHandle,
+    t: &mut f64,
+    kind: CommandKind,
+) -> Result<Mode, Refusal> {
+    let mut rx = h.send(kind).unwrap();
+    *t += DT;
+    core.cycle(*t, DT);
+    rx.try_recv().unwrap()
+}
+
+fn moves(goal: &[f64]) -> CommandKind {
+    CommandKind::Move {
+        q_goal_rad: q(goal),
+        duration_s: 0.5,
+        goal_m: None,
+    }
+}
+
+#[test]
+fn a_move_ends_in_holding_at_the_goal() {
+    let cfg = cfg();
+    let (mut core, h) = build(&cfg);
+    let mut events = h.events();
+    let mut t = 0.0;
+    run_for(&mut core, &mut t, 0.1);
+    assert_eq!(h.snapshot().mode, Mode::Idle);
+    let goal = [0.2, -0.1, 0.1, 0.0, 0.05, -0.2];
+    assert_eq!(
+        answer(&mut core, &h, &mut t, moves(&goal)),
+        Ok(Mode::Moving)
+    );
+    run_for(&mut core, &mut t, 0.2);
+    assert_eq!(h.snapshot().mode, Mode::Moving);
+    run_for(&mut core, &mut t, 2.0);
+    let s = h.snapshot();
+    assert_eq!(s.mode, Mode::Holding);
+    for (m, g) in s.q_rad.iter().zip(goal) {
+        assert!((m - g).abs() < 2e-3, "{:?}", s.q_rad);
+    }
+    let e1 = events.try_recv().unwrap();
+    let e2 = events.try_recv().unwrap();
+    assert_eq!(
+        e1.kind,
+        EventKind::ModeChanged {
+            from: Mode::Idle,
+            to: Mode::Moving
+        }
+    );
+    assert_eq!(
+        e2.kind,
+        EventKind::ModeChanged {
+            from: Mode::Moving,
+            to: Mode::Holding
+        }
+    );
+    assert_eq!(e2.seq, e1.seq + 1);
+    // The history holds every cycle at loop rate.
+    let hist = h.history(1.0, 500.0);
+    assert!((499..=501).contains(&hist.len()), "{}", hist.len());
+}
+
+#[test]
+fn estop_latches_until_reset_and_reset_never_moves() {
+    let cfg = cfg();
+    let (mut core, h) = build(&cfg);
+    let mut t = 0.0;
+    answer(
+        &mut core,
+        &h,
+        &mut t,
+        moves(&[0.3, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    )
+    .unwrap();
+    run_for(&mut core, &mut t, 0.3);
+    assert_eq!(
+        answer(&mut core, &h, &mut t, CommandKind::Estop),
+        Ok(Mode::Estop)
+    );
+    let refused = answer(&mut core, &h, &mut t, moves(&[0.0; 6]));
+    assert_eq!(refused, Err(Refusal::Latched(Mode::Estop)));
+    run_for(&mut core, &mut t, 0.5);
+    assert_eq!(h.snapshot().mode, Mode::Estop);
+    assert_eq!(
+        answer(&mut core, &h, &mut t, CommandKind::Reset),
+        Ok(Mode::Holding)
+    );
+    let at_reset = h.snapshot();
+    run_for(&mut core, &mut t, 1.0);
+    let later = h.snapshot();
+    assert_eq!(later.mode, Mode::Holding);
+    // Holding where it was measured at reset: no motion starts.
+    for (a, b) in at_reset.q_ref_rad.iter().zip(&later.q_ref_rad) {
+        assert!((a - b).abs() < 1e-12);
+    }
+    assert_eq!(
+        answer(&mut core, &h, &mut t, moves(&[0.0; 6])),
+        Ok(Mode::Moving)
+    );
+}
+
+#[test]
+fn stop_holds_the_measured_position_latched() {
+    let cfg = cfg();
+    let (mut core, h) = build(&cfg);
+    let mut t = 0.0;
+    answer(
+        &mut core,
+        &h,
+        &mut t,
+        moves(&[0.4, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    )
+    .unwrap();
+    run_for(&mut core, &mut t, 0.3);
+    assert_eq!(
+        answer(&mut core, &h, &mut t, CommandKind::Stop),
+        Ok(Mode::Stopped)
+    );
+    let s = h.snapshot();
+    assert!(
+        s.q_rad[0] > 0.01 && s.q_rad[0] < 0.39,
+        "stopped mid-move: {}",
+        s.q_rad[0]
+    );
+    run_for(&mut core, &mut t, 1.0);
+    let s2 = h.snapshot();
+    assert_eq!(s2.mode, Mode::Stopped);
+    assert!(
+        (s2.q_rad[0] - s.q_ref_rad[0]).abs() < 5e-3,
+        "{} vs {}",
+        s2.q_rad[0],
+        s.q_ref_rad[0]
+    );
+    let teleop = CommandKind::Teleop {
+        q_goal_rad: q(&[0.0; 6]),
+        goal_m: [0.0, 0.6],
+    };
+    assert_eq!(
+        answer(&mut core, &h, &mut t, teleop),
+        Err(Refusal::Latched(Mode::Stopped))
+    );
+}
+
+#[test]
+fn teleop_watchdog_holds_when_goals_stop() {
+    let cfg = cfg();
+    let (mut core, h) = build(&cfg);
+    let mut t = 0.0;
+    let teleop = |v: f64| CommandKind::Teleop {
+        q_goal_rad: q(&[v, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        goal_m: [0.0, 0.6],
+    };
+    // Goals every 100 ms keep teleop alive.
+    for k in 0..10 {
+        assert_eq!(
+            answer(&mut core, &h, &mut t, teleop(0.05 * f64::from(k))),
+            Ok(Mode::Teleop)
+        );
+        run_for(&mut core, &mut t, 0.1);
+        assert_eq!(h.snapshot().mode, Mode::Teleop);
+    }
+    // 200 ms after the last goal: still teleop; 260 ms: the 250 ms watchdog has fired.
+    run_for(&mut core, &mut t, 0.1);
+    assert_eq!(h.snapshot().mode, Mode::Teleop);
+    run_for(&mut core, &mut t, 0.06);
+    let s = h.snapshot();
+    assert_eq!(s.mode, Mode::Holding);
+    // Holds where it is measured to be: the reference stops moving.
+    run_for(&mut core, &mut t, 0.5);
+    assert!((h.snapshot().q_ref_rad[0] - s.q_ref_rad[0]).abs() < 1e-12);
+}
+
+#[test]
+fn references_never_leave_the_limits() {
+    let cfg = cfg();
+    let (mut core, h) = build(&cfg);
+    let mut t = 0.0;
+    let qmax = cfg.qmax_rad()[0];
+    let wild = CommandKind::Teleop {
+        q_goal_rad: q(&[3.0, -3.0, 3.0, 0.0, 0.0, 0.0]),
+        goal_m: [0.0, 0.6],
+    };
+    answer(&mut core, &h, &mut t, wild).unwrap();
+    for _ in 0..500 {
+        t += DT;
+        core.cycle(t, DT);
+        let s = h.snapshot();
+        assert!(
+            s.q_ref_rad.iter().all(|v| v.abs() <= qmax + 1e-12),
+            "{:?}",
+            s.q_ref_rad
+        );
+    }
+}
+
+/// A plant that reports a fault on demand.
+struct FaultyPlant {
+    inner: IdealPlant,
+    fail: Arc<std::sync::atomic::AtomicBool>,
+    safe: Arc<std::sync::Mutex<Option<SafeState>>>,
+}
+
+impl Plant for FaultyPlant {
+    fn joints(&self) -> usize {
+        self.inner.joints()
+    }
+    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
+        self.inner.advance(dt_s)
+    }
+    fn read(&mut self) -> Result<Measurement, PlantError> {
+        if self.fail.load(std::sync::atomic::Ordering::SeqCst) {
+            return Err(PlantError::Link("sensor timeout".into()));
+        }
+        self.inner.read()
+    }
+    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
+        self.inner.write(cmd)
+    }
+    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
+        *self.safe.lock().unwrap() = Some(state);
+        self.inner.safe_state(state)
+    }
+    fn health(&self) -> PlantHealth {
+        PlantHealth::default()
+    }
+}
+
+#[test]
+fn a_plant_failure_latches_fault_and_safe_state() {
+    let mut cfg = cfg();
+    cfg.safety.safe_state = SafeState::Vent;
+    let fail = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let safe = Arc::new(std::sync::Mutex::new(None));
+    let plant = FaultyPlant {
+        inner: IdealPlant::new(6),
+        fail: fail.clone(),
+        safe: safe.clone(),
+    };
+    let (tx, rx) = sync_channel(COMMAND_QUEUE);
+    let (mut core, h) = Runtime::build(&cfg, Box::new(plant), tx, rx).unwrap();
+    let mut t = 0.0;
+    run_for(&mut core, &mut t, 0.1);
+    fail.store(true, std::sync::atomic::Ordering::SeqCst);
+    run_for(&mut core, &mut t, 0.01);
+    assert_eq!(h.snapshot().mode, Mode::Fault);
+    assert_eq!(*safe.lock().unwrap(), Some(SafeState::Vent));
+    assert_eq!(h.faults()[0].code, "plant");
+    assert!(
+        h.snapshot()
+            .pressure_ref_pa
+            .iter()
+            .flatten()
+            .all(|p| *p == 0.0)
+    );
+    assert_eq!(
+        answer(&mut core, &h, &mut t, moves(&[0.0; 6])),
+        Err(Refusal::Latched(Mode::Fault))
+    );
+    fail.store(false, std::sync::atomic::Ordering::SeqCst);
+    assert_eq!(
+        answer(&mut core, &h, &mut t, CommandKind::Reset),
+        Ok(Mode::Holding)
+    );
+    assert!(h.faults().is_empty());
+}
+
+#[test]
+fn a_full_command_queue_refuses_instead_of_blocking() {
+    let cfg = cfg();
+    let (_core, h) = build(&cfg);
+    let mut last = Ok(());
+    for _ in 0..=COMMAND_QUEUE {
+        last = h.send(CommandKind::Stop).map(|_| ());
+    }
+    assert_eq!(last, Err(SendError::Busy));
+}
+
+/// A plant that makes every tenth cycle take 3 ms on a fake clock.
+struct SlowPlant {
+    inner: IdealPlant,
+    clock: FakeClock,
+    k: u32,
+}
+
+impl Plant for SlowPlant {
+    fn joints(&self) -> usize {
+        self.inner.joints()
+    }
+    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
+        self.k += 1;
+        self.clock
+            .advance(Duration::from_micros(if self.k.is_multiple_of(10) {
+                3000
+            } else {
+                100
+            }));
+        self.inner.advance(dt_s)
+    }
+    fn read(&mut self) -> Result<Measurement, PlantError> {
+        self.inner.read()
+    }
+    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
+        self.inner.write(cmd)
+    }
+    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
+        self.inner.safe_state(state)
+    }
+    fn health(&self) -> PlantHealth {
+        PlantHealth::default()
+    }
+}
+
+#[test]
+fn the_thread_counts_overruns_without_catching_up() {
+    let cfg = cfg();
+    let clock = FakeClock::new();
+    let plant = SlowPlant {
+        inner: IdealPlant::new(6),
+        clock: clock.clone(),
+        k: 0,
+    };
+    let rt = Runtime::start(&cfg, Box::new(plant), Arc::new(clock.clone())).unwrap();
+    let h = rt.handle();
+    let w = h.watch();
+    // Let it run a few simulated seconds.
+    while clock.now() < Duration::from_secs(3) {
+        std::thread::yield_now();
+        let _ = w.has_changed();
+    }
+    rt.shutdown();
+    let s = h.snapshot();
+    let cycles = s.cycle as f64;
+    let overruns = s.loop_stats.overruns as f64;
+    // Every tenth cycle overruns; nothing else does.
+    assert!(
+        (overruns / cycles - 0.1).abs() < 0.01,
+        "{overruns} of {cycles}"
+    );
+    // An overrun period is 3.0 ms, the next starts at once (no short catch-up period).
+    assert_eq!(s.loop_stats.period_max_us, 3000.0);
+    assert_eq!(s.loop_stats.period_p50_us, 2000.0);
+    let sim_s = clock.now().as_secs_f64();
+    // 9 cycles of 2 ms + 1 of 3 ms per 10: 2.1 ms mean.
+    assert!((sim_s / cycles - 0.0021).abs() < 5e-5, "{}", sim_s / cycles);
+}

@@ -9,3 +9,10 @@ if ! rustup target list --installed --toolchain "$toolchain" 2>/dev/null | grep 
   echo "setup: installing the wasm32-unknown-unknown target for $toolchain"
   rustup target add wasm32-unknown-unknown --toolchain "$toolchain"
 fi
+
+# The python CAN peer (tests/can_peer): python-can and cantools, pinned, in .venv (gitignored).
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv for the python CAN peer"
+  python3 -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/can_peer/requirements.txt

@@ -9,3 +9,22 @@ if ! rustup target list --installed --toolchain "$toolchain" 2>/dev/null | grep 
   echo "setup: installing the wasm32-unknown-unknown target for $toolchain"
   rustup target add wasm32-unknown-unknown --toolchain "$toolchain"
 fi
+
+# The python CAN peer (tests/can_peer): python-can and cantools, pinned, in .venv (gitignored).
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv for the python CAN peer"
+  python3 -m venv .venv
+fi
+.venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/can_peer/requirements.txt
+
+# The console's browser test (tests/e2e): Debian's Chromium (a test tool never downloads a
+# browser) and playwright-core, pinned by tests/e2e/package-lock.json.
+if [ ! -x /usr/bin/chromium ]; then
+  echo "setup: installing Debian's chromium"
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null
+fi
+if [ ! -f tests/e2e/node_modules/playwright-core/package.json ]; then
+  echo "setup: npm ci in tests/e2e (playwright-core)"
+  (cd tests/e2e && npm ci --no-audit --no-fund --loglevel=error)
+fi

@@ -9,7 +9,7 @@ use eframe::egui::{self, Color32, RichText};
 use pneumarm::protocol::{ClientMsg, ControllerKind};
 
 use crate::draw;
-use crate::link::{Action, Phase};
+use crate::link::Action;
 use crate::model::{self, Command, Console, PageState, Sent};
 use crate::throttle::{PreviewThrottle, TeleopThrottle};
 use crate::view::ArmTransform;
@@ -209,50 +209,47 @@ impl ConsoleApp {
                 ));
             }
         });
-        self.banner(ui, now_s);
-        if let Some(n) = &self.console.notice {
-            let colour = if n.error {
-                Color32::from_rgb(240, 170, 60)
-            } else {
-                Color32::LIGHT_GRAY
-            };
-            ui.label(RichText::new(&n.text).color(colour));
-        }
-        if let Some(s) = &self.console.state
-            && !s.faults.is_empty()
-        {
-            for f in &s.faults {
-                ui.label(
-                    RichText::new(format!("FAULT {}: {}", f.code, f.message))
-                        .color(Color32::from_rgb(240, 80, 80)),
-                );
-            }
-        }
+        // One line always, so the panel's height (and with it the arm view's scale) stays put.
+        let (text, colour) = match &self.console.notice {
+            Some(n) if n.error => (n.text.as_str(), Color32::from_rgb(240, 170, 60)),
+            Some(n) => (n.text.as_str(), Color32::LIGHT_GRAY),
+            None => ("", Color32::LIGHT_GRAY),
+        };
+        ui.horizontal(|ui| {
+            ui.set_height(18.0);
+            ui.label(RichText::new(text).color(colour));
+        });
     }
 
-    fn banner(&self, ui: &mut egui::Ui, now_s: f64) {
-        let link = &self.console.link;
-        let text = match link.phase() {
-            Phase::Down { retry_at_s, reason } => Some(format!(
-                "LINK DOWN — {reason}; reconnecting in {:.1} s (attempt {})",
-                (retry_at_s - now_s).max(0.0),
-                link.failures() + 1
-            )),
-            Phase::Connecting { .. } => Some("LINK DOWN — connecting…".to_string()),
-            Phase::Open { .. } if link.is_stale(now_s) => Some(match link.state_age_s(now_s) {
-                Some(age) => format!("STALE — no state for {age:.1} s"),
-                None => "waiting for the first state…".to_string(),
-            }),
-            Phase::Open { .. } => None,
+    /// The link banner and the faults, painted over the top of the arm view (not laid out
+    /// above it, which would move the arm under the operator's pointer).
+    fn overlays(&self, painter: &egui::Painter, rect: egui::Rect, now_s: f64) {
+        let mut y = rect.min.y;
+        let mut strip = |text: String, fill: Color32| {
+            let r = egui::Rect::from_min_size(
+                egui::pos2(rect.min.x, y),
+                egui::vec2(rect.width(), 30.0),
+            );
+            painter.rect_filled(r, 0.0, fill);
+            painter.text(
+                r.left_center() + egui::vec2(10.0, 0.0),
+                egui::Align2::LEFT_CENTER,
+                text,
+                egui::FontId::proportional(16.0),
+                Color32::WHITE,
+            );
+            y += 32.0;
         };
-        if let Some(text) = text {
-            egui::Frame::new()
-                .fill(Color32::from_rgb(150, 20, 20))
-                .inner_margin(6.0)
-                .show(ui, |ui| {
-                    ui.set_width(ui.available_width());
-                    ui.label(RichText::new(text).strong().color(Color32::WHITE));
-                });
+        if let Some(text) = model::banner_text(&self.console.link, now_s) {
+            strip(text, Color32::from_rgb(160, 20, 20));
+        }
+        if let Some(s) = &self.console.state {
+            for f in &s.faults {
+                strip(
+                    format!("FAULT {}: {}", f.code, f.message),
+                    Color32::from_rgb(120, 40, 40),
+                );
+            }
         }
     }
 
@@ -261,6 +258,7 @@ impl ConsoleApp {
         let size = ui.available_size();
         let (response, painter) = ui.allocate_painter(size, egui::Sense::click_and_drag());
         let drawn = draw::arm_view(&painter, response.rect, &self.console, now_s);
+        self.overlays(&painter, response.rect, now_s);
         self.arm_view = drawn.transform;
         self.joints_px = drawn.joints_px;
         if drawn.arm && self.first_arm_ms.is_none() {
@@ -340,7 +338,9 @@ impl eframe::App for ConsoleApp {
             self.command(&ctx, Command::Estop, now_s);
         }
 
-        egui::Panel::top("top").show(ui, |ui| self.top_bar(ui, now_s));
+        egui::Panel::top("top")
+            .exact_size(64.0)
+            .show(ui, |ui| self.top_bar(ui, now_s));
         egui::Panel::bottom("plots")
             .resizable(false)
             .exact_size(220.0)

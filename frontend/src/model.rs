@@ -461,6 +461,25 @@ pub struct PageState {
     pub connects: u32,
 }
 
+/// The banner over the arm view: why the link is down and when it retries, or that the data is
+/// stale; `None` while all is well.
+pub fn banner_text(link: &Link, now_s: f64) -> Option<String> {
+    use crate::link::Phase;
+    match link.phase() {
+        Phase::Down { retry_at_s, reason } => Some(format!(
+            "LINK DOWN — {reason}; reconnecting in {:.1} s (attempt {})",
+            (retry_at_s - now_s).max(0.0),
+            link.failures() + 1
+        )),
+        Phase::Connecting { .. } => Some("LINK DOWN — connecting…".to_string()),
+        Phase::Open { .. } if link.is_stale(now_s) => Some(match link.state_age_s(now_s) {
+            Some(age) => format!("STALE — no state for {age:.1} s"),
+            None => "waiting for the first state…".to_string(),
+        }),
+        Phase::Open { .. } => None,
+    }
+}
+
 /// The link phase as a word.
 pub fn link_word(link: &Link) -> &'static str {
     match link.phase() {
@@ -664,6 +683,26 @@ mod tests {
         assert_eq!(c.events.len(), EVENT_LINES);
         assert_eq!(c.events.back().unwrap(), "mode moving → estop");
         assert_eq!(c.events.front().unwrap(), "fault f9: x");
+    }
+
+    #[test]
+    fn the_banner_says_down_stale_or_nothing() {
+        let mut l = Link::new();
+        assert!(banner_text(&l, 0.0).unwrap().starts_with("LINK DOWN"));
+        l.connecting(0.0);
+        assert_eq!(banner_text(&l, 0.1).unwrap(), "LINK DOWN — connecting…");
+        l.closed(0.2, "connection failed");
+        let t = banner_text(&l, 0.3).unwrap();
+        assert!(
+            t.contains("connection failed") && t.contains("in 0.2 s") && t.contains("attempt 2"),
+            "{t}"
+        );
+        l.connecting(1.0);
+        l.opened(1.0);
+        assert!(banner_text(&l, 1.1).unwrap().starts_with("waiting"));
+        l.state(1.2);
+        assert_eq!(banner_text(&l, 1.3), None);
+        assert_eq!(banner_text(&l, 3.7).unwrap(), "STALE — no state for 2.5 s");
     }
 
     #[test]

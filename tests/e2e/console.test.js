@@ -1,0 +1,186 @@
+// End-to-end test of the operator console: the real `pneumarm serve` on 127.0.0.1, the console it
+// serves opened in headless Chromium (Debian's, via playwright-core), and checks a person would
+// make: the arm is drawn (pixels, not the backend's word), a click moves the real arm there (seen
+// through /api/state), and e-stop (Esc and the button) latches.
+//
+// Needs: the server binary (PNEUMARM_BIN, default target/debug/pneumarm) and the built console
+// (PNEUMARM_WEB_DIR, default web-dist/, from `cargo xtask web`). Prints the measured figures.
+"use strict";
+const { test, before, after } = require("node:test");
+const assert = require("node:assert/strict");
+const { spawn } = require("node:child_process");
+const fs = require("node:fs");
+const net = require("node:net");
+const path = require("node:path");
+const { launch, pageState, waitForState } = require("./browser.js");
+const { analyse } = require("./pixels.js");
+
+const ROOT = path.resolve(__dirname, "../..");
+const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/debug/pneumarm");
+const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
+const OUT_DIR = path.join(__dirname, "out");
+
+let server, serverLog = "", base, browser, page;
+
+function freePort() {
+  return new Promise((resolve, reject) => {
+    const s = net.createServer();
+    s.on("error", reject);
+    s.listen(0, "127.0.0.1", () => {
+      const { port } = s.address();
+      s.close(() => resolve(port));
+    });
+  });
+}
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function api(method, p, body) {
+  const res = await fetch(base + p, {
+    method,
+    headers: body ? { "content-type": "application/json" } : {},
+    body: body ? JSON.stringify(body) : undefined,
+  });
+  const text = await res.text();
+  let json = null;
+  try { json = JSON.parse(text); } catch { /* not JSON: keep the text */ }
+  return { status: res.status, json, text };
+}
+
+async function until(what, fn, timeoutMs) {
+  const t0 = Date.now();
+  let last;
+  while (Date.now() - t0 < timeoutMs) {
+    last = await fn();
+    if (last.ok) return last;
+    await sleep(100);
+  }
+  throw new Error(`timed out after ${timeoutMs} ms: ${what}; last: ${JSON.stringify(last)}`);
+}
+
+const dist = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1]);
+
+before(async () => {
+  for (const f of [BIN, path.join(WEB_DIR, "index.html")]) {
+    if (!fs.existsSync(f)) throw new Error(`${f} is missing: build it first (scripts/test.sh does)`);
+  }
+  fs.mkdirSync(OUT_DIR, { recursive: true });
+  const port = await freePort();
+  base = `http://127.0.0.1:${port}`;
+  server = spawn(BIN, ["serve", "--addr", `127.0.0.1:${port}`, "--web-dir", WEB_DIR], {
+    stdio: ["ignore", "pipe", "pipe"],
+    env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "info" },
+  });
+  server.stdout.on("data", (d) => { serverLog += d; });
+  server.stderr.on("data", (d) => { serverLog += d; });
+  const exited = new Promise((r) => server.on("exit", (code) => r(code)));
+  await Promise.race([
+    until("the server's /api/health", async () => {
+      try { return { ok: (await api("GET", "/api/health")).status === 200 }; } catch (e) { return { ok: false, e: String(e) }; }
+    }, 60000),
+    exited.then((code) => { throw new Error(`the server exited (${code}):\n${serverLog}`); }),
+  ]);
+  ({ context: browser } = await launch());
+  page = await browser.newPage();
+  page.on("pageerror", (e) => console.log(`page error: ${e}`));
+  const t0 = Date.now();
+  await page.goto(base + "/");
+  const s = await waitForState(page, (s) => s.arm_drawn && s.link === "open" && !s.stale, "the arm to be drawn", 90000);
+  console.log(`# figure: first drawn arm ${s.first_arm_ms.toFixed(0)} ms after navigation start (page state), ${Date.now() - t0} ms as seen by the test`);
+});
+
+after(async () => {
+  if (browser) await browser.close().catch(() => {});
+  if (server && server.exitCode === null) {
+    server.kill("SIGINT");
+    const done = await Promise.race([new Promise((r) => server.on("exit", () => r(true))), sleep(5000).then(() => false)]);
+    if (!done) server.kill("SIGKILL");
+  }
+  fs.writeFileSync(path.join(OUT_DIR, "server.log"), serverLog);
+});
+
+test("the console draws the arm: a screenshot that is not blank and shows the arm where it is", async () => {
+  const s = await pageState(page);
+  const png = await page.screenshot({ path: path.join(OUT_DIR, "console.png") });
+  if (process.env.PNEUMARM_SCREENSHOT) fs.copyFileSync(path.join(OUT_DIR, "console.png"), process.env.PNEUMARM_SCREENSHOT);
+  const r = await analyse(page, png, s);
+  console.log(`# pixels: ${JSON.stringify(r)}`);
+  assert.ok(r.distinctColours > 20, `the page looks blank: ${r.distinctColours} colours`);
+  assert.ok(r.nonBackground > 0.05, `the page looks blank: ${r.nonBackground} not background`);
+  assert.ok(r.onArm >= 0.8, `only ${(r.onArm * 100).toFixed(0)} % of the points along the arm are arm-coloured`);
+  assert.ok(r.offArm <= 0.1, `${(r.offArm * 100).toFixed(0)} % of empty points are arm-coloured: not the arm`);
+  // The drawn arm matches the state the server publishes (the joints' screen positions are the
+  // server's q through the page's own transform).
+  const st = (await api("GET", "/api/state")).json;
+  const tip = s.joints_px[s.joints_px.length - 1];
+  const tool = [(tip[0] - s.origin_px[0]) / s.px_per_m, (s.origin_px[1] - tip[1]) / s.px_per_m];
+  assert.ok(dist(tool, st.tool_m) < 0.01, `drawn tool ${tool} vs server ${st.tool_m}`);
+});
+
+test("a click on a reachable point moves the real arm there", async () => {
+  const s0 = await pageState(page);
+  const st0 = (await api("GET", "/api/state")).json;
+  // A point the server can reach, away from where the tool is now.
+  const candidates = [[0.2, 0.4], [-0.2, 0.4], [0.15, 0.45], [-0.15, 0.45], [0.12, 0.5], [-0.12, 0.5]];
+  let goal = null;
+  for (const c of candidates) {
+    if (dist(c, st0.tool_m) < 0.1) continue;
+    if ((await api("GET", `/api/ik?x_m=${c[0]}&y_m=${c[1]}`)).status === 200) { goal = c; break; }
+  }
+  assert.ok(goal, "no candidate goal is reachable");
+  const px = [s0.origin_px[0] + goal[0] * s0.px_per_m, s0.origin_px[1] - goal[1] * s0.px_per_m];
+  await page.mouse.move(px[0], px[1]);
+  await page.mouse.click(px[0], px[1]);
+  const tol_m = 2 / s0.px_per_m; // the click lands within about a pixel
+  const t0 = Date.now();
+  const f0 = (await pageState(page)).frames;
+  const accepted = await until("the server to take the clicked goal", async () => {
+    const st = (await api("GET", "/api/state")).json;
+    return { ok: st.goal_m && dist(st.goal_m, goal) < tol_m + 1e-3, goal_m: st.goal_m, mode: st.mode };
+  }, 30000);
+  const reached = await until("the arm to reach the goal and hold", async () => {
+    const st = (await api("GET", "/api/state")).json;
+    return { ok: dist(st.tool_m, st.goal_m) < 0.003 && st.mode === "holding", tool_m: st.tool_m, goal_m: st.goal_m, mode: st.mode };
+  }, 60000);
+  const s1 = await pageState(page);
+  const secs = (Date.now() - t0) / 1000;
+  console.log(`# figure: ${((s1.frames - f0) / secs).toFixed(1)} frames/s in headless Chromium while the arm moved (${s1.frames - f0} frames in ${secs.toFixed(1)} s)`);
+  assert.ok(dist(st0.tool_m, reached.tool_m) > 0.05, "the arm did not move");
+  assert.ok(dist(accepted.goal_m, goal) < tol_m + 1e-3);
+  // The console shows where the arm is now (its drawn tool follows the server).
+  const s2 = await waitForState(page, (s) => {
+    const tip = s.joints_px[s.joints_px.length - 1];
+    const tool = [(tip[0] - s.origin_px[0]) / s.px_per_m, (s.origin_px[1] - tip[1]) / s.px_per_m];
+    return !s.stale && dist(tool, reached.tool_m) < 0.01;
+  }, "the drawn arm to follow", 20000);
+  assert.equal(s2.mode, "holding");
+  await page.screenshot({ path: path.join(OUT_DIR, "console-moved.png") });
+});
+
+test("e-stop from Esc and from the button latches, and refusals show the server's reason", async () => {
+  await page.keyboard.press("Escape");
+  await until("e-stop after Esc", async () => {
+    const st = (await api("GET", "/api/state")).json;
+    return { ok: st.mode === "estop", mode: st.mode };
+  }, 20000);
+  await sleep(1000);
+  assert.equal((await api("GET", "/api/state")).json.mode, "estop", "e-stop must stay latched");
+  assert.equal((await api("POST", "/api/goal", { x_m: 0.1, y_m: 0.4 })).status, 409);
+  // A click while latched is refused, and the console says why.
+  const s = await pageState(page);
+  await page.mouse.click(s.origin_px[0] + 0.1 * s.px_per_m, s.origin_px[1] - 0.4 * s.px_per_m);
+  const refused = await waitForState(page, (p) => /refused/.test(p.notice || "") && /latched/.test(p.notice || ""), "the refusal to show", 20000);
+  console.log(`# notice shown: ${refused.notice}`);
+  assert.equal((await api("POST", "/api/reset")).status < 300, true);
+  await until("reset", async () => {
+    const st = (await api("GET", "/api/state")).json;
+    return { ok: st.mode !== "estop", mode: st.mode };
+  }, 20000);
+  const s2 = await waitForState(page, (p) => p.mode !== "estop" && !p.stale, "the console to see the reset", 20000);
+  await page.mouse.click(s2.estop_px[0], s2.estop_px[1]);
+  await until("e-stop after the button", async () => {
+    const st = (await api("GET", "/api/state")).json;
+    return { ok: st.mode === "estop", mode: st.mode };
+  }, 20000);
+  await waitForState(page, (p) => p.mode === "estop", "the console to show e-stop", 20000);
+});

@@ -123,8 +123,8 @@ impl CanTransport for MemoryTransport {
 }
 
 /// Bounded retry with exponential backoff for a full transmit queue: the tx queue of a real
-/// interface holds 10 frames by default, and one cycle of this bus queues 13, so a short wait
-/// for the controller to drain it is normal; a queue that stays full is an error.
+/// interface holds 10 frames by default and the master queues up to 8 per cycle, so a short
+/// wait for the controller to drain it is normal; a queue that stays full is an error.
 #[derive(Debug, Clone, Copy)]
 pub struct Backoff {
     /// First wait.

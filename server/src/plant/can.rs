@@ -79,11 +79,6 @@ impl CanPlant {
         self.link_errors
     }
 
-    /// Clears latched faults and runs NMT start-up again (the only recovery).
-    pub fn reset(&mut self) {
-        self.master.reset();
-    }
-
     fn cycle(&mut self) {
         let now = self.clock.now_us();
         // Frames drained now arrived at some time since the last drain: stamp them with the
@@ -189,6 +184,14 @@ impl Plant for CanPlant {
         PlantHealth {
             faults: self.master.faults().to_vec(),
         }
+    }
+
+    /// Clears latched faults and runs NMT start-up again (the only recovery); the last
+    /// measurement stays readable meanwhile, and the nodes hold until they run again.
+    fn reset(&mut self) -> Result<(), PlantError> {
+        self.master.reset();
+        self.cycle();
+        Ok(())
     }
 }
 

@@ -32,6 +32,11 @@ pub trait Plant: Send {
     fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError>;
     /// Current health.
     fn health(&self) -> PlantHealth;
+    /// Clears the plant's own latched faults after the supervisor's reset (a CAN plant restarts
+    /// its nodes); never starts motion. Plants without latches do nothing.
+    fn reset(&mut self) -> Result<(), PlantError> {
+        Ok(())
+    }
 }
 
 /// A stand-in plant: each joint's angle is a first-order lag towards a fixed linear map of the

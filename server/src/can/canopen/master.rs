@@ -111,6 +111,8 @@ struct NodeView {
     last_hb_us: Option<u64>,
     last_fb_us: u64,
     fb: Option<Feedback>,
+    /// False until the first TPDO1 after (re)start: its counter is then the reference.
+    counter_known: bool,
     rate_rad_s: f64,
     rpdo_counter: u8,
     lost_frames: u64,
@@ -178,10 +180,14 @@ impl Master {
     }
 
     /// Clears every fault and starts over with NMT reset-communication at the next poll: the
-    /// only way out of [`Phase::Fault`].
+    /// only way out of [`Phase::Fault`]. The last feedback stays readable meanwhile.
     pub fn reset(&mut self) {
-        let n = self.nodes.len();
-        self.nodes = vec![NodeView::default(); n];
+        for n in &mut self.nodes {
+            *n = NodeView {
+                fb: n.fb,
+                ..NodeView::default()
+            };
+        }
         self.faults.clear();
         self.fault_keys.clear();
         self.fault_at_us = None;
@@ -292,7 +298,7 @@ impl Master {
         let i = usize::from(node - 1);
         let period_s = self.cfg.sync_period_us as f64 * 1e-6;
         let mut problem = None;
-        if let Some(prev) = self.nodes[i].fb {
+        if let Some(prev) = self.nodes[i].fb.filter(|_| self.nodes[i].counter_known) {
             let step = fb.counter.wrapping_sub(prev.counter);
             if step == 0 || step > self.cfg.max_counter_step {
                 problem = Some((
@@ -345,6 +351,7 @@ impl Master {
         }
         let v = &mut self.nodes[i];
         v.fb = Some(fb);
+        v.counter_known = true;
         v.last_fb_us = now_us;
     }
 

@@ -5,3 +5,4 @@
 pub mod can;
 pub mod cli;
 pub mod plant;
+pub mod runtime;

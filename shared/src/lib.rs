@@ -8,6 +8,7 @@ pub mod config;
 pub mod ik;
 pub mod joint;
 pub mod kinematics;
+pub mod limits;
 pub mod masses;
 pub mod muscle;
 pub mod nominal;

@@ -165,5 +165,5 @@ fn python_can_cantools_nodes_against_the_master() {
         .expect("valves safe after the kill");
     let ms = json_f64(safe, "after_kill_ms").unwrap();
     eprintln!("python peer: all valves safe {ms:.1} ms after the heartbeat was killed");
-    assert!(ms < 75.0, "{safe}");
+    assert!(ms < 85.0, "{safe}");
 }

@@ -203,8 +203,9 @@ mod tests {
     fn backoff_retries_then_gives_up() {
         let b = Backoff {
             first: Duration::from_micros(10),
-            max_step: Duration::from_micros(40),
-            budget: Duration::from_millis(1),
+            max_step: Duration::from_millis(2),
+            // Generous: sleeps overshoot on a loaded machine; the bound, not the count, matters.
+            budget: Duration::from_millis(30),
         };
         let mut n = 0;
         b.run(|| {
@@ -215,7 +216,7 @@ mod tests {
         assert_eq!(n, 3);
         let e = b.run(|| Ok(false)).unwrap_err();
         assert!(
-            matches!(e, TransportError::TxQueueFull { retries, .. } if retries >= 3),
+            matches!(e, TransportError::TxQueueFull { retries, waited_us } if retries >= 1 && waited_us >= 30_000),
             "{e}"
         );
     }

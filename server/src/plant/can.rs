@@ -203,3 +203,159 @@ pub fn describe_faults(faults: &[Fault]) -> String {
         .collect::<Vec<_>>()
         .join("; ")
 }
+
+/// Which bus a CAN plant talks on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CanLink {
+    /// A SocketCAN interface (`can0`, `vcan0`).
+    SocketCan(String),
+    /// The loopback UDP tunnel with cannelloni framing: local port, remote port.
+    Udp(u16, u16),
+}
+
+/// A `--plant` choice for CAN: `can:IFACE` or `can-udp:LOCAL_PORT:REMOTE_PORT`, each with an
+/// optional `@RATE_HZ` (default 200); a rate whose worst-case bus load exceeds 80 % is refused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CanSpec {
+    /// The bus.
+    pub link: CanLink,
+    /// Control (= SYNC) rate, Hz; the loop runs at it.
+    pub rate_hz: f64,
+}
+
+impl CanSpec {
+    /// Parses `can:IFACE[@HZ]` or `can-udp:L:R[@HZ]`; `Ok(None)` for a name that is not CAN.
+    pub fn parse(text: &str) -> Result<Option<Self>, String> {
+        let (body, rate) = match text.split_once('@') {
+            Some((b, r)) => {
+                let hz: f64 = r
+                    .parse()
+                    .map_err(|_| format!("`{text}`: rate `{r}` is not a number of Hz"))?;
+                if !(hz.is_finite() && hz >= 1.0) {
+                    return Err(format!("`{text}`: rate must be ≥ 1 Hz"));
+                }
+                (b, hz)
+            }
+            None => (text, crate::can::DEFAULT_RATE_HZ),
+        };
+        let link = if let Some(ports) = body.strip_prefix("can-udp:") {
+            let bad = || {
+                format!("`{text}`: expected can-udp:LOCAL_PORT:REMOTE_PORT, e.g. can-udp:5000:5001")
+            };
+            let (l, r) = ports.split_once(':').ok_or_else(bad)?;
+            CanLink::Udp(l.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?)
+        } else if let Some(iface) = body.strip_prefix("can:") {
+            if iface.is_empty()
+                || iface.len() > 15
+                || !iface
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            {
+                return Err(format!(
+                    "`{text}`: expected can:IFACE with an interface name such as can0"
+                ));
+            }
+            CanLink::SocketCan(iface.to_string())
+        } else {
+            return Ok(None);
+        };
+        Ok(Some(Self {
+            link,
+            rate_hz: rate,
+        }))
+    }
+
+    /// The bus load of `nodes` nodes at this rate.
+    pub fn bus_load(&self, nodes: usize) -> crate::can::busload::BusLoad {
+        crate::can::busload::BusLoad::compute(
+            self.rate_hz,
+            nodes,
+            crate::can::BITRATE,
+            crate::can::canopen::HEARTBEAT_PERIOD_US as f64 * 1e-6,
+        )
+    }
+
+    /// The master's settings for `cfg` at this rate.
+    pub fn master_config(&self, cfg: &pneumarm::config::ArmConfig) -> MasterConfig {
+        let mech_max = cfg.mechanical_rad().iter().fold(0.0f64, |a, &b| a.max(b));
+        MasterConfig {
+            p_max_pa: cfg.muscle.p_max_pa,
+            safe_state: cfg.safety.safe_state,
+            // A sensor can read a little past the stops; much further is a broken sensor.
+            plausible_angle_max_rad: mech_max + 10f64.to_radians(),
+            plausible_pressure_max_pa: (cfg.muscle.p_max_pa * 1.5).max(1e6),
+            ..MasterConfig::new(cfg.n() as u8, self.rate_hz)
+        }
+    }
+
+    /// Checks the bus load (refusing above 80 % with the arithmetic), opens the transport, runs
+    /// the NMT start-up (5 s at most) and returns the running plant with the bus-load line for
+    /// the start-up log.
+    pub fn open(
+        &self,
+        cfg: &pneumarm::config::ArmConfig,
+    ) -> Result<(CanPlant, String), PlantError> {
+        let load = self.bus_load(cfg.n());
+        load.check().map_err(PlantError::BadCommand)?;
+        let transport: Box<dyn CanTransport> = match &self.link {
+            CanLink::Udp(l, r) => Box::new(
+                crate::can::udp::UdpTransport::loopback(*l, *r)
+                    .map_err(|e| PlantError::Link(e.to_string()))?,
+            ),
+            #[cfg(target_os = "linux")]
+            CanLink::SocketCan(iface) => Box::new(
+                crate::can::socketcan::SocketCanTransport::open(
+                    iface,
+                    &crate::can::socketcan::MASTER_FILTERS,
+                )
+                .map_err(|e| PlantError::Link(e.to_string()))?,
+            ),
+            #[cfg(not(target_os = "linux"))]
+            CanLink::SocketCan(_) => return Err(PlantError::Link("SocketCAN needs Linux".into())),
+        };
+        let mut plant = CanPlant::new(
+            transport,
+            Box::new(crate::can::MonotonicClock::new()),
+            self.master_config(cfg),
+        );
+        plant.start(Duration::from_secs(5))?;
+        Ok((plant, load.explain()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_can_specs_and_refuses_overload() {
+        let s = CanSpec::parse("can-udp:5000:5001").unwrap().unwrap();
+        assert_eq!(
+            (s.link.clone(), s.rate_hz),
+            (CanLink::Udp(5000, 5001), 200.0)
+        );
+        let s = CanSpec::parse("can:can0@250").unwrap().unwrap();
+        assert_eq!(
+            (s.link.clone(), s.rate_hz),
+            (CanLink::SocketCan("can0".into()), 250.0)
+        );
+        assert_eq!(CanSpec::parse("sim").unwrap(), None);
+        assert!(CanSpec::parse("can-udp:5000").is_err());
+        assert!(CanSpec::parse("can:").is_err());
+        assert!(CanSpec::parse("can:can0@fast").is_err());
+        let cfg = pneumarm::config::ArmConfig::builtin().unwrap();
+        let too_fast = CanSpec::parse("can-udp:1:2@1000").unwrap().unwrap();
+        let Err(PlantError::BadCommand(msg)) = too_fast.open(&cfg).map(|_| ()) else {
+            panic!("1 kHz must be refused")
+        };
+        assert!(msg.contains("refused") && msg.contains("1000 Hz"), "{msg}");
+        assert!(
+            CanSpec::parse("can-udp:1:2")
+                .unwrap()
+                .unwrap()
+                .bus_load(6)
+                .check()
+                .is_ok()
+        );
+    }
+}

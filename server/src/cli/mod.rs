@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod can_nodes;
 pub mod config;
+pub mod limits;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +41,8 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
+    Limits(limits::LimitsArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
 }
@@ -64,6 +67,7 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::Limits(args) => limits::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
     }
 }

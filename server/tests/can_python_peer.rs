@@ -12,11 +12,12 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use pneumarm::plant::PressureCommand;
-use pneumarm_server::can::MonotonicClock;
 use pneumarm_server::can::canopen::master::{MasterConfig, codes};
 use pneumarm_server::can::udp::UdpTransport;
 use pneumarm_server::plant::Plant;
 use pneumarm_server::plant::can::CanPlant;
+use pneumarm_server::runtime::clock::MonotonicClock;
+use std::sync::Arc;
 
 fn python() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("PNEUMARM_PYTHON") {
@@ -55,7 +56,7 @@ fn python_can_cantools_nodes_against_the_master() {
     let (a, b) = (free_port(), free_port());
     let mut plant = CanPlant::new(
         Box::new(UdpTransport::loopback(a, b).unwrap()),
-        Box::new(MonotonicClock::new()),
+        Arc::new(MonotonicClock::new()),
         MasterConfig::new(6, 200.0),
     );
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/can_peer/nodes.py");

@@ -10,11 +10,12 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use pneumarm::plant::PressureCommand;
-use pneumarm_server::can::MonotonicClock;
 use pneumarm_server::can::canopen::master::{MasterConfig, codes};
 use pneumarm_server::can::udp::UdpTransport;
 use pneumarm_server::plant::Plant;
 use pneumarm_server::plant::can::CanPlant;
+use pneumarm_server::runtime::clock::MonotonicClock;
+use std::sync::Arc;
 
 /// A free loopback UDP port (bound and released; the OS does not hand it out again at once).
 fn free_port() -> u16 {
@@ -69,7 +70,7 @@ fn start_nodes(local: u16, remote: u16, extra: &[&str]) -> Nodes {
 fn plant(local: u16, remote: u16) -> CanPlant {
     let t = UdpTransport::loopback(local, remote).unwrap();
     let cfg = MasterConfig::new(6, 200.0);
-    CanPlant::new(Box::new(t), Box::new(MonotonicClock::new()), cfg)
+    CanPlant::new(Box::new(t), Arc::new(MonotonicClock::new()), cfg)
 }
 
 /// Runs the plant at 200 Hz with absolute deadlines for `secs`, calling `cmd` each cycle.

@@ -7,12 +7,13 @@ use std::time::Duration;
 
 use pneumarm::plant::{Measurement, PressureCommand};
 
-use super::Clock;
 use super::canopen::node::{NodeConfig, NodeEmu};
 use super::codec::ValveMode;
 use super::frame::CanFrame;
+use super::now_us;
 use super::transport::{CanTransport, TransportError};
 use crate::plant::{Plant, PlantError};
+use crate::runtime::clock::Clock;
 
 /// Something worth reporting that happened in the node set.
 #[derive(Debug, Clone, PartialEq)]
@@ -190,12 +191,12 @@ pub fn run(
     stop: impl Fn() -> bool,
 ) -> Result<(), TransportError> {
     let step_us = (opts.step_s * 1e6).max(100.0) as u64;
-    let start = clock.now_us();
+    let start = now_us(clock);
     let mut next_step = start;
     let mut out = Vec::with_capacity(64);
     let mut killed = false;
     loop {
-        let now = clock.now_us();
+        let now = now_us(clock);
         if opts
             .duration
             .is_some_and(|d| now - start >= d.as_micros() as u64)
@@ -218,9 +219,9 @@ pub fn run(
                 next_step = now + step_us;
             }
         }
-        let wait = Duration::from_micros(next_step.saturating_sub(clock.now_us()).max(1));
+        let wait = Duration::from_micros(next_step.saturating_sub(now_us(clock)).max(1));
         match transport.recv(wait) {
-            Ok(Some(frame)) => set.on_frame(clock.now_us(), &frame, &mut out),
+            Ok(Some(frame)) => set.on_frame(now_us(clock), &frame, &mut out),
             Ok(None) | Err(TransportError::Malformed(_)) => {}
             Err(e) => return Err(e),
         }

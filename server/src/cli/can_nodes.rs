@@ -13,13 +13,13 @@ use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::sim::Simulator;
 
 use super::CliError;
-use crate::can::MonotonicClock;
 use crate::can::canopen::node::NodeConfig;
 use crate::can::codec::ValveMode;
 use crate::can::nodeset::{self, NodeEvent, NodeSet, RunOptions};
 use crate::can::transport::CanTransport;
 use crate::can::udp::UdpTransport;
 use crate::plant::{Plant, PlantError};
+use crate::runtime::clock::MonotonicClock;
 
 /// Arguments of `pneumarm can-nodes`.
 #[derive(Debug, Args)]

@@ -10,10 +10,13 @@ use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::Fault;
 
 use super::{Plant, PlantError};
-use crate::can::Clock;
+use std::sync::Arc;
+
 use crate::can::canopen::master::{Master, MasterConfig, Phase, codes};
 use crate::can::frame::CanFrame;
+use crate::can::now_us;
 use crate::can::transport::CanTransport;
+use crate::runtime::clock::Clock;
 
 /// Frames taken from the transport per `advance` at most (a babbling bus cannot stall the loop).
 const MAX_RX_PER_CYCLE: usize = 256;
@@ -21,7 +24,7 @@ const MAX_RX_PER_CYCLE: usize = 256;
 /// The CAN plant.
 pub struct CanPlant {
     transport: Box<dyn CanTransport>,
-    clock: Box<dyn Clock>,
+    clock: Arc<dyn Clock>,
     master: Master,
     out: Vec<CanFrame>,
     meas: Measurement,
@@ -31,7 +34,7 @@ pub struct CanPlant {
 
 impl CanPlant {
     /// A plant on `transport`; call [`CanPlant::start`] (or let the first cycles do it).
-    pub fn new(transport: Box<dyn CanTransport>, clock: Box<dyn Clock>, cfg: MasterConfig) -> Self {
+    pub fn new(transport: Box<dyn CanTransport>, clock: Arc<dyn Clock>, cfg: MasterConfig) -> Self {
         Self {
             transport,
             clock,
@@ -46,7 +49,7 @@ impl CanPlant {
     /// Runs NMT start-up and the first SYNC cycles until every node has sent feedback, polling
     /// at the SYNC period; fails with the fault if start-up does not finish within `timeout`.
     pub fn start(&mut self, timeout: Duration) -> Result<(), PlantError> {
-        let t0 = self.clock.now_us();
+        let t0 = now_us(self.clock.as_ref());
         let period = Duration::from_micros(self.master.config().sync_period_us);
         loop {
             self.cycle();
@@ -57,7 +60,7 @@ impl CanPlant {
             if let Some(f) = self.master.faults().first() {
                 return Err(PlantError::Link(format!("{}: {}", f.code, f.message)));
             }
-            if self.clock.now_us() - t0 > timeout.as_micros() as u64 {
+            if now_us(self.clock.as_ref()) - t0 > timeout.as_micros() as u64 {
                 return Err(PlantError::Link(format!(
                     "CAN start-up did not finish within {} ms (phase {:?}) on {}",
                     timeout.as_millis(),
@@ -80,7 +83,7 @@ impl CanPlant {
     }
 
     fn cycle(&mut self) {
-        let now = self.clock.now_us();
+        let now = now_us(self.clock.as_ref());
         // Frames drained now arrived at some time since the last drain: stamp them with the
         // earliest, so that a timeout never runs late by the up-to-one-cycle wait in the queue
         // (a lost heartbeat is then declared 3 periods after the last one, give or take a
@@ -100,7 +103,7 @@ impl CanPlant {
                 }
             }
         }
-        self.master.poll(self.clock.now_us(), &mut self.out);
+        self.master.poll(now_us(self.clock.as_ref()), &mut self.out);
         self.send_out();
     }
 
@@ -119,7 +122,7 @@ impl CanPlant {
             failed = Some(e.to_string());
         }
         if let Some(e) = failed {
-            let now = self.clock.now_us();
+            let now = now_us(self.clock.as_ref());
             self.link_error(now, &e);
         }
     }
@@ -315,7 +318,7 @@ impl CanSpec {
         };
         let mut plant = CanPlant::new(
             transport,
-            Box::new(crate::can::MonotonicClock::new()),
+            Arc::new(crate::runtime::clock::MonotonicClock::new()),
             self.master_config(cfg),
         );
         plant.start(Duration::from_secs(5))?;

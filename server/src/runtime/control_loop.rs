@@ -254,6 +254,10 @@ impl ControlLoop {
                 let was_latched = self.sup.mode().is_latched();
                 self.sup.request(Request::Reset, now_s)?;
                 if was_latched {
+                    // The plant's own latches too (a CAN plant restarts its nodes).
+                    if let Err(e) = self.plant.reset() {
+                        self.push_fault(now_s, "plant_reset", &e.to_string());
+                    }
                     self.hold_measured();
                     self.controllers.get(self.kind).reset();
                     if let Ok(mut f) = self.faults.lock() {

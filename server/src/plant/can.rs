@@ -189,11 +189,15 @@ impl Plant for CanPlant {
         }
     }
 
-    /// Clears latched faults and runs NMT start-up again (the only recovery); the last
-    /// measurement stays readable meanwhile, and the nodes hold until they run again.
+    /// After a CAN fault: clears the latch and runs NMT start-up again (the only recovery); the
+    /// last measurement stays readable meanwhile, and the nodes hold until they run again.
+    /// Without a CAN fault (reset after an e-stop) the bus keeps running: the next `write`
+    /// resumes tracking.
     fn reset(&mut self) -> Result<(), PlantError> {
-        self.master.reset();
-        self.cycle();
+        if self.master.phase() == Phase::Fault {
+            self.master.reset();
+            self.cycle();
+        }
         Ok(())
     }
 }

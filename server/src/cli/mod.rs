@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod config;
+pub mod ik;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -39,6 +41,10 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Solve the redundancy resolution for every target of a CSV file (one row out per row in).
+    Ik(ik::IkArgs),
+    /// Measure the figures of DESIGN.md §7 (`bench ik`, ...); build with --release.
+    Bench(bench::BenchArgs),
 }
 
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
@@ -61,5 +67,7 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::Ik(args) => ik::run(&args),
+        Command::Bench(args) => bench::run(&args),
     }
 }

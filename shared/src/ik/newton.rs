@@ -269,6 +269,10 @@ impl Newton {
     /// zero: bend every joint by `bend_rad` (a C shape) so that the chain can fold. Returns whether
     /// it bent.
     pub fn bend_if_straight(&mut self, problem: &Problem<'_>, bend_rad: f64) -> bool {
+        // Cheap test first: a chain with a bent joint is not collinear.
+        if self.q[1..self.n].iter().any(|q| q.sin().abs() > 1e-9) {
+            return false;
+        }
         let e = evaluate(problem, &self.q, self.n, self.lambda);
         let Some(a) = rank_one_direction(&e.j, self.n) else {
             return false;

@@ -1,0 +1,159 @@
+//! `pneumarm bench ik`: the IK figures of DESIGN.md §7 on the `tests/data` sets: median and p99
+//! time per solve (random targets from q = 0; path points warm-started), share of targets
+//! reached and at the best-known optimum, and the ratio to IPOPT's 1.8 ms median.
+
+use std::hint::black_box;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::Args;
+use pneumarm::ik::path::PathSolver;
+use pneumarm::ik::{self, Method, Options};
+use pneumarm::kinematics::Chain;
+
+use super::median_p99;
+use crate::cli::CliError;
+use crate::cli::ik::is_ok;
+
+/// casadi+IPOPT's median on the random set (`tests/data/README.md`), µs.
+pub const IPOPT_MEDIAN_US: f64 = 1800.0;
+
+/// A relative cost gap at most this counts as "at the best optimum".
+pub const OPTIMUM_GAP: f64 = 1e-9;
+
+/// Arguments of `pneumarm bench ik`.
+#[derive(Debug, Args)]
+pub struct IkBenchArgs {
+    /// Folder with `optimum_random.csv` and `optimum_path.csv`.
+    #[arg(long, default_value = "tests/data")]
+    pub data: PathBuf,
+    /// Timed passes over each set (after one warm-up pass).
+    #[arg(long, default_value_t = 5)]
+    pub repeat: usize,
+}
+
+/// Reads an answer-key CSV (`x,y,f_best,q1..`): rows of numbers.
+fn read_key(path: &Path) -> Result<Vec<Vec<f64>>, CliError> {
+    let file = path.display();
+    let mut reader =
+        csv::Reader::from_path(path).map_err(|e| CliError::usage(format!("{file}: {e}")))?;
+    let mut out = Vec::new();
+    for (k, rec) in reader.records().enumerate() {
+        let rec = rec.map_err(|e| CliError::usage(format!("{file}: {e}")))?;
+        let row: Result<Vec<f64>, _> = rec.iter().map(str::parse).collect();
+        let row =
+            row.map_err(|_| CliError::usage(format!("{file}: line {}: not a number", k + 2)))?;
+        if row.len() < 3 {
+            return Err(CliError::usage(format!(
+                "{file}: line {}: too few columns",
+                k + 2
+            )));
+        }
+        out.push(row);
+    }
+    Ok(out)
+}
+
+/// Runs `pneumarm bench ik`.
+pub fn run(args: &IkBenchArgs) -> Result<(), CliError> {
+    let random = read_key(&args.data.join("optimum_random.csv"))?;
+    let path = read_key(&args.data.join("optimum_path.csv"))?;
+    let repeat = args.repeat.max(1);
+    let chain = Chain::new(&[0.1; 6], 0.0).map_err(anyhow::Error::from)?;
+    let qmax = [30f64.to_radians(); 6];
+    let zeros = [0.0; 6];
+    let barrier = Options::default();
+    if cfg!(debug_assertions) {
+        println!("note: debug build; run `cargo run --release -p pneumarm-server -- bench ik`");
+    }
+
+    // Random targets from q = 0.
+    let (mut reached, mut at_best) = (0, 0);
+    let mut iterations = 0;
+    for row in &random {
+        let a = ik::solve_attempt(&chain, &qmax, [row[0], row[1]], &zeros, [0.0; 2], &barrier);
+        if is_ok(&a, Method::Barrier, &qmax) {
+            reached += 1;
+            iterations += a.solution.iterations;
+            if (a.solution.cost - row[2]) / row[2].abs().max(1e-300) <= OPTIMUM_GAP {
+                at_best += 1;
+            }
+        }
+    }
+    let mut times_us = Vec::with_capacity(random.len() * repeat);
+    for _ in 0..repeat {
+        for row in &random {
+            let t = Instant::now();
+            let a = ik::solve(&chain, &qmax, black_box([row[0], row[1]]), &zeros, &barrier);
+            times_us.push(t.elapsed().as_secs_f64() * 1e6);
+            black_box(a).ok();
+        }
+    }
+    let (median, p99) = median_p99(&mut times_us);
+    let n = random.len().max(1) as f64;
+    println!(
+        "ik random ({} targets from q = 0, barrier, {repeat} passes):",
+        random.len()
+    );
+    println!("  median {median:.2} µs, p99 {p99:.2} µs per solve");
+    println!(
+        "  reached {:.1} %, at the best optimum {:.1} % (gap ≤ {OPTIMUM_GAP:e}), mean iterations {:.2}",
+        100.0 * reached as f64 / n,
+        100.0 * at_best as f64 / n,
+        iterations as f64 / reached.max(1) as f64
+    );
+    println!(
+        "  IPOPT median {IPOPT_MEDIAN_US} µs: {:.0}× faster",
+        IPOPT_MEDIAN_US / median
+    );
+
+    // The path, warm-started point to point.
+    for method in [Method::Barrier, Method::Unweighted] {
+        let opts = Options {
+            method,
+            ..Options::default()
+        };
+        let mut times_us = Vec::with_capacity(path.len() * repeat);
+        let (mut ok, mut jumps, mut exceeding, mut worst) = (0, 0, 0, 0.0f64);
+        let mut cost_gap: f64 = 0.0;
+        for pass in 0..=repeat {
+            let mut solver = PathSolver::new(&chain, &qmax, &zeros, &opts);
+            for (k, row) in path.iter().enumerate() {
+                let t = Instant::now();
+                let p = solver.next_point(black_box([row[0], row[1]]));
+                let dt = t.elapsed().as_secs_f64() * 1e6;
+                if pass == 0 {
+                    ok += usize::from(is_ok(&p.attempt, method, &qmax));
+                    jumps += usize::from(p.branch_jump);
+                    let r = ik::cost::limit_ratio(&p.attempt.solution.q_rad, &qmax);
+                    worst = worst.max(r);
+                    exceeding += usize::from(r > 1.0);
+                    if method == Method::Barrier {
+                        cost_gap = cost_gap.max((p.attempt.solution.cost - row[2]).abs() / row[2]);
+                    }
+                } else if k > 0 {
+                    times_us.push(dt);
+                }
+            }
+        }
+        let (median, p99) = median_p99(&mut times_us);
+        let name = match method {
+            Method::Barrier => "barrier",
+            Method::Unweighted => "unweighted",
+        };
+        println!(
+            "ik path ({} points, {name}, warm-started, {repeat} passes):",
+            path.len()
+        );
+        println!("  median {median:.2} µs, p99 {p99:.2} µs per point");
+        print!(
+            "  ok {ok}/{}, branch jumps {jumps}, beyond ±q_max on {exceeding} points, max |q|/q_max {worst:.3}",
+            path.len()
+        );
+        if method == Method::Barrier {
+            print!(", max relative cost gap to optimum_path {cost_gap:.1e}");
+        }
+        println!();
+    }
+    Ok(())
+}

@@ -1,0 +1,50 @@
+//! `pneumarm bench <what>`: measured figures for the targets of DESIGN.md §7, printed as text.
+//! One file per subject; build with `--release` for meaningful numbers.
+
+use clap::{Args, Subcommand};
+
+use super::CliError;
+
+pub mod ik;
+
+/// Arguments of `pneumarm bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// What to measure.
+    #[command(subcommand)]
+    pub what: BenchWhat,
+}
+
+/// The subjects that can be benchmarked.
+#[derive(Debug, Subcommand)]
+pub enum BenchWhat {
+    /// IK on the `tests/data` sets: time per solve, share reached and at the best optimum.
+    Ik(ik::IkBenchArgs),
+}
+
+/// Runs `pneumarm bench`.
+pub fn run(args: &BenchArgs) -> Result<(), CliError> {
+    match &args.what {
+        BenchWhat::Ik(a) => ik::run(a),
+    }
+}
+
+/// Median and p99 of a sample (sorted in place); (NaN, NaN) when empty.
+pub fn median_p99(samples: &mut [f64]) -> (f64, f64) {
+    if samples.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    samples.sort_by(f64::total_cmp);
+    let at = |q: f64| samples[((samples.len() - 1) as f64 * q).round() as usize];
+    (at(0.5), at(0.99))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn median_and_p99() {
+        let mut v: Vec<f64> = (1..=101).rev().map(f64::from).collect();
+        assert_eq!(super::median_p99(&mut v), (51.0, 100.0));
+        assert!(super::median_p99(&mut []).0.is_nan());
+    }
+}

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 pub mod bench;
+pub mod can_nodes;
 pub mod config;
 pub mod ik;
 
@@ -45,6 +46,8 @@ pub enum Command {
     Ik(ik::IkArgs),
     /// Measure the figures of DESIGN.md §7 (`bench ik`, ...); build with --release.
     Bench(bench::BenchArgs),
+    /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
+    CanNodes(can_nodes::CanNodesArgs),
 }
 
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
@@ -69,5 +72,6 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Config(args) => config::run(&args),
         Command::Ik(args) => ik::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::CanNodes(args) => can_nodes::run(&args),
     }
 }

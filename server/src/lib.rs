@@ -4,5 +4,6 @@
 
 pub mod can;
 pub mod cli;
+pub mod figures;
 pub mod plant;
 pub mod runtime;

@@ -334,3 +334,26 @@ fn bench_ik_prints_figures() {
     let missing = run(&["bench", "ik", "--data", "/nonexistent"]);
     assert_eq!(missing.status.code(), Some(2));
 }
+
+#[test]
+fn figure_fig4_writes_svg() {
+    let out_file = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cli_fig4.svg");
+    let dir = data("");
+    let out = run(&[
+        "figure",
+        "fig4",
+        "--out",
+        out_file.to_str().unwrap(),
+        "--data",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let svg = std::fs::read_to_string(&out_file).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("±q_max") && svg.contains("\nq6\n"));
+    let bad = run(&["figure", "fig4", "--data", "/nonexistent"]);
+    assert_eq!(bad.status.code(), Some(2));
+}

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 pub mod bench;
 pub mod can_nodes;
 pub mod config;
+pub mod figure;
 pub mod ik;
 
 /// An error that ends the command.
@@ -46,6 +47,8 @@ pub enum Command {
     Ik(ik::IkArgs),
     /// Measure the figures of DESIGN.md §7 (`bench ik`, ...); build with --release.
     Bench(bench::BenchArgs),
+    /// Redraw one of the paper's figures as SVG (`figure fig4 --out docs/fig4.svg`).
+    Figure(figure::FigureArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
 }
@@ -72,6 +75,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Config(args) => config::run(&args),
         Command::Ik(args) => ik::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Figure(args) => figure::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
     }
 }

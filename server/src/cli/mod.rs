@@ -10,6 +10,7 @@ pub mod can_nodes;
 pub mod config;
 pub mod figure;
 pub mod ik;
+pub mod limits;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -49,6 +50,8 @@ pub enum Command {
     Bench(bench::BenchArgs),
     /// Redraw one of the paper's figures as SVG (`figure fig4 --out docs/fig4.svg`).
     Figure(figure::FigureArgs),
+    /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
+    Limits(limits::LimitsArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
 }
@@ -76,6 +79,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Ik(args) => ik::run(&args),
         Command::Bench(args) => bench::run(&args),
         Command::Figure(args) => figure::run(&args),
+        Command::Limits(args) => limits::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
     }
 }

@@ -8,6 +8,7 @@
 //!   Chebyshev, eq. 17's ξ) and θ_lo(τ) = −h(−τ) by symmetry, so q ↦ limits costs one gravity
 //!   torque pass plus one polynomial per joint.
 
+pub mod figure_data;
 mod fit;
 mod surface;
 

@@ -10,7 +10,7 @@ fn cfg() -> ArmConfig {
 }
 
 /// The fit takes a moment in debug builds: build it once for all tests.
-fn limits() -> &'static LoadLimits {
+pub(super) fn limits() -> &'static LoadLimits {
     static L: OnceLock<LoadLimits> = OnceLock::new();
     L.get_or_init(|| LoadLimits::from_config(&cfg()).unwrap())
 }

@@ -19,6 +19,8 @@ struct Piece {
     lo: f64,
     hi: f64,
     coef: ArrayVec<f64, { DEGREE + 1 }>,
+    /// Coefficients of the derivative (in x, not in the piece's t).
+    dcoef: ArrayVec<f64, { DEGREE + 1 }>,
 }
 
 impl Piece {
@@ -30,7 +32,7 @@ impl Piece {
                 f(0.5 * (lo + hi) + 0.5 * (hi - lo) * t)
             })
             .collect();
-        let coef = (0..n)
+        let coef: ArrayVec<f64, { DEGREE + 1 }> = (0..n)
             .map(|j| {
                 let s: f64 = values
                     .iter()
@@ -46,20 +48,41 @@ impl Piece {
                 }
             })
             .collect();
-        Self { lo, hi, coef }
+        // d/dt of Σ c_k T_k: c'_{k−1} = c'_{k+1} + 2k·c_k (then halve c'_0), times dt/dx.
+        let mut dcoef: ArrayVec<f64, { DEGREE + 1 }> = std::iter::repeat_n(0.0, n).collect();
+        for k in (1..n).rev() {
+            let next = if k + 1 < n { dcoef[k + 1] } else { 0.0 };
+            dcoef[k - 1] = next + 2.0 * k as f64 * coef[k];
+        }
+        dcoef[0] *= 0.5;
+        let scale = 2.0 / (hi - lo);
+        for c in dcoef.iter_mut() {
+            *c *= scale;
+        }
+        Self {
+            lo,
+            hi,
+            coef,
+            dcoef,
+        }
     }
 
     /// Clenshaw's recurrence.
     #[inline]
-    fn eval(&self, x: f64) -> f64 {
+    fn clenshaw(&self, coef: &[f64], x: f64) -> f64 {
         let t = (2.0 * x - self.lo - self.hi) / (self.hi - self.lo);
         let (mut b1, mut b2) = (0.0, 0.0);
-        for c in self.coef.iter().skip(1).rev() {
+        for c in coef.iter().skip(1).rev() {
             let b0 = 2.0 * t * b1 - b2 + c;
             b2 = b1;
             b1 = b0;
         }
-        t * b1 - b2 + self.coef[0]
+        t * b1 - b2 + coef[0]
+    }
+
+    #[inline]
+    fn eval(&self, x: f64) -> f64 {
+        self.clenshaw(&self.coef, x)
     }
 }
 
@@ -122,6 +145,15 @@ impl PiecewiseChebyshev {
         piece.eval(x.clamp(piece.lo, piece.hi))
     }
 
+    /// The fitted value and its derivative; `x` is clamped into the fitted interval.
+    #[inline]
+    pub fn eval_with_derivative(&self, x: f64) -> (f64, f64) {
+        let k = self.pieces.partition_point(|p| p.hi < x);
+        let piece = &self.pieces[k.min(self.pieces.len() - 1)];
+        let x = x.clamp(piece.lo, piece.hi);
+        (piece.eval(x), piece.clenshaw(&piece.dcoef, x))
+    }
+
     /// The fitted interval.
     pub fn domain(&self) -> (f64, f64) {
         (
@@ -151,6 +183,9 @@ mod tests {
         assert_eq!(fit.pieces(), 1);
         assert!(fit.max_error() < 1e-10);
         assert!((fit.eval(0.3) - ((0.21f64).sin() + 0.09)).abs() < 1e-10);
+        let (v, d) = fit.eval_with_derivative(0.3);
+        assert!((v - fit.eval(0.3)).abs() < 1e-15);
+        assert!((d - (0.7 * (0.21f64).cos() + 0.6)).abs() < 1e-8, "{d}");
     }
 
     #[test]

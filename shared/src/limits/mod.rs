@@ -21,7 +21,7 @@ pub use surface::{PressureSlopes, TorqueSurface};
 
 use crate::config::{ArmConfig, ConfigError};
 use crate::joint::JointModel;
-use crate::kinematics::Chain;
+use crate::kinematics::{Chain, JointMatrix};
 use crate::masses::MassModel;
 use crate::{JointVec, MAX_JOINTS};
 
@@ -390,6 +390,41 @@ impl LoadLimits {
             .enumerate()
             .map(|(i, t)| self.qmax_for_torque_rad(i, *t))
             .collect()
+    }
+
+    /// q_max(q) and its Jacobian ∂q_max,i/∂q_j = g'(|τ_i|)·sign(τ_i)·∂τ_i/∂q_j (top-left n × n
+    /// block), for solvers that put ξ into their derivatives. At τ_i = 0, where q_max has a kink,
+    /// the row is 0 (a subgradient).
+    pub fn qmax_with_jacobian(
+        &self,
+        chain: &Chain,
+        q_rad: &[f64],
+    ) -> Result<(JointVec, JointMatrix), LimitError> {
+        let tau = self.torques_nm(chain, q_rad)?;
+        let dtau = self.masses.gravity_torque_jacobian(chain, q_rad);
+        let mut qmax = JointVec::new();
+        let mut jac = JointMatrix::zeros();
+        for (i, &t) in tau.iter().enumerate() {
+            let sym = &self.surfaces[self.surface_of_joint[i]].1.symmetric;
+            if t.abs() > sym.domain().1 {
+                // Outside the centred domain there is no symmetric limit: the same error as
+                // `qmax_for_torque_rad`.
+                self.qmax_for_torque_rad(i, t)?;
+            }
+            let (v, dv) = sym.eval_with_derivative(t.abs());
+            qmax.push(v);
+            let s = if t > 0.0 {
+                dv
+            } else if t < 0.0 {
+                -dv
+            } else {
+                0.0
+            };
+            for j in 0..self.n() {
+                jac[(i, j)] = s * dtau[(i, j)];
+            }
+        }
+        Ok((qmax, jac))
     }
 
     /// The feed-forward pressure pair of joint `i` at angle θ holding `torque_nm`.

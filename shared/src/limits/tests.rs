@@ -219,6 +219,31 @@ fn slopes_match_the_pressure_pair() {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
 
+    /// The q_max Jacobian matches finite differences of q_max(q) away from τ = 0.
+    #[test]
+    fn qmax_jacobian_matches_finite_differences(q in proptest::collection::vec(-0.4f64..0.4, 6)) {
+        let l = limits();
+        let chain = cfg().chain().unwrap();
+        let (qmax, jac) = l.qmax_with_jacobian(&chain, &q).unwrap();
+        let tau = l.torques_nm(&chain, &q).unwrap();
+        prop_assert_eq!(&qmax, &l.qmax_rad(&chain, &q).unwrap());
+        let h = 1e-6;
+        for j in 0..6 {
+            let mut qp = q.clone();
+            let mut qm = q.clone();
+            qp[j] += h;
+            qm[j] -= h;
+            let a = l.qmax_rad(&chain, &qp).unwrap();
+            let b = l.qmax_rad(&chain, &qm).unwrap();
+            for i in 0..6 {
+                if tau[i].abs() > 1e-3 {
+                    let fd = (a[i] - b[i]) / (2.0 * h);
+                    prop_assert!((fd - jac[(i, j)]).abs() < 1e-5, "({i},{j}): fd {fd} vs {}", jac[(i, j)]);
+                }
+            }
+        }
+    }
+
     /// The pair holds the torque, stays in [floor, p_max], and is minimal: one muscle sits at
     /// the floor and the other cannot be lowered.
     #[test]

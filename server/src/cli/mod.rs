@@ -5,8 +5,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod can_nodes;
 pub mod config;
+pub mod figure;
+pub mod ik;
+pub mod limits;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +44,14 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Solve the redundancy resolution for every target of a CSV file (one row out per row in).
+    Ik(ik::IkArgs),
+    /// Measure the figures of DESIGN.md §7 (`bench ik`, ...); build with --release.
+    Bench(bench::BenchArgs),
+    /// Redraw one of the paper's figures as SVG (`figure fig4 --out docs/fig4.svg`).
+    Figure(figure::FigureArgs),
+    /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
+    Limits(limits::LimitsArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
 }
@@ -64,6 +76,10 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::Ik(args) => ik::run(&args),
+        Command::Bench(args) => bench::run(&args),
+        Command::Figure(args) => figure::run(&args),
+        Command::Limits(args) => limits::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
     }
 }

@@ -2,6 +2,7 @@
 //! later the real-time runtime, CAN and the HTTP/WebSocket API. Clocks, sockets and threads live
 //! here, never in the `pneumarm` crate.
 
+pub mod api;
 pub mod can;
 pub mod cli;
 pub mod plant;

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 pub mod can_nodes;
 pub mod config;
+pub mod serve;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +41,9 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Run the arm (simulated by default) in the real-time loop behind the REST/WebSocket API
+    /// and the console; Ctrl-C puts the valves into the safe state and stops.
+    Serve(serve::ServeArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
 }
@@ -47,6 +51,7 @@ pub enum Command {
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    init_logs();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(CliError::Usage(msg)) => {
@@ -64,6 +69,18 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::Serve(args) => serve::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
     }
+}
+
+/// Logs to stderr (stdout carries results), `RUST_LOG` filters, default `info`.
+fn init_logs() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // A second init (tests calling `main` twice) is harmless.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }

@@ -2,6 +2,8 @@
 //! Backends: [`IdealPlant`] (a stand-in for tests), the simulator and, later, CAN.
 
 pub mod can;
+pub mod sim;
+pub mod spec;
 
 use pneumarm::config::SafeState;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};

@@ -9,12 +9,13 @@ use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
+use arrayvec::ArrayVec;
 use pneumarm::config::{ArmConfig, SafeState};
 use pneumarm::kinematics::Chain;
 use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, Mode};
 use pneumarm::{JointVec, MAX_JOINTS};
-use tokio::sync::{broadcast, watch};
+use tokio::sync::{broadcast, oneshot, watch};
 
 use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
@@ -23,7 +24,7 @@ use super::planner::LimitVec;
 use super::stats::PeriodStats;
 use super::supervisor::{Refusal, Request, Supervisor};
 use super::trajectory::Reference;
-use super::{Command, CommandKind, Event, STATS_WINDOW_S, Snapshot, StartError, zeros};
+use super::{Command, CommandKind, Event, Reply, STATS_WINDOW_S, Snapshot, StartError, zeros};
 use crate::plant::Plant;
 
 /// Commands handled per cycle at most, so a flood cannot stretch a cycle.
@@ -63,6 +64,7 @@ pub struct ControlLoop {
     history: HistoryWriter,
     faults: Arc<Mutex<Vec<Fault>>>,
     seq: u64,
+    replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
 }
 
 impl ControlLoop {
@@ -105,6 +107,7 @@ impl ControlLoop {
             history: HistoryWriter::new(history),
             faults,
             seq: 0,
+            replies: ArrayVec::new(),
         })
     }
 
@@ -158,6 +161,11 @@ impl ControlLoop {
         self.track(now_s, dt_s);
         self.actuate(now_s, dt_s);
         self.publish(now_s);
+        // Answer after publishing, so a requester that got its answer sees the new state.
+        for (tx, r) in self.replies.drain(..) {
+            // The requester may have gone away; nothing to do then.
+            let _ = tx.send(r);
+        }
     }
 
     fn sense(&mut self, dt_s: f64) -> Result<(), crate::plant::PlantError> {
@@ -201,8 +209,8 @@ impl ControlLoop {
             );
         }
         if let Some(reply) = c.reply {
-            // The requester may have gone away; nothing to do then.
-            let _ = reply.send(result.map(|()| after));
+            // At most COMMANDS_PER_CYCLE commands are handled per cycle, so this always fits.
+            let _ = self.replies.try_push((reply, result.map(|()| after)));
         }
     }
 

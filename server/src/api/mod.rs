@@ -1,0 +1,91 @@
+//! The HTTP side (DESIGN.md §4): `fn app(state) -> Router` with the REST API under `/api`, the
+//! OpenAPI document at `/api/openapi.json`, the `/ws` WebSocket and the console's static files at
+//! `/`. Handlers only talk to the loop through [`RuntimeHandle`] (bounded and latest-value
+//! channels), never hold a lock across `.await`.
+
+pub mod commands;
+pub mod error;
+pub mod extract;
+pub mod openapi;
+pub mod rest;
+pub mod web;
+pub mod ws;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::Router;
+use axum::extract::{Request, State};
+use axum::http::Method;
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post, put};
+use pneumarm::config::ArmConfig;
+
+use crate::runtime::RuntimeHandle;
+use crate::runtime::planner::Planner;
+use error::ApiError;
+
+/// Everything a handler needs; cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    /// The control loop.
+    pub rt: RuntimeHandle,
+    /// The planner (IK, durations), used on blocking threads.
+    pub planner: Arc<Planner>,
+    /// The arm in use.
+    pub cfg: Arc<ArmConfig>,
+    /// Token commands need; `None` = open (loopback bind).
+    pub token: Option<Arc<str>>,
+    /// The console's files; `None` or missing → a page saying how to build it.
+    pub web_dir: Option<PathBuf>,
+    /// Zero of the loop's clock (state `time_s` counts from it).
+    pub start: Instant,
+}
+
+impl AppState {
+    /// Seconds on the loop's clock now.
+    pub fn now_s(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+}
+
+/// The whole HTTP application.
+pub fn app(state: AppState) -> Router {
+    let api = Router::new()
+        .route("/health", get(rest::health))
+        .route("/config", get(rest::config))
+        .route("/state", get(rest::state))
+        .route("/goal", post(rest::goal))
+        .route("/joints", post(rest::joints))
+        .route("/ik", get(rest::ik))
+        .route("/stop", post(rest::stop))
+        .route("/estop", post(rest::estop))
+        .route("/reset", post(rest::reset))
+        .route("/controller", put(rest::controller))
+        .route("/history", get(rest::history))
+        .route("/openapi.json", get(openapi::document))
+        .fallback(|req: Request| async move { ApiError::not_found(req.uri().path()) })
+        .layer(middleware::from_fn_with_state(state.clone(), require_token));
+    let router = Router::new()
+        .nest("/api", api)
+        .route("/ws", get(ws::upgrade));
+    web::with_console(router, state.web_dir.as_deref()).with_state(state)
+}
+
+/// Writes (anything but GET/HEAD) need the token when one is set; watching stays open.
+async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {
+    if matches!(*req.method(), Method::GET | Method::HEAD) {
+        return next.run(req).await;
+    }
+    let given = req
+        .headers()
+        .get(axum::http::header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.strip_prefix("Bearer "));
+    match commands::authorize(&state, given) {
+        Ok(()) => next.run(req).await,
+        Err(e) => e.into_response(),
+    }
+}

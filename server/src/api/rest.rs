@@ -1,0 +1,175 @@
+//! REST handlers under `/api`. Each is documented for the OpenAPI document ([`super::openapi`]).
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+use pneumarm::config::ArmConfig;
+use pneumarm::protocol::{
+    CommandAccepted, ControllerRequest, GoalAccepted, GoalRequest, Health, History, IkAnswer,
+    JointsRequest, State as ArmState,
+};
+use serde::Deserialize;
+use utoipa::IntoParams;
+
+use super::AppState;
+use super::commands;
+use super::error::ApiError;
+use super::extract::{ApiJson, ApiQuery};
+use crate::runtime::CommandKind;
+
+/// Liveness and version.
+#[utoipa::path(get, path = "/api/health", tag = "status",
+    responses((status = 200, description = "The server is up", body = Health)))]
+pub async fn health() -> Json<Health> {
+    Json(Health {
+        status: "ok".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    })
+}
+
+/// The arm config in use (the TOML of `--config`, as JSON).
+#[utoipa::path(get, path = "/api/config", tag = "status",
+    responses((status = 200, description = "The arm config (ArmConfig as JSON)", content_type = "application/json")))]
+pub async fn config(State(s): State<AppState>) -> Json<ArmConfig> {
+    Json((*s.cfg).clone())
+}
+
+/// The latest state of the arm.
+#[utoipa::path(get, path = "/api/state", tag = "status",
+    responses((status = 200, description = "Latest state", body = ArmState)))]
+pub async fn state(State(s): State<AppState>) -> Json<ArmState> {
+    Json(s.rt.state())
+}
+
+/// Moves the tool to a goal along a planned trajectory.
+#[utoipa::path(post, path = "/api/goal", tag = "commands", request_body = GoalRequest,
+    responses(
+        (status = 202, description = "Planned and started", body = GoalAccepted),
+        (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
+        (status = 409, description = "A stop, e-stop or fault is latched", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "Unreachable (with closest_m), wrong types or values", body = pneumarm::protocol::ErrorBody),
+    ))]
+pub async fn goal(
+    State(s): State<AppState>,
+    ApiJson(req): ApiJson<GoalRequest>,
+) -> Result<(StatusCode, Json<GoalAccepted>), ApiError> {
+    let a = commands::goal(&s, req.x_m, req.y_m, req.duration_s).await?;
+    Ok((StatusCode::ACCEPTED, Json(a)))
+}
+
+/// Moves the joints to a goal.
+#[utoipa::path(post, path = "/api/joints", tag = "commands", request_body = JointsRequest,
+    responses(
+        (status = 202, description = "Planned and started", body = GoalAccepted),
+        (status = 409, description = "Latched", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "Outside the limits or of the wrong length", body = pneumarm::protocol::ErrorBody),
+    ))]
+pub async fn joints(
+    State(s): State<AppState>,
+    ApiJson(req): ApiJson<JointsRequest>,
+) -> Result<(StatusCode, Json<GoalAccepted>), ApiError> {
+    let a = commands::joints(&s, req.q_rad, req.duration_s).await?;
+    Ok((StatusCode::ACCEPTED, Json(a)))
+}
+
+/// Query of `GET /api/ik`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct IkQuery {
+    /// Target x, m.
+    pub x_m: f64,
+    /// Target y, m.
+    pub y_m: f64,
+}
+
+/// The IK solution for a tool target (no motion).
+#[utoipa::path(get, path = "/api/ik", tag = "planning", params(IkQuery),
+    responses(
+        (status = 200, description = "Solution and the limits at it", body = IkAnswer),
+        (status = 422, description = "Unreachable (with closest_m) or bad query", body = pneumarm::protocol::ErrorBody),
+    ))]
+pub async fn ik(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<IkQuery>,
+) -> Result<Json<IkAnswer>, ApiError> {
+    Ok(Json(commands::ik(&s, q.x_m, q.y_m).await?))
+}
+
+async fn simple(s: &AppState, kind: CommandKind) -> Result<Json<CommandAccepted>, ApiError> {
+    let mode = commands::simple(s, kind).await?;
+    Ok(Json(CommandAccepted { mode }))
+}
+
+/// Protective stop: holds the measured position, latched until reset.
+#[utoipa::path(post, path = "/api/stop", tag = "commands",
+    responses((status = 200, description = "Mode after the stop", body = CommandAccepted)))]
+pub async fn stop(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
+    simple(&s, CommandKind::Stop).await
+}
+
+/// Emergency stop: valves to the configured safe state, latched until reset.
+#[utoipa::path(post, path = "/api/estop", tag = "commands",
+    responses((status = 200, description = "Mode after the e-stop", body = CommandAccepted)))]
+pub async fn estop(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
+    simple(&s, CommandKind::Estop).await
+}
+
+/// Clears a latched stop, e-stop or fault; holds where the arm is, never starts motion.
+#[utoipa::path(post, path = "/api/reset", tag = "commands",
+    responses((status = 200, description = "Mode after the reset", body = CommandAccepted)))]
+pub async fn reset(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
+    simple(&s, CommandKind::Reset).await
+}
+
+/// Chooses the joint controller (bumpless).
+#[utoipa::path(put, path = "/api/controller", tag = "commands", request_body = ControllerRequest,
+    responses(
+        (status = 200, description = "Switched", body = CommandAccepted),
+        (status = 422, description = "Unknown kind", body = pneumarm::protocol::ErrorBody),
+    ))]
+pub async fn controller(
+    State(s): State<AppState>,
+    ApiJson(req): ApiJson<ControllerRequest>,
+) -> Result<Json<CommandAccepted>, ApiError> {
+    simple(&s, CommandKind::SetController(req.kind)).await
+}
+
+/// Query of `GET /api/history`.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct HistoryQuery {
+    /// How far back, s (0-60, default 10).
+    pub seconds: Option<f64>,
+    /// Sample rate of the answer, Hz (up to the loop rate, default 50).
+    pub rate_hz: Option<f64>,
+}
+
+/// Recorded loop samples, decimated.
+#[utoipa::path(get, path = "/api/history", tag = "status", params(HistoryQuery),
+    responses(
+        (status = 200, description = "Samples, oldest first", body = History),
+        (status = 422, description = "Out-of-range query", body = pneumarm::protocol::ErrorBody),
+    ))]
+pub async fn history(
+    State(s): State<AppState>,
+    ApiQuery(q): ApiQuery<HistoryQuery>,
+) -> Result<Json<History>, ApiError> {
+    let seconds = q.seconds.unwrap_or(10.0);
+    let loop_hz = s.cfg.control.rate_hz;
+    let rate_hz = q.rate_hz.unwrap_or(50.0_f64.min(loop_hz));
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= crate::runtime::HISTORY_S) {
+        return Err(ApiError::invalid(format!(
+            "seconds = {seconds} must be in (0, 60]"
+        )));
+    }
+    if !(rate_hz.is_finite() && rate_hz > 0.0 && rate_hz <= loop_hz) {
+        return Err(ApiError::invalid(format!(
+            "rate_hz = {rate_hz} must be in (0, {loop_hz}] (the loop rate)"
+        )));
+    }
+    let rt = s.rt.clone();
+    let samples = tokio::task::spawn_blocking(move || rt.history(seconds, rate_hz))
+        .await
+        .map_err(|e| ApiError::internal(format!("history task: {e}")))?;
+    Ok(Json(History { rate_hz, samples }))
+}

@@ -1,0 +1,146 @@
+//! `pneumarm serve`: the control loop on a plant (simulated by default) behind the REST and
+//! WebSocket API and the console. Binds loopback by default; on any other address commands need
+//! a token. Ctrl-C puts the valves into the safe state first, then stops.
+
+use std::hash::{BuildHasher, Hasher};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+
+use super::CliError;
+use crate::api::{self, AppState};
+use crate::plant::spec::PlantSpec;
+use crate::runtime::Runtime;
+use crate::runtime::clock::MonotonicClock;
+use crate::runtime::planner::Planner;
+
+/// Arguments of `pneumarm serve`.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Address to listen on; port 0 picks a free port (the chosen address is printed).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Arm config (TOML); default: the built-in copy of assets/arm.toml.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Plant backend: `sim` (the simulated arm) or `ideal` (a first-order stand-in for tests).
+    #[arg(long, default_value = "sim")]
+    pub plant: PlantSpec,
+    /// Seed of the simulator's sensor noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Directory of the built console served at `/` (default: web-dist/ at the repo root).
+    #[arg(long, value_name = "DIR")]
+    pub web_dir: Option<PathBuf>,
+    /// Token for commands when bound to a non-loopback address (default: generated, printed).
+    #[arg(long, value_name = "T")]
+    pub token: Option<String>,
+}
+
+/// Runs `pneumarm serve` until Ctrl-C.
+pub fn run(args: &ServeArgs) -> Result<(), CliError> {
+    let cfg = super::config::load(args.config.as_deref())?;
+    let token: Option<Arc<str>> = match (&args.token, args.addr.ip().is_loopback()) {
+        (Some(t), _) if t.is_empty() => return Err(CliError::usage("--token must not be empty")),
+        (Some(t), _) => Some(t.as_str().into()),
+        (None, true) => None,
+        (None, false) => Some(generate_token().into()),
+    };
+    let web_dir = args.web_dir.clone().or_else(default_web_dir);
+    let plant = args
+        .plant
+        .open(&cfg, args.seed)
+        .map_err(|e| CliError::usage(format!("--plant {}: {e}", args.plant)))?;
+    let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
+
+    let start = Instant::now();
+    let rt = Runtime::start(&cfg, plant, Arc::new(MonotonicClock::starting_at(start)))
+        .context("starting the control loop")?;
+    let state = AppState {
+        rt: rt.handle(),
+        planner: Arc::new(planner),
+        cfg: Arc::new(cfg.clone()),
+        token: token.clone(),
+        web_dir: web_dir.clone(),
+        start,
+    };
+    let tokio_rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .thread_name("http")
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let served = tokio_rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.addr)
+            .await
+            .with_context(|| format!("cannot listen on {}", args.addr))?;
+        let local = listener.local_addr()?;
+        // The first line on stdout is the address: tests and scripts read it.
+        println!("pneumarm listening on http://{local}");
+        if let Some(t) = &token {
+            println!("commands need the token: {t}  (Authorization: Bearer {t}; /ws?token={t})");
+        }
+        tracing::info!(
+            addr = %local,
+            plant = %args.plant,
+            rate_hz = cfg.control.rate_hz,
+            web_dir = ?web_dir,
+            "serving"
+        );
+        axum::serve(listener, api::app(state))
+            .with_graceful_shutdown(shutdown_signal())
+            .await
+            .context("http server")
+    });
+    // Valves to the safe state first (the loop's last act), then the process ends.
+    rt.shutdown();
+    tracing::info!("stopped");
+    served.map_err(CliError::Failed)
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if tokio::signal::ctrl_c().await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+    tracing::info!("shutting down: valves to the safe state");
+}
+
+/// `web-dist/` next to the workspace, if the binary runs from a checkout; else `./web-dist`.
+fn default_web_dir() -> Option<PathBuf> {
+    let repo = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../web-dist"));
+    if repo.is_dir() {
+        return Some(repo);
+    }
+    Some(PathBuf::from("web-dist"))
+}
+
+/// 128 random bits as hex, from the OS-seeded hasher keys (no extra dependency).
+fn generate_token() -> String {
+    let word = || {
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u128(Instant::now().elapsed().as_nanos());
+        h.finish()
+    };
+    format!("{:016x}{:016x}", word(), word())
+}

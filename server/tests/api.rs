@@ -1,0 +1,381 @@
+//! The router driven in-process with tower's `oneshot` (no sockets): every REST endpoint, the
+//! error shape, latches, the token rule, the OpenAPI document and the console fallback.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::body::Body;
+use axum::http::{Request, StatusCode, header};
+use http_body_util::BodyExt;
+use pneumarm::config::ArmConfig;
+use pneumarm_server::api::{AppState, app};
+use pneumarm_server::plant::IdealPlant;
+use pneumarm_server::runtime::Runtime;
+use pneumarm_server::runtime::clock::MonotonicClock;
+use pneumarm_server::runtime::planner::Planner;
+use serde_json::{Value, json};
+use tower::ServiceExt;
+
+struct Server {
+    state: AppState,
+    _rt: Runtime,
+}
+
+fn server(token: Option<&str>) -> Server {
+    let cfg = ArmConfig::builtin().unwrap();
+    let start = Instant::now();
+    let rt = Runtime::start(
+        &cfg,
+        Box::new(IdealPlant::new(cfg.n())),
+        Arc::new(MonotonicClock::starting_at(start)),
+    )
+    .unwrap();
+    let state = AppState {
+        rt: rt.handle(),
+        planner: Arc::new(Planner::new(&cfg).unwrap()),
+        cfg: Arc::new(cfg),
+        token: token.map(Into::into),
+        web_dir: None,
+        start,
+    };
+    Server { state, _rt: rt }
+}
+
+async fn call(s: &Server, method: &str, uri: &str, body: Option<&str>) -> (StatusCode, Value) {
+    call_with(s, method, uri, body, None).await
+}
+
+async fn call_with(
+    s: &Server,
+    method: &str,
+    uri: &str,
+    body: Option<&str>,
+    bearer: Option<&str>,
+) -> (StatusCode, Value) {
+    let mut req = Request::builder().method(method).uri(uri);
+    if let Some(t) = bearer {
+        req = req.header(header::AUTHORIZATION, format!("Bearer {t}"));
+    }
+    let req = req
+        .body(body.map_or_else(Body::empty, |b| Body::from(b.to_owned())))
+        .unwrap();
+    let resp = app(s.state.clone()).oneshot(req).await.unwrap();
+    let status = resp.status();
+    let bytes = resp.into_body().collect().await.unwrap().to_bytes();
+    let v = serde_json::from_slice(&bytes)
+        .unwrap_or(Value::String(String::from_utf8_lossy(&bytes).into()));
+    (status, v)
+}
+
+fn assert_error(v: &Value, code: &str) {
+    assert_eq!(v["error"]["code"], code, "{v}");
+    assert!(
+        v["error"]["message"]
+            .as_str()
+            .is_some_and(|m| !m.is_empty()),
+        "{v}"
+    );
+}
+
+async fn wait_mode(s: &Server, mode: &str, within: Duration) -> Value {
+    let t0 = Instant::now();
+    loop {
+        let (_, st) = call(s, "GET", "/api/state", None).await;
+        if st["mode"] == mode {
+            return st;
+        }
+        assert!(
+            t0.elapsed() < within,
+            "mode {} after {within:?}, wanted {mode}",
+            st["mode"]
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+#[tokio::test]
+async fn health_config_state() {
+    let s = server(None);
+    let (st, v) = call(&s, "GET", "/api/health", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["status"], "ok");
+    assert_eq!(v["version"], env!("CARGO_PKG_VERSION"));
+    let (st, v) = call(&s, "GET", "/api/config", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["chain"]["segments"], 6);
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let (st, v) = call(&s, "GET", "/api/state", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["type"], Value::Null, "REST state is the bare object");
+    assert_eq!(v["q_rad"].as_array().unwrap().len(), 6);
+    assert_eq!(v["q_limit_rad"][0][1].as_f64().unwrap(), 30f64.to_radians());
+    assert_eq!(v["loop"]["rate_hz"], 500.0);
+    assert!(v["time_s"].as_f64().unwrap() > 0.0);
+}
+
+#[tokio::test]
+async fn a_reachable_goal_is_reached_and_the_arm_holds() {
+    let s = server(None);
+    let (st, v) = call(&s, "POST", "/api/goal", Some(r#"{"x_m":0.15,"y_m":0.5}"#)).await;
+    assert_eq!(st, StatusCode::ACCEPTED, "{v}");
+    assert!(v["duration_s"].as_f64().unwrap() >= 0.2);
+    assert_eq!(v["q_goal_rad"].as_array().unwrap().len(), 6);
+    let (_, moving) = call(&s, "GET", "/api/state", None).await;
+    assert_eq!(moving["goal_m"], json!([0.15, 0.5]));
+    let st = wait_mode(&s, "holding", Duration::from_secs(10)).await;
+    let tool = &st["tool_m"];
+    let err = (tool[0].as_f64().unwrap() - 0.15).hypot(tool[1].as_f64().unwrap() - 0.5);
+    assert!(err < 2e-3, "tool {tool} is {err} m from the goal");
+}
+
+#[tokio::test]
+async fn an_unreachable_goal_gets_422_with_the_closest_point() {
+    let s = server(None);
+    for uri in ["/api/goal"] {
+        let (st, v) = call(&s, "POST", uri, Some(r#"{"x_m":1.0,"y_m":0.0}"#)).await;
+        assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY);
+        assert_error(&v, "unreachable");
+        let c = v["error"]["closest_m"].as_array().unwrap();
+        let r = c[0].as_f64().unwrap().hypot(c[1].as_f64().unwrap());
+        assert!(r <= 0.6 + 1e-9, "{v}");
+    }
+    let (st, v) = call(&s, "GET", "/api/ik?x_m=1.0&y_m=0.0", None).await;
+    assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_error(&v, "unreachable");
+    assert_eq!(call(&s, "GET", "/api/state", None).await.1["mode"], "idle");
+}
+
+#[tokio::test]
+async fn bad_bodies_get_4xx_in_the_error_shape_and_the_server_keeps_running() {
+    let s = server(None);
+    let cases: &[(&str, &str, StatusCode, &str)] = &[
+        (
+            "/api/goal",
+            "{not json",
+            StatusCode::BAD_REQUEST,
+            "bad_json",
+        ),
+        ("/api/goal", "", StatusCode::BAD_REQUEST, "bad_json"),
+        (
+            "/api/goal",
+            r#"{"x_m":NaN,"y_m":0.5}"#,
+            StatusCode::BAD_REQUEST,
+            "bad_json",
+        ),
+        (
+            "/api/goal",
+            r#"{"x_m":"0.1","y_m":0.5}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+        (
+            "/api/goal",
+            r#"{"x_m":0.1}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+        (
+            "/api/goal",
+            r#"{"x_m":0.1,"y_m":0.5,"z_m":1}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+        (
+            "/api/goal",
+            r#"{"x_m":0.1,"y_m":0.5,"duration_s":-1}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+        (
+            "/api/goal",
+            "42",
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+        (
+            "/api/joints",
+            r#"{"q_rad":[0,0,0]}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+        (
+            "/api/joints",
+            r#"{"q_rad":[0,0,0,0,0,0.7]}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+        (
+            "/api/joints",
+            r#"{"q_rad":"all"}"#,
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+        ),
+    ];
+    for (uri, body, status, code) in cases {
+        let (st, v) = call(&s, "POST", uri, Some(body)).await;
+        assert_eq!(st, *status, "{uri} {body}: {v}");
+        assert_eq!(v["error"]["code"], *code, "{uri} {body}: {v}");
+        assert_error(&v, code);
+    }
+    let (st, v) = call(&s, "PUT", "/api/controller", Some(r#"{"kind":"fuzzy"}"#)).await;
+    assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_error(&v, "invalid");
+    for uri in [
+        "/api/ik?x_m=a&y_m=0",
+        "/api/ik?x_m=0.1",
+        "/api/history?seconds=100",
+        "/api/history?rate_hz=0",
+    ] {
+        let (st, v) = call(&s, "GET", uri, None).await;
+        assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{uri}: {v}");
+        assert_error(&v, "invalid");
+    }
+    let (st, v) = call(&s, "GET", "/api/nothing", None).await;
+    assert_eq!(st, StatusCode::NOT_FOUND);
+    assert_error(&v, "not_found");
+    // Still serving, still idle.
+    let (st, v) = call(&s, "GET", "/api/state", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["mode"], "idle");
+}
+
+#[tokio::test]
+async fn estop_latches_goals_are_refused_until_reset() {
+    let s = server(None);
+    let (st, v) = call(&s, "POST", "/api/estop", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["mode"], "estop");
+    for (uri, body) in [
+        ("/api/goal", r#"{"x_m":0.1,"y_m":0.5}"#),
+        ("/api/joints", r#"{"q_rad":[0,0,0,0,0,0]}"#),
+    ] {
+        let (st, v) = call(&s, "POST", uri, Some(body)).await;
+        assert_eq!(st, StatusCode::CONFLICT, "{v}");
+        assert_error(&v, "latched");
+    }
+    // A stop does not weaken the e-stop.
+    assert_eq!(call(&s, "POST", "/api/stop", None).await.1["mode"], "estop");
+    let (st, v) = call(&s, "POST", "/api/reset", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["mode"], "holding");
+    let (st, _) = call(&s, "POST", "/api/goal", Some(r#"{"x_m":0.1,"y_m":0.5}"#)).await;
+    assert_eq!(st, StatusCode::ACCEPTED);
+    let (_, v) = call(&s, "POST", "/api/stop", None).await;
+    assert_eq!(v["mode"], "stopped");
+    let (st, v) = call(&s, "POST", "/api/goal", Some(r#"{"x_m":0.1,"y_m":0.5}"#)).await;
+    assert_eq!(st, StatusCode::CONFLICT);
+    assert_error(&v, "latched");
+}
+
+#[tokio::test]
+async fn ik_joints_controller_history() {
+    let s = server(None);
+    let (st, v) = call(&s, "GET", "/api/ik?x_m=0.1&y_m=0.5", None).await;
+    assert_eq!(st, StatusCode::OK, "{v}");
+    assert_eq!(v["q_rad"].as_array().unwrap().len(), 6);
+    assert_eq!(v["q_limit_rad"].as_array().unwrap().len(), 6);
+    assert!(v["iterations"].as_u64().is_some());
+    let (st, v) = call(
+        &s,
+        "POST",
+        "/api/joints",
+        Some(r#"{"q_rad":[0.1,0,0,0,0,-0.1],"duration_s":1.0}"#),
+    )
+    .await;
+    assert_eq!(st, StatusCode::ACCEPTED, "{v}");
+    assert_eq!(v["duration_s"], 1.0);
+    let (st, v) = call(&s, "PUT", "/api/controller", Some(r#"{"kind":"baseline"}"#)).await;
+    assert_eq!(st, StatusCode::OK, "{v}");
+    wait_mode(&s, "holding", Duration::from_secs(10)).await;
+    let (_, st) = call(&s, "GET", "/api/state", None).await;
+    assert_eq!(st["controller"], "baseline");
+    let (st, v) = call(&s, "GET", "/api/history?seconds=0.5&rate_hz=100", None).await;
+    assert_eq!(st, StatusCode::OK);
+    let n = v["samples"].as_array().unwrap().len();
+    assert!((45..=51).contains(&n), "{n} samples");
+    assert_eq!(v["samples"][0]["q_rad"].as_array().unwrap().len(), 6);
+}
+
+#[tokio::test]
+async fn with_a_token_commands_need_it_and_watching_stays_open() {
+    let s = server(Some("s3cret"));
+    assert_eq!(call(&s, "GET", "/api/state", None).await.0, StatusCode::OK);
+    let (st, v) = call(&s, "POST", "/api/estop", None).await;
+    assert_eq!(st, StatusCode::UNAUTHORIZED);
+    assert_error(&v, "unauthorized");
+    let (st, _) = call_with(&s, "POST", "/api/estop", None, Some("wrong")).await;
+    assert_eq!(st, StatusCode::UNAUTHORIZED);
+    let (st, v) = call_with(&s, "POST", "/api/estop", None, Some("s3cret")).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["mode"], "estop");
+}
+
+#[tokio::test]
+async fn the_openapi_document_lists_every_route() {
+    let s = server(None);
+    let (st, v) = call(&s, "GET", "/api/openapi.json", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert!(v["openapi"].as_str().unwrap().starts_with("3."));
+    let paths = v["paths"].as_object().unwrap();
+    for (p, m) in [
+        ("/api/health", "get"),
+        ("/api/config", "get"),
+        ("/api/state", "get"),
+        ("/api/goal", "post"),
+        ("/api/joints", "post"),
+        ("/api/ik", "get"),
+        ("/api/stop", "post"),
+        ("/api/estop", "post"),
+        ("/api/reset", "post"),
+        ("/api/controller", "put"),
+        ("/api/history", "get"),
+    ] {
+        assert!(
+            paths.get(p).and_then(|x| x.get(m)).is_some(),
+            "{m} {p} missing"
+        );
+        // And the route really exists with that method (not a 404/405).
+        let body = if m == "get" { None } else { Some("{}") };
+        let (st, _) = call(&s, &m.to_uppercase(), p, body).await;
+        assert!(
+            st != StatusCode::NOT_FOUND && st != StatusCode::METHOD_NOT_ALLOWED,
+            "{m} {p}: {st}"
+        );
+    }
+    assert_eq!(
+        paths.len(),
+        11,
+        "undocumented or extra paths: {:?}",
+        paths.keys()
+    );
+    assert!(v["components"]["schemas"]["State"].is_object());
+    assert!(v["components"]["schemas"]["ErrorBody"].is_object());
+}
+
+#[tokio::test]
+async fn without_a_console_the_root_says_how_to_build_it() {
+    let s = server(None);
+    let (st, v) = call(&s, "GET", "/", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert!(v.as_str().unwrap().contains("console is not built"), "{v}");
+}
+
+#[tokio::test]
+async fn a_console_directory_is_served_at_the_root() {
+    let dir = std::env::temp_dir().join(format!("pneumarm-web-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("index.html"),
+        "<!doctype html><title>console</title>",
+    )
+    .unwrap();
+    let mut s = server(None);
+    s.state.web_dir = Some(dir.clone());
+    let (st, v) = call(&s, "GET", "/", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert!(v.as_str().unwrap().contains("<title>console</title>"));
+    assert_eq!(call(&s, "GET", "/api/health", None).await.0, StatusCode::OK);
+    std::fs::remove_dir_all(dir).ok();
+}

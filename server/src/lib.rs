@@ -5,5 +5,6 @@
 pub mod api;
 pub mod can;
 pub mod cli;
+pub mod figures;
 pub mod plant;
 pub mod runtime;

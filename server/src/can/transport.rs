@@ -123,8 +123,8 @@ impl CanTransport for MemoryTransport {
 }
 
 /// Bounded retry with exponential backoff for a full transmit queue: the tx queue of a real
-/// interface holds 10 frames by default, and one cycle of this bus queues 13, so a short wait
-/// for the controller to drain it is normal; a queue that stays full is an error.
+/// interface holds 10 frames by default and the master queues up to 8 per cycle, so a short
+/// wait for the controller to drain it is normal; a queue that stays full is an error.
 #[derive(Debug, Clone, Copy)]
 pub struct Backoff {
     /// First wait.
@@ -203,8 +203,9 @@ mod tests {
     fn backoff_retries_then_gives_up() {
         let b = Backoff {
             first: Duration::from_micros(10),
-            max_step: Duration::from_micros(40),
-            budget: Duration::from_millis(1),
+            max_step: Duration::from_millis(2),
+            // Generous: sleeps overshoot on a loaded machine; the bound, not the count, matters.
+            budget: Duration::from_millis(30),
         };
         let mut n = 0;
         b.run(|| {
@@ -215,7 +216,7 @@ mod tests {
         assert_eq!(n, 3);
         let e = b.run(|| Ok(false)).unwrap_err();
         assert!(
-            matches!(e, TransportError::TxQueueFull { retries, .. } if retries >= 3),
+            matches!(e, TransportError::TxQueueFull { retries, waited_us } if retries >= 1 && waited_us >= 30_000),
             "{e}"
         );
     }

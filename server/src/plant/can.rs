@@ -10,10 +10,13 @@ use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::Fault;
 
 use super::{Plant, PlantError};
-use crate::can::Clock;
+use std::sync::Arc;
+
 use crate::can::canopen::master::{Master, MasterConfig, Phase, codes};
 use crate::can::frame::CanFrame;
+use crate::can::now_us;
 use crate::can::transport::CanTransport;
+use crate::runtime::clock::Clock;
 
 /// Frames taken from the transport per `advance` at most (a babbling bus cannot stall the loop).
 const MAX_RX_PER_CYCLE: usize = 256;
@@ -21,7 +24,7 @@ const MAX_RX_PER_CYCLE: usize = 256;
 /// The CAN plant.
 pub struct CanPlant {
     transport: Box<dyn CanTransport>,
-    clock: Box<dyn Clock>,
+    clock: Arc<dyn Clock>,
     master: Master,
     out: Vec<CanFrame>,
     meas: Measurement,
@@ -31,7 +34,7 @@ pub struct CanPlant {
 
 impl CanPlant {
     /// A plant on `transport`; call [`CanPlant::start`] (or let the first cycles do it).
-    pub fn new(transport: Box<dyn CanTransport>, clock: Box<dyn Clock>, cfg: MasterConfig) -> Self {
+    pub fn new(transport: Box<dyn CanTransport>, clock: Arc<dyn Clock>, cfg: MasterConfig) -> Self {
         Self {
             transport,
             clock,
@@ -46,7 +49,7 @@ impl CanPlant {
     /// Runs NMT start-up and the first SYNC cycles until every node has sent feedback, polling
     /// at the SYNC period; fails with the fault if start-up does not finish within `timeout`.
     pub fn start(&mut self, timeout: Duration) -> Result<(), PlantError> {
-        let t0 = self.clock.now_us();
+        let t0 = now_us(self.clock.as_ref());
         let period = Duration::from_micros(self.master.config().sync_period_us);
         loop {
             self.cycle();
@@ -57,7 +60,7 @@ impl CanPlant {
             if let Some(f) = self.master.faults().first() {
                 return Err(PlantError::Link(format!("{}: {}", f.code, f.message)));
             }
-            if self.clock.now_us() - t0 > timeout.as_micros() as u64 {
+            if now_us(self.clock.as_ref()) - t0 > timeout.as_micros() as u64 {
                 return Err(PlantError::Link(format!(
                     "CAN start-up did not finish within {} ms (phase {:?}) on {}",
                     timeout.as_millis(),
@@ -79,13 +82,8 @@ impl CanPlant {
         self.link_errors
     }
 
-    /// Clears latched faults and runs NMT start-up again (the only recovery).
-    pub fn reset(&mut self) {
-        self.master.reset();
-    }
-
     fn cycle(&mut self) {
-        let now = self.clock.now_us();
+        let now = now_us(self.clock.as_ref());
         // Frames drained now arrived at some time since the last drain: stamp them with the
         // earliest, so that a timeout never runs late by the up-to-one-cycle wait in the queue
         // (a lost heartbeat is then declared 3 periods after the last one, give or take a
@@ -105,7 +103,7 @@ impl CanPlant {
                 }
             }
         }
-        self.master.poll(self.clock.now_us(), &mut self.out);
+        self.master.poll(now_us(self.clock.as_ref()), &mut self.out);
         self.send_out();
     }
 
@@ -124,7 +122,7 @@ impl CanPlant {
             failed = Some(e.to_string());
         }
         if let Some(e) = failed {
-            let now = self.clock.now_us();
+            let now = now_us(self.clock.as_ref());
             self.link_error(now, &e);
         }
     }
@@ -190,6 +188,14 @@ impl Plant for CanPlant {
             faults: self.master.faults().to_vec(),
         }
     }
+
+    /// Clears latched faults and runs NMT start-up again (the only recovery); the last
+    /// measurement stays readable meanwhile, and the nodes hold until they run again.
+    fn reset(&mut self) -> Result<(), PlantError> {
+        self.master.reset();
+        self.cycle();
+        Ok(())
+    }
 }
 
 /// The faults of a plant as one line, for logs.
@@ -199,4 +205,160 @@ pub fn describe_faults(faults: &[Fault]) -> String {
         .map(|f| format!("{}: {}", f.code, f.message))
         .collect::<Vec<_>>()
         .join("; ")
+}
+
+/// Which bus a CAN plant talks on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CanLink {
+    /// A SocketCAN interface (`can0`, `vcan0`).
+    SocketCan(String),
+    /// The loopback UDP tunnel with cannelloni framing: local port, remote port.
+    Udp(u16, u16),
+}
+
+/// A `--plant` choice for CAN: `can:IFACE` or `can-udp:LOCAL_PORT:REMOTE_PORT`, each with an
+/// optional `@RATE_HZ` (default 200); a rate whose worst-case bus load exceeds 80 % is refused.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CanSpec {
+    /// The bus.
+    pub link: CanLink,
+    /// Control (= SYNC) rate, Hz; the loop runs at it.
+    pub rate_hz: f64,
+}
+
+impl CanSpec {
+    /// Parses `can:IFACE[@HZ]` or `can-udp:L:R[@HZ]`; `Ok(None)` for a name that is not CAN.
+    pub fn parse(text: &str) -> Result<Option<Self>, String> {
+        let (body, rate) = match text.split_once('@') {
+            Some((b, r)) => {
+                let hz: f64 = r
+                    .parse()
+                    .map_err(|_| format!("`{text}`: rate `{r}` is not a number of Hz"))?;
+                if !(hz.is_finite() && hz >= 1.0) {
+                    return Err(format!("`{text}`: rate must be ≥ 1 Hz"));
+                }
+                (b, hz)
+            }
+            None => (text, crate::can::DEFAULT_RATE_HZ),
+        };
+        let link = if let Some(ports) = body.strip_prefix("can-udp:") {
+            let bad = || {
+                format!("`{text}`: expected can-udp:LOCAL_PORT:REMOTE_PORT, e.g. can-udp:5000:5001")
+            };
+            let (l, r) = ports.split_once(':').ok_or_else(bad)?;
+            CanLink::Udp(l.parse().map_err(|_| bad())?, r.parse().map_err(|_| bad())?)
+        } else if let Some(iface) = body.strip_prefix("can:") {
+            if iface.is_empty()
+                || iface.len() > 15
+                || !iface
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+            {
+                return Err(format!(
+                    "`{text}`: expected can:IFACE with an interface name such as can0"
+                ));
+            }
+            CanLink::SocketCan(iface.to_string())
+        } else {
+            return Ok(None);
+        };
+        Ok(Some(Self {
+            link,
+            rate_hz: rate,
+        }))
+    }
+
+    /// The bus load of `nodes` nodes at this rate.
+    pub fn bus_load(&self, nodes: usize) -> crate::can::busload::BusLoad {
+        crate::can::busload::BusLoad::compute(
+            self.rate_hz,
+            nodes,
+            crate::can::BITRATE,
+            crate::can::canopen::HEARTBEAT_PERIOD_US as f64 * 1e-6,
+        )
+    }
+
+    /// The master's settings for `cfg` at this rate.
+    pub fn master_config(&self, cfg: &pneumarm::config::ArmConfig) -> MasterConfig {
+        let mech_max = cfg.mechanical_rad().iter().fold(0.0f64, |a, &b| a.max(b));
+        MasterConfig {
+            p_max_pa: cfg.muscle.p_max_pa,
+            safe_state: cfg.safety.safe_state,
+            // A sensor can read a little past the stops; much further is a broken sensor.
+            plausible_angle_max_rad: mech_max + 10f64.to_radians(),
+            plausible_pressure_max_pa: (cfg.muscle.p_max_pa * 1.5).max(1e6),
+            ..MasterConfig::new(cfg.n() as u8, self.rate_hz)
+        }
+    }
+
+    /// Checks the bus load (refusing above 80 % with the arithmetic), opens the transport, runs
+    /// the NMT start-up (5 s at most) and returns the running plant with the bus-load line for
+    /// the start-up log.
+    pub fn open(
+        &self,
+        cfg: &pneumarm::config::ArmConfig,
+    ) -> Result<(CanPlant, String), PlantError> {
+        let load = self.bus_load(cfg.n());
+        load.check().map_err(PlantError::BadCommand)?;
+        let transport: Box<dyn CanTransport> = match &self.link {
+            CanLink::Udp(l, r) => Box::new(
+                crate::can::udp::UdpTransport::loopback(*l, *r)
+                    .map_err(|e| PlantError::Link(e.to_string()))?,
+            ),
+            #[cfg(target_os = "linux")]
+            CanLink::SocketCan(iface) => Box::new(
+                crate::can::socketcan::SocketCanTransport::open(
+                    iface,
+                    &crate::can::socketcan::MASTER_FILTERS,
+                )
+                .map_err(|e| PlantError::Link(e.to_string()))?,
+            ),
+            #[cfg(not(target_os = "linux"))]
+            CanLink::SocketCan(_) => return Err(PlantError::Link("SocketCAN needs Linux".into())),
+        };
+        let mut plant = CanPlant::new(
+            transport,
+            Arc::new(crate::runtime::clock::MonotonicClock::new()),
+            self.master_config(cfg),
+        );
+        plant.start(Duration::from_secs(5))?;
+        Ok((plant, load.explain()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_can_specs_and_refuses_overload() {
+        let s = CanSpec::parse("can-udp:5000:5001").unwrap().unwrap();
+        assert_eq!(
+            (s.link.clone(), s.rate_hz),
+            (CanLink::Udp(5000, 5001), 200.0)
+        );
+        let s = CanSpec::parse("can:can0@250").unwrap().unwrap();
+        assert_eq!(
+            (s.link.clone(), s.rate_hz),
+            (CanLink::SocketCan("can0".into()), 250.0)
+        );
+        assert_eq!(CanSpec::parse("sim").unwrap(), None);
+        assert!(CanSpec::parse("can-udp:5000").is_err());
+        assert!(CanSpec::parse("can:").is_err());
+        assert!(CanSpec::parse("can:can0@fast").is_err());
+        let cfg = pneumarm::config::ArmConfig::builtin().unwrap();
+        let too_fast = CanSpec::parse("can-udp:1:2@1000").unwrap().unwrap();
+        let Err(PlantError::BadCommand(msg)) = too_fast.open(&cfg).map(|_| ()) else {
+            panic!("1 kHz must be refused")
+        };
+        assert!(msg.contains("refused") && msg.contains("1000 Hz"), "{msg}");
+        assert!(
+            CanSpec::parse("can-udp:1:2")
+                .unwrap()
+                .unwrap()
+                .bus_load(6)
+                .check()
+                .is_ok()
+        );
+    }
 }

@@ -424,6 +424,21 @@ pub fn mode_name(mode: pneumarm::protocol::Mode) -> &'static str {
     }
 }
 
+/// The WebSocket URL for a page served with `protocol` (`http:`/`https:`), `host` and query
+/// `search` (`?token=..` is passed on, so a token-guarded server accepts the console's commands).
+pub fn ws_url(protocol: &str, host: &str, search: &str) -> String {
+    let scheme = if protocol == "https:" { "wss" } else { "ws" };
+    let token = search
+        .trim_start_matches('?')
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("token="))
+        .filter(|t| !t.is_empty());
+    match token {
+        Some(t) => format!("{scheme}://{host}/ws?token={t}"),
+        None => format!("{scheme}://{host}/ws"),
+    }
+}
+
 /// The URL of the IK preview request for a goal.
 pub fn ik_url(target_m: [f64; 2]) -> String {
     format!("/api/ik?x_m={:.5}&y_m={:.5}", target_m[0], target_m[1])
@@ -733,6 +748,19 @@ mod tests {
             matches!(&c.preview, Some(Preview::Unreachable { message, .. }) if message == "HTTP 502")
         );
         assert_eq!(ik_url([0.1, -0.25]), "/api/ik?x_m=0.10000&y_m=-0.25000");
+    }
+
+    #[test]
+    fn websocket_urls() {
+        assert_eq!(
+            ws_url("http:", "127.0.0.1:8080", ""),
+            "ws://127.0.0.1:8080/ws"
+        );
+        assert_eq!(
+            ws_url("https:", "arm.lab", "?x=1&token=abc"),
+            "wss://arm.lab/ws?token=abc"
+        );
+        assert_eq!(ws_url("http:", "h:1", "?token="), "ws://h:1/ws");
     }
 
     #[test]

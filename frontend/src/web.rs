@@ -55,7 +55,8 @@ pub fn now_s() -> f64 {
         .map_or(0.0, |p| p.now() / 1000.0)
 }
 
-/// The WebSocket URL of the server that served this page.
+/// The WebSocket URL of the server that served this page. A `token` in the page's query (a server
+/// bound beyond loopback needs one for commands) is passed on.
 pub fn ws_url() -> String {
     let loc = web_sys::window().map(|w| w.location());
     let proto = loc
@@ -66,8 +67,11 @@ pub fn ws_url() -> String {
         .as_ref()
         .and_then(|l| l.host().ok())
         .unwrap_or_else(|| "127.0.0.1:8080".into());
-    let scheme = if proto == "https:" { "wss" } else { "ws" };
-    format!("{scheme}://{host}/ws")
+    let search = loc
+        .as_ref()
+        .and_then(|l| l.search().ok())
+        .unwrap_or_default();
+    crate::model::ws_url(&proto, &host, &search)
 }
 
 /// Writes the page state for tests into `#console-state`.

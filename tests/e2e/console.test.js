@@ -3,35 +3,24 @@
 // make: the arm is drawn (pixels, not the backend's word), a click moves the real arm there (seen
 // through /api/state), and e-stop (Esc and the button) latches.
 //
-// Needs: the server binary (PNEUMARM_BIN, default target/debug/pneumarm) and the built console
+// Needs: the server binary (PNEUMARM_BIN, default target/release/pneumarm: a debug build cannot
+// hold the 500 Hz loop, and the simulated arm then shakes) and the built console
 // (PNEUMARM_WEB_DIR, default web-dist/, from `cargo xtask web`). Prints the measured figures.
 "use strict";
 const { test, before, after } = require("node:test");
 const assert = require("node:assert/strict");
 const { spawn } = require("node:child_process");
 const fs = require("node:fs");
-const net = require("node:net");
 const path = require("node:path");
 const { launch, pageState, waitForState } = require("./browser.js");
 const { analyse } = require("./pixels.js");
 
 const ROOT = path.resolve(__dirname, "../..");
-const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/debug/pneumarm");
+const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
 const OUT_DIR = path.join(__dirname, "out");
 
 let server, serverLog = "", base, browser, page;
-
-function freePort() {
-  return new Promise((resolve, reject) => {
-    const s = net.createServer();
-    s.on("error", reject);
-    s.listen(0, "127.0.0.1", () => {
-      const { port } = s.address();
-      s.close(() => resolve(port));
-    });
-  });
-}
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
@@ -65,21 +54,28 @@ before(async () => {
     if (!fs.existsSync(f)) throw new Error(`${f} is missing: build it first (scripts/test.sh does)`);
   }
   fs.mkdirSync(OUT_DIR, { recursive: true });
-  const port = await freePort();
-  base = `http://127.0.0.1:${port}`;
-  server = spawn(BIN, ["serve", "--addr", `127.0.0.1:${port}`, "--web-dir", WEB_DIR], {
+  // Port 0: the server picks a free port and prints the address as its first stdout line.
+  server = spawn(BIN, ["serve", "--addr", "127.0.0.1:0", "--web-dir", WEB_DIR], {
     stdio: ["ignore", "pipe", "pipe"],
     env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "info" },
   });
-  server.stdout.on("data", (d) => { serverLog += d; });
-  server.stderr.on("data", (d) => { serverLog += d; });
   const exited = new Promise((r) => server.on("exit", (code) => r(code)));
-  await Promise.race([
-    until("the server's /api/health", async () => {
-      try { return { ok: (await api("GET", "/api/health")).status === 200 }; } catch (e) { return { ok: false, e: String(e) }; }
-    }, 60000),
+  const addr = new Promise((resolve) => {
+    server.stdout.on("data", (d) => {
+      serverLog += d;
+      const m = /listening on (http:\/\/[0-9.:]+)/.exec(serverLog);
+      if (m) resolve(m[1]);
+    });
+  });
+  server.stderr.on("data", (d) => { serverLog += d; });
+  base = await Promise.race([
+    addr,
     exited.then((code) => { throw new Error(`the server exited (${code}):\n${serverLog}`); }),
+    sleep(60000).then(() => { throw new Error(`the server printed no address in 60 s:\n${serverLog}`); }),
   ]);
+  await until("the server's /api/health", async () => {
+    try { return { ok: (await api("GET", "/api/health")).status === 200 }; } catch (e) { return { ok: false, e: String(e) }; }
+  }, 30000);
   ({ context: browser } = await launch());
   page = await browser.newPage();
   page.on("pageerror", (e) => console.log(`page error: ${e}`));
@@ -100,8 +96,14 @@ after(async () => {
 });
 
 test("the console draws the arm: a screenshot that is not blank and shows the arm where it is", async () => {
-  const s = await pageState(page);
-  const png = await page.screenshot({ path: path.join(OUT_DIR, "console.png") });
+  // The screenshot and the page state must show the same frame: retry until no frame was drawn
+  // between reading the state and taking the picture.
+  let s, png;
+  for (let i = 0; i < 20; i++) {
+    s = await pageState(page);
+    png = await page.screenshot({ path: path.join(OUT_DIR, "console.png") });
+    if ((await pageState(page)).frames === s.frames) break;
+  }
   if (process.env.PNEUMARM_SCREENSHOT) fs.copyFileSync(path.join(OUT_DIR, "console.png"), process.env.PNEUMARM_SCREENSHOT);
   const r = await analyse(page, png, s);
   console.log(`# pixels: ${JSON.stringify(r)}`);

@@ -220,13 +220,13 @@ pub fn check_config(cfg: &ArmConfig) -> Result<(), ConfigError> {
         };
         let surface = &surfaces[k].1;
         for need in [need_lo, need_hi] {
-            if let Err(e) = surface.feasible_interval_rad(need, reserve) {
+            if surface.feasible_interval_rad(need, reserve).is_err() {
                 let (reach_lo, reach_hi) = surface.reach_nm();
                 return Err(ConfigError::invalid(
-                    format!("masses (joint {})", i + 1),
-                    format!("{need:.3} N·m"),
+                    "masses",
+                    format!("{need:.3} N·m at joint {}", i + 1),
                     format!(
-                        "holding the arm inside its design range (limits.qmax_deg) needs up to {need:.3} N·m at joint {}, but its muscles hold only {:.3} .. {:.3} N·m at any angle with the {reserve} N·m reserve (p_max {:.0} Pa): lighten the arm, or strengthen the joint ({e})",
+                        "holding the arm inside its design range (limits.qmax_deg) needs up to {need:.3} N·m at joint {}, but its muscles hold only {:.3} .. {:.3} N·m at any angle (with the {reserve} N·m reserve, p_max {:.0} Pa): lighten the arm or strengthen the joint",
                         i + 1,
                         reach_lo + reserve,
                         reach_hi - reserve,

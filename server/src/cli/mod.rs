@@ -11,6 +11,7 @@ pub mod config;
 pub mod figure;
 pub mod ik;
 pub mod limits;
+pub mod serve;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -52,6 +53,9 @@ pub enum Command {
     Figure(figure::FigureArgs),
     /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
     Limits(limits::LimitsArgs),
+    /// Run the arm (simulated by default) in the real-time loop behind the REST/WebSocket API
+    /// and the console; Ctrl-C puts the valves into the safe state and stops.
+    Serve(serve::ServeArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
 }
@@ -59,6 +63,7 @@ pub enum Command {
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    init_logs();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(CliError::Usage(msg)) => {
@@ -80,6 +85,18 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Bench(args) => bench::run(&args),
         Command::Figure(args) => figure::run(&args),
         Command::Limits(args) => limits::run(&args),
+        Command::Serve(args) => serve::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
     }
+}
+
+/// Logs to stderr (stdout carries results), `RUST_LOG` filters, default `info`.
+fn init_logs() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // A second init (tests calling `main` twice) is harmless.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }

@@ -144,3 +144,29 @@ fn horizontal_mounting_gives_the_unloaded_limit_everywhere() {
         .collect();
     assert!(qmax.iter().all(|q| (q - qmax[0]).abs() < 1e-12), "{qmax:?}");
 }
+
+#[test]
+fn figures_6_8_9_are_drawn() {
+    let dir = std::env::temp_dir().join(format!("pneumarm-limits-fig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (name, needle) in [
+        ("fig6", "6.0 bar"),
+        ("fig8", "q_max = "),
+        ("fig9", "q_max,1(q)"),
+    ] {
+        let path = dir.join(format!("{name}.svg"));
+        let out = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+            .args(["figure", name, "--out", path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{name}: {}", stderr(&out));
+        let svg = std::fs::read_to_string(&path).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains(needle), "{name}");
+    }
+    let bad = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+        .args(["figure", "fig8", "--config", "/nonexistent.toml"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

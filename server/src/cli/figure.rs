@@ -12,6 +12,12 @@ use crate::figures;
 pub enum FigureName {
     /// Joint angles along the path: unweighted vs barrier, with ±q_max.
     Fig4,
+    /// Torque surface Φ(θ, P) of one muscle (isobars inside its working area).
+    Fig6,
+    /// Working area in the torque-angle plane and the limit derived for joint 1's torque.
+    Fig8,
+    /// Joint 1's angle and its load-dependent limit as the arm leans.
+    Fig9,
 }
 
 /// Arguments of `pneumarm figure`.
@@ -26,6 +32,9 @@ pub struct FigureArgs {
     /// Folder with the data sets.
     #[arg(long, default_value = "tests/data")]
     pub data: PathBuf,
+    /// Arm config for fig6, fig8 and fig9 (TOML); default: the built-in copy of assets/arm.toml.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// Runs `pneumarm figure`.
@@ -39,7 +48,8 @@ pub fn run(args: &FigureArgs) -> Result<(), CliError> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("docs/{name}.svg")));
-    if !args.data.is_dir() {
+    let needs_data = matches!(args.name, FigureName::Fig4);
+    if needs_data && !args.data.is_dir() {
         return Err(CliError::usage(format!(
             "--data {}: not a folder",
             args.data.display()
@@ -47,6 +57,15 @@ pub fn run(args: &FigureArgs) -> Result<(), CliError> {
     }
     match args.name {
         FigureName::Fig4 => figures::fig4::render(&args.data, &out)?,
+        FigureName::Fig6 => {
+            figures::fig6::render(&super::config::load(args.config.as_deref())?, &out)?
+        }
+        FigureName::Fig8 => {
+            figures::fig8::render(&super::config::load(args.config.as_deref())?, &out)?
+        }
+        FigureName::Fig9 => {
+            figures::fig9::render(&super::config::load(args.config.as_deref())?, &out)?
+        }
     }
     println!("wrote {}", out.display());
     Ok(())

@@ -8,6 +8,9 @@ use anyhow::Context;
 use plotters::prelude::*;
 
 pub mod fig4;
+pub mod fig6;
+pub mod fig8;
+pub mod fig9;
 
 /// One polyline of a plot.
 #[derive(Debug, Clone)]

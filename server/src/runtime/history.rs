@@ -142,16 +142,21 @@ pub fn read(ring: &SharedRing, seconds: f64, rate_hz: f64) -> Vec<HistorySample>
     };
     let from = last - seconds;
     let step_s = 1.0 / rate_hz;
-    // A tenth of a step of slack, so a jittery 500 Hz loop read at 500 Hz keeps every sample.
+    // A tenth of a step of slack, so a jittery 500 Hz loop read at 500 Hz keeps every sample;
+    // picked samples are never closer than 0.9 steps.
     let slack_s = 0.1 * step_s;
-    let mut next_t = f64::NEG_INFINITY;
+    let min_gap_s = step_s - slack_s;
+    let mut last_t = f64::NEG_INFINITY;
+    let mut target_t = f64::NEG_INFINITY;
     // Copy the few samples needed under the lock; convert to the wire form after releasing it.
     let mut picked: Vec<Sample> = Vec::new();
     for s in ring.iter().filter(|s| s.time_s >= from) {
-        if s.time_s + slack_s >= next_t {
+        // On the grid `target_t` (within the slack), never closer than `min_gap_s`.
+        if s.time_s >= target_t - slack_s && s.time_s - last_t >= min_gap_s {
             picked.push(*s);
-            next_t = if next_t.is_finite() && next_t + step_s > s.time_s {
-                next_t + step_s
+            last_t = s.time_s;
+            target_t = if target_t.is_finite() {
+                (target_t + step_s).max(s.time_s + min_gap_s)
             } else {
                 s.time_s + step_s
             };
@@ -210,5 +215,12 @@ mod tests {
         assert_eq!(h[0].q_rad.len(), 2);
         let all = read(&ring, 1.0, 500.0);
         assert!((500..=501).contains(&all.len()), "{}", all.len());
+        // Jitter and an overrun followed by an immediate cycle never give close samples.
+        let mut w = HistoryWriter::new(ring.clone());
+        for t in [10.0, 10.0021, 10.0099, 10.0301, 10.03018, 10.0399, 10.05] {
+            w.push(at(t));
+        }
+        let h: Vec<f64> = read(&ring, 0.06, 100.0).iter().map(|s| s.time_s).collect();
+        assert!(h.windows(2).all(|p| p[1] - p[0] >= 0.009), "{h:?}");
     }
 }

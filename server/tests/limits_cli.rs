@@ -170,3 +170,20 @@ fn figures_6_8_9_are_drawn() {
     assert_eq!(bad.status.code(), Some(2));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn bench_limits_prints_its_figures() {
+    let out = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+        .args(["bench", "limits", "--poses", "5", "--batch", "2"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    for needle in [
+        "fit error of ξ",
+        "qmax_rad (6 joints",
+        "pressures_for_torque",
+    ] {
+        assert!(text.contains(needle), "{needle}: {text}");
+    }
+}

@@ -16,3 +16,6 @@ echo "== cargo clippy (console, wasm32)"
 cargo clippy -p pneumarm-console --target wasm32-unknown-unknown --locked -- -D warnings
 echo "== cargo xtask web (console build to web-dist/)"
 cargo xtask web
+echo "== console browser test (release server, headless Chromium, tests/e2e)"
+cargo build --release --locked -p pneumarm-server
+(cd tests/e2e && npm test)

@@ -19,6 +19,11 @@ const ROOT = path.resolve(__dirname, "../..");
 const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
 const OUT_DIR = path.join(__dirname, "out");
+// The plant behind the server. `ideal` (a first-order stand-in the server ships for tests) by
+// default: the simulated arm (`sim`) does not yet hold a pose (it swings in idle and in holding),
+// which would fail the motion check for a reason outside the console. PNEUMARM_E2E_PLANT=sim
+// runs the same test on the simulator.
+const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
 
 let server, serverLog = "", base, browser, page;
 
@@ -55,7 +60,7 @@ before(async () => {
   }
   fs.mkdirSync(OUT_DIR, { recursive: true });
   // Port 0: the server picks a free port and prints the address as its first stdout line.
-  server = spawn(BIN, ["serve", "--addr", "127.0.0.1:0", "--web-dir", WEB_DIR], {
+  server = spawn(BIN, ["serve", "--addr", "127.0.0.1:0", "--plant", PLANT, "--web-dir", WEB_DIR], {
     stdio: ["ignore", "pipe", "pipe"],
     env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "info" },
   });
@@ -96,15 +101,17 @@ after(async () => {
 });
 
 test("the console draws the arm: a screenshot that is not blank and shows the arm where it is", async () => {
-  // The screenshot and the page state must show the same frame: retry until no frame was drawn
-  // between reading the state and taking the picture.
-  let s, png;
-  for (let i = 0; i < 20; i++) {
+  // The screenshot must show the arm where the page state says it is: retry until the drawn
+  // joints did not move (by more than a pixel) while the picture was taken.
+  const samePose = (a, b) => a.joints_px.length === b.joints_px.length &&
+    a.joints_px.every((p, i) => dist(p, b.joints_px[i]) <= 1);
+  let s, png, same = false;
+  for (let i = 0; i < 20 && !same; i++) {
     s = await pageState(page);
     png = await page.screenshot({ path: path.join(OUT_DIR, "console.png") });
-    if ((await pageState(page)).frames === s.frames) break;
+    same = samePose(s, await pageState(page));
   }
-  if (process.env.PNEUMARM_SCREENSHOT) fs.copyFileSync(path.join(OUT_DIR, "console.png"), process.env.PNEUMARM_SCREENSHOT);
+  assert.ok(same, "the drawn arm moved during every screenshot: cannot match it to the page state");
   const r = await analyse(page, png, s);
   console.log(`# pixels: ${JSON.stringify(r)}`);
   assert.ok(r.distinctColours > 20, `the page looks blank: ${r.distinctColours} colours`);
@@ -157,6 +164,7 @@ test("a click on a reachable point moves the real arm there", async () => {
   }, "the drawn arm to follow", 20000);
   assert.equal(s2.mode, "holding");
   await page.screenshot({ path: path.join(OUT_DIR, "console-moved.png") });
+  if (process.env.PNEUMARM_SCREENSHOT) fs.copyFileSync(path.join(OUT_DIR, "console-moved.png"), process.env.PNEUMARM_SCREENSHOT);
 });
 
 test("e-stop from Esc and from the button latches, and refusals show the server's reason", async () => {

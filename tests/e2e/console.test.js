@@ -3,101 +3,42 @@
 // make: the arm is drawn (pixels, not the backend's word), a click moves the real arm there (seen
 // through /api/state), and e-stop (Esc and the button) latches.
 //
-// Needs: the server binary (PNEUMARM_BIN, default target/release/pneumarm: a debug build cannot
-// hold the 500 Hz loop, and the simulated arm then shakes) and the built console
-// (PNEUMARM_WEB_DIR, default web-dist/, from `cargo xtask web`). Prints the measured figures.
+// Needs the release server binary and the built console (server.js: PNEUMARM_BIN,
+// PNEUMARM_WEB_DIR, PNEUMARM_E2E_PLANT). Prints the figures it measures on the way.
 "use strict";
 const { test, before, after } = require("node:test");
 const assert = require("node:assert/strict");
-const { spawn } = require("node:child_process");
 const fs = require("node:fs");
 const path = require("node:path");
 const { launch, pageState, waitForState } = require("./browser.js");
 const { analyse } = require("./pixels.js");
+const { startServer, until, sleep } = require("./server.js");
 
-const ROOT = path.resolve(__dirname, "../..");
-const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
-const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
 const OUT_DIR = path.join(__dirname, "out");
-// The plant behind the server. `ideal` (a first-order stand-in the server ships for tests) by
-// default: the simulated arm (`sim`) does not yet hold a pose (it swings in idle and in holding),
-// which would fail the motion check for a reason outside the console. PNEUMARM_E2E_PLANT=sim
-// runs the same test on the simulator.
-const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
 
-let server, serverLog = "", base, browser, page;
-
-const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
-
-async function api(method, p, body) {
-  const res = await fetch(base + p, {
-    method,
-    headers: body ? { "content-type": "application/json" } : {},
-    body: body ? JSON.stringify(body) : undefined,
-  });
-  const text = await res.text();
-  let json = null;
-  try { json = JSON.parse(text); } catch { /* not JSON: keep the text */ }
-  return { status: res.status, json, text };
-}
-
-async function until(what, fn, timeoutMs) {
-  const t0 = Date.now();
-  let last;
-  while (Date.now() - t0 < timeoutMs) {
-    last = await fn();
-    if (last.ok) return last;
-    await sleep(100);
-  }
-  throw new Error(`timed out after ${timeoutMs} ms: ${what}; last: ${JSON.stringify(last)}`);
-}
+let srv, browser, closeBrowser, page;
+const api = (...a) => srv.api(...a);
 
 const dist = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1]);
 
 before(async () => {
-  for (const f of [BIN, path.join(WEB_DIR, "index.html")]) {
-    if (!fs.existsSync(f)) throw new Error(`${f} is missing: build it first (scripts/test.sh does)`);
-  }
   fs.mkdirSync(OUT_DIR, { recursive: true });
-  // Port 0: the server picks a free port and prints the address as its first stdout line.
-  server = spawn(BIN, ["serve", "--addr", "127.0.0.1:0", "--plant", PLANT, "--web-dir", WEB_DIR], {
-    stdio: ["ignore", "pipe", "pipe"],
-    env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "info" },
-  });
-  const exited = new Promise((r) => server.on("exit", (code) => r(code)));
-  const addr = new Promise((resolve) => {
-    server.stdout.on("data", (d) => {
-      serverLog += d;
-      const m = /listening on (http:\/\/[0-9.:]+)/.exec(serverLog);
-      if (m) resolve(m[1]);
-    });
-  });
-  server.stderr.on("data", (d) => { serverLog += d; });
-  base = await Promise.race([
-    addr,
-    exited.then((code) => { throw new Error(`the server exited (${code}):\n${serverLog}`); }),
-    sleep(60000).then(() => { throw new Error(`the server printed no address in 60 s:\n${serverLog}`); }),
-  ]);
-  await until("the server's /api/health", async () => {
-    try { return { ok: (await api("GET", "/api/health")).status === 200 }; } catch (e) { return { ok: false, e: String(e) }; }
-  }, 30000);
-  ({ context: browser } = await launch());
+  srv = await startServer();
+  ({ context: browser, close: closeBrowser } = await launch());
   page = await browser.newPage();
   page.on("pageerror", (e) => console.log(`page error: ${e}`));
   const t0 = Date.now();
-  await page.goto(base + "/");
+  await page.goto(srv.base + "/");
   const s = await waitForState(page, (s) => s.arm_drawn && s.link === "open" && !s.stale, "the arm to be drawn", 90000);
   console.log(`# figure: first drawn arm ${s.first_arm_ms.toFixed(0)} ms after navigation start (page state), ${Date.now() - t0} ms as seen by the test`);
 });
 
 after(async () => {
-  if (browser) await browser.close().catch(() => {});
-  if (server && server.exitCode === null) {
-    server.kill("SIGINT");
-    const done = await Promise.race([new Promise((r) => server.on("exit", () => r(true))), sleep(5000).then(() => false)]);
-    if (!done) server.kill("SIGKILL");
+  if (closeBrowser) await closeBrowser().catch(() => {});
+  if (srv) {
+    await srv.stop();
+    fs.writeFileSync(path.join(OUT_DIR, "server.log"), srv.log);
   }
-  fs.writeFileSync(path.join(OUT_DIR, "server.log"), serverLog);
 });
 
 test("the console draws the arm: a screenshot that is not blank and shows the arm where it is", async () => {

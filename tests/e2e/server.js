@@ -1,0 +1,78 @@
+// Starts the real `pneumarm serve` on 127.0.0.1 port 0 for the browser tests and the bench, and
+// talks to its REST API.
+"use strict";
+const { spawn } = require("node:child_process");
+const fs = require("node:fs");
+const path = require("node:path");
+
+const ROOT = path.resolve(__dirname, "../..");
+// A debug build cannot hold the 500 Hz loop, and the simulated arm then shakes: use release.
+const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
+const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
+// The plant behind the server. `ideal` (a first-order stand-in the server ships for tests) by
+// default: the simulated arm (`sim`) does not yet hold a pose (it swings in idle and in holding),
+// which would fail the motion check for a reason outside the console. PNEUMARM_E2E_PLANT=sim
+// runs the same test on the simulator.
+const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function until(what, fn, timeoutMs) {
+  const t0 = Date.now();
+  let last;
+  while (Date.now() - t0 < timeoutMs) {
+    last = await fn();
+    if (last.ok) return last;
+    await sleep(100);
+  }
+  throw new Error(`timed out after ${timeoutMs} ms: ${what}; last: ${JSON.stringify(last)}`);
+}
+
+async function startServer() {
+  for (const f of [BIN, path.join(WEB_DIR, "index.html")]) {
+    if (!fs.existsSync(f)) throw new Error(`${f} is missing: build it first (scripts/test.sh does)`);
+  }
+  const srv = { log: "", base: null };
+  // Port 0: the server picks a free port and prints the address as its first stdout line.
+  srv.child = spawn(BIN, ["serve", "--addr", "127.0.0.1:0", "--plant", PLANT, "--web-dir", WEB_DIR], {
+    stdio: ["ignore", "pipe", "pipe"],
+    env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "info" },
+  });
+  const exited = new Promise((r) => srv.child.on("exit", (code) => r(code)));
+  const addr = new Promise((resolve) => {
+    srv.child.stdout.on("data", (d) => {
+      srv.log += d;
+      const m = /listening on (http:\/\/[0-9.:]+)/.exec(srv.log);
+      if (m) resolve(m[1]);
+    });
+  });
+  srv.child.stderr.on("data", (d) => { srv.log += d; });
+  srv.base = await Promise.race([
+    addr,
+    exited.then((code) => { throw new Error(`the server exited (${code}):\n${srv.log}`); }),
+    sleep(60000).then(() => { throw new Error(`the server printed no address in 60 s:\n${srv.log}`); }),
+  ]);
+  srv.api = async (method, p, body) => {
+    const res = await fetch(srv.base + p, {
+      method,
+      headers: body ? { "content-type": "application/json" } : {},
+      body: body ? JSON.stringify(body) : undefined,
+    });
+    const text = await res.text();
+    let json = null;
+    try { json = JSON.parse(text); } catch { /* not JSON: keep the text */ }
+    return { status: res.status, json, text };
+  };
+  srv.stop = async () => {
+    if (srv.child.exitCode !== null) return;
+    srv.child.kill("SIGINT");
+    const done = await Promise.race([exited.then(() => true), sleep(5000).then(() => false)]);
+    if (!done) srv.child.kill("SIGKILL");
+  };
+  await until("the server's /api/health", async () => {
+    try { return { ok: (await srv.api("GET", "/api/health")).status === 200 }; } catch (e) { return { ok: false, e: String(e) }; }
+  }, 30000);
+  return srv;
+}
+
+module.exports = { startServer, until, sleep, ROOT, WEB_DIR };

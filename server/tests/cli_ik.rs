@@ -331,6 +331,7 @@ fn bench_ik_prints_figures() {
     assert!(text.contains("reached 100.0 %"), "{text}");
     assert!(text.contains("beyond ±q_max on 92 points"), "{text}");
     assert!(text.contains("median") && text.contains("p99"));
+    assert!(text.contains("self-consistent 100.0 %"), "{text}");
     let missing = run(&["bench", "ik", "--data", "/nonexistent"]);
     assert_eq!(missing.status.code(), Some(2));
 }
@@ -356,4 +357,52 @@ fn figure_fig4_writes_svg() {
     assert!(svg.starts_with("<svg") && svg.contains("±q_max") && svg.contains("\nq6\n"));
     let bad = run(&["figure", "fig4", "--data", "/nonexistent"]);
     assert_eq!(bad.status.code(), Some(2));
+}
+
+#[test]
+fn adaptive_method_writes_limits_at_the_solution() {
+    let f = temp_file("adaptive.csv", "x,y\n0.1,0.55\n-0.2,0.5\n0.3,0.4\n5,5\n");
+    let out = run(&[
+        "ik",
+        "--targets",
+        f.to_str().unwrap(),
+        "--method",
+        "adaptive",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(
+        header.ends_with("q6,qmax1,qmax2,qmax3,qmax4,qmax5,qmax6"),
+        "{header}"
+    );
+    let rows: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(rows.len(), 4);
+    for row in &rows[..3] {
+        assert_eq!(row[2], "true");
+        let v: Vec<f64> = row[7..].iter().map(|s| s.parse().unwrap()).collect();
+        let (q, qmax) = v.split_at(6);
+        assert!(
+            q.iter().zip(qmax).all(|(a, m)| a.abs() < *m && *m < 0.53),
+            "{row:?}"
+        );
+    }
+    assert_eq!(rows[3][2], "false", "unreachable row is written, not fatal");
+    let flags = run(&[
+        "ik",
+        "--targets",
+        f.to_str().unwrap(),
+        "--method",
+        "adaptive",
+        "--segments",
+        "4",
+    ]);
+    assert_usage_error(&flags, &["--method adaptive"]);
 }

@@ -7,9 +7,13 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use pneumarm::JointVec;
+use pneumarm::ik::adaptive::{
+    AdaptiveOptions, ArmLimits, LimitFn, continue_from, solve_adaptive_attempt,
+};
 use pneumarm::ik::path::PathSolver;
 use pneumarm::ik::{self, Attempt, Method, Options};
 use pneumarm::kinematics::Chain;
+use pneumarm::limits::LoadLimits;
 use pneumarm::{MAX_JOINTS, MIN_JOINTS};
 
 use super::CliError;
@@ -24,15 +28,9 @@ pub enum MethodArg {
     Barrier,
     /// qᵀq, limits ignored.
     Unweighted,
-}
-
-impl From<MethodArg> for Method {
-    fn from(m: MethodArg) -> Self {
-        match m {
-            MethodArg::Barrier => Method::Barrier,
-            MethodArg::Unweighted => Method::Unweighted,
-        }
-    }
+    /// Barrier with the load-dependent limits q_max(q) of the arm config (continuation, eq. 18);
+    /// adds columns qmax1..qmaxN (the limits at the solution).
+    Adaptive,
 }
 
 /// The chain, from a config file or from flags (not both).
@@ -104,13 +102,7 @@ fn per_joint(flag: &str, values: &[f64], default: f64, n: usize) -> Result<Joint
 /// Resolves the chain and its limits (rad) from a config file or the flags.
 pub fn chain_and_limits(args: &ChainArgs) -> Result<(Chain, JointVec), CliError> {
     if let Some(path) = &args.config {
-        // Config errors can span lines (TOML excerpts); this command reports one line.
-        let cfg = super::config::load(Some(path)).map_err(|e| match e {
-            CliError::Usage(msg) => {
-                CliError::Usage(msg.split_whitespace().collect::<Vec<_>>().join(" "))
-            }
-            other => other,
-        })?;
+        let cfg = super::config::load(Some(path)).map_err(one_line)?;
         let chain = cfg
             .chain()
             .map_err(|e| CliError::usage(format!("{}: {e}", path.display())))?;
@@ -189,23 +181,153 @@ pub fn is_ok(attempt: &Attempt, method: Method, qmax_rad: &[f64]) -> bool {
         && (method != Method::Barrier || ik::cost::limit_ratio(&s.q_rad, qmax_rad) < 1.0)
 }
 
+/// One output row's solved part.
+struct Row {
+    ok: bool,
+    iterations: usize,
+    cost: f64,
+    residual_m: f64,
+    q_rad: JointVec,
+    qmax_rad: Option<JointVec>,
+}
+
 /// Runs `pneumarm ik`.
 pub fn run(args: &IkArgs) -> Result<(), CliError> {
+    if args.method == MethodArg::Adaptive {
+        return run_adaptive(args);
+    }
     let (chain, qmax_rad) = chain_and_limits(&args.chain)?;
     let targets = read_targets(&args.targets)?;
-    let method: Method = args.method.into();
+    let method = match args.method {
+        MethodArg::Unweighted => Method::Unweighted,
+        _ => Method::Barrier,
+    };
     let opts = Options {
         method,
         ..Options::default()
     };
-    let sink: Box<dyn Write> = match &args.out {
+    let sink = open_sink(args.out.as_deref())?;
+    let n = chain.n();
+    let zeros = vec![0.0; n];
+    let mut path = PathSolver::new(&chain, &qmax_rad, &zeros, &opts);
+    let solve = |t: [f64; 2]| {
+        let attempt = if args.path {
+            path.next_point(t).attempt
+        } else {
+            ik::solve_attempt(&chain, &qmax_rad, t, &zeros, [0.0; 2], &opts)
+        };
+        Row {
+            ok: is_ok(&attempt, method, &qmax_rad),
+            iterations: attempt.solution.iterations,
+            cost: attempt.solution.cost,
+            residual_m: attempt.solution.residual_m,
+            q_rad: attempt.solution.q_rad,
+            qmax_rad: None,
+        }
+    };
+    finish(write_rows(sink, n, &targets, false, solve))
+}
+
+/// `--method adaptive`: the arm of `--config` (or the built-in one) with its load-dependent
+/// limits.
+fn run_adaptive(args: &IkArgs) -> Result<(), CliError> {
+    let c = &args.chain;
+    if c.segments.is_some()
+        || !c.link_m.is_empty()
+        || !c.qmax_deg.is_empty()
+        || c.base_deg.is_some()
+    {
+        return Err(CliError::usage(
+            "--method adaptive takes the whole arm (masses, muscles) from --config FILE or the built-in arm, not from chain flags",
+        ));
+    }
+    let cfg = super::config::load(c.config.as_deref()).map_err(one_line)?;
+    let name = c
+        .config
+        .as_ref()
+        .map_or("built-in arm".to_string(), |p| p.display().to_string());
+    let chain = cfg
+        .chain()
+        .map_err(|e| CliError::usage(format!("{name}: {e}")))?;
+    let limits =
+        LoadLimits::from_config(&cfg).map_err(|e| CliError::usage(format!("{name}: {e}")))?;
+    let targets = read_targets(&args.targets)?;
+    let sink = open_sink(args.out.as_deref())?;
+    let lf = ArmLimits {
+        limits: &limits,
+        chain: &chain,
+    };
+    let opts = AdaptiveOptions::default();
+    let n = chain.n();
+    let mut prev: Option<(JointVec, [f64; 2])> = None;
+    let solve = |t: [f64; 2]| {
+        let warm = match (&prev, args.path) {
+            (Some((q, l)), true) => continue_from(&chain, &lf, t, q, *l, &opts).ok(),
+            _ => None,
+        };
+        let result = match warm {
+            Some(r) => Ok(r),
+            None => solve_adaptive_attempt(&chain, &lf, t, &opts),
+        };
+        match result {
+            Ok(r) => {
+                let s = r.solution;
+                let inside = s.q_rad.iter().zip(&r.qmax_rad).all(|(q, m)| q.abs() < *m);
+                prev = Some((s.q_rad.clone(), s.lambda));
+                Row {
+                    ok: inside && s.residual_m <= OK_RESIDUAL_M,
+                    iterations: r.newton_steps,
+                    cost: s.cost,
+                    residual_m: s.residual_m,
+                    q_rad: s.q_rad,
+                    qmax_rad: Some(r.qmax_rad),
+                }
+            }
+            Err(f) => {
+                let q = if f.last_q_rad.len() == n {
+                    f.last_q_rad
+                } else {
+                    std::iter::repeat_n(f64::NAN, n).collect()
+                };
+                let p = chain.forward(&q);
+                Row {
+                    ok: false,
+                    iterations: 0,
+                    cost: f64::NAN,
+                    residual_m: (p.x - t[0]).hypot(p.y - t[1]),
+                    qmax_rad: Some(
+                        lf.qmax_rad(&q)
+                            .unwrap_or_else(|| std::iter::repeat_n(f64::NAN, n).collect()),
+                    ),
+                    q_rad: q,
+                }
+            }
+        }
+    };
+    finish(write_rows(sink, n, &targets, true, solve))
+}
+
+/// Collapses a usage error to one line (config errors can quote TOML over several).
+fn one_line(e: CliError) -> CliError {
+    match e {
+        CliError::Usage(msg) => {
+            CliError::Usage(msg.split_whitespace().collect::<Vec<_>>().join(" "))
+        }
+        other => other,
+    }
+}
+
+fn open_sink(out: Option<&Path>) -> Result<Box<dyn Write>, CliError> {
+    Ok(match out {
         Some(p) => Box::new(
             std::fs::File::create(p)
                 .map_err(|e| CliError::usage(format!("{}: {e}", p.display())))?,
         ),
         None => Box::new(std::io::stdout().lock()),
-    };
-    let result = write_rows(sink, &chain, &qmax_rad, &targets, &opts, args.path);
+    })
+}
+
+fn finish(result: Result<(), csv::Error>) -> Result<(), CliError> {
     match result {
         Ok(()) => Ok(()),
         // A reader that closed the pipe early (`| head`) got what it wanted.
@@ -216,17 +338,15 @@ pub fn run(args: &IkArgs) -> Result<(), CliError> {
     }
 }
 
-/// Solves every target and writes its row.
+/// Solves every target (timing the solve alone) and writes its row.
 fn write_rows(
     sink: Box<dyn Write>,
-    chain: &Chain,
-    qmax_rad: &[f64],
+    n: usize,
     targets: &[[f64; 2]],
-    opts: &Options,
-    as_path: bool,
+    with_qmax: bool,
+    mut solve: impl FnMut([f64; 2]) -> Row,
 ) -> Result<(), csv::Error> {
     let mut out = csv::Writer::from_writer(sink);
-    let n = chain.n();
     let mut header: Vec<String> = [
         "x",
         "y",
@@ -240,28 +360,27 @@ fn write_rows(
     .map(|s| s.to_string())
     .collect();
     header.extend((1..=n).map(|i| format!("q{i}")));
+    if with_qmax {
+        header.extend((1..=n).map(|i| format!("qmax{i}")));
+    }
     out.write_record(&header)?;
-    let zeros = vec![0.0; n];
-    let mut path = PathSolver::new(chain, qmax_rad, &zeros, opts);
     for t in targets {
         let start = Instant::now();
-        let attempt = if as_path {
-            path.next_point(*t).attempt
-        } else {
-            ik::solve_attempt(chain, qmax_rad, *t, &zeros, [0.0; 2], opts)
-        };
+        let r = solve(*t);
         let time_us = start.elapsed().as_secs_f64() * 1e6;
-        let s = &attempt.solution;
         let mut row = vec![
             t[0].to_string(),
             t[1].to_string(),
-            is_ok(&attempt, opts.method, qmax_rad).to_string(),
-            s.iterations.to_string(),
-            s.cost.to_string(),
-            format!("{:e}", s.residual_m),
+            r.ok.to_string(),
+            r.iterations.to_string(),
+            r.cost.to_string(),
+            format!("{:e}", r.residual_m),
             format!("{time_us:.3}"),
         ];
-        row.extend(s.q_rad.iter().map(|q| q.to_string()));
+        row.extend(r.q_rad.iter().map(|q| q.to_string()));
+        if let Some(m) = &r.qmax_rad {
+            row.extend(m.iter().map(|q| q.to_string()));
+        }
         out.write_record(&row)?;
     }
     out.flush()?;

@@ -5,8 +5,10 @@
 //! [`newton::Newton`] is the single iteration that continuation methods drive with limits and a
 //! homotopy offset that change between steps. Nothing here allocates on the heap.
 
+pub mod adaptive;
 pub mod cost;
 mod linalg;
+pub mod naive;
 pub mod newton;
 pub mod path;
 
@@ -150,6 +152,10 @@ pub enum IkError {
         /// Iterations taken.
         iterations: usize,
     },
+    /// The load-dependent limits could not be given at some pose on the way (the muscles cannot
+    /// hold it).
+    #[error("the load-dependent limits are undefined at a pose on the way")]
+    LimitsUnavailable,
     /// Bad arguments.
     #[error("invalid input: {0}")]
     InvalidInput(#[from] InvalidInput),
@@ -404,5 +410,7 @@ fn least_squares(
     (x + c, c.norm())
 }
 
+#[cfg(test)]
+mod adaptive_tests;
 #[cfg(test)]
 mod tests;

@@ -7,9 +7,15 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Args;
+use pneumarm::config::ArmConfig;
+use pneumarm::ik::adaptive::{
+    AdaptiveOptions, ArmLimits, LimitFn, consistent_targets, solve_adaptive,
+};
+use pneumarm::ik::naive::{NaiveOutcome, naive_composite, naive_refresh};
 use pneumarm::ik::path::PathSolver;
 use pneumarm::ik::{self, Method, Options};
 use pneumarm::kinematics::Chain;
+use pneumarm::limits::LoadLimits;
 
 use super::median_p99;
 use crate::cli::CliError;
@@ -30,6 +36,9 @@ pub struct IkBenchArgs {
     /// Timed passes over each set (after one warm-up pass).
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
+    /// Random targets for the load-dependent (adaptive) part.
+    #[arg(long, default_value_t = 1000)]
+    pub adaptive_targets: usize,
 }
 
 /// Reads an answer-key CSV (`x,y,f_best,q1..`): rows of numbers.
@@ -155,5 +164,91 @@ pub fn run(args: &IkBenchArgs) -> Result<(), CliError> {
         }
         println!();
     }
+    adaptive(repeat, args.adaptive_targets)
+}
+
+/// Continuation with the load-dependent limits of the built-in arm on 1000 seeded random targets
+/// (tool positions of random poses inside their own limits), against the naive ways.
+fn adaptive(repeat: usize, count: usize) -> Result<(), CliError> {
+    let cfg = ArmConfig::builtin().map_err(anyhow::Error::from)?;
+    let chain = cfg.chain().map_err(anyhow::Error::from)?;
+    let limits = LoadLimits::from_config(&cfg).map_err(anyhow::Error::from)?;
+    let lf = ArmLimits {
+        limits: &limits,
+        chain: &chain,
+    };
+    let targets = consistent_targets(&chain, &lf, count, 40f64.to_radians(), 20240607);
+    let opts = AdaptiveOptions::default();
+    let consistent = |q: &[f64], t: [f64; 2]| {
+        let p = chain.forward(q);
+        lf.qmax_rad(q)
+            .is_some_and(|m| q.iter().zip(&m).all(|(a, b)| a.abs() < *b))
+            && (p.x - t[0]).hypot(p.y - t[1]) <= 1e-9
+    };
+    let (mut ok, mut cont, mut steps) = (0, 0, 0);
+    let mut times = Vec::new();
+    for pass in 0..=repeat {
+        for t in &targets {
+            let start = Instant::now();
+            let r = solve_adaptive(&chain, &lf, black_box(*t), &opts);
+            let dt = start.elapsed().as_secs_f64() * 1e6;
+            if pass == 0 {
+                if let Ok(r) = &r
+                    && consistent(&r.solution.q_rad, *t)
+                {
+                    ok += 1;
+                    cont += r.continuation_steps;
+                    steps += r.newton_steps;
+                }
+            } else {
+                times.push(dt);
+            }
+        }
+    }
+    let (median, p99) = median_p99(&mut times);
+    let count = targets.len() as f64;
+    println!(
+        "ik adaptive (built-in arm, load-dependent limits, {} random self-consistent targets, {repeat} passes):",
+        targets.len()
+    );
+    println!("  median {median:.2} µs, p99 {p99:.2} µs per solve");
+    println!(
+        "  self-consistent {:.1} %, mean continuation steps {:.2}, mean Newton steps {:.2}",
+        100.0 * ok as f64 / count,
+        cont as f64 / ok.max(1) as f64,
+        steps as f64 / ok.max(1) as f64
+    );
+    let newton = Options::default();
+    let naive: [(&str, NaiveFn); 2] = [
+        (
+            "naive: ξ(q) in the barrier, Jacobians through ξ",
+            naive_composite,
+        ),
+        (
+            "naive: limits refreshed, fixed-limit matrices, no homotopy",
+            naive_refresh,
+        ),
+    ];
+    for (name, f) in naive {
+        let (mut good, mut conv, mut iters) = (0, 0, 0);
+        let mut times = Vec::new();
+        for t in &targets {
+            let start = Instant::now();
+            let o = f(&chain, &lf, black_box(*t), &newton);
+            times.push(start.elapsed().as_secs_f64() * 1e6);
+            good += usize::from(o.self_consistent);
+            conv += usize::from(o.converged);
+            iters += o.iterations;
+        }
+        let (median, p99) = median_p99(&mut times);
+        println!(
+            "  {name}: self-consistent {:.1} %, converged {:.1} %, median {median:.2} µs, p99 {p99:.2} µs, mean iterations {:.2}",
+            100.0 * good as f64 / count,
+            100.0 * conv as f64 / count,
+            iters as f64 / count
+        );
+    }
     Ok(())
 }
+
+type NaiveFn = fn(&Chain, &dyn LimitFn, [f64; 2], &Options) -> NaiveOutcome;

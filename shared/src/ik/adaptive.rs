@@ -1,0 +1,408 @@
+//! Continuation IK with load-dependent limits (paper section IV, eq. 18; DESIGN.md §2.6).
+//!
+//! The limits depend on the pose: q_max,i(q) = ξ_i(q) (eq. 17). Solved is the fixed point "q is the
+//! barrier optimum for the limits at q", by the homotopy
+//! G(α; q, λ) = ∇Λ(q, λ) − (1 − α) ∇Λ(q₀, λ₀) = 0 from a known (q₀, λ₀) at α = 0 to α = 1, a few
+//! Newton corrector steps per α, the limits refreshed after each step (treated as constants inside
+//! a step, which is what keeps the KKT matrix well posed). Steps that would leave the refreshed
+//! limits are undone and α's increment halved. The result is self-consistent: every
+//! |q_i| < q_max,i(q) at the returned q.
+
+use nalgebra::Point2;
+
+use super::cost::Cost;
+use super::newton::{Newton, Offset, Problem, Progress};
+use super::{IkError, InvalidInput, Options, Solution, UNREACHABLE_M, solve_attempt};
+use crate::JointVec;
+use crate::kinematics::{Chain, JointMatrix};
+
+/// Per-joint symmetric limits as a function of the pose: the seam to [`crate::limits`].
+pub trait LimitFn {
+    /// q_max,i(q) for every joint (rad, > 0), or `None` where they cannot be given (e.g. the
+    /// muscles cannot hold the pose at all).
+    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec>;
+
+    /// q_max(q) and its Jacobian ∂q_max,i/∂q_j (top-left n × n block), for the naive solver that
+    /// differentiates through the limits. Default: central finite differences.
+    fn qmax_with_jacobian(&self, q_rad: &[f64]) -> Option<(JointVec, JointMatrix)> {
+        let m = self.qmax_rad(q_rad)?;
+        let mut jac = JointMatrix::zeros();
+        let mut q: JointVec = q_rad.iter().copied().collect();
+        let h = 1e-7;
+        for j in 0..q_rad.len() {
+            q[j] = q_rad[j] + h;
+            let up = self.qmax_rad(&q)?;
+            q[j] = q_rad[j] - h;
+            let down = self.qmax_rad(&q)?;
+            q[j] = q_rad[j];
+            for i in 0..m.len() {
+                jac[(i, j)] = (up[i] - down[i]) / (2.0 * h);
+            }
+        }
+        Some((m, jac))
+    }
+}
+
+impl<F: Fn(&[f64]) -> Option<JointVec>> LimitFn for F {
+    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
+        self(q_rad)
+    }
+}
+
+/// The arm's load-dependent limits ([`crate::limits::LoadLimits`]) on a chain, as a [`LimitFn`].
+#[derive(Debug, Clone, Copy)]
+pub struct ArmLimits<'a> {
+    /// The fitted limits.
+    pub limits: &'a crate::limits::LoadLimits,
+    /// The chain the gravity torques are computed on.
+    pub chain: &'a Chain,
+}
+
+impl LimitFn for ArmLimits<'_> {
+    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
+        self.limits.qmax_rad(self.chain, q_rad).ok()
+    }
+
+    fn qmax_with_jacobian(&self, q_rad: &[f64]) -> Option<(JointVec, JointMatrix)> {
+        self.limits.qmax_with_jacobian(self.chain, q_rad).ok()
+    }
+}
+
+/// Settings of the continuation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdaptiveOptions {
+    /// The Newton settings (the final tolerances are these).
+    pub newton: Options,
+    /// First increment of α.
+    pub first_alpha_step: f64,
+    /// Smallest increment of α before giving up.
+    pub min_alpha_step: f64,
+    /// Corrector steps allowed per α before the increment is halved.
+    pub correctors_per_alpha: usize,
+    /// Intermediate α are accepted at these looser tolerances (m, scaled stationarity).
+    pub loose_tol: (f64, f64),
+    /// Total Newton steps allowed.
+    pub max_steps: usize,
+}
+
+impl Default for AdaptiveOptions {
+    fn default() -> Self {
+        Self {
+            newton: Options::default(),
+            first_alpha_step: 0.5,
+            min_alpha_step: 1e-4,
+            correctors_per_alpha: 8,
+            loose_tol: (1e-5, 1e-4),
+            max_steps: 300,
+        }
+    }
+}
+
+/// A self-consistent solution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdaptiveSolution {
+    /// q, λ, residuals and cost, all with the limits at q.
+    pub solution: Solution,
+    /// q_max(q) at the returned q, rad.
+    pub qmax_rad: JointVec,
+    /// α increments accepted (0 if the start was already the fixed point).
+    pub continuation_steps: usize,
+    /// Newton steps, the fixed-limit start included.
+    pub newton_steps: usize,
+    /// Whether the homotopy had to start from the straight chain (target homotopy) because the
+    /// fixed-limit solution lay outside its own limits.
+    pub from_straight: bool,
+}
+
+fn strictly_inside(q_rad: &[f64], qmax_rad: &[f64]) -> bool {
+    q_rad
+        .iter()
+        .zip(qmax_rad)
+        .all(|(q, m)| q.abs() < m * (1.0 - 1e-9))
+}
+
+fn limits_at(limit_fn: &dyn LimitFn, q_rad: &[f64], n: usize) -> Result<JointVec, IkError> {
+    match limit_fn.qmax_rad(q_rad) {
+        Some(m) if m.len() == n && m.iter().all(|v| v.is_finite() && *v > 0.0) => Ok(m),
+        _ => Err(IkError::LimitsUnavailable),
+    }
+}
+
+/// Solves for `target_m` with the limits `limit_fn` gives at the solution.
+///
+/// Start: the fixed-limit barrier optimum for the limits at q = 0; if that lies inside its own
+/// limits, the homotopy only deforms the cost (the target is met throughout); otherwise it starts
+/// from the straight chain and slides the target too.
+pub fn solve_adaptive(
+    chain: &Chain,
+    limit_fn: &dyn LimitFn,
+    target_m: [f64; 2],
+    opts: &AdaptiveOptions,
+) -> Result<AdaptiveSolution, IkError> {
+    solve_adaptive_attempt(chain, limit_fn, target_m, opts).map_err(|f| f.error)
+}
+
+/// A failed continuation: why, and the last iterate (for callers that report it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdaptiveFailure {
+    /// Why.
+    pub error: IkError,
+    /// The last joint angles reached, rad.
+    pub last_q_rad: JointVec,
+}
+
+impl From<IkError> for AdaptiveFailure {
+    fn from(error: IkError) -> Self {
+        Self {
+            error,
+            last_q_rad: JointVec::new(),
+        }
+    }
+}
+
+/// Like [`solve_adaptive`], keeping the last iterate of a failure.
+// The last iterate travels on the stack: boxing it would allocate on every failed solve.
+#[allow(clippy::result_large_err)]
+pub fn solve_adaptive_attempt(
+    chain: &Chain,
+    limit_fn: &dyn LimitFn,
+    target_m: [f64; 2],
+    opts: &AdaptiveOptions,
+) -> Result<AdaptiveSolution, AdaptiveFailure> {
+    let n = chain.n();
+    if !(target_m[0].is_finite() && target_m[1].is_finite()) {
+        return Err(IkError::from(InvalidInput::Target(target_m[0], target_m[1])).into());
+    }
+    let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
+    let qmax0 = limits_at(limit_fn, &zeros, n)?;
+    let start = solve_attempt(chain, &qmax0, target_m, &zeros, [0.0; 2], &opts.newton);
+    let steps = start.solution.iterations;
+    if let Some(IkError::Unreachable { .. }) = start.error {
+        // Unreachable even inside the limits of the unloaded straight arm, which are the widest
+        // for an upright arm; report it as such.
+        return Err(AdaptiveFailure {
+            error: start.error.unwrap_or(IkError::LimitsUnavailable),
+            last_q_rad: start.solution.q_rad,
+        });
+    }
+    if start.error.is_none() {
+        let q0 = &start.solution.q_rad;
+        let qmax_q0 = limits_at(limit_fn, q0, n)?;
+        if strictly_inside(q0, &qmax_q0)
+            && let Ok(mut r) =
+                continue_from(chain, limit_fn, target_m, q0, start.solution.lambda, opts)
+        {
+            r.newton_steps += steps;
+            return Ok(r);
+        }
+    }
+    let mut r = continue_from(chain, limit_fn, target_m, &zeros, [0.0; 2], opts)?;
+    r.newton_steps += steps;
+    r.from_straight = true;
+    Ok(r)
+}
+
+/// The homotopy of eq. 18 from (q₀, λ₀), which must lie strictly inside q_max(q₀).
+#[allow(clippy::result_large_err)]
+pub fn continue_from(
+    chain: &Chain,
+    limit_fn: &dyn LimitFn,
+    target_m: [f64; 2],
+    q0_rad: &[f64],
+    lambda0: [f64; 2],
+    opts: &AdaptiveOptions,
+) -> Result<AdaptiveSolution, AdaptiveFailure> {
+    let n = chain.n();
+    let target = Point2::from(target_m);
+    let qmax_q0 = limits_at(limit_fn, q0_rad, n)?;
+    if let Some(j) = q0_rad
+        .iter()
+        .zip(&qmax_q0)
+        .position(|(q, m)| q.abs() >= m * (1.0 - 1e-9))
+    {
+        return Err(IkError::from(InvalidInput::Seed {
+            joint: j + 1,
+            value_rad: q0_rad[j],
+        })
+        .into());
+    }
+    let base = Problem {
+        chain,
+        target_m: target,
+        cost: Cost::Barrier { qmax_rad: &qmax_q0 },
+        offset: None,
+    };
+    let grad0 = Offset::scaled_kkt(&base, q0_rad, lambda0, 1.0);
+    let mut newton = Newton::new(q0_rad, lambda0);
+    let mut qmax = qmax_q0.clone();
+    let loose = Options {
+        tol_m: opts.loose_tol.0,
+        tol_stationarity: opts.loose_tol.1,
+        ..opts.newton.clone()
+    };
+    let (mut alpha, mut d_alpha) = (0.0f64, opts.first_alpha_step);
+    let mut continuation_steps = 0;
+    let mut total = 0;
+    let mut bent = false;
+    while alpha < 1.0 {
+        let a_try = (alpha + d_alpha).min(1.0);
+        let offset = Offset {
+            grad: grad0.grad.iter().map(|g| g * (1.0 - a_try)).collect(),
+            target_m: grad0.target_m * (1.0 - a_try),
+        };
+        let saved = (newton.clone(), qmax.clone());
+        if !bent {
+            // From the straight chain the first target offset may lie on its line.
+            let problem = Problem {
+                cost: Cost::Barrier { qmax_rad: &qmax },
+                offset: Some(&offset),
+                ..base
+            };
+            bent = newton.bend_if_straight(&problem, opts.newton.bend_rad);
+            if bent {
+                qmax = limits_at(limit_fn, newton.q(), n)?;
+            }
+            bent = true;
+        }
+        // Every α, 1 included, only needs the loose tolerance: the polish below finishes.
+        let tol = &loose;
+        let mut ok = false;
+        for _ in 0..opts.correctors_per_alpha {
+            let problem = Problem {
+                cost: Cost::Barrier { qmax_rad: &qmax },
+                offset: Some(&offset),
+                ..base
+            };
+            match newton.step(&problem, tol) {
+                Ok(Progress::Converged(_)) => {
+                    ok = true;
+                    break;
+                }
+                Ok(Progress::Stepped { .. }) => {
+                    total += 1;
+                    match limit_fn.qmax_rad(newton.q()) {
+                        Some(m) if m.len() == n && strictly_inside(newton.q(), &m) => qmax = m,
+                        _ => break,
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+        if total > opts.max_steps {
+            break;
+        }
+        if ok {
+            alpha = a_try;
+            continuation_steps += 1;
+            d_alpha = (2.0 * d_alpha).min(1.0);
+        } else {
+            (newton, qmax) = saved;
+            d_alpha *= 0.5;
+            if d_alpha < opts.min_alpha_step {
+                break;
+            }
+        }
+    }
+    // Polish at α = 1 with the limits refreshed after every step, until the stopping rule holds
+    // with the limits of the final q.
+    if alpha >= 1.0 {
+        for _ in 0..opts.newton.max_iterations {
+            let problem = Problem {
+                cost: Cost::Barrier { qmax_rad: &qmax },
+                ..base
+            };
+            match newton.step(&problem, &opts.newton) {
+                Ok(Progress::Converged(res)) => {
+                    let cost = Cost::Barrier { qmax_rad: &qmax };
+                    return Ok(AdaptiveSolution {
+                        solution: Solution {
+                            q_rad: newton.q().iter().copied().collect(),
+                            lambda: newton.lambda(),
+                            iterations: newton.iterations(),
+                            residual_m: res.constraint_m,
+                            stationarity: res.stationarity,
+                            cost: cost.value(newton.q()).unwrap_or(f64::INFINITY),
+                        },
+                        qmax_rad: qmax,
+                        continuation_steps,
+                        newton_steps: total,
+                        from_straight: false,
+                    });
+                }
+                Ok(Progress::Stepped { .. }) => {
+                    total += 1;
+                    match limit_fn.qmax_rad(newton.q()) {
+                        Some(m) if m.len() == n && strictly_inside(newton.q(), &m) => qmax = m,
+                        _ => break,
+                    }
+                }
+                Err(_) => break,
+            }
+        }
+    }
+    let problem = Problem {
+        cost: Cost::Barrier { qmax_rad: &qmax },
+        ..base
+    };
+    let res = newton.residuals(&problem);
+    let last_q_rad: JointVec = newton.q().iter().copied().collect();
+    let error = if res.constraint_m > UNREACHABLE_M && alpha < 1.0 {
+        // The target homotopy never got there: report where it stayed.
+        let p = chain.forward(newton.q());
+        IkError::Unreachable {
+            closest_m: [p.x, p.y],
+            distance_m: (p - target).norm(),
+        }
+    } else {
+        IkError::NotConverged {
+            residual_m: res.constraint_m,
+            stationarity: res.stationarity,
+            iterations: total,
+        }
+    };
+    Err(AdaptiveFailure { error, last_q_rad })
+}
+
+/// splitmix64: a seeded stream of uniform numbers in [0, 1), for reproducible test sets.
+#[derive(Debug, Clone)]
+pub struct SplitMix(pub u64);
+
+impl SplitMix {
+    /// The next number in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// `count` tool positions of random poses (uniform in ±`range_rad` per joint, seeded) that lie
+/// strictly inside their own limits: reachable, self-consistent targets.
+pub fn consistent_targets(
+    chain: &Chain,
+    limit_fn: &dyn LimitFn,
+    count: usize,
+    range_rad: f64,
+    seed: u64,
+) -> Vec<[f64; 2]> {
+    let mut rng = SplitMix(seed);
+    let mut out = Vec::with_capacity(count);
+    // Bounded: a limit function that accepts nothing gives fewer targets, not a hang.
+    for _ in 0..count.saturating_mul(10_000) {
+        if out.len() == count {
+            break;
+        }
+        let q: JointVec = (0..chain.n())
+            .map(|_| (2.0 * rng.uniform() - 1.0) * range_rad)
+            .collect();
+        if let Some(m) = limit_fn.qmax_rad(&q)
+            && strictly_inside(&q, &m)
+        {
+            let p = chain.forward(&q);
+            out.push([p.x, p.y]);
+        }
+    }
+    out
+}

@@ -3,4 +3,5 @@
 //! here, never in the `pneumarm` crate.
 
 pub mod cli;
+pub mod experiments;
 pub mod plant;

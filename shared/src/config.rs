@@ -132,6 +132,19 @@ pub struct ControlConfig {
     /// Loop rate in Hz.
     #[serde(default = "default_rate_hz")]
     pub rate_hz: f64,
+    /// References are kept this far inside the current joint limits, degrees.
+    #[serde(default = "default_reference_margin_deg")]
+    pub reference_margin_deg: f64,
+    /// Gains of the biased complementary PI.
+    #[serde(default)]
+    pub baseline: crate::control::gains::BaselineGains,
+    /// Gains of the proposed controller.
+    #[serde(default)]
+    pub proposed: crate::control::gains::ProposedGains,
+}
+
+fn default_reference_margin_deg() -> f64 {
+    1.0
 }
 
 fn default_rate_hz() -> f64 {
@@ -142,6 +155,9 @@ impl Default for ControlConfig {
     fn default() -> Self {
         Self {
             rate_hz: default_rate_hz(),
+            reference_margin_deg: default_reference_margin_deg(),
+            baseline: Default::default(),
+            proposed: Default::default(),
         }
     }
 }
@@ -313,6 +329,16 @@ impl ArmConfig {
                 "must be > 0",
             ));
         }
+        let margin = self.control.reference_margin_deg;
+        if !(margin.is_finite() && (0.0..=10.0).contains(&margin)) {
+            return Err(ConfigError::invalid(
+                "control.reference_margin_deg",
+                margin,
+                "must be in [0, 10]",
+            ));
+        }
+        self.control.baseline.validate()?;
+        self.control.proposed.validate()?;
         self.sim.validate()?;
         Ok(())
     }

@@ -5,6 +5,7 @@
 //! no threads, so the same code runs in the control loop, in tests and in wasm32.
 
 pub mod config;
+pub mod control;
 pub mod joint;
 pub mod kinematics;
 pub mod masses;

@@ -24,8 +24,10 @@ pub enum ModelError {
 /// Joint limits per joint, `[lo, hi]` rad.
 pub type LimitPairs = ArrayVec<[f64; 2], MAX_JOINTS>;
 
-/// Pretension floor of the feed-forward pair until `limits` provides its configured one, Pa.
-const FLOOR_PA: f64 = 50_000.0;
+/// Pressure floor of the feed-forward pair until `limits` provides its configured one, Pa.
+const FLOOR_PA: f64 = 20_000.0;
+/// Each muscle stays taut with at least this force in the feed-forward pair, N.
+const PRETENSION_N: f64 = 10.0;
 
 /// The arm's nominal model.
 #[derive(Debug, Clone)]
@@ -112,35 +114,51 @@ impl NominalModel {
         let muscle = self.joint.muscle();
         let [k1, k2] = self.joint.contractions(theta_rad);
         let [d1, d2] = self.joint.lever_arms_m(theta_rad);
-        let [t1, t2] = self
-            .joint
-            .muscle_torques_nm(theta_rad, [FLOOR_PA, FLOOR_PA]);
+        let floor = [
+            muscle
+                .pressure_for_force_pa(PRETENSION_N, k1)?
+                .max(FLOOR_PA),
+            muscle
+                .pressure_for_force_pa(PRETENSION_N, k2)?
+                .max(FLOOR_PA),
+        ];
+        let [t1, t2] = self.joint.muscle_torques_nm(theta_rad, floor);
         let pair = if torque_nm >= t1 - t2 {
             let f1 = (torque_nm + t2) / d1.max(1e-6);
             [
-                muscle.pressure_for_force_pa(f1, k1)?.max(FLOOR_PA),
-                FLOOR_PA,
+                muscle.pressure_for_force_pa(f1, k1)?.max(floor[0]),
+                floor[1],
             ]
         } else {
             let f2 = (t1 - torque_nm) / d2.max(1e-6);
             [
-                FLOOR_PA,
-                muscle.pressure_for_force_pa(f2, k2)?.max(FLOOR_PA),
+                floor[0],
+                muscle.pressure_for_force_pa(f2, k2)?.max(floor[1]),
             ]
         };
         let p_max = muscle.p_max_pa();
         (pair[0] <= p_max && pair[1] <= p_max).then_some(pair)
     }
 
-    /// Gain-schedule slopes at the working point (θ, pressures), Pa/rad, both ≥ 0:
-    /// `[contracting, stretching]` for a move towards +θ: how much muscle 1 must rise, or muscle 2
-    /// fall, each alone, to move the torque balance by one radian (−∂τ/∂θ over ∂τ/∂P_m on the
-    /// torque surface). The contracting muscle needs more than the stretching one (section V).
+    /// ∂τ_req,i/∂q_i at q: how the gravity load of each joint changes as it turns, N·m/rad
+    /// (negative for an upright arm: gravity helps it lean further).
+    pub fn gravity_stiffness_nm_per_rad(&self, q_rad: &[f64]) -> JointVec {
+        let jac = self.masses.gravity_torque_jacobian(&self.chain, q_rad);
+        (0..self.n()).map(|i| jac[(i, i)]).collect()
+    }
+
+    /// Gain-schedule slopes at the working point (θ, pressures), Pa/rad, both ≥ 0,
+    /// `[muscle 1, muscle 2]`: how much muscle 1 must rise, or muscle 2 fall, each alone, to move
+    /// the joint's equilibrium by one radian towards +θ against its own stiffness −∂τ/∂θ and the
+    /// growth of its gravity load `gravity_stiffness_nm_per_rad`, i.e.
+    /// (−∂τ/∂θ + ∂τ_req/∂θ) / |∂τ/∂P_m| on the torque surface. Which muscle contracts depends on
+    /// the direction; the two differ away from θ = 0 (section V).
     pub fn slopes_pa_per_rad(
         &self,
         joint: usize,
         theta_rad: f64,
         pressure_pa: [f64; 2],
+        gravity_stiffness_nm_per_rad: f64,
     ) -> [f64; 2] {
         const DTH: f64 = 1e-4;
         const DP: f64 = 1_000.0;
@@ -149,7 +167,11 @@ impl NominalModel {
         let dtau_dth = (tau(theta_rad + DTH, p1, p2) - tau(theta_rad - DTH, p1, p2)) / (2.0 * DTH);
         let dtau_dp1 = (tau(theta_rad, p1 + DP, p2) - tau(theta_rad, p1, p2)) / DP;
         let dtau_dp2 = (tau(theta_rad, p1, p2) - tau(theta_rad, p1, p2 + DP)) / DP;
-        let stiffness = (-dtau_dth).max(1e-3);
+        // Net stiffness of the equilibrium; kept at ≥ ¼ of the muscles' own so a joint whose load
+        // almost cancels its stiffness does not lose all its gain.
+        let stiffness = (-dtau_dth + gravity_stiffness_nm_per_rad)
+            .max(-0.25 * dtau_dth)
+            .max(1e-3);
         // A slack muscle has no authority (∂τ/∂P ≈ 0): cap the slope at the full working range
         // per 10° so the scheduled gain stays finite.
         let cap = self.p_max_pa() / 10f64.to_radians();
@@ -157,6 +179,13 @@ impl NominalModel {
             (stiffness / dtau_dp1.max(1e-12)).min(cap),
             (stiffness / dtau_dp2.max(1e-12)).min(cap),
         ]
+    }
+
+    /// Diagonal of the nominal mass matrix at q: each joint's own inertia, kg·m².
+    pub fn joint_inertia_kg_m2(&self, q_rad: &[f64]) -> JointVec {
+        let zeros: JointVec = std::iter::repeat_n(0.0, self.n()).collect();
+        let t = crate::sim::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros);
+        (0..self.n()).map(|i| t.mass[(i, i)]).collect()
     }
 
     /// Current joint limits at q, `[lo, hi]` rad per joint.

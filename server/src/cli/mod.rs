@@ -6,6 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 pub mod config;
+pub mod step_test;
+pub mod tune;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -39,6 +41,11 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Run a suite of joint steps on the simulated arm and report rise time, overshoot, settling,
+    /// IAE and steady-state error per controller.
+    StepTest(step_test::StepTestArgs),
+    /// Tune both controllers by the same procedure on the training steps; prints the gains.
+    Tune(tune::TuneArgs),
 }
 
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
@@ -61,5 +68,7 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::StepTest(args) => step_test::run(&args),
+        Command::Tune(args) => tune::run(&args),
     }
 }

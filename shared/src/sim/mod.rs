@@ -296,12 +296,44 @@ impl Simulator {
             self.q[i] = q0[i] + h / 6.0 * (v0[i] + 2.0 * v1[i] + 2.0 * v2[i] + v3[i]);
             self.qd[i] = v0[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
         }
+        if self.opts.dissipation {
+            self.damp(h)?;
+        }
         self.time_s += h;
         if self.q.iter().chain(&self.qd).any(|x| !x.is_finite()) {
             return Err(SimError::Diverged {
                 time_s: self.time_s,
             });
         }
+        Ok(())
+    }
+
+    /// Viscous damping (muscles and joints) as an implicit Euler split step,
+    /// (M + h D) q̇⁺ = M q̇: stable for any damping, so the sub-step is set by the muscles'
+    /// stiffness alone, not by the light distal segments' damping rate.
+    fn damp(&mut self, h: f64) -> Result<(), SimError> {
+        let n = self.joints();
+        let chain = self.model.chain();
+        let mut t = dynamics::terms(chain, &self.bodies, &self.q, &self.qd);
+        let mut rhs = JointVec::new();
+        for j in 0..n {
+            let mut s = 0.0;
+            for l in 0..n {
+                s += t.mass[(j, l)] * self.qd[l];
+            }
+            rhs.push(s);
+        }
+        for i in 0..n {
+            let [d1, d2] = self.model.lever_arms_m(i, self.q[i]);
+            let c = self.cfg.muscle_damping_n_s_m * (d1 * d1 + d2 * d2) + self.cfg.viscous_nm_s_rad;
+            t.mass[(i, i)] += h * c;
+        }
+        if !dynamics::solve_spd(&mut t.mass, &mut rhs) {
+            return Err(SimError::Diverged {
+                time_s: self.time_s,
+            });
+        }
+        self.qd = rhs;
         Ok(())
     }
 
@@ -314,9 +346,7 @@ impl Simulator {
                 t += self.force_scale * self.model.joint_torque_nm(i, q[i], self.effective_pa[i]);
             }
             if self.opts.dissipation {
-                let [d1, d2] = self.model.lever_arms_m(i, q[i]);
-                t -= self.cfg.muscle_damping_n_s_m * (d1 * d1 + d2 * d2) * qd[i];
-                t -= self.cfg.viscous_nm_s_rad * qd[i];
+                // Viscous terms are applied implicitly after the RK4 step (see `damp`).
                 t -= self.cfg.coulomb_nm * (qd[i] / COULOMB_SMOOTHING_RAD_S).tanh();
             }
             let over = q[i].abs() - self.mech_rad[i];

@@ -126,7 +126,7 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
-            substep_s: 5e-4,
+            substep_s: 1e-3,
             valves: ValvePreset::Fast,
             fast: ValveTiming {
                 inflate_delay_s: 0.015,
@@ -140,9 +140,9 @@ impl Default for SimConfig {
                 deflate_delay_s: 0.096,
                 deflate_lag_s: 0.084,
             },
-            viscous_nm_s_rad: 0.02,
+            viscous_nm_s_rad: 0.05,
             coulomb_nm: 0.005,
-            muscle_damping_n_s_m: 40.0,
+            muscle_damping_n_s_m: 300.0,
             angle_resolution_rad: 1.745e-4,
             angle_noise_rad: 5e-5,
             pressure_resolution_pa: 100.0,

@@ -1,0 +1,267 @@
+//! `pneumarm step-test`: runs a suite of joint steps on the simulated arm with either or both
+//! controllers and reports rise time, overshoot, settling time, IAE and steady-state error.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use pneumarm::control::proposed::Features;
+use pneumarm::protocol::ControllerKind;
+use pneumarm::sim::params::ValvePreset;
+use serde_json::json;
+
+use super::CliError;
+use crate::experiments::{
+    DEFAULT_SUITE_JSON, RunOptions, StepOutcome, Suite, Summary, run_suite, summarise,
+};
+
+/// Which controllers to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Which {
+    /// The proposed controller.
+    Proposed,
+    /// The biased complementary PI.
+    Baseline,
+    /// Both, proposed first.
+    Both,
+}
+
+/// Valve preset of the simulated plant.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Valves {
+    /// Fast valves (≈ 10 ms lag, 15-18 ms dead time).
+    Fast,
+    /// The measured slow rig (44/96 ms dead time, 50/84 ms lag).
+    Slow,
+}
+
+impl From<Valves> for ValvePreset {
+    fn from(v: Valves) -> Self {
+        match v {
+            Valves::Fast => ValvePreset::Fast,
+            Valves::Slow => ValvePreset::Slow,
+        }
+    }
+}
+
+/// A part of the proposed controller that can be switched off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Part {
+    /// Feed-forward pressures (off: bias p_max/2).
+    Feedforward,
+    /// Gain schedule (off: fixed slopes of the unloaded arm).
+    Schedule,
+    /// Delay compensation (off: no Smith predictor).
+    Delay,
+}
+
+/// Arguments of `pneumarm step-test`.
+#[derive(Debug, Args)]
+pub struct StepTestArgs {
+    /// Arm config (TOML); default: the built-in copy of assets/arm.toml.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Controller(s) to run.
+    #[arg(long, value_enum, default_value = "both")]
+    pub controller: Which,
+    /// Suite of steps (JSON: {"steps":[{"joint":1,"from_deg":0,"to_deg":10,"pose_deg":[..],"hold_s":3}]});
+    /// default: assets/step_suite.json.
+    #[arg(long, value_name = "FILE.json")]
+    pub suite: Option<PathBuf>,
+    /// Valve preset of the simulated plant.
+    #[arg(long, value_enum, default_value = "fast")]
+    pub valves: Valves,
+    /// Parts of the proposed controller to switch off, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub disable: Vec<Part>,
+    /// Base seed of the sensor noise (step k uses seed + k).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the time series as CSV (t_s,step,controller,joint,q_ref_rad,q_rad,p1_pa,p2_pa).
+    #[arg(long, value_name = "FILE.csv")]
+    pub out: Option<PathBuf>,
+}
+
+/// Turns `--disable` into the feature switches.
+pub fn features(disable: &[Part]) -> Features {
+    Features {
+        feedforward: !disable.contains(&Part::Feedforward),
+        schedule: !disable.contains(&Part::Schedule),
+        delay: !disable.contains(&Part::Delay),
+    }
+}
+
+/// Reads `--suite` (or the default suite) for an arm of `n` joints.
+pub fn load_suite(path: Option<&std::path::Path>, n: usize) -> Result<Suite, CliError> {
+    match path {
+        None => Suite::from_json(DEFAULT_SUITE_JSON, n)
+            .map_err(|e| CliError::Failed(anyhow::anyhow!("built-in suite: {e}"))),
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| CliError::usage(format!("{}: {e}", p.display())))?;
+            Suite::from_json(&text, n).map_err(|e| CliError::usage(format!("{}: {e}", p.display())))
+        }
+    }
+}
+
+fn kinds(which: Which) -> Vec<ControllerKind> {
+    match which {
+        Which::Proposed => vec![ControllerKind::Proposed],
+        Which::Baseline => vec![ControllerKind::Baseline],
+        Which::Both => vec![ControllerKind::Proposed, ControllerKind::Baseline],
+    }
+}
+
+/// The name a controller has in reports.
+pub fn name(kind: ControllerKind) -> &'static str {
+    match kind {
+        ControllerKind::Proposed => "proposed",
+        ControllerKind::Baseline => "baseline",
+    }
+}
+
+/// Runs `pneumarm step-test`.
+pub fn run(args: &StepTestArgs) -> Result<(), CliError> {
+    let cfg = super::config::load(args.config.as_deref())?;
+    let suite = load_suite(args.suite.as_deref(), cfg.n())?;
+    let mut csv = match &args.out {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .map_err(|e| CliError::usage(format!("{}: {e}", p.display())))?;
+            let mut w = std::io::BufWriter::new(f);
+            writeln!(w, "t_s,step,controller,joint,q_ref_rad,q_rad,p1_pa,p2_pa")
+                .map_err(anyhow::Error::from)?;
+            Some(w)
+        }
+        None => None,
+    };
+    let opts = RunOptions {
+        valves: args.valves.into(),
+        features: features(&args.disable),
+        seed: args.seed,
+        record: csv.is_some(),
+    };
+    let mut reports = Vec::new();
+    let mut summaries: Vec<(ControllerKind, Summary)> = Vec::new();
+    for kind in kinds(args.controller) {
+        let outcomes = run_suite(&cfg, kind, None, &suite, &opts).map_err(anyhow::Error::from)?;
+        let summary = summarise(&suite, &outcomes);
+        if let Some(w) = csv.as_mut() {
+            for (k, (spec, o)) in suite.steps.iter().zip(&outcomes).enumerate() {
+                if let StepOutcome::Ran { trace, .. } = o {
+                    for s in trace {
+                        writeln!(
+                            w,
+                            "{:.4},{},{},{},{:.6},{:.6},{:.0},{:.0}",
+                            s.t_s,
+                            k + 1,
+                            name(kind),
+                            spec.joint,
+                            s.q_ref_rad,
+                            s.q_rad,
+                            s.pressure_pa[0],
+                            s.pressure_pa[1]
+                        )
+                        .map_err(anyhow::Error::from)?;
+                    }
+                }
+            }
+        }
+        let steps: Vec<_> = suite
+            .steps
+            .iter()
+            .zip(&outcomes)
+            .map(|(spec, o)| match o {
+                StepOutcome::Ran { metrics: m, .. } => json!({
+                    "joint": spec.joint, "from_deg": spec.from_deg, "to_deg": spec.to_deg,
+                    "rise_time_s": m.rise_time_s, "overshoot_pct": m.overshoot_pct,
+                    "settling_time_s": m.settling_time_s, "iae_rad_s": m.iae_rad_s,
+                    "steady_state_error_rad": m.steady_state_error_rad,
+                }),
+                StepOutcome::Refused { reason } => json!({
+                    "joint": spec.joint, "from_deg": spec.from_deg, "to_deg": spec.to_deg,
+                    "refused": reason,
+                }),
+            })
+            .collect();
+        reports.push(json!({
+            "name": name(kind),
+            "steps": steps,
+            "summary": {
+                "iae_rad_s": summary.iae_rad_s,
+                "settling_time_s": summary.settling_time_s,
+                "overshoot_pct": summary.overshoot_pct,
+                "failures": summary.failures,
+                "refused": summary.refused,
+            },
+        }));
+        summaries.push((kind, summary));
+        if !args.json {
+            print_table(kind, &suite, &outcomes, &summary);
+        }
+    }
+    if let Some(mut w) = csv {
+        w.flush().map_err(anyhow::Error::from)?;
+    }
+    if args.json {
+        let doc = json!({ "controllers": reports });
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&doc).map_err(anyhow::Error::from)?
+        );
+    } else if let [(_, p), (_, b)] = summaries.as_slice() {
+        println!(
+            "proposed / baseline: IAE × {:.3}, settling {:.3} s vs {:.3} s, overshoot {:.2} % vs {:.2} %, failures {} vs {}",
+            p.iae_rad_s / b.iae_rad_s,
+            p.settling_time_s,
+            b.settling_time_s,
+            p.overshoot_pct,
+            b.overshoot_pct,
+            p.failures,
+            b.failures
+        );
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or_else(|| "never".into(), |x| format!("{x:.3}"))
+}
+
+fn print_table(kind: ControllerKind, suite: &Suite, outcomes: &[StepOutcome], s: &Summary) {
+    println!("== {}", name(kind));
+    println!(
+        "{:>4} {:>5} {:>8} {:>8} {:>9} {:>10} {:>10} {:>10} {:>10}",
+        "step", "joint", "from°", "to°", "rise s", "overshoot%", "settle s", "IAE rad·s", "ess rad"
+    );
+    for (k, (spec, o)) in suite.steps.iter().zip(outcomes).enumerate() {
+        match o {
+            StepOutcome::Ran { metrics: m, .. } => println!(
+                "{:>4} {:>5} {:>8.2} {:>8.2} {:>9} {:>10.2} {:>10} {:>10.5} {:>10.2e}",
+                k + 1,
+                spec.joint,
+                spec.from_deg,
+                spec.to_deg,
+                opt(m.rise_time_s),
+                m.overshoot_pct,
+                opt(m.settling_time_s),
+                m.iae_rad_s,
+                m.steady_state_error_rad
+            ),
+            StepOutcome::Refused { reason } => println!(
+                "{:>4} {:>5} {:>8.2} {:>8.2} refused: {reason}",
+                k + 1,
+                spec.joint,
+                spec.from_deg,
+                spec.to_deg
+            ),
+        }
+    }
+    println!(
+        "summary: IAE {:.5} rad·s, mean settling {:.3} s, mean overshoot {:.2} %, {} not settled, {} refused",
+        s.iae_rad_s, s.settling_time_s, s.overshoot_pct, s.failures, s.refused
+    );
+}

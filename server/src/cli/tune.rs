@@ -1,0 +1,83 @@
+//! `pneumarm tune`: tunes both controllers by the same procedure (experiments::tune) on the
+//! training steps and prints the `[control.baseline]` / `[control.proposed]` sections to keep in
+//! assets/arm.toml.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use pneumarm::protocol::ControllerKind;
+
+use super::CliError;
+use super::step_test::{Valves, name};
+use crate::experiments::tune::{DEFAULT_BUDGET, tune};
+use crate::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
+
+/// Arguments of `pneumarm tune`.
+#[derive(Debug, Args)]
+pub struct TuneArgs {
+    /// Arm config (TOML); default: the built-in copy of assets/arm.toml. Its gains are the start.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Training steps; default: assets/tuning_steps.json (not the test suite).
+    #[arg(long, value_name = "FILE.json")]
+    pub suite: Option<PathBuf>,
+    /// Valve preset of the plant during tuning.
+    #[arg(long, value_enum, default_value = "fast")]
+    pub valves: Valves,
+    /// Cost evaluations per controller (the same for both).
+    #[arg(long, default_value_t = DEFAULT_BUDGET)]
+    pub budget: usize,
+    /// Base seed of the sensor noise.
+    #[arg(long, default_value_t = 1000)]
+    pub seed: u64,
+}
+
+/// Runs `pneumarm tune`.
+pub fn run(args: &TuneArgs) -> Result<(), CliError> {
+    let cfg = super::config::load(args.config.as_deref())?;
+    let training = match &args.suite {
+        Some(p) => super::step_test::load_suite(Some(p), cfg.n())?,
+        None => Suite::from_json(TUNING_SUITE_JSON, cfg.n())
+            .map_err(|e| CliError::Failed(anyhow::anyhow!("built-in training set: {e}")))?,
+    };
+    if !(4..=10_000).contains(&args.budget) {
+        return Err(CliError::usage(format!(
+            "--budget {}: must be in 4..=10000",
+            args.budget
+        )));
+    }
+    let opts = RunOptions {
+        valves: args.valves.into(),
+        features: Default::default(),
+        seed: args.seed,
+        record: false,
+    };
+    let mut out = String::new();
+    for kind in [ControllerKind::Baseline, ControllerKind::Proposed] {
+        let start = match kind {
+            ControllerKind::Baseline => Gains::Baseline(cfg.control.baseline),
+            ControllerKind::Proposed => Gains::Proposed(cfg.control.proposed),
+        };
+        let t =
+            tune(&cfg, kind, start, &training, &opts, args.budget).map_err(anyhow::Error::from)?;
+        eprintln!(
+            "{}: training cost {:.4} → {:.4} in {} evaluations",
+            name(kind),
+            t.start_cost,
+            t.cost,
+            t.evaluations
+        );
+        match t.gains {
+            Gains::Baseline(g) => out.push_str(&format!(
+                "[control.baseline]\nkp_pa_per_rad = {:.6e}\nki_pa_per_rad_s = {:.6e}\nkd_pa_per_rad_s = {:.6e}\n\n",
+                g.kp_pa_per_rad, g.ki_pa_per_rad_s, g.kd_pa_per_rad_s
+            )),
+            Gains::Proposed(g) => out.push_str(&format!(
+                "[control.proposed]\nkp = {:.6}\nki_per_s = {:.6}\nkd_s = {:.6}\nmodel_lag_s = {:.6}\n",
+                g.kp, g.ki_per_s, g.kd_s, g.model_lag_s
+            )),
+        }
+    }
+    print!("{out}");
+    Ok(())
+}

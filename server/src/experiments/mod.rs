@@ -1,0 +1,333 @@
+//! Closed-loop experiments on the simulated arm: step suites (`pneumarm step-test`), tuning
+//! (`pneumarm tune`) and the data of the Fig. 11-style plot. Pure computation on the simulator;
+//! the CLI adds files and printing.
+
+pub mod tune;
+
+use pneumarm::config::ArmConfig;
+use pneumarm::control::baseline::BaselineController;
+use pneumarm::control::gains::{BaselineGains, ProposedGains};
+use pneumarm::control::metrics::{StepMetrics, step_metrics};
+use pneumarm::control::proposed::{Features, ProposedController};
+use pneumarm::control::{Controller, Reference};
+use pneumarm::nominal::NominalModel;
+use pneumarm::protocol::ControllerKind;
+use pneumarm::sim::params::ValvePreset;
+use pneumarm::sim::{SimOptions, Simulator};
+use serde::{Deserialize, Serialize};
+
+/// The default suite, `assets/step_suite.json`, compiled in.
+pub const DEFAULT_SUITE_JSON: &str = include_str!("../../../assets/step_suite.json");
+/// The tuning set, `assets/tuning_steps.json`: other steps than the suite's.
+pub const TUNING_SUITE_JSON: &str = include_str!("../../../assets/tuning_steps.json");
+
+/// Time the loop holds the start before the step, so every step starts settled, s.
+pub const SETTLE_S: f64 = 1.5;
+
+/// One step of a suite.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepSpec {
+    /// Joint that steps, 1-based.
+    pub joint: usize,
+    /// Start angle, degrees.
+    pub from_deg: f64,
+    /// Target angle, degrees.
+    pub to_deg: f64,
+    /// Every joint's angle, degrees (the stepped joint's entry is replaced by `from_deg`/`to_deg`).
+    pub pose_deg: Vec<f64>,
+    /// How long the target is held after the step, s.
+    pub hold_s: f64,
+}
+
+/// A list of steps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Suite {
+    /// The steps, run one after the other, each from a settled start.
+    pub steps: Vec<StepSpec>,
+}
+
+impl Suite {
+    /// Parses and checks a suite against an arm of `n` joints.
+    pub fn from_json(text: &str, n: usize) -> Result<Self, String> {
+        let suite: Suite = serde_json::from_str(text).map_err(|e| e.to_string())?;
+        if suite.steps.is_empty() {
+            return Err("the suite has no steps".into());
+        }
+        for (k, s) in suite.steps.iter().enumerate() {
+            let at = format!("steps[{k}]");
+            if !(1..=n).contains(&s.joint) {
+                return Err(format!("{at}.joint = {}: must be in 1..={n}", s.joint));
+            }
+            if s.pose_deg.len() != n {
+                return Err(format!(
+                    "{at}.pose_deg has {} angles: give one per joint ({n})",
+                    s.pose_deg.len()
+                ));
+            }
+            let finite = [s.from_deg, s.to_deg, s.hold_s]
+                .iter()
+                .chain(&s.pose_deg)
+                .all(|v| v.is_finite());
+            if !finite {
+                return Err(format!("{at}: every number must be finite"));
+            }
+            if s.from_deg == s.to_deg {
+                return Err(format!("{at}: from_deg equals to_deg, not a step"));
+            }
+            if !(0.2..=60.0).contains(&s.hold_s) {
+                return Err(format!(
+                    "{at}.hold_s = {}: must be in [0.2, 60] s",
+                    s.hold_s
+                ));
+            }
+        }
+        Ok(suite)
+    }
+
+    /// The pose at the start and at the target, rad.
+    pub fn poses_rad(step: &StepSpec) -> (Vec<f64>, Vec<f64>) {
+        let mut from: Vec<f64> = step.pose_deg.iter().map(|d| d.to_radians()).collect();
+        let mut to = from.clone();
+        from[step.joint - 1] = step.from_deg.to_radians();
+        to[step.joint - 1] = step.to_deg.to_radians();
+        (from, to)
+    }
+}
+
+/// How a suite is run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOptions {
+    /// Valve preset of the plant (the proposed controller's predictor assumes the same).
+    pub valves: ValvePreset,
+    /// Parts of the proposed controller that are on.
+    pub features: Features,
+    /// Base seed; step k uses `seed + k`.
+    pub seed: u64,
+    /// Record the time series.
+    pub record: bool,
+}
+
+/// Gains to use instead of the config's (the tuner's candidates).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Gains {
+    /// Baseline gains.
+    Baseline(BaselineGains),
+    /// Proposed gains.
+    Proposed(ProposedGains),
+}
+
+/// One sample of a recorded step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Time since the step, s (negative while settling).
+    pub t_s: f64,
+    /// Reference of the stepped joint, rad.
+    pub q_ref_rad: f64,
+    /// Measured angle of the stepped joint, rad.
+    pub q_rad: f64,
+    /// Measured pressures of the stepped joint, Pa.
+    pub pressure_pa: [f64; 2],
+}
+
+/// What happened to one step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StepOutcome {
+    /// The target (or the start) lies outside the current limits: not run.
+    Refused {
+        /// Why.
+        reason: String,
+    },
+    /// Run; metrics and, if recorded, the time series.
+    Ran {
+        /// The metrics.
+        metrics: StepMetrics,
+        /// The time series (empty unless recorded).
+        trace: Vec<Sample>,
+    },
+}
+
+/// Why an experiment failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// The model or simulator could not be built or diverged.
+    #[error(transparent)]
+    Sim(#[from] pneumarm::sim::SimError),
+    /// The arm model could not be built.
+    #[error(transparent)]
+    Model(#[from] pneumarm::nominal::ModelError),
+}
+
+fn build_controller(
+    cfg: &ArmConfig,
+    kind: ControllerKind,
+    gains: Option<Gains>,
+    opts: &RunOptions,
+) -> Result<Box<dyn Controller>, ExperimentError> {
+    let model = NominalModel::from_config(cfg)?;
+    Ok(match kind {
+        ControllerKind::Baseline => {
+            let mut c = BaselineController::new(model, &cfg.control);
+            if let Some(Gains::Baseline(g)) = gains {
+                c.set_gains(g);
+            }
+            Box::new(c)
+        }
+        ControllerKind::Proposed => {
+            let mut c = ProposedController::new(model, &cfg.control, cfg.sim.timing(opts.valves));
+            if let Some(Gains::Proposed(g)) = gains {
+                c.set_gains(g);
+            }
+            c.set_features(opts.features);
+            Box::new(c)
+        }
+    })
+}
+
+/// Why a step cannot be run: its start or target lies outside the current limits (less the
+/// reference margin), or no pressure pair holds it.
+pub fn refusal(model: &NominalModel, margin_rad: f64, step: &StepSpec) -> Option<String> {
+    let (from, to) = Suite::poses_rad(step);
+    let j = step.joint - 1;
+    for (name, pose) in [("start", &from), ("target", &to)] {
+        let [lo, hi] = model.limits_rad(pose)[j];
+        let q = pose[j];
+        if q < lo + margin_rad || q > hi - margin_rad {
+            return Some(format!(
+                "{name} {:.2}° of joint {} lies outside its current limits [{:.2}°, {:.2}°] less the {:.2}° margin",
+                q.to_degrees(),
+                step.joint,
+                lo.to_degrees(),
+                hi.to_degrees(),
+                margin_rad.to_degrees()
+            ));
+        }
+    }
+    None
+}
+
+/// Runs one step: reset to the start pose, hold it for [`SETTLE_S`], step, hold the target.
+pub fn run_step(
+    cfg: &ArmConfig,
+    kind: ControllerKind,
+    gains: Option<Gains>,
+    step: &StepSpec,
+    seed: u64,
+    opts: &RunOptions,
+) -> Result<StepOutcome, ExperimentError> {
+    let model = NominalModel::from_config(cfg)?;
+    let margin = cfg.control.reference_margin_deg.to_radians();
+    if let Some(reason) = refusal(&model, margin, step) {
+        return Ok(StepOutcome::Refused { reason });
+    }
+    let sim_opts = SimOptions {
+        valves: opts.valves,
+        ..SimOptions::from_config(&cfg.sim)
+    };
+    let mut sim = Simulator::with_options(cfg, seed, sim_opts)?;
+    let mut ctrl = build_controller(cfg, kind, gains, opts)?;
+    let (from, to) = Suite::poses_rad(step);
+    let j = step.joint - 1;
+    let cmd0 = sim.reset_to(&from)?;
+    let dt = 1.0 / cfg.control.rate_hz;
+    let start = Reference {
+        q_rad: from.iter().copied().collect(),
+    };
+    let target = Reference {
+        q_rad: to.iter().copied().collect(),
+    };
+    ctrl.take_over(&sim.measurement(), &start, &cmd0);
+    let settle_steps = (SETTLE_S / dt).round() as usize;
+    let hold_steps = (step.hold_s / dt).round() as usize;
+    let mut trace = Vec::new();
+    if opts.record {
+        trace.reserve(settle_steps + hold_steps);
+    }
+    let mut response = Vec::with_capacity(hold_steps);
+    for k in 0..settle_steps + hold_steps {
+        let stepped = k >= settle_steps;
+        let reference = if stepped { &target } else { &start };
+        let meas = sim.measurement();
+        let cmd = ctrl.step(dt, &meas, reference);
+        sim.step(dt, &cmd)?;
+        let after = sim.measurement();
+        if stepped {
+            response.push(after.q_rad[j]);
+        }
+        if opts.record {
+            trace.push(Sample {
+                t_s: (k + 1) as f64 * dt - SETTLE_S,
+                q_ref_rad: reference.q_rad[j],
+                q_rad: after.q_rad[j],
+                pressure_pa: after.pressure_pa[j],
+            });
+        }
+    }
+    let metrics = step_metrics(dt, from[j], to[j], &response).ok_or_else(|| {
+        pneumarm::sim::SimError::BadInput("a step needs a hold and a non-zero size".into())
+    })?;
+    Ok(StepOutcome::Ran { metrics, trace })
+}
+
+/// Summary of a suite for one controller.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Summary {
+    /// IAE summed over the steps run, rad·s.
+    pub iae_rad_s: f64,
+    /// Mean settling time over the steps run; a step that never settles counts as its hold, s.
+    pub settling_time_s: f64,
+    /// Mean overshoot over the steps run, %.
+    pub overshoot_pct: f64,
+    /// Steps that never settled.
+    pub failures: usize,
+    /// Steps refused (outside the limits).
+    pub refused: usize,
+}
+
+/// Runs every step of `suite` for one controller.
+pub fn run_suite(
+    cfg: &ArmConfig,
+    kind: ControllerKind,
+    gains: Option<Gains>,
+    suite: &Suite,
+    opts: &RunOptions,
+) -> Result<Vec<StepOutcome>, ExperimentError> {
+    suite
+        .steps
+        .iter()
+        .enumerate()
+        .map(|(k, s)| run_step(cfg, kind, gains, s, opts.seed.wrapping_add(k as u64), opts))
+        .collect()
+}
+
+/// The summary of a suite's outcomes.
+pub fn summarise(suite: &Suite, outcomes: &[StepOutcome]) -> Summary {
+    let mut s = Summary {
+        iae_rad_s: 0.0,
+        settling_time_s: 0.0,
+        overshoot_pct: 0.0,
+        failures: 0,
+        refused: 0,
+    };
+    let mut ran = 0usize;
+    for (spec, o) in suite.steps.iter().zip(outcomes) {
+        match o {
+            StepOutcome::Refused { .. } => s.refused += 1,
+            StepOutcome::Ran { metrics, .. } => {
+                ran += 1;
+                s.iae_rad_s += metrics.iae_rad_s;
+                s.overshoot_pct += metrics.overshoot_pct;
+                s.settling_time_s += metrics.settling_time_s.unwrap_or_else(|| {
+                    s.failures += 1;
+                    spec.hold_s
+                });
+            }
+        }
+    }
+    if ran > 0 {
+        s.settling_time_s /= ran as f64;
+        s.overshoot_pct /= ran as f64;
+    }
+    s
+}

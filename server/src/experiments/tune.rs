@@ -1,0 +1,204 @@
+//! The tuning procedure, applied identically to both controllers (docs/control.md): the same
+//! cost on the same training steps (`assets/tuning_steps.json`, none of them in the test suite),
+//! minimised by the same Nelder-Mead search in log-gain space with the same seed-free start rule
+//! and the same budget of cost evaluations.
+//!
+//! Cost per step, in seconds: IAE/|step| + settling time (the hold if it never settles) / 2 +
+//! overshoot/100; summed over the training steps.
+
+use pneumarm::config::ArmConfig;
+use pneumarm::control::gains::{BaselineGains, ProposedGains};
+use pneumarm::protocol::ControllerKind;
+
+use super::{ExperimentError, Gains, RunOptions, StepOutcome, Suite, run_suite};
+
+/// Smallest rate gains the log-space search starts from (a zero has no logarithm).
+const KD_FLOOR_PA: f64 = 1.0;
+const KD_FLOOR_S: f64 = 1e-6;
+
+/// Cost evaluations each controller gets.
+pub const DEFAULT_BUDGET: usize = 60;
+
+/// The training cost of one set of gains.
+pub fn cost(
+    cfg: &ArmConfig,
+    kind: ControllerKind,
+    gains: Gains,
+    training: &Suite,
+    opts: &RunOptions,
+) -> Result<f64, ExperimentError> {
+    let outcomes = run_suite(cfg, kind, Some(gains), training, opts)?;
+    let mut j = 0.0;
+    for (spec, o) in training.steps.iter().zip(&outcomes) {
+        if let StepOutcome::Ran { metrics, .. } = o {
+            let size = (spec.to_deg - spec.from_deg).abs().to_radians();
+            j += metrics.iae_rad_s / size
+                + 0.5 * metrics.settling_time_s.unwrap_or(spec.hold_s)
+                + metrics.overshoot_pct / 100.0;
+        }
+    }
+    Ok(j)
+}
+
+/// The gain vector a controller is tuned in (logarithms of its gains).
+fn to_log(g: Gains) -> Vec<f64> {
+    match g {
+        Gains::Baseline(b) => vec![
+            b.kp_pa_per_rad.ln(),
+            b.ki_pa_per_rad_s.ln(),
+            b.kd_pa_per_rad_s.max(KD_FLOOR_PA).ln(),
+        ],
+        Gains::Proposed(p) => vec![
+            p.kp.ln(),
+            p.ki_per_s.ln(),
+            p.kd_s.max(KD_FLOOR_S).ln(),
+            p.model_lag_s.ln(),
+        ],
+    }
+}
+
+fn from_log(kind: ControllerKind, x: &[f64]) -> Gains {
+    match kind {
+        ControllerKind::Baseline => Gains::Baseline(BaselineGains {
+            kp_pa_per_rad: x[0].exp(),
+            ki_pa_per_rad_s: x[1].exp(),
+            kd_pa_per_rad_s: x[2].exp(),
+        }),
+        ControllerKind::Proposed => Gains::Proposed(ProposedGains {
+            kp: x[0].exp(),
+            ki_per_s: x[1].exp(),
+            kd_s: x[2].exp(),
+            model_lag_s: x[3].exp().clamp(1e-3, 0.5),
+        }),
+    }
+}
+
+/// Result of a tuning run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tuned {
+    /// The best gains found.
+    pub gains: Gains,
+    /// Their training cost.
+    pub cost: f64,
+    /// The starting gains' training cost.
+    pub start_cost: f64,
+    /// Cost evaluations used.
+    pub evaluations: usize,
+}
+
+/// Tunes one controller from `start` with `budget` cost evaluations.
+pub fn tune(
+    cfg: &ArmConfig,
+    kind: ControllerKind,
+    start: Gains,
+    training: &Suite,
+    opts: &RunOptions,
+    budget: usize,
+) -> Result<Tuned, ExperimentError> {
+    let mut evals = 0usize;
+    let mut f = |x: &[f64]| -> Result<f64, ExperimentError> {
+        evals += 1;
+        let c = cost(cfg, kind, from_log(kind, x), training, opts)?;
+        Ok(if c.is_finite() { c } else { f64::MAX })
+    };
+    let x0 = to_log(start);
+    let (best, best_cost, start_cost) = nelder_mead(&mut f, &x0, 0.7, budget)?;
+    Ok(Tuned {
+        gains: from_log(kind, &best),
+        cost: best_cost,
+        start_cost,
+        evaluations: evals,
+    })
+}
+
+/// Nelder-Mead with the standard coefficients (reflection 1, expansion 2, contraction ½,
+/// shrink ½), an axis-aligned start simplex of size `step`, stopped after `budget` evaluations.
+/// Returns the best point, its value and the value at `x0`.
+pub fn nelder_mead<E>(
+    f: &mut dyn FnMut(&[f64]) -> Result<f64, E>,
+    x0: &[f64],
+    step: f64,
+    budget: usize,
+) -> Result<(Vec<f64>, f64, f64), E> {
+    let n = x0.len();
+    let mut used = 0usize;
+    let mut simplex: Vec<(Vec<f64>, f64)> = Vec::with_capacity(n + 1);
+    let f0 = f(x0)?;
+    used += 1;
+    simplex.push((x0.to_vec(), f0));
+    for i in 0..n {
+        let mut x = x0.to_vec();
+        x[i] += step;
+        let v = f(&x)?;
+        used += 1;
+        simplex.push((x, v));
+    }
+    let lerp = |a: &[f64], b: &[f64], t: f64| -> Vec<f64> {
+        a.iter().zip(b).map(|(x, y)| x + t * (y - x)).collect()
+    };
+    while used < budget {
+        simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let centroid: Vec<f64> = (0..n)
+            .map(|d| simplex[..n].iter().map(|p| p.0[d]).sum::<f64>() / n as f64)
+            .collect();
+        let worst = simplex[n].clone();
+        let reflected = lerp(&centroid, &worst.0, -1.0);
+        let fr = f(&reflected)?;
+        used += 1;
+        if fr < simplex[0].1 {
+            let expanded = lerp(&centroid, &worst.0, -2.0);
+            let fe = f(&expanded)?;
+            used += 1;
+            simplex[n] = if fe < fr {
+                (expanded, fe)
+            } else {
+                (reflected, fr)
+            };
+        } else if fr < simplex[n - 1].1 {
+            simplex[n] = (reflected, fr);
+        } else {
+            let (towards, fw) = if fr < worst.1 {
+                (reflected.clone(), fr)
+            } else {
+                (worst.0.clone(), worst.1)
+            };
+            let contracted = lerp(&centroid, &towards, 0.5);
+            let fc = f(&contracted)?;
+            used += 1;
+            if fc < fw {
+                simplex[n] = (contracted, fc);
+            } else {
+                let best = simplex[0].0.clone();
+                for p in simplex.iter_mut().skip(1) {
+                    if used >= budget {
+                        break;
+                    }
+                    p.0 = lerp(&best, &p.0, 0.5);
+                    p.1 = f(&p.0)?;
+                    used += 1;
+                }
+            }
+        }
+    }
+    simplex.sort_by(|a, b| a.1.total_cmp(&b.1));
+    let (x, v) = simplex.swap_remove(0);
+    Ok((x, v, f0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nelder_mead_finds_a_quadratic_minimum() {
+        let mut f = |x: &[f64]| -> Result<f64, ()> {
+            Ok((x[0] - 1.0).powi(2) + 3.0 * (x[1] + 2.0).powi(2) + 0.5)
+        };
+        let (x, v, f0) = nelder_mead(&mut f, &[0.0, 0.0], 0.5, 200).unwrap();
+        assert!(
+            (x[0] - 1.0).abs() < 1e-3 && (x[1] + 2.0).abs() < 1e-3,
+            "{x:?}"
+        );
+        assert!((v - 0.5).abs() < 1e-5 && f0 > v);
+    }
+}

@@ -1,0 +1,197 @@
+//! Joint control (DESIGN.md §2.7, paper section V): one interface, two controllers, and
+//! trajectory generation.
+//!
+//! - [`baseline::BaselineController`]: the biased complementary PI the paper compares with,
+//!   P_1 = P_bias + u, P_2 = P_bias − u, P_bias = p_max/2.
+//! - [`proposed::ProposedController`]: feed-forward pressures from the torque surface at the
+//!   reference and its gravity load, a PI in angle units scaled by the scheduled ∂P/∂θ slopes of
+//!   each muscle, and a Smith predictor for the valves' transport delay.
+//!
+//! Both saturate to the working pressures, stop integrating while saturated (anti-windup), clamp
+//! references inside the current joint limits with a margin, and take over bumplessly from
+//! whatever command was last sent. A step allocates nothing.
+
+// Index loops over joints and muscles read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
+pub mod baseline;
+pub mod gains;
+pub mod metrics;
+pub mod proposed;
+
+use crate::JointVec;
+use crate::nominal::NominalModel;
+use crate::plant::{Measurement, PressureCommand};
+use crate::protocol::ControllerKind;
+
+/// Joint references for one control step.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Reference {
+    /// Reference angles, rad.
+    pub q_rad: JointVec,
+}
+
+/// A joint-space controller: measurement and reference in, valve set-points out.
+pub trait Controller {
+    /// One control step of length `dt_s`.
+    fn step(&mut self, dt_s: f64, meas: &Measurement, reference: &Reference) -> PressureCommand;
+    /// Takes over from `last` (the command the valves hold now) without a jump: the integrators
+    /// are set so the next output continues `last`, and what they cannot absorb fades out.
+    fn take_over(&mut self, meas: &Measurement, reference: &Reference, last: &PressureCommand);
+}
+
+/// Low-pass time constant of the measured joint rate used for rate feedback, s: damps the slow
+/// whole-arm mode (≈ 0.5 Hz) without feeding noise and the valves' delay into the fast local ones.
+pub const RATE_FILTER_S: f64 = 0.04;
+
+/// First-order low-pass of each joint's measured rate.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct RateFilter {
+    rate_rad_s: crate::JointVec,
+}
+
+impl RateFilter {
+    /// Filters `meas` by one step of `dt_s`; returns the filtered rates.
+    pub(crate) fn update(&mut self, dt_s: f64, meas: &[f64]) -> &[f64] {
+        if self.rate_rad_s.len() != meas.len() {
+            self.rate_rad_s.clear();
+            self.rate_rad_s.extend(meas.iter().copied());
+        } else {
+            let a = 1.0 - (-dt_s / RATE_FILTER_S).exp();
+            for (f, m) in self.rate_rad_s.iter_mut().zip(meas) {
+                *f += a * (m - *f);
+            }
+        }
+        &self.rate_rad_s
+    }
+
+    /// Starts again from `meas`.
+    pub(crate) fn reset(&mut self, meas: &[f64]) {
+        self.rate_rad_s.clear();
+        self.rate_rad_s.extend(meas.iter().copied());
+    }
+}
+
+/// Time constant of the fading offset that makes a switch bumpless, s.
+pub const BUMPLESS_FADE_S: f64 = 0.2;
+
+/// Clamps each reference angle inside the limits at the reference, less `margin_rad`.
+pub fn clamp_reference(model: &NominalModel, margin_rad: f64, q_ref: &[f64]) -> JointVec {
+    let limits = model.limits_rad(q_ref);
+    q_ref
+        .iter()
+        .zip(&limits)
+        .map(|(&q, &[lo, hi])| {
+            let (lo, hi) = (lo + margin_rad, hi - margin_rad);
+            if lo <= hi {
+                q.clamp(lo, hi)
+            } else {
+                0.5 * (lo + hi)
+            }
+        })
+        .collect()
+}
+
+/// The offset that fades out after a switch: added to the raw output, decays with
+/// [`BUMPLESS_FADE_S`].
+#[derive(Debug, Clone, Default)]
+pub(crate) struct FadingOffset {
+    offset_pa: crate::PressureVec,
+}
+
+impl FadingOffset {
+    pub(crate) fn set(&mut self, offset_pa: crate::PressureVec) {
+        self.offset_pa = offset_pa;
+    }
+
+    pub(crate) fn clear(&mut self) {
+        self.offset_pa.clear();
+    }
+
+    /// The offset of joint `i` now, then decayed by `dt_s`.
+    pub(crate) fn take(&mut self, i: usize, dt_s: f64) -> [f64; 2] {
+        match self.offset_pa.get_mut(i) {
+            Some(o) => {
+                let now = *o;
+                let k = (-dt_s / BUMPLESS_FADE_S).exp();
+                *o = [o[0] * k, o[1] * k];
+                now
+            }
+            None => [0.0, 0.0],
+        }
+    }
+}
+
+/// Both controllers and which one drives: switching hands over bumplessly.
+#[derive(Debug, Clone)]
+pub struct ControllerSet {
+    /// The biased complementary PI.
+    pub baseline: baseline::BaselineController,
+    /// The proposed controller.
+    pub proposed: proposed::ProposedController,
+    active: ControllerKind,
+    last: PressureCommand,
+}
+
+impl ControllerSet {
+    /// Both controllers of `cfg`, the proposed one active.
+    pub fn from_config(cfg: &crate::config::ArmConfig) -> Result<Self, crate::nominal::ModelError> {
+        let model = NominalModel::from_config(cfg)?;
+        Ok(Self {
+            baseline: baseline::BaselineController::new(model.clone(), &cfg.control),
+            proposed: proposed::ProposedController::new(
+                model,
+                &cfg.control,
+                cfg.sim.timing(cfg.sim.valves),
+            ),
+            active: ControllerKind::Proposed,
+            last: PressureCommand::default(),
+        })
+    }
+
+    /// The controller driving now.
+    pub fn active(&self) -> ControllerKind {
+        self.active
+    }
+
+    /// Hands over to `kind` from the last command sent, without a jump.
+    pub fn switch_to(&mut self, kind: ControllerKind, meas: &Measurement, reference: &Reference) {
+        if kind == self.active && !self.last.pressure_pa.is_empty() {
+            return;
+        }
+        self.active = kind;
+        let last = std::mem::take(&mut self.last);
+        if !last.pressure_pa.is_empty() {
+            self.controller().take_over(meas, reference, &last);
+        }
+        self.last = last;
+    }
+
+    /// Starts from a command the valves hold (e.g. after a reset of the plant).
+    pub fn take_over(&mut self, meas: &Measurement, reference: &Reference, last: &PressureCommand) {
+        self.controller().take_over(meas, reference, last);
+        self.last = last.clone();
+    }
+
+    fn controller(&mut self) -> &mut dyn Controller {
+        match self.active {
+            ControllerKind::Baseline => &mut self.baseline,
+            ControllerKind::Proposed => &mut self.proposed,
+        }
+    }
+
+    /// One step of the active controller.
+    pub fn step(
+        &mut self,
+        dt_s: f64,
+        meas: &Measurement,
+        reference: &Reference,
+    ) -> PressureCommand {
+        let cmd = self.controller().step(dt_s, meas, reference);
+        self.last.clone_from(&cmd);
+        cmd
+    }
+}
+
+#[cfg(test)]
+mod tests;

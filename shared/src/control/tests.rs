@@ -1,0 +1,197 @@
+use super::baseline::BaselineController;
+use super::proposed::{Features, ProposedController};
+use super::*;
+use crate::config::ArmConfig;
+use crate::protocol::ControllerKind;
+
+fn setup() -> (ArmConfig, NominalModel) {
+    let cfg = ArmConfig::builtin().unwrap();
+    let model = NominalModel::from_config(&cfg).unwrap();
+    (cfg, model)
+}
+
+fn meas(q: &[f64]) -> Measurement {
+    Measurement {
+        q_rad: q.iter().copied().collect(),
+        qd_rad_s: std::iter::repeat_n(0.0, q.len()).collect(),
+        pressure_pa: std::iter::repeat_n([0.0, 0.0], q.len()).collect(),
+    }
+}
+
+fn reference(q: &[f64]) -> Reference {
+    Reference {
+        q_rad: q.iter().copied().collect(),
+    }
+}
+
+fn controllers(cfg: &ArmConfig, model: &NominalModel) -> Vec<Box<dyn Controller>> {
+    vec![
+        Box::new(BaselineController::new(model.clone(), &cfg.control)),
+        Box::new(ProposedController::new(
+            model.clone(),
+            &cfg.control,
+            cfg.sim.fast,
+        )),
+    ]
+}
+
+#[test]
+fn outputs_stay_in_the_working_pressures() {
+    let (cfg, model) = setup();
+    let p_max = model.p_max_pa();
+    for mut c in controllers(&cfg, &model) {
+        for k in 0..2000 {
+            let q = if k % 400 < 200 { 0.5 } else { -0.5 };
+            let cmd = c.step(0.002, &meas(&[q; 6]), &reference(&[-q; 6]));
+            for &[p1, p2] in &cmd.pressure_pa {
+                assert!((0.0..=p_max).contains(&p1) && (0.0..=p_max).contains(&p2));
+            }
+        }
+    }
+}
+
+#[test]
+fn integrators_do_not_wind_up_while_saturated() {
+    let (cfg, model) = setup();
+    // A frozen arm far from its reference: the output saturates and stays so.
+    let mut b = BaselineController::new(model.clone(), &cfg.control);
+    // Gains whose P part alone does not saturate, so the integrator has to stop by itself.
+    let gains = super::gains::BaselineGains {
+        kp_pa_per_rad: 1e5,
+        ki_pa_per_rad_s: 1e5,
+        kd_pa_per_rad_s: 0.0,
+    };
+    b.set_gains(gains);
+    let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
+    let far = reference(&[0.4; 6]);
+    for _ in 0..5000 {
+        b.step(0.002, &meas(&[-0.4; 6]), &far);
+        p.step(0.002, &meas(&[-0.4; 6]), &far);
+    }
+    let b_int = b.integral_pa()[0];
+    let p_int = p.integral_rad()[0];
+    for _ in 0..5000 {
+        b.step(0.002, &meas(&[-0.4; 6]), &far);
+        p.step(0.002, &meas(&[-0.4; 6]), &far);
+    }
+    assert_eq!(
+        b.integral_pa()[0],
+        b_int,
+        "baseline integrator kept growing"
+    );
+    assert_eq!(
+        p.integral_rad()[0],
+        p_int,
+        "proposed integrator kept growing"
+    );
+    // The integrator holds only what reaching saturation took: u = P_bias.
+    let u = gains.kp_pa_per_rad * 0.8 + b_int;
+    assert!(
+        (u - 0.5 * model.p_max_pa()).abs() < 0.01 * model.p_max_pa(),
+        "u {u}"
+    );
+    // Once the error reverses, the output leaves saturation at once (no stored windup).
+    let back = b.step(0.002, &meas(&[0.8; 6]), &reference(&[-0.4; 6]));
+    assert!(back.pressure_pa[0][0] < model.p_max_pa() - 1_000.0);
+}
+
+#[test]
+fn feedforward_alone_at_zero_error() {
+    let (cfg, model) = setup();
+    let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
+    p.set_features(Features {
+        delay: false,
+        ..Features::default()
+    });
+    let q = [0.2, 0.1, -0.1, 0.05, 0.0, 0.1];
+    let cmd = p.step(0.002, &meas(&q), &reference(&q));
+    let tau = model.gravity_torque_nm(&q);
+    for i in 0..6 {
+        let ff = model.pressures_for_torque(i, q[i], tau[i]).unwrap();
+        for m in 0..2 {
+            assert!((cmd.pressure_pa[i][m] - ff[m]).abs() < 1e-6, "joint {i}");
+        }
+        // And the feed-forward holds the load on the nominal model.
+        let t = model.joint_torque_nm(i, q[i], cmd.pressure_pa[i]);
+        assert!((t - tau[i]).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn schedule_and_gains_move_the_right_muscle() {
+    let (cfg, model) = setup();
+    let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
+    let q = [0.0; 6];
+    let at = p.step(0.002, &meas(&q), &reference(&q));
+    let mut p2 = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
+    let up = p2.step(
+        0.002,
+        &meas(&q),
+        &reference(&[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]),
+    );
+    // Towards +θ muscle 1 fills and muscle 2 empties.
+    assert!(up.pressure_pa[0][0] > at.pressure_pa[0][0]);
+    assert!(up.pressure_pa[0][1] < at.pressure_pa[0][1]);
+}
+
+#[test]
+fn references_are_clamped_inside_the_limits() {
+    let (cfg, model) = setup();
+    let margin = cfg.control.reference_margin_deg.to_radians();
+    let clamped = clamp_reference(&model, margin, &[1.5, -1.5, 0.0, 0.1, 0.0, 0.0]);
+    let lim = model.limits_rad(&clamped);
+    assert!((clamped[0] - (lim[0][1] - margin)).abs() < 1e-12);
+    assert!((clamped[1] - (lim[1][0] + margin)).abs() < 1e-12);
+    assert_eq!(clamped[3], 0.1);
+    let mut b = BaselineController::new(model.clone(), &cfg.control);
+    let mut b2 = BaselineController::new(model, &cfg.control);
+    let q = [0.0; 6];
+    let beyond = b.step(
+        0.002,
+        &meas(&q),
+        &reference(&[1.5, -1.5, 0.0, 0.1, 0.0, 0.0]),
+    );
+    let at_edge = b2.step(0.002, &meas(&q), &reference(&clamped));
+    assert_eq!(beyond, at_edge);
+}
+
+#[test]
+fn switching_is_bumpless() {
+    let (cfg, _) = setup();
+    for (from, to) in [
+        (ControllerKind::Baseline, ControllerKind::Proposed),
+        (ControllerKind::Proposed, ControllerKind::Baseline),
+    ] {
+        let mut set = ControllerSet::from_config(&cfg).unwrap();
+        let q = [0.1, 0.05, 0.0, -0.05, 0.0, 0.02];
+        let r = reference(&[0.15, 0.05, 0.0, -0.05, 0.0, 0.02]);
+        let m = meas(&q);
+        set.switch_to(from, &m, &r);
+        let mut last = PressureCommand::default();
+        for _ in 0..300 {
+            last = set.step(0.002, &m, &r);
+        }
+        set.switch_to(to, &m, &r);
+        assert_eq!(set.active(), to);
+        let next = set.step(0.002, &m, &r);
+        for (a, b) in last.pressure_pa.iter().zip(&next.pressure_pa) {
+            for k in 0..2 {
+                assert!(
+                    (a[k] - b[k]).abs() < 2_000.0,
+                    "{from:?}→{to:?}: {a:?} vs {b:?}"
+                );
+            }
+        }
+        // The difference from a fresh start is not small: without the hand-over it would jump.
+        let mut fresh = ControllerSet::from_config(&cfg).unwrap();
+        fresh.switch_to(to, &m, &r);
+        let cold = fresh.step(0.002, &m, &r);
+        let jump = last
+            .pressure_pa
+            .iter()
+            .zip(&cold.pressure_pa)
+            .map(|(a, b)| (a[0] - b[0]).abs().max((a[1] - b[1]).abs()))
+            .fold(0.0, f64::max);
+        assert!(jump > 5_000.0, "test needs a real hand-over, jump {jump}");
+    }
+}

@@ -2,6 +2,8 @@
 //! later the real-time runtime, CAN and the HTTP/WebSocket API. Clocks, sockets and threads live
 //! here, never in the `pneumarm` crate.
 
+pub mod can;
 pub mod cli;
 pub mod experiments;
 pub mod plant;
+pub mod runtime;

@@ -1,6 +1,9 @@
 //! `pneumarm step-test` end to end: JSON shape, refusal of steps outside the limits, CSV, and
 //! bad input giving exit code 2.
 
+// Helpers outside #[test] functions unwrap too: a failing set-up should fail the test.
+#![allow(clippy::unwrap_used)]
+
 use std::process::Command;
 
 fn bin() -> Command {

@@ -6,8 +6,10 @@
 
 pub mod config;
 pub mod control;
+pub mod ik;
 pub mod joint;
 pub mod kinematics;
+pub mod limits;
 pub mod masses;
 pub mod muscle;
 pub mod nominal;

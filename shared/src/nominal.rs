@@ -2,16 +2,19 @@
 //! joint torque from muscle pressures, feed-forward pressure pairs, the gain-schedule slopes and
 //! the current joint limits. A façade over `masses`, `joint` and `limits`, so the controllers and
 //! the plant depend on one small interface.
+//!
+//! The feed-forward pair and the limits are those of [`crate::limits::LoadLimits`] (minimal
+//! pressure with the configured pretension); the slopes are computed here from the same surface.
 
-use arrayvec::ArrayVec;
 use thiserror::Error;
 
+use crate::JointVec;
 use crate::config::ArmConfig;
 use crate::joint::JointModel;
 use crate::kinematics::Chain;
+use crate::limits::{LimitError, LoadLimits};
 use crate::masses::MassModel;
 use crate::sim::dynamics::Bodies;
-use crate::{JointVec, MAX_JOINTS};
 
 /// Why the nominal model could not be built.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -21,13 +24,7 @@ pub enum ModelError {
     Config(#[from] crate::config::ConfigError),
 }
 
-/// Joint limits per joint, `[lo, hi]` rad.
-pub type LimitPairs = ArrayVec<[f64; 2], MAX_JOINTS>;
-
-/// Pressure floor of the feed-forward pair until `limits` provides its configured one, Pa.
-const FLOOR_PA: f64 = 20_000.0;
-/// Each muscle stays taut with at least this force in the feed-forward pair, N.
-const PRETENSION_N: f64 = 10.0;
+pub use crate::limits::LimitPairs;
 
 /// The arm's nominal model.
 #[derive(Debug, Clone)]
@@ -35,6 +32,7 @@ pub struct NominalModel {
     chain: Chain,
     masses: MassModel,
     joint: JointModel,
+    limits: LoadLimits,
     qmax_rad: JointVec,
 }
 
@@ -45,6 +43,7 @@ impl NominalModel {
             chain: cfg.chain()?,
             masses: MassModel::from_config(cfg)?,
             joint: JointModel::from_config(cfg)?,
+            limits: LoadLimits::from_config(cfg)?,
             qmax_rad: cfg.qmax_rad(),
         })
     }
@@ -107,37 +106,13 @@ impl NominalModel {
     /// other supplies the rest.
     pub fn pressures_for_torque(
         &self,
-        _joint: usize,
+        joint: usize,
         theta_rad: f64,
         torque_nm: f64,
     ) -> Option<[f64; 2]> {
-        let muscle = self.joint.muscle();
-        let [k1, k2] = self.joint.contractions(theta_rad);
-        let [d1, d2] = self.joint.lever_arms_m(theta_rad);
-        let floor = [
-            muscle
-                .pressure_for_force_pa(PRETENSION_N, k1)?
-                .max(FLOOR_PA),
-            muscle
-                .pressure_for_force_pa(PRETENSION_N, k2)?
-                .max(FLOOR_PA),
-        ];
-        let [t1, t2] = self.joint.muscle_torques_nm(theta_rad, floor);
-        let pair = if torque_nm >= t1 - t2 {
-            let f1 = (torque_nm + t2) / d1.max(1e-6);
-            [
-                muscle.pressure_for_force_pa(f1, k1)?.max(floor[0]),
-                floor[1],
-            ]
-        } else {
-            let f2 = (t1 - torque_nm) / d2.max(1e-6);
-            [
-                floor[0],
-                muscle.pressure_for_force_pa(f2, k2)?.max(floor[1]),
-            ]
-        };
-        let p_max = muscle.p_max_pa();
-        (pair[0] <= p_max && pair[1] <= p_max).then_some(pair)
+        self.limits
+            .pressures_for_torque(joint, theta_rad, torque_nm)
+            .ok()
     }
 
     /// ∂τ_req,i/∂q_i at q: how the gravity load of each joint changes as it turns, N·m/rad
@@ -188,8 +163,16 @@ impl NominalModel {
         (0..self.n()).map(|i| t.mass[(i, i)]).collect()
     }
 
-    /// Current joint limits at q, `[lo, hi]` rad per joint.
-    pub fn limits_rad(&self, _q_rad: &[f64]) -> LimitPairs {
-        self.qmax_rad.iter().map(|&m| [-m, m]).collect()
+    /// Current load-dependent joint limits at q, `[lo, hi]` rad per joint; where the arm cannot
+    /// be held at q at all, the fixed design limits (the caller checks with
+    /// [`NominalModel::checked_limits_rad`] before it commits to a pose).
+    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitPairs {
+        self.checked_limits_rad(q_rad)
+            .unwrap_or_else(|_| self.qmax_rad.iter().map(|&m| [-m, m]).collect())
+    }
+
+    /// Current load-dependent joint limits at q, or why there are none.
+    pub fn checked_limits_rad(&self, q_rad: &[f64]) -> Result<LimitPairs, LimitError> {
+        self.limits.limits_rad(&self.chain, q_rad)
     }
 }

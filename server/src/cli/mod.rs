@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod can_nodes;
 pub mod config;
+pub mod limits;
 pub mod step_test;
 pub mod tune;
 
@@ -41,6 +43,10 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
+    Limits(limits::LimitsArgs),
+    /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
+    CanNodes(can_nodes::CanNodesArgs),
     /// Run a suite of joint steps on the simulated arm and report rise time, overshoot, settling,
     /// IAE and steady-state error per controller.
     StepTest(step_test::StepTestArgs),
@@ -68,6 +74,8 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::Limits(args) => limits::run(&args),
+        Command::CanNodes(args) => can_nodes::run(&args),
         Command::StepTest(args) => step_test::run(&args),
         Command::Tune(args) => tune::run(&args),
     }

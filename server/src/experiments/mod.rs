@@ -161,11 +161,11 @@ pub enum ExperimentError {
 
 fn build_controller(
     cfg: &ArmConfig,
+    model: NominalModel,
     kind: ControllerKind,
     gains: Option<Gains>,
     opts: &RunOptions,
 ) -> Result<Box<dyn Controller>, ExperimentError> {
-    let model = NominalModel::from_config(cfg)?;
     Ok(match kind {
         ControllerKind::Baseline => {
             let mut c = BaselineController::new(model, &cfg.control);
@@ -191,7 +191,10 @@ pub fn refusal(model: &NominalModel, margin_rad: f64, step: &StepSpec) -> Option
     let (from, to) = Suite::poses_rad(step);
     let j = step.joint - 1;
     for (name, pose) in [("start", &from), ("target", &to)] {
-        let [lo, hi] = model.limits_rad(pose)[j];
+        let [lo, hi] = match model.checked_limits_rad(pose) {
+            Ok(l) => l[j],
+            Err(e) => return Some(format!("{name} pose cannot be held: {e}")),
+        };
         let q = pose[j];
         if q < lo + margin_rad || q > hi - margin_rad {
             return Some(format!(
@@ -210,23 +213,23 @@ pub fn refusal(model: &NominalModel, margin_rad: f64, step: &StepSpec) -> Option
 /// Runs one step: reset to the start pose, hold it for [`SETTLE_S`], step, hold the target.
 pub fn run_step(
     cfg: &ArmConfig,
+    model: &NominalModel,
     kind: ControllerKind,
     gains: Option<Gains>,
     step: &StepSpec,
     seed: u64,
     opts: &RunOptions,
 ) -> Result<StepOutcome, ExperimentError> {
-    let model = NominalModel::from_config(cfg)?;
     let margin = cfg.control.reference_margin_deg.to_radians();
-    if let Some(reason) = refusal(&model, margin, step) {
+    if let Some(reason) = refusal(model, margin, step) {
         return Ok(StepOutcome::Refused { reason });
     }
     let sim_opts = SimOptions {
         valves: opts.valves,
         ..SimOptions::from_config(&cfg.sim)
     };
-    let mut sim = Simulator::with_options(cfg, seed, sim_opts)?;
-    let mut ctrl = build_controller(cfg, kind, gains, opts)?;
+    let mut sim = Simulator::with_model(cfg, model.clone(), seed, sim_opts)?;
+    let mut ctrl = build_controller(cfg, model.clone(), kind, gains, opts)?;
     let (from, to) = Suite::poses_rad(step);
     let j = step.joint - 1;
     let cmd0 = sim.reset_to(&from)?;
@@ -293,11 +296,22 @@ pub fn run_suite(
     suite: &Suite,
     opts: &RunOptions,
 ) -> Result<Vec<StepOutcome>, ExperimentError> {
+    let model = NominalModel::from_config(cfg)?;
     suite
         .steps
         .iter()
         .enumerate()
-        .map(|(k, s)| run_step(cfg, kind, gains, s, opts.seed.wrapping_add(k as u64), opts))
+        .map(|(k, s)| {
+            run_step(
+                cfg,
+                &model,
+                kind,
+                gains,
+                s,
+                opts.seed.wrapping_add(k as u64),
+                opts,
+            )
+        })
         .collect()
 }
 

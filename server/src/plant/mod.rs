@@ -1,6 +1,8 @@
 //! The hardware boundary: [`Plant`] reads sensors, writes valve set-points and reports health.
 //! Backends: [`IdealPlant`] (a stand-in for tests), the simulator and, later, CAN.
 
+pub mod can;
+
 use pneumarm::config::SafeState;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 
@@ -30,6 +32,11 @@ pub trait Plant: Send {
     fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError>;
     /// Current health.
     fn health(&self) -> PlantHealth;
+    /// Clears the plant's own latched faults after the supervisor's reset (a CAN plant restarts
+    /// its nodes); never starts motion. Plants without latches do nothing.
+    fn reset(&mut self) -> Result<(), PlantError> {
+        Ok(())
+    }
 }
 
 /// A stand-in plant: each joint's angle is a first-order lag towards a fixed linear map of the

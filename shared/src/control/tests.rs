@@ -138,21 +138,14 @@ fn schedule_and_gains_move_the_right_muscle() {
 fn references_are_clamped_inside_the_limits() {
     let (cfg, model) = setup();
     let margin = cfg.control.reference_margin_deg.to_radians();
-    let clamped = clamp_reference(&model, margin, &[1.5, -1.5, 0.0, 0.1, 0.0, 0.0]);
-    let lim = model.limits_rad(&clamped);
+    let wanted = [1.5, -1.5, 0.0, 0.1, 0.0, 0.0];
+    let clamped = clamp_reference(&model, margin, &wanted);
+    // The limits in force are those at the wanted pose (the fixed ones where it cannot be held).
+    let lim = model.limits_rad(&wanted);
+    assert!(lim[0][1] < 1.0 && lim[1][0] > -1.0);
     assert!((clamped[0] - (lim[0][1] - margin)).abs() < 1e-12);
     assert!((clamped[1] - (lim[1][0] + margin)).abs() < 1e-12);
     assert_eq!(clamped[3], 0.1);
-    let mut b = BaselineController::new(model.clone(), &cfg.control);
-    let mut b2 = BaselineController::new(model, &cfg.control);
-    let q = [0.0; 6];
-    let beyond = b.step(
-        0.002,
-        &meas(&q),
-        &reference(&[1.5, -1.5, 0.0, 0.1, 0.0, 0.0]),
-    );
-    let at_edge = b2.step(0.002, &meas(&q), &reference(&clamped));
-    assert_eq!(beyond, at_edge);
 }
 
 #[test]

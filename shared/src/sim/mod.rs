@@ -119,8 +119,19 @@ impl Simulator {
 
     /// A simulated arm with explicit options.
     pub fn with_options(cfg: &ArmConfig, seed: u64, opts: SimOptions) -> Result<Self, SimError> {
-        cfg.sim.validate()?;
         let model = NominalModel::from_config(cfg)?;
+        Self::with_model(cfg, model, seed, opts)
+    }
+
+    /// A simulated arm around an already built nominal model of `cfg` (building one fits the
+    /// limit polynomials, a few ms: experiments that run many short simulations share one).
+    pub fn with_model(
+        cfg: &ArmConfig,
+        model: NominalModel,
+        seed: u64,
+        opts: SimOptions,
+    ) -> Result<Self, SimError> {
+        cfg.sim.validate()?;
         let n = model.n();
         let mm = cfg.sim.mismatch;
         let (mass_scale, force_scale, hyst_on) = if mm.enabled {

@@ -5,9 +5,13 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
 pub mod can_nodes;
 pub mod config;
+pub mod figure;
+pub mod ik;
 pub mod limits;
+pub mod serve;
 pub mod step_test;
 pub mod tune;
 
@@ -43,8 +47,17 @@ pub struct Cli {
 pub enum Command {
     /// Load and validate an arm config, then print it as JSON (the built-in arm without --config).
     Config(config::ConfigArgs),
+    /// Solve the redundancy resolution for every target of a CSV file (one row out per row in).
+    Ik(ik::IkArgs),
+    /// Measure the figures of DESIGN.md §7 (`bench ik`, ...); build with --release.
+    Bench(bench::BenchArgs),
+    /// Redraw one of the paper's figures as SVG (`figure fig4 --out docs/fig4.svg`).
+    Figure(figure::FigureArgs),
     /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
     Limits(limits::LimitsArgs),
+    /// Run the arm (simulated by default) in the real-time loop behind the REST/WebSocket API
+    /// and the console; Ctrl-C puts the valves into the safe state and stops.
+    Serve(serve::ServeArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
     /// Run a suite of joint steps on the simulated arm and report rise time, overshoot, settling,
@@ -57,6 +70,7 @@ pub enum Command {
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
+    init_logs();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(CliError::Usage(msg)) => {
@@ -74,9 +88,24 @@ pub fn main() -> ExitCode {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
+        Command::Ik(args) => ik::run(&args),
+        Command::Bench(args) => bench::run(&args),
+        Command::Figure(args) => figure::run(&args),
         Command::Limits(args) => limits::run(&args),
+        Command::Serve(args) => serve::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
         Command::StepTest(args) => step_test::run(&args),
         Command::Tune(args) => tune::run(&args),
     }
+}
+
+/// Logs to stderr (stdout carries results), `RUST_LOG` filters, default `info`.
+fn init_logs() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // A second init (tests calling `main` twice) is harmless.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
 }

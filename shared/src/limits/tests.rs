@@ -306,3 +306,24 @@ proptest! {
         prop_assert!((elo + mhi).abs() < 1e-9 && (ehi + mlo).abs() < 1e-9);
     }
 }
+
+/// Joints with different mechanical stops get their own surface and fit; the stop caps the
+/// unloaded limit.
+#[test]
+fn mechanical_stops_cap_the_limits() {
+    let mut c = cfg();
+    c.limits.qmax_deg = vec![20.0];
+    c.limits.mechanical_deg = vec![40.0, 40.0, 25.0, 25.0, 25.0, 25.0];
+    let l = LoadLimits::from_config(&c).unwrap();
+    let chain = c.chain().unwrap();
+    let qmax = l.qmax_rad(&chain, &[0.0; 6]).unwrap();
+    assert!((qmax[0] - limits().qmax_rad(&chain, &[0.0; 6]).unwrap()[0]).abs() < 1e-12);
+    for q in &qmax[2..] {
+        assert!((q - deg(25.0)).abs() < deg(0.05), "{}°", q.to_degrees());
+    }
+    assert!(l.fit_error_rad() <= deg(0.05));
+    assert!(matches!(
+        l.surface(3).pressures_for_torque(deg(26.0), 0.0),
+        Err(LimitError::AngleOutOfRange { .. })
+    ));
+}

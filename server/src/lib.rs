@@ -5,6 +5,7 @@
 pub mod api;
 pub mod can;
 pub mod cli;
+pub mod experiments;
 pub mod figures;
 pub mod plant;
 pub mod runtime;

@@ -262,9 +262,11 @@ proptest! {
         prop_assert!(p[0] == floor[0] || p[1] == floor[1]);
         let agonist = usize::from(p[0] == floor[0]);
         if p[agonist] > floor[agonist] + 10.0 {
+            // 10 Pa less in the agonist no longer reaches the torque.
             let mut lower = p;
             lower[agonist] -= 10.0;
-            prop_assert!((j.torque_nm(theta, lower) - tau).abs() > 1e-6);
+            let short = j.torque_nm(theta, lower);
+            prop_assert!(if agonist == 0 { short < tau } else { short > tau }, "{short} vs {tau}");
         }
     }
 

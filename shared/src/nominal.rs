@@ -2,16 +2,19 @@
 //! joint torque from muscle pressures, feed-forward pressure pairs, the gain-schedule slopes and
 //! the current joint limits. A façade over `masses`, `joint` and `limits`, so the controllers and
 //! the plant depend on one small interface.
+//!
+//! The feed-forward pair and the limits are those of [`crate::limits::LoadLimits`] (minimal
+//! pressure with the configured pretension); the slopes are computed here from the same surface.
 
-use arrayvec::ArrayVec;
 use thiserror::Error;
 
+use crate::JointVec;
 use crate::config::ArmConfig;
 use crate::joint::JointModel;
 use crate::kinematics::Chain;
+use crate::limits::{LimitError, LoadLimits};
 use crate::masses::MassModel;
 use crate::sim::dynamics::Bodies;
-use crate::{JointVec, MAX_JOINTS};
 
 /// Why the nominal model could not be built.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -21,11 +24,7 @@ pub enum ModelError {
     Config(#[from] crate::config::ConfigError),
 }
 
-/// Joint limits per joint, `[lo, hi]` rad.
-pub type LimitPairs = ArrayVec<[f64; 2], MAX_JOINTS>;
-
-/// Pretension floor of the feed-forward pair until `limits` provides its configured one, Pa.
-const FLOOR_PA: f64 = 50_000.0;
+pub use crate::limits::LimitPairs;
 
 /// The arm's nominal model.
 #[derive(Debug, Clone)]
@@ -33,6 +32,7 @@ pub struct NominalModel {
     chain: Chain,
     masses: MassModel,
     joint: JointModel,
+    limits: LoadLimits,
     qmax_rad: JointVec,
 }
 
@@ -43,6 +43,7 @@ impl NominalModel {
             chain: cfg.chain()?,
             masses: MassModel::from_config(cfg)?,
             joint: JointModel::from_config(cfg)?,
+            limits: LoadLimits::from_config(cfg)?,
             qmax_rad: cfg.qmax_rad(),
         })
     }
@@ -105,42 +106,34 @@ impl NominalModel {
     /// other supplies the rest.
     pub fn pressures_for_torque(
         &self,
-        _joint: usize,
+        joint: usize,
         theta_rad: f64,
         torque_nm: f64,
     ) -> Option<[f64; 2]> {
-        let muscle = self.joint.muscle();
-        let [k1, k2] = self.joint.contractions(theta_rad);
-        let [d1, d2] = self.joint.lever_arms_m(theta_rad);
-        let [t1, t2] = self
-            .joint
-            .muscle_torques_nm(theta_rad, [FLOOR_PA, FLOOR_PA]);
-        let pair = if torque_nm >= t1 - t2 {
-            let f1 = (torque_nm + t2) / d1.max(1e-6);
-            [
-                muscle.pressure_for_force_pa(f1, k1)?.max(FLOOR_PA),
-                FLOOR_PA,
-            ]
-        } else {
-            let f2 = (t1 - torque_nm) / d2.max(1e-6);
-            [
-                FLOOR_PA,
-                muscle.pressure_for_force_pa(f2, k2)?.max(FLOOR_PA),
-            ]
-        };
-        let p_max = muscle.p_max_pa();
-        (pair[0] <= p_max && pair[1] <= p_max).then_some(pair)
+        self.limits
+            .pressures_for_torque(joint, theta_rad, torque_nm)
+            .ok()
     }
 
-    /// Gain-schedule slopes at the working point (θ, pressures), Pa/rad, both ≥ 0:
-    /// `[contracting, stretching]` for a move towards +θ: how much muscle 1 must rise, or muscle 2
-    /// fall, each alone, to move the torque balance by one radian (−∂τ/∂θ over ∂τ/∂P_m on the
-    /// torque surface). The contracting muscle needs more than the stretching one (section V).
+    /// ∂τ_req,i/∂q_i at q: how the gravity load of each joint changes as it turns, N·m/rad
+    /// (negative for an upright arm: gravity helps it lean further).
+    pub fn gravity_stiffness_nm_per_rad(&self, q_rad: &[f64]) -> JointVec {
+        let jac = self.masses.gravity_torque_jacobian(&self.chain, q_rad);
+        (0..self.n()).map(|i| jac[(i, i)]).collect()
+    }
+
+    /// Gain-schedule slopes at the working point (θ, pressures), Pa/rad, both ≥ 0,
+    /// `[muscle 1, muscle 2]`: how much muscle 1 must rise, or muscle 2 fall, each alone, to move
+    /// the joint's equilibrium by one radian towards +θ against its own stiffness −∂τ/∂θ and the
+    /// growth of its gravity load `gravity_stiffness_nm_per_rad`, i.e.
+    /// (−∂τ/∂θ + ∂τ_req/∂θ) / |∂τ/∂P_m| on the torque surface. Which muscle contracts depends on
+    /// the direction; the two differ away from θ = 0 (section V).
     pub fn slopes_pa_per_rad(
         &self,
         joint: usize,
         theta_rad: f64,
         pressure_pa: [f64; 2],
+        gravity_stiffness_nm_per_rad: f64,
     ) -> [f64; 2] {
         const DTH: f64 = 1e-4;
         const DP: f64 = 1_000.0;
@@ -149,7 +142,11 @@ impl NominalModel {
         let dtau_dth = (tau(theta_rad + DTH, p1, p2) - tau(theta_rad - DTH, p1, p2)) / (2.0 * DTH);
         let dtau_dp1 = (tau(theta_rad, p1 + DP, p2) - tau(theta_rad, p1, p2)) / DP;
         let dtau_dp2 = (tau(theta_rad, p1, p2) - tau(theta_rad, p1, p2 + DP)) / DP;
-        let stiffness = (-dtau_dth).max(1e-3);
+        // Net stiffness of the equilibrium; kept at ≥ ¼ of the muscles' own so a joint whose load
+        // almost cancels its stiffness does not lose all its gain.
+        let stiffness = (-dtau_dth + gravity_stiffness_nm_per_rad)
+            .max(-0.25 * dtau_dth)
+            .max(1e-3);
         // A slack muscle has no authority (∂τ/∂P ≈ 0): cap the slope at the full working range
         // per 10° so the scheduled gain stays finite.
         let cap = self.p_max_pa() / 10f64.to_radians();
@@ -159,8 +156,23 @@ impl NominalModel {
         ]
     }
 
-    /// Current joint limits at q, `[lo, hi]` rad per joint.
-    pub fn limits_rad(&self, _q_rad: &[f64]) -> LimitPairs {
-        self.qmax_rad.iter().map(|&m| [-m, m]).collect()
+    /// Diagonal of the nominal mass matrix at q: each joint's own inertia, kg·m².
+    pub fn joint_inertia_kg_m2(&self, q_rad: &[f64]) -> JointVec {
+        let zeros: JointVec = std::iter::repeat_n(0.0, self.n()).collect();
+        let t = crate::sim::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros);
+        (0..self.n()).map(|i| t.mass[(i, i)]).collect()
+    }
+
+    /// Current load-dependent joint limits at q, `[lo, hi]` rad per joint; where the arm cannot
+    /// be held at q at all, the fixed design limits (the caller checks with
+    /// [`NominalModel::checked_limits_rad`] before it commits to a pose).
+    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitPairs {
+        self.checked_limits_rad(q_rad)
+            .unwrap_or_else(|_| self.qmax_rad.iter().map(|&m| [-m, m]).collect())
+    }
+
+    /// Current load-dependent joint limits at q, or why there are none.
+    pub fn checked_limits_rad(&self, q_rad: &[f64]) -> Result<LimitPairs, LimitError> {
+        self.limits.limits_rad(&self.chain, q_rad)
     }
 }

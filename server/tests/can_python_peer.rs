@@ -5,10 +5,10 @@
 //! without it.
 #![allow(clippy::expect_used, clippy::unwrap_used)] // a test crate: panics are the failures
 
-use std::io::{BufRead, BufReader};
-use std::net::UdpSocket;
+mod common;
+
 use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use pneumarm::plant::PressureCommand;
@@ -19,20 +19,16 @@ use pneumarm_server::plant::can::CanPlant;
 use pneumarm_server::runtime::clock::MonotonicClock;
 use std::sync::Arc;
 
+/// The two tests run one after the other: each runs a python peer and a 200 Hz loop, and on a
+/// 2-core machine two at once starve each other into stale-feedback faults.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn python() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("PNEUMARM_PYTHON") {
         return Some(p.into());
     }
     let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python"));
     venv.exists().then_some(venv)
-}
-
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 fn json_f64(line: &str, key: &str) -> Option<f64> {
@@ -43,6 +39,7 @@ fn json_f64(line: &str, key: &str) -> Option<f64> {
 
 #[test]
 fn python_can_cantools_nodes_against_the_master() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let Some(py) = python() else {
         assert!(
             std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
@@ -53,37 +50,24 @@ fn python_can_cantools_nodes_against_the_master() {
         );
         return;
     };
-    let (a, b) = (free_port(), free_port());
+    let (a, b) = (common::free_port(), common::free_port());
     let mut plant = CanPlant::new(
         Box::new(UdpTransport::loopback(a, b).unwrap()),
         Arc::new(MonotonicClock::new()),
         MasterConfig::new(6, 200.0),
     );
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/can_peer/nodes.py");
-    let mut child = Command::new(&py)
-        .args([
-            script,
-            "--udp",
-            &format!("{b}:{a}"),
-            "--duration",
-            "6",
-            "--kill-heartbeat",
-            "2@3.5",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let lines = std::thread::Builder::new()
-        .name("python-peer".into())
-        .spawn(move || {
-            BufReader::new(stdout)
-                .lines()
-                .map_while(Result::ok)
-                .collect::<Vec<String>>()
-        })
-        .unwrap();
+    let mut cmd = Command::new(&py);
+    cmd.args([
+        script,
+        "--udp",
+        &format!("{b}:{a}"),
+        "--duration",
+        "6",
+        "--kill-heartbeat",
+        "2@3.5",
+    ]);
+    let mut peer = common::spawn(cmd);
 
     plant
         .start(Duration::from_secs(15))
@@ -111,28 +95,18 @@ fn python_can_cantools_nodes_against_the_master() {
         }
     }
     let m = settled.expect("feedback before the kill");
-    // The python arm: pressures follow the set-points, angle = 0.1 °/kPa × (p1 − p2).
-    assert!(
-        (m.pressure_pa[0][0] - 600e3).abs() < 5e3,
-        "clamped: {:?}",
-        m.pressure_pa[0]
-    );
-    assert!(
-        (m.q_rad[0].to_degrees() - 50.0).abs() < 1.5,
-        "{}",
-        m.q_rad[0].to_degrees()
-    );
+    // The python arm: pressures are the set-points, angle → 0.5 rad / 300 kPa × (p1 − p2).
+    let k = 0.5 / 300e3;
+    let p0 = m.pressure_pa[0];
+    assert!((p0[0] - 600e3).abs() < 1e3, "clamped: {p0:?}");
+    assert!((m.q_rad[0] - k * 500e3).abs() < 0.01, "{:?}", m.q_rad);
     for i in 1..6 {
         assert!(
-            (m.pressure_pa[i][0] - 300e3).abs() < 5e3,
+            (m.pressure_pa[i][0] - 300e3).abs() < 1e3,
             "{:?}",
-            m.pressure_pa[i]
+            m.pressure_pa
         );
-        assert!(
-            (m.q_rad[i].to_degrees() - 20.0).abs() < 1.5,
-            "{}",
-            m.q_rad[i].to_degrees()
-        );
+        assert!((m.q_rad[i] - k * 200e3).abs() < 0.01, "{:?}", m.q_rad);
     }
     let faults = plant.health().faults;
     assert_eq!(faults.len(), 1, "{faults:?}");
@@ -143,8 +117,12 @@ fn python_can_cantools_nodes_against_the_master() {
         faults[0].message
     );
 
-    let status = child.wait().unwrap();
-    let lines = lines.join().unwrap();
+    let status = peer.child.wait().unwrap();
+    // The reader ends at the peer's EOF, which disconnects the channel.
+    let mut lines = Vec::new();
+    while let Ok(l) = peer.lines.recv_timeout(Duration::from_secs(5)) {
+        lines.push(l);
+    }
     assert!(status.success(), "python peer failed: {lines:?}");
     let summary = lines
         .iter()
@@ -167,4 +145,98 @@ fn python_can_cantools_nodes_against_the_master() {
     let ms = json_f64(safe, "after_kill_ms").unwrap();
     eprintln!("python peer: all valves safe {ms:.1} ms after the heartbeat was killed");
     assert!(ms < 85.0, "{safe}");
+}
+
+#[test]
+fn python_nodes_drive_the_real_server_to_a_goal_and_into_fault() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(py) = python() else {
+        assert!(
+            std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
+            "no .venv/bin/python"
+        );
+        eprintln!("skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh)");
+        return;
+    };
+    let (a, b) = (common::free_port(), common::free_port());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/can_peer/nodes.py");
+    let mut cmd = Command::new(&py);
+    cmd.args([
+        script,
+        "--udp",
+        &format!("{b}:{a}"),
+        "--duration",
+        "14",
+        "--kill-heartbeat",
+        "6@9",
+    ]);
+    let peer = common::spawn(cmd);
+    let (srv, addr) = common::serve(&["--plant", &format!("can-udp:{a}:{b}")]);
+    let load = srv.lines.recv_timeout(Duration::from_secs(5)).unwrap();
+    assert!(load.contains("CAN bus load at 200 Hz"), "{load}");
+    let (ok, s) = common::wait_state(addr, 10.0, |s| {
+        s["mode"] == "idle" && s["q_rad"].as_array().is_some_and(|q| q.len() == 6)
+    });
+    assert!(ok, "{s}");
+    let goal = [0.2, -0.15, 0.1, 0.05, -0.1, 0.15];
+    let (code, body) = common::http(
+        addr,
+        "POST",
+        "/api/joints",
+        Some(&format!(r#"{{"q_rad":{goal:?}}}"#)),
+    );
+    assert_eq!(code, 202, "{body}");
+    std::thread::sleep(Duration::from_millis(100));
+    let max_err = |s: &serde_json::Value| {
+        s["q_rad"].as_array().map_or(f64::INFINITY, |q| {
+            q.iter()
+                .zip(goal)
+                .map(|(q, g)| (q.as_f64().unwrap_or(f64::NAN) - g).abs())
+                .fold(0.0, f64::max)
+        })
+    };
+    // Holding, and within 3 mrad of the goal on every joint (the loop's own tolerance is 2 mrad).
+    let (ok, s) = common::wait_state(addr, 8.0, |s| s["mode"] == "holding" && max_err(s) < 3e-3);
+    assert!(ok, "{s}");
+    eprintln!(
+        "python nodes: joint goal reached through serve, max error {:.2} mrad",
+        1e3 * max_err(&s)
+    );
+    let (ok, s) = common::wait_state(addr, 10.0, |s| s["mode"] == "fault");
+    assert!(ok, "{s}");
+    assert!(s["faults"].to_string().contains("node 6"), "{s}");
+    let mut lines = Vec::new();
+    while let Ok(l) = peer.lines.recv_timeout(Duration::from_secs(8)) {
+        let done = l.contains("\"summary\"");
+        lines.push(l);
+        if done {
+            break;
+        }
+    }
+    let summary = lines
+        .iter()
+        .find(|l| l.contains("\"summary\""))
+        .expect("summary");
+    eprintln!("python peer: {summary}");
+    for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
+        assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
+    }
+    // The valves held after the fault: the arm is still where the goal put it.
+    let at = summary.find("\"angles_deg\": [").unwrap() + "\"angles_deg\": [".len();
+    let angles: Vec<f64> = summary[at..]
+        .split(']')
+        .next()
+        .unwrap()
+        .split(',')
+        .map(|v| v.trim().parse().unwrap())
+        .collect();
+    for (a, g) in angles.iter().zip(goal) {
+        assert!((a.to_radians() - g).abs() < 5e-3, "{angles:?} vs {goal:?}");
+    }
+    let safe = lines
+        .iter()
+        .find(|l| l.contains("\"all_safe\""))
+        .expect("valves safe after the kill");
+    eprintln!("python peer: {safe}");
+    assert!(json_f64(safe, "after_kill_ms").unwrap() < 85.0, "{safe}");
 }

@@ -29,8 +29,8 @@ ROOT = os.path.join(os.path.dirname(__file__), "..", "..")
 HEARTBEAT_S = 0.020
 MASTER_TIMEOUT_S = 3 * HEARTBEAT_S
 SYNC_TIMEOUT_S = 0.100
-LAG_S = 0.03
-GAIN_DEG_PER_KPA = 30.0 / 300.0
+LAG_S = 0.05
+GAIN_DEG_PER_KPA = math.degrees(0.5) / 300.0
 STATE = {"boot_up": 0, "stopped": 4, "operational": 5, "pre_operational": 127}
 
 
@@ -57,6 +57,7 @@ class Node:
         self.p_kpa = [150.0, 150.0]
         self.angle_deg = 0.0
         self.held = list(self.p_kpa)
+        self.arm_mode = 1
 
     def valve(self):
         if self.state != "operational" or self.timed_out:
@@ -130,10 +131,12 @@ class Node:
 
     def step_arm(self, dt):
         mode = self.valve()
+        if mode == 1 and self.arm_mode != 1:
+            self.held = list(self.p_kpa)  # hold: the enclosed air stays
+        self.arm_mode = mode
         target = [self.applied[0], self.applied[1]] if mode == 0 else (self.held if mode == 1 else [0.0, 0.0])
-        a = 1.0 - math.exp(-dt / LAG_S)
-        for i in range(2):
-            self.p_kpa[i] += a * (target[i] - self.p_kpa[i])
+        a = min(1.0, dt / LAG_S)
+        self.p_kpa = list(target)
         goal = GAIN_DEG_PER_KPA * (self.p_kpa[0] - self.p_kpa[1])
         self.angle_deg += a * (goal - self.angle_deg)
 
@@ -159,34 +162,43 @@ def main():
     t0 = time.monotonic()
     last_step = t0
     emit(event="started", channel=bus.channel_info)
+    def handle(msg, now, out):
+        try:
+            dbmsg = db.get_message_by_frame_id(msg.arbitration_id)
+            sig = dbmsg.decode(msg.data, decode_choices=False)
+        except (KeyError, ValueError, cantools.database.errors.DecodeError):
+            stats["undecodable"] += 1
+            return
+        name = dbmsg.name
+        if name == "SYNC":
+            stats["sync"] += 1
+            sync_times.append(now)
+        elif name.startswith("RPDO1"):
+            stats["rpdo"] += 1
+            n = name[-1]
+            if max(sig[f"RPDO1_{n}_Setpoint1"], sig[f"RPDO1_{n}_Setpoint2"]) > 600.0:
+                stats["clamp_violations"] += 1
+        elif name == "NMT":
+            stats["nmt"] += 1
+        elif name == "Heartbeat_Master":
+            stats["master_heartbeat"] += 1
+        for node in nodes:
+            node.on_message(now, name, sig, out)
+
     try:
         while time.monotonic() - t0 < args.duration:
-            msg = bus.recv(timeout=0.001)
-            now = time.monotonic()
             out = []
-            if msg is not None:
-                try:
-                    dbmsg = db.get_message_by_frame_id(msg.arbitration_id)
-                    sig = dbmsg.decode(msg.data, decode_choices=False)
-                except (KeyError, ValueError, cantools.database.errors.DecodeError):
-                    stats["undecodable"] += 1
-                    dbmsg, sig = None, None
-                if dbmsg is not None:
-                    name = dbmsg.name
-                    if name == "SYNC":
-                        stats["sync"] += 1
-                        sync_times.append(now)
-                    elif name.startswith("RPDO1"):
-                        stats["rpdo"] += 1
-                        n = name[-1]
-                        if max(sig[f"RPDO1_{n}_Setpoint1"], sig[f"RPDO1_{n}_Setpoint2"]) > 600.0:
-                            stats["clamp_violations"] += 1
-                    elif name == "NMT":
-                        stats["nmt"] += 1
-                    elif name == "Heartbeat_Master":
-                        stats["master_heartbeat"] += 1
-                    for node in nodes:
-                        node.on_message(now, name, sig, out)
+            # Take in everything that has arrived before the timers run: after a stall of this
+            # process the socket holds the master's heartbeats and SYNCs.
+            timeout = 0.001
+            while True:
+                msg = bus.recv(timeout=timeout)
+                timeout = 0.0
+                if msg is None:
+                    break
+                now = time.monotonic()
+                handle(msg, now, out)
+            now = time.monotonic()
             if now - last_step >= 0.001:
                 for node in nodes:
                     node.poll(now, out)
@@ -199,8 +211,6 @@ def main():
             for i, node in enumerate(nodes):
                 mode = node.valve()
                 if mode != last_modes[i]:
-                    if mode == 1:
-                        node.held = list(node.p_kpa)
                     last_modes[i] = mode
                     emit(event="valve", node=i + 1, mode=mode, t_s=now - t0)
             if kill_time is not None and not all_safe_reported and all(m != 0 for m in last_modes):

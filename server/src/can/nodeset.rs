@@ -212,6 +212,18 @@ pub fn run(
             killed = true;
         }
         if now >= next_step {
+            // Take in everything that has arrived first: after a stall of this process the
+            // queue holds the master's heartbeats and SYNCs, and the node timers must see them
+            // before they judge the master silent.
+            loop {
+                match transport.recv(Duration::ZERO) {
+                    Ok(Some(frame)) => set.on_frame(now, &frame, &mut out),
+                    Ok(None) => break,
+                    Err(TransportError::Malformed(_)) => {}
+                    Err(e) => return Err(e),
+                }
+            }
+            let now = now_us(clock);
             set.step(now, opts.step_s, &mut out)
                 .map_err(|e| TransportError::Malformed(format!("plant: {e}")))?;
             next_step += step_us;

@@ -9,8 +9,6 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Args;
 use pneumarm::config::ArmConfig;
-use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
-use pneumarm::sim::Simulator;
 
 use super::CliError;
 use crate::can::canopen::node::NodeConfig;
@@ -18,7 +16,8 @@ use crate::can::codec::ValveMode;
 use crate::can::nodeset::{self, NodeEvent, NodeSet, RunOptions};
 use crate::can::transport::CanTransport;
 use crate::can::udp::UdpTransport;
-use crate::plant::{Plant, PlantError};
+use crate::plant::Plant;
+use crate::plant::sim::SimPlant;
 use crate::runtime::clock::MonotonicClock;
 
 /// Arguments of `pneumarm can-nodes`.
@@ -50,39 +49,6 @@ pub struct CanNodesArgs {
     pub duration_s: Option<f64>,
 }
 
-/// The plant simulation as a [`Plant`] for the node set.
-struct SimArm {
-    sim: Simulator,
-    cmd: PressureCommand,
-    meas: Measurement,
-}
-
-impl Plant for SimArm {
-    fn joints(&self) -> usize {
-        self.sim.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.sim
-            .step(dt_s, &self.cmd)
-            .map_err(|e| PlantError::Link(e.to_string()))?;
-        self.meas = self.sim.measurement();
-        Ok(())
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        Ok(self.meas.clone())
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.cmd.clone_from(cmd);
-        Ok(())
-    }
-    fn safe_state(&mut self, _state: pneumarm::config::SafeState) -> Result<(), PlantError> {
-        Ok(())
-    }
-    fn health(&self) -> PlantHealth {
-        PlantHealth::default()
-    }
-}
-
 /// Parses `A:B` into two ports.
 pub fn parse_ports(text: &str) -> Result<(u16, u16), CliError> {
     let bad = || {
@@ -108,15 +74,9 @@ fn parse_kill(text: &str) -> Result<(u8, Duration), CliError> {
 
 fn build_arm(cfg: &ArmConfig, kind: &str, seed: u64) -> Result<Box<dyn Plant>, CliError> {
     match kind {
-        "sim" => {
-            let sim = Simulator::new(cfg, seed)
-                .map_err(|e| CliError::usage(format!("simulator: {e}")))?;
-            let meas = sim.measurement();
-            let cmd = PressureCommand {
-                pressure_pa: meas.pressure_pa.clone(),
-            };
-            Ok(Box::new(SimArm { sim, cmd, meas }))
-        }
+        "sim" => Ok(Box::new(
+            SimPlant::new(cfg, seed).map_err(|e| CliError::usage(e.to_string()))?,
+        )),
         "ideal" => Ok(Box::new(crate::plant::IdealPlant::new(cfg.n()))),
         other => Err(CliError::usage(format!(
             "--arm `{other}`: expected sim or ideal"

@@ -27,7 +27,10 @@ pub struct ServeArgs {
     /// Arm config (TOML); default: the built-in copy of assets/arm.toml.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Plant backend: `sim` (the simulated arm) or `ideal` (a first-order stand-in for tests).
+    /// Plant backend: `sim` (the simulated arm), `ideal` (a first-order stand-in for tests),
+    /// `can:IFACE` (SocketCAN, e.g. can0) or `can-udp:LOCAL_PORT:REMOTE_PORT` (loopback tunnel to
+    /// `pneumarm can-nodes --udp REMOTE_PORT:LOCAL_PORT`); CAN takes an optional `@RATE_HZ`
+    /// (default 200; refused above 80 % worst-case bus load).
     #[arg(long, default_value = "sim")]
     pub plant: PlantSpec,
     /// Seed of the simulator's sensor noise.
@@ -43,7 +46,11 @@ pub struct ServeArgs {
 
 /// Runs `pneumarm serve` until Ctrl-C.
 pub fn run(args: &ServeArgs) -> Result<(), CliError> {
-    let cfg = super::config::load(args.config.as_deref())?;
+    let mut cfg = super::config::load(args.config.as_deref())?;
+    if let Some(hz) = args.plant.loop_rate_hz() {
+        // With a CAN plant the loop runs at the bus cycle (DESIGN.md §5).
+        cfg.control.rate_hz = hz;
+    }
     let token: Option<Arc<str>> = match (&args.token, args.addr.ip().is_loopback()) {
         (Some(t), _) if t.is_empty() => return Err(CliError::usage("--token must not be empty")),
         (Some(t), _) => Some(t.as_str().into()),
@@ -81,6 +88,9 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         let local = listener.local_addr()?;
         // The first line on stdout is the address: tests and scripts read it.
         println!("pneumarm listening on http://{local}");
+        if let Some(load) = args.plant.bus_load(cfg.n()) {
+            println!("{load}");
+        }
         if let Some(t) = &token {
             println!("commands need the token: {t}  (Authorization: Bearer {t}; /ws?token={t})");
         }

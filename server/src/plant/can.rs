@@ -230,6 +230,19 @@ pub struct CanSpec {
     pub rate_hz: f64,
 }
 
+impl std::fmt::Display for CanSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.link {
+            CanLink::SocketCan(iface) => write!(f, "can:{iface}")?,
+            CanLink::Udp(l, r) => write!(f, "can-udp:{l}:{r}")?,
+        }
+        if self.rate_hz != crate::can::DEFAULT_RATE_HZ {
+            write!(f, "@{}", self.rate_hz)?;
+        }
+        Ok(())
+    }
+}
+
 impl CanSpec {
     /// Parses `can:IFACE[@HZ]` or `can-udp:L:R[@HZ]`; `Ok(None)` for a name that is not CAN.
     pub fn parse(text: &str) -> Result<Option<Self>, String> {
@@ -303,7 +316,7 @@ impl CanSpec {
         cfg: &pneumarm::config::ArmConfig,
     ) -> Result<(CanPlant, String), PlantError> {
         let load = self.bus_load(cfg.n());
-        load.check().map_err(PlantError::BadCommand)?;
+        load.check().map_err(PlantError::Refused)?;
         let transport: Box<dyn CanTransport> = match &self.link {
             CanLink::Udp(l, r) => Box::new(
                 crate::can::udp::UdpTransport::loopback(*l, *r)
@@ -346,13 +359,14 @@ mod tests {
             (s.link.clone(), s.rate_hz),
             (CanLink::SocketCan("can0".into()), 250.0)
         );
+        assert_eq!(s.to_string(), "can:can0@250");
         assert_eq!(CanSpec::parse("sim").unwrap(), None);
         assert!(CanSpec::parse("can-udp:5000").is_err());
         assert!(CanSpec::parse("can:").is_err());
         assert!(CanSpec::parse("can:can0@fast").is_err());
         let cfg = pneumarm::config::ArmConfig::builtin().unwrap();
         let too_fast = CanSpec::parse("can-udp:1:2@1000").unwrap().unwrap();
-        let Err(PlantError::BadCommand(msg)) = too_fast.open(&cfg).map(|_| ()) else {
+        let Err(PlantError::Refused(msg)) = too_fast.open(&cfg).map(|_| ()) else {
             panic!("1 kHz must be refused")
         };
         assert!(msg.contains("refused") && msg.contains("1000 Hz"), "{msg}");

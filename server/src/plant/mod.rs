@@ -17,6 +17,9 @@ pub enum PlantError {
     /// The link to the hardware failed.
     #[error("link: {0}")]
     Link(String),
+    /// The plant cannot run as configured (e.g. a CAN rate that would overload the bus).
+    #[error("{0}")]
+    Refused(String),
 }
 
 /// An arm, real or simulated, as the control loop sees it. Called only from the loop thread, once

@@ -6,27 +6,36 @@ use std::str::FromStr;
 
 use pneumarm::config::ArmConfig;
 
+use super::can::CanSpec;
 use super::sim::SimPlant;
 use super::{IdealPlant, Plant, PlantError};
 
 /// Which plant backend to run.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub enum PlantSpec {
     /// The simulated arm (`pneumarm::sim`), the default.
     #[default]
     Sim,
     /// The ideal first-order stand-in (no gravity, no delay): for tests of the runtime.
     Ideal,
+    /// A CAN bus, `can:IFACE` (SocketCAN) or `can-udp:LOCAL_PORT:REMOTE_PORT` (loopback tunnel),
+    /// optionally `@RATE_HZ` (default 200); the control loop runs at the bus rate.
+    Can(CanSpec),
 }
 
 impl FromStr for PlantSpec {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if let Some(can) = CanSpec::parse(s)? {
+            return Ok(Self::Can(can));
+        }
         match s {
             "sim" => Ok(Self::Sim),
             "ideal" => Ok(Self::Ideal),
-            other => Err(format!("unknown plant `{other}`: use `sim` or `ideal`")),
+            other => Err(format!(
+                "unknown plant `{other}`: use `sim`, `ideal`, `can:IFACE` or `can-udp:LOCAL_PORT:REMOTE_PORT`"
+            )),
         }
     }
 }
@@ -36,6 +45,7 @@ impl fmt::Display for PlantSpec {
         match self {
             Self::Sim => write!(f, "sim"),
             Self::Ideal => write!(f, "ideal"),
+            Self::Can(c) => write!(f, "{c}"),
         }
     }
 }
@@ -46,7 +56,24 @@ impl PlantSpec {
         Ok(match self {
             Self::Sim => Box::new(SimPlant::new(cfg, seed)?),
             Self::Ideal => Box::new(IdealPlant::new(cfg.n())),
+            Self::Can(c) => Box::new(c.open(cfg)?.0),
         })
+    }
+
+    /// The control rate this plant imposes (a CAN bus runs the loop at its cycle), Hz.
+    pub fn loop_rate_hz(&self) -> Option<f64> {
+        match self {
+            Self::Can(c) => Some(c.rate_hz),
+            _ => None,
+        }
+    }
+
+    /// For a CAN plant, the bus-load arithmetic at its rate (printed at start).
+    pub fn bus_load(&self, nodes: usize) -> Option<String> {
+        match self {
+            Self::Can(c) => Some(c.bus_load(nodes).explain()),
+            _ => None,
+        }
     }
 }
 
@@ -60,5 +87,12 @@ mod tests {
         assert_eq!("ideal".parse::<PlantSpec>(), Ok(PlantSpec::Ideal));
         assert!("simulator".parse::<PlantSpec>().is_err());
         assert_eq!(PlantSpec::Sim.to_string(), "sim");
+        let can = "can-udp:5000:5001".parse::<PlantSpec>().unwrap();
+        assert_eq!(
+            (can.to_string(), can.loop_rate_hz()),
+            ("can-udp:5000:5001".into(), Some(200.0))
+        );
+        assert!(can.bus_load(6).unwrap().contains("33.4 % worst case"));
+        assert!("can-udp:5000".parse::<PlantSpec>().is_err());
     }
 }

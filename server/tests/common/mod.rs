@@ -1,0 +1,146 @@
+//! Helpers of the CAN end-to-end tests: free loopback ports, child processes that die with the
+//! test, the server's address from its first stdout line, and a tiny HTTP/1.1 client (std only).
+#![allow(dead_code, clippy::expect_used, clippy::unwrap_used)]
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpStream, UdpSocket};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// A free loopback UDP port (bound and released; the OS does not hand it out again at once).
+pub fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// A child process killed when dropped, with its stdout lines on a channel.
+pub struct Proc {
+    /// The process.
+    pub child: Child,
+    /// Its stdout, line by line.
+    pub lines: mpsc::Receiver<String>,
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `cmd` with stdout piped into [`Proc::lines`] and stderr inherited.
+pub fn spawn(mut cmd: Command) -> Proc {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let out = child.stdout.take().unwrap();
+    let (tx, lines) = mpsc::channel();
+    std::thread::Builder::new()
+        .name("child-stdout".into())
+        .spawn(move || {
+            for line in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        })
+        .unwrap();
+    Proc { child, lines }
+}
+
+/// The `pneumarm` binary with `args`.
+pub fn pneumarm(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pneumarm"));
+    c.args(args);
+    c
+}
+
+/// Starts `pneumarm serve` with `args` on 127.0.0.1:0 and returns it with its address.
+pub fn serve(args: &[&str]) -> (Proc, SocketAddr) {
+    let mut all = vec!["serve", "--addr", "127.0.0.1:0"];
+    all.extend_from_slice(args);
+    let p = spawn(pneumarm(&all));
+    let first = p
+        .lines
+        .recv_timeout(Duration::from_secs(20))
+        .expect("serve printed its address");
+    let addr = first
+        .rsplit("http://")
+        .next()
+        .and_then(|a| a.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no address in `{first}`"));
+    (p, addr)
+}
+
+/// One HTTP/1.1 request; returns the status and the body.
+pub fn http(addr: SocketAddr, method: &str, path: &str, body: Option<&str>) -> (u16, String) {
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let body = body.unwrap_or("");
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    s.write_all(req.as_bytes()).unwrap();
+    let mut resp = String::new();
+    s.read_to_string(&mut resp).unwrap();
+    let status = resp
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = resp
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_string())
+        .unwrap_or_default();
+    (status, dechunk(&body))
+}
+
+fn dechunk(body: &str) -> String {
+    // axum answers with Content-Length; handle chunked too, to be safe.
+    if !body.contains("\r\n") {
+        return body.to_string();
+    }
+    let mut out = String::new();
+    let mut rest = body;
+    while let Some((size, tail)) = rest.split_once("\r\n") {
+        let Ok(n) = usize::from_str_radix(size.trim(), 16) else {
+            return body.to_string();
+        };
+        if n == 0 || tail.len() < n {
+            break;
+        }
+        out.push_str(&tail[..n]);
+        rest = tail[n..].trim_start_matches("\r\n");
+    }
+    out
+}
+
+/// Polls `GET /api/state` until `ok` holds for the JSON, or `secs` pass; returns the last state.
+pub fn wait_state(
+    addr: SocketAddr,
+    secs: f64,
+    ok: impl Fn(&serde_json::Value) -> bool,
+) -> (bool, serde_json::Value) {
+    let t0 = Instant::now();
+    let mut last = serde_json::Value::Null;
+    while t0.elapsed().as_secs_f64() < secs {
+        let (code, body) = http(addr, "GET", "/api/state", None);
+        if code == 200
+            && let Ok(v) = serde_json::from_str::<serde_json::Value>(&body)
+        {
+            if ok(&v) {
+                return (true, v);
+            }
+            last = v;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    (false, last)
+}

@@ -65,7 +65,7 @@ pub struct MasterConfig {
 }
 
 impl MasterConfig {
-    /// Defaults for `nodes` joints at `rate_hz`: 20 ms heartbeats, 2 s start-up, stale after 5
+    /// Defaults for `nodes` joints at `rate_hz`: 20 ms heartbeats, 2 s start-up, stale after 10
     /// SYNCs, p_max 600 kPa, plausible up to 1 MPa and ±60°.
     pub fn new(nodes: u8, rate_hz: f64) -> Self {
         Self {
@@ -73,7 +73,7 @@ impl MasterConfig {
             sync_period_us: (1e6 / rate_hz.max(1.0)).round() as u64,
             heartbeat_period_us: HEARTBEAT_PERIOD_US,
             startup_timeout_us: 2_000_000,
-            stale_after_syncs: 5,
+            stale_after_syncs: 10,
             max_counter_step: 3,
             p_max_pa: 600e3,
             plausible_pressure_max_pa: 1e6,
@@ -389,7 +389,8 @@ impl Master {
                 }
             }
             Phase::Operational => self.supervise(now_us, out),
-            Phase::Fault => {}
+            // Keep watching: every further problem joins the list a person reads.
+            Phase::Fault => self.supervise(now_us, out),
         }
         if now_us >= self.next_hb_us {
             let state = match self.phase {

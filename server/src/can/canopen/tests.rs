@@ -284,7 +284,9 @@ fn stale_feedback_implausible_values_and_emcy_fault() {
     let mut b = Bench::new(2);
     b.run_ms(100, Some([0.0, 0.0]));
     b.mute_tpdo = Some(1);
-    b.run_ms(40, Some([0.0, 0.0]));
+    b.run_ms(45, Some([0.0, 0.0]));
+    assert!(b.codes().is_empty(), "9 silent cycles are tolerated");
+    b.run_ms(15, Some([0.0, 0.0]));
     assert_eq!(b.codes(), vec![codes::FEEDBACK_STALE.to_string()]);
 
     let mut b = Bench::new(2);

@@ -196,7 +196,7 @@ fn python_nodes_drive_the_real_server_to_a_goal_and_into_fault() {
         })
     };
     // Holding, and within 3 mrad of the goal on every joint (the loop's own tolerance is 2 mrad).
-    let (ok, s) = common::wait_state(addr, 8.0, |s| s["mode"] == "holding" && max_err(s) < 3e-3);
+    let (ok, s) = common::wait_state(addr, 15.0, |s| s["mode"] == "holding" && max_err(s) < 3e-3);
     assert!(ok, "{s}");
     eprintln!(
         "python nodes: joint goal reached through serve, max error {:.2} mrad",

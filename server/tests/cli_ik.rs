@@ -395,6 +395,22 @@ fn adaptive_method_writes_limits_at_the_solution() {
         );
     }
     assert_eq!(rows[3][2], "false", "unreachable row is written, not fatal");
+    // As a path (each warm-started from the previous solution) the same rows come out the same.
+    let path = run(&[
+        "ik",
+        "--targets",
+        f.to_str().unwrap(),
+        "--method",
+        "adaptive",
+        "--path",
+    ]);
+    let text = String::from_utf8(path.stdout).unwrap();
+    let oks: Vec<&str> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap())
+        .collect();
+    assert_eq!(oks, ["true", "true", "true", "false"]);
     let flags = run(&[
         "ik",
         "--targets",

@@ -125,3 +125,39 @@ fn strongly_coupled_limits_continuation_beats_the_naive_ways() {
     assert!(adaptive >= 190, "{adaptive}");
     assert!(adaptive >= refresh && adaptive >= composite);
 }
+
+#[test]
+fn start_outside_its_own_limits_falls_back_to_the_straight_chain() {
+    // Limits that shrink quickly with the pose: the fixed-limit optimum for q_max(0) lies outside
+    // the limits at itself, so the homotopy must start from q = 0 and slide the target.
+    let c = Chain::new(&[0.1; 6], 0.0).unwrap();
+    let lf = |q: &[f64]| -> Option<JointVec> {
+        let n = q.len();
+        Some(
+            (0..n)
+                .map(|i| {
+                    if i + 1 == n {
+                        0.6 - 1.5 * q[0].abs().min(0.3)
+                    } else {
+                        0.6
+                    }
+                })
+                .collect(),
+        )
+    };
+    let targets = consistent_targets(&c, &lf, 100, 0.4, 11);
+    let (mut solved, mut straight) = (0, 0);
+    for t in &targets {
+        match solve_adaptive(&c, &lf, *t, &AdaptiveOptions::default()) {
+            Ok(s) => {
+                assert!(self_consistent(&c, &lf, &s.solution.q_rad, *t), "{t:?}");
+                solved += 1;
+                straight += usize::from(s.from_straight);
+            }
+            Err(IkError::NotConverged { .. } | IkError::Unreachable { .. }) => {}
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert!(straight > 0, "the fallback was exercised");
+    assert!(solved >= 90, "{solved} of 100");
+}

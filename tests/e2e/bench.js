@@ -39,9 +39,9 @@ const median = (xs) => [...xs].sort((a, b) => a - b)[Math.floor(xs.length / 2)];
     }
     const f1 = (await pageState(page)).frames;
     const secs = (Date.now() - t0) / 1000;
-    console.log(`frame rate while the arm moves (1280x800, WebGL2 on SwiftShader): ${((f1 - f0) / secs).toFixed(1)} frames/s (${f1 - f0} frames in ${secs.toFixed(1)} s, ${i} goals)`);
+    console.log(`frame rate while the arm moves (1280x800, ${process.env.PNEUMARM_E2E_WEBGPU === "1" ? "WebGPU on Vulkan/SwiftShader" : "WebGL2 on SwiftShader"}): ${((f1 - f0) / secs).toFixed(1)} frames/s (${f1 - f0} frames in ${secs.toFixed(1)} s, ${i} goals)`);
     const s = await pageState(page);
-    console.log(`ping round trip seen by the page: ${s.latency_ms === null ? "-" : s.latency_ms.toFixed(1) + " ms"} (bound by the frame time in software rendering)`);
+    console.log(`ping round trip seen by the page: ${s.latency_ms === null ? "-" : s.latency_ms.toFixed(1) + " ms"} (it includes the wait for the page's frame)`);
   } finally {
     await close();
     await srv.stop();

@@ -24,6 +24,14 @@ const FLAGS = [
   "--enable-unsafe-swiftshader",
 ];
 
+// PNEUMARM_E2E_WEBGPU=1: the WebGPU path instead (Vulkan on SwiftShader; DESIGN.md §6).
+const WEBGPU_FLAGS = FLAGS.filter((f) => f !== "--disable-gpu").concat([
+  "--enable-unsafe-webgpu",
+  "--enable-features=Vulkan",
+  "--use-vulkan=swiftshader",
+  "--use-angle=swiftshader",
+]);
+
 async function launch() {
   if (!fs.existsSync(CHROMIUM)) {
     throw new Error(`${CHROMIUM} not found: install Debian's chromium (scripts/setup.sh does)`);
@@ -32,7 +40,7 @@ async function launch() {
   const context = await chromium.launchPersistentContext(userDataDir, {
     executablePath: CHROMIUM,
     headless: true,
-    args: FLAGS,
+    args: process.env.PNEUMARM_E2E_WEBGPU === "1" ? WEBGPU_FLAGS : FLAGS,
     viewport: { width: 1280, height: 800 },
   });
   const close = async () => {

@@ -18,6 +18,10 @@ pub enum FigureName {
     Fig8,
     /// Joint 1's angle and its load-dependent limit as the arm leans.
     Fig9,
+    /// Joint 1 step responses, proposed controller vs biased PI, on the simulated arm (fast valves).
+    Fig11,
+    /// Fig. 11 with the slow measured valves.
+    Fig11Slow,
 }
 
 /// Arguments of `pneumarm figure`.
@@ -32,7 +36,7 @@ pub struct FigureArgs {
     /// Folder with the data sets.
     #[arg(long, default_value = "tests/data")]
     pub data: PathBuf,
-    /// Arm config for fig6, fig8 and fig9 (TOML); default: the built-in copy of assets/arm.toml.
+    /// Arm config for fig6, fig8, fig9 and fig11 (TOML); default: the built-in copy of assets/arm.toml.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 }
@@ -66,6 +70,16 @@ pub fn run(args: &FigureArgs) -> Result<(), CliError> {
         FigureName::Fig9 => {
             figures::fig9::render(&super::config::load(args.config.as_deref())?, &out)?
         }
+        FigureName::Fig11 => figures::fig11::render(
+            &super::config::load(args.config.as_deref())?,
+            pneumarm::sim::params::ValvePreset::Fast,
+            &out,
+        )?,
+        FigureName::Fig11Slow => figures::fig11::render(
+            &super::config::load(args.config.as_deref())?,
+            pneumarm::sim::params::ValvePreset::Slow,
+            &out,
+        )?,
     }
     println!("wrote {}", out.display());
     Ok(())

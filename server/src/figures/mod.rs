@@ -7,6 +7,7 @@ use std::path::Path;
 use anyhow::Context;
 use plotters::prelude::*;
 
+pub mod fig11;
 pub mod fig4;
 pub mod fig6;
 pub mod fig8;

@@ -207,7 +207,7 @@ impl ProposedController {
     /// direction of `v_rad`.
     fn pressures(&self, wp: &WorkingPoint, v_rad: f64) -> ([f64; 2], bool) {
         let p_max = self.model.p_max_pa();
-        let [s1, s2] = wp.slope_pa_per_rad.map(|s| s * wp.inertia_ratio);
+        let [s1, s2] = wp.slope_pa_per_rad;
         let mut p1 = wp.ff_pa[0] + 0.5 * s1 * v_rad;
         let mut p2 = wp.ff_pa[1] - 0.5 * s2 * v_rad;
         if p2 < 0.0 {
@@ -267,7 +267,10 @@ impl Controller for ProposedController {
                 0.0
             };
             let e = q_ref[i] - (meas.q_rad[i] + correction);
-            let v = self.gains.kp * e + self.integral_rad[i] - self.gains.kd_s * rate[i];
+            // P and rate terms scale with the joint's inertia; the integral, which only corrects
+            // the static balance, does not.
+            let v = wp.inertia_ratio * (self.gains.kp * e - self.gains.kd_s * rate[i])
+                + self.integral_rad[i];
             self.last_v_rad[i] = v;
             let (pair, saturated) = self.pressures(&wp, v);
             if !(saturated && v.signum() == e.signum()) {
@@ -293,12 +296,13 @@ impl Controller for ProposedController {
         for i in 0..self.model.n() {
             let wp = self.points[i];
             let [p1, p2] = last.pressure_pa[i];
-            let [s1, s2] = wp.slope_pa_per_rad.map(|s| s * wp.inertia_ratio);
+            let [s1, s2] = wp.slope_pa_per_rad;
             // The shift v that best explains the held pair (least squares over both muscles).
             let (a1, a2) = (0.5 * s1, -0.5 * s2);
             let v = (a1 * (p1 - wp.ff_pa[0]) + a2 * (p2 - wp.ff_pa[1])) / (a1 * a1 + a2 * a2);
             let e = q_ref[i] - meas.q_rad[i];
-            self.integral_rad[i] = v - self.gains.kp * e + self.gains.kd_s * rate[i];
+            self.integral_rad[i] =
+                v - wp.inertia_ratio * (self.gains.kp * e - self.gains.kd_s * rate[i]);
             self.last_v_rad[i] = v;
             let ff_ref = if self.features.feedforward {
                 q_ref[i]

@@ -103,7 +103,7 @@ pub struct Simulator {
     q: JointVec,
     qd: JointVec,
     valves: Vec<[Valve; 2]>,
-    hyst: Vec<[PressureHysteresis; 2]>,
+    hyst: Vec<[MuscleHysteresis; 2]>,
     effective_pa: PressureVec,
     noise: Noise,
     meas: Measurement,
@@ -171,7 +171,7 @@ impl Simulator {
                     ]
                 })
                 .collect(),
-            hyst: vec![[PressureHysteresis::new(offset, 0.0); 2]; n],
+            hyst: vec![[MuscleHysteresis::new(offset, 0.0); 2]; n],
             effective_pa: std::iter::repeat_n([0.0, 0.0], n).collect(),
             noise: Noise::new(seed),
             meas: Measurement::default(),
@@ -222,7 +222,7 @@ impl Simulator {
                 .unwrap_or([half, half]);
             for m in 0..2 {
                 self.valves[i][m].reset(pair[m]);
-                self.hyst[i][m] = PressureHysteresis::new(self.hyst_pa, pair[m]);
+                self.hyst[i][m] = MuscleHysteresis::new(self.hyst_pa, pair[m]);
                 self.effective_pa[i][m] = pair[m];
             }
             cmd.pressure_pa.push(pair);
@@ -443,6 +443,34 @@ impl Simulator {
         self.meas.q_rad = q_meas;
         self.meas.qd_rad_s = qd_meas;
         self.meas.pressure_pa = p_meas;
+    }
+}
+
+/// Play elements of a muscle's Prandtl-Ishlinskii hysteresis.
+const PLAY_ELEMENTS: usize = 6;
+
+/// A muscle's pressure hysteresis as a Prandtl-Ishlinskii operator: the mean of
+/// [`PLAY_ELEMENTS`] play operators (`muscle::PressureHysteresis`) whose half-widths are spread
+/// evenly over [0, 2·offset]. A long sweep sees the full offset of Hunt's model (the mean
+/// half-width), while a small reversal moves the force along a minor loop of finite slope instead
+/// of a dead band as wide as the whole offset, as real muscles do (DESIGN.md §2.3: the
+/// Maxwell-slip option).
+#[derive(Debug, Clone, Copy)]
+struct MuscleHysteresis {
+    plays: [PressureHysteresis; PLAY_ELEMENTS],
+}
+
+impl MuscleHysteresis {
+    fn new(offset_pa: f64, pressure_pa: f64) -> Self {
+        let step = 2.0 * offset_pa / (PLAY_ELEMENTS - 1) as f64;
+        Self {
+            plays: std::array::from_fn(|k| PressureHysteresis::new(step * k as f64, pressure_pa)),
+        }
+    }
+
+    fn update(&mut self, pressure_pa: f64) -> f64 {
+        let sum: f64 = self.plays.iter_mut().map(|h| h.update(pressure_pa)).sum();
+        (sum / PLAY_ELEMENTS as f64).max(0.0)
     }
 }
 

@@ -177,3 +177,21 @@ fn bad_input_is_an_error() {
     assert!(sim.step(0.002, &cmd).is_err());
     assert!(sim.reset_to(&[0.0; 5]).is_err());
 }
+
+#[test]
+fn hysteresis_offsets_long_sweeps_and_keeps_small_reversals_live() {
+    let mut h = MuscleHysteresis::new(15_600.0, 0.0);
+    let mut eff = 0.0;
+    for k in 0..=300 {
+        eff = h.update(f64::from(k) * 1_000.0);
+    }
+    // After a long rise the muscle acts 15.6 kPa low, as Hunt's model says.
+    assert!((eff - (300_000.0 - 15_600.0)).abs() < 1.0, "{eff}");
+    // A 6 kPa reversal already moves the effective pressure (a pure play of that width would not).
+    let back = h.update(294_000.0);
+    assert!(back < eff - 500.0, "{back} vs {eff}");
+    for k in (100..=300).rev() {
+        eff = h.update(f64::from(k) * 1_000.0);
+    }
+    assert!((eff - (100_000.0 + 15_600.0)).abs() < 1.0, "{eff}");
+}

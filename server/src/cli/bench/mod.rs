@@ -7,6 +7,7 @@ use super::CliError;
 
 pub mod ik;
 pub mod limits;
+pub mod sim;
 
 /// Arguments of `pneumarm bench`.
 #[derive(Debug, Args)]
@@ -23,6 +24,8 @@ pub enum BenchWhat {
     Ik(ik::IkBenchArgs),
     /// Load-dependent limits: fit build time and error, q ↦ q_max(q), pressure pairs.
     Limits(limits::LimitsBenchArgs),
+    /// Plant simulation speed (× real time), alone and in closed loop; controller step cost.
+    Sim(sim::SimBenchArgs),
 }
 
 /// Runs `pneumarm bench`.
@@ -30,6 +33,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     match &args.what {
         BenchWhat::Ik(a) => ik::run(a),
         BenchWhat::Limits(a) => limits::run(a),
+        BenchWhat::Sim(a) => sim::run(a),
     }
 }
 

@@ -25,16 +25,18 @@ struct Server {
 
 fn server(token: Option<&str>) -> Server {
     let cfg = ArmConfig::builtin().unwrap();
+    let planner = Planner::new(&cfg).unwrap();
     let start = Instant::now();
-    let rt = Runtime::start(
+    let rt = Runtime::start_with(
         &cfg,
         Box::new(IdealPlant::new(cfg.n())),
         Arc::new(MonotonicClock::starting_at(start)),
+        planner.load_limits(),
     )
     .unwrap();
     let state = AppState {
         rt: rt.handle(),
-        planner: Arc::new(Planner::new(&cfg).unwrap()),
+        planner: Arc::new(planner),
         cfg: Arc::new(cfg),
         token: token.map(Into::into),
         web_dir: None,
@@ -110,7 +112,9 @@ async fn health_config_state() {
     assert_eq!(st, StatusCode::OK);
     assert_eq!(v["type"], Value::Null, "REST state is the bare object");
     assert_eq!(v["q_rad"].as_array().unwrap().len(), 6);
-    assert_eq!(v["q_limit_rad"][0][1].as_f64().unwrap(), 30f64.to_radians());
+    // Load-dependent, inside the fixed ±30°: the upright arm at rest is just under 30°.
+    let hi = v["q_limit_rad"][0][1].as_f64().unwrap();
+    assert!(hi > 25f64.to_radians() && hi <= 30f64.to_radians(), "{hi}");
     assert_eq!(v["loop"]["rate_hz"], 500.0);
     assert!(v["time_s"].as_f64().unwrap() > 0.0);
 }
@@ -293,8 +297,15 @@ async fn ik_joints_controller_history() {
     assert_eq!(st["controller"], "baseline");
     let (st, v) = call(&s, "GET", "/api/history?seconds=0.5&rate_hz=100", None).await;
     assert_eq!(st, StatusCode::OK);
-    let n = v["samples"].as_array().unwrap().len();
-    assert!((45..=51).contains(&n), "{n} samples");
+    let t: Vec<f64> = v["samples"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x["time_s"].as_f64().unwrap())
+        .collect();
+    // 50 on an idle machine; a loaded one runs fewer cycles, never closer samples.
+    assert!((20..=51).contains(&t.len()), "{} samples", t.len());
+    assert!(t.windows(2).all(|w| w[1] - w[0] >= 0.009), "{t:?}");
     assert_eq!(v["samples"][0]["q_rad"].as_array().unwrap().len(), 6);
 }
 

@@ -51,15 +51,22 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         (None, false) => Some(generate_token().into()),
     };
     let web_dir = args.web_dir.clone().or_else(default_web_dir);
+    // The planner fits the load-dependent limits: before the plant opens, so a plant that needs
+    // its cycles at once (CAN) does not wait for the fit.
+    let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
     let plant = args
         .plant
         .open(&cfg, args.seed)
         .map_err(|e| CliError::usage(format!("--plant {}: {e}", args.plant)))?;
-    let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
 
     let start = Instant::now();
-    let rt = Runtime::start(&cfg, plant, Arc::new(MonotonicClock::starting_at(start)))
-        .context("starting the control loop")?;
+    let rt = Runtime::start_with(
+        &cfg,
+        plant,
+        Arc::new(MonotonicClock::starting_at(start)),
+        planner.load_limits(),
+    )
+    .context("starting the control loop")?;
     let state = AppState {
         rt: rt.handle(),
         planner: Arc::new(planner),

@@ -12,6 +12,7 @@ use std::time::Duration;
 use arrayvec::ArrayVec;
 use pneumarm::config::{ArmConfig, SafeState};
 use pneumarm::kinematics::Chain;
+use pneumarm::limits::LoadLimits;
 use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, Mode};
 use pneumarm::{JointVec, MAX_JOINTS};
@@ -20,7 +21,7 @@ use tokio::sync::{broadcast, oneshot, watch};
 use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
-use super::planner::LimitVec;
+use super::planner::{LimitVec, current_limits};
 use super::stats::PeriodStats;
 use super::supervisor::{Refusal, Request, Supervisor};
 use super::trajectory::Reference;
@@ -35,8 +36,24 @@ const GOAL_TOL_M: f64 = 1e-3;
 const JOINT_TOL_RAD: f64 = 2e-3;
 /// After a move's reference ends, wait at most this long for the arm to settle, s.
 const SETTLE_S: f64 = 3.0;
+/// Load-dependent limits are refreshed every this many cycles (they follow the pose slowly).
+const LIMITS_EVERY: u64 = 10;
 /// Loop statistics are summarised every this many cycles.
 const STATS_EVERY: u64 = 50;
+
+/// The loop's channels to the rest of the server.
+pub(crate) struct LoopIo {
+    /// Commands in.
+    pub cmd_rx: Receiver<Command>,
+    /// Latest state out.
+    pub state_tx: watch::Sender<Snapshot>,
+    /// Events out.
+    pub events_tx: broadcast::Sender<Event>,
+    /// The history ring.
+    pub history: SharedRing,
+    /// Active faults.
+    pub faults: Arc<Mutex<Vec<Fault>>>,
+}
 
 /// The loop's state: plant, supervisor, reference, controllers and the outgoing channels.
 pub struct ControlLoop {
@@ -52,6 +69,8 @@ pub struct ControlLoop {
     goal_m: Option<[f64; 2]>,
     goal_q: JointVec,
     q_ref: JointVec,
+    qmax_rad: JointVec,
+    load: Option<Arc<LoadLimits>>,
     limits: LimitVec,
     meas: Measurement,
     cmd: PressureCommand,
@@ -72,15 +91,15 @@ impl ControlLoop {
     pub(crate) fn new(
         cfg: &ArmConfig,
         plant: Box<dyn Plant>,
-        cmd_rx: Receiver<Command>,
-        state_tx: watch::Sender<Snapshot>,
-        events_tx: broadcast::Sender<Event>,
-        history: SharedRing,
-        faults: Arc<Mutex<Vec<Fault>>>,
+        io: LoopIo,
+        load: Option<Arc<LoadLimits>>,
     ) -> Result<Self, StartError> {
         let n = cfg.n();
-        let limits = cfg.qmax_rad().iter().map(|&m| [-m, m]).collect();
+        let qmax_rad = cfg.qmax_rad();
+        let limits = qmax_rad.iter().map(|&m| [-m, m]).collect();
         Ok(Self {
+            qmax_rad,
+            load,
             n,
             chain: cfg.chain()?,
             plant,
@@ -101,11 +120,11 @@ impl ControlLoop {
             started: false,
             stats: PeriodStats::new(cfg.control.rate_hz, STATS_WINDOW_S),
             cycles: 0,
-            cmd_rx,
-            state_tx,
-            events_tx,
-            history: HistoryWriter::new(history),
-            faults,
+            cmd_rx: io.cmd_rx,
+            state_tx: io.state_tx,
+            events_tx: io.events_tx,
+            history: HistoryWriter::new(io.history),
+            faults: io.faults,
             seq: 0,
             replies: ArrayVec::new(),
         })
@@ -130,6 +149,14 @@ impl ControlLoop {
     pub fn cycle(&mut self, now_s: f64, dt_s: f64) {
         if let Err(e) = self.sense(dt_s) {
             self.raise_fault(now_s, "plant", &e.to_string());
+        }
+        if self.cycles.is_multiple_of(LIMITS_EVERY) {
+            self.limits = current_limits(
+                self.load.as_deref(),
+                &self.chain,
+                &self.qmax_rad,
+                &self.meas.q_rad,
+            );
         }
         if !self.started {
             // Idle holds wherever the arm is found.

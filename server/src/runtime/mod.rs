@@ -22,6 +22,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use pneumarm::config::ArmConfig;
+use pneumarm::limits::LoadLimits;
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
 use pneumarm::{JointVec, PressureVec};
 use tokio::sync::{broadcast, oneshot, watch};
@@ -250,20 +251,38 @@ pub struct Runtime {
 }
 
 impl Runtime {
-    /// Starts the control thread on `plant` with `clock`.
+    /// Starts the control thread on `plant` with `clock`, inside the fixed ±q_max.
     pub fn start(
         cfg: &ArmConfig,
         plant: Box<dyn Plant>,
         clock: Arc<dyn Clock>,
     ) -> Result<Self, StartError> {
+        Self::start_with(cfg, plant, clock, None)
+    }
+
+    /// [`Runtime::start`] with the load-dependent limits of `load` (the planner's model; `None`:
+    /// the fixed ±q_max). Fit it before opening a plant that needs its cycles at once (CAN).
+    pub fn start_with(
+        cfg: &ArmConfig,
+        plant: Box<dyn Plant>,
+        clock: Arc<dyn Clock>,
+        load: Option<Arc<LoadLimits>>,
+    ) -> Result<Self, StartError> {
         let (cmd_tx, cmd_rx) = sync_channel(COMMAND_QUEUE);
-        let (core, handle) = Self::build(cfg, plant, cmd_tx, cmd_rx)?;
+        let (core, handle) = Self::build_with(cfg, plant, cmd_tx, cmd_rx, load)?;
         let stop = Arc::new(AtomicBool::new(false));
         let stop_flag = stop.clone();
         let period = std::time::Duration::from_nanos((1e9 / cfg.control.rate_hz).round() as u64);
         let thread = std::thread::Builder::new()
             .name("control-loop".into())
             .spawn(move || control_loop::run(core, clock.as_ref(), period, &stop_flag))?;
+        // Return once the first cycle has published, so callers never see an empty state.
+        let t0 = std::time::Instant::now();
+        while handle.state_rx.borrow().cycle == 0
+            && t0.elapsed() < std::time::Duration::from_secs(2)
+        {
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
         Ok(Self {
             handle,
             stop,
@@ -279,6 +298,17 @@ impl Runtime {
         cmd_tx: SyncSender<Command>,
         cmd_rx: Receiver<Command>,
     ) -> Result<(ControlLoop, RuntimeHandle), StartError> {
+        Self::build_with(cfg, plant, cmd_tx, cmd_rx, None)
+    }
+
+    /// [`Runtime::build`] with a given load-limit model.
+    pub fn build_with(
+        cfg: &ArmConfig,
+        plant: Box<dyn Plant>,
+        cmd_tx: SyncSender<Command>,
+        cmd_rx: Receiver<Command>,
+        load: Option<Arc<LoadLimits>>,
+    ) -> Result<(ControlLoop, RuntimeHandle), StartError> {
         if plant.joints() != cfg.n() {
             return Err(StartError::JointCount {
                 plant: plant.joints(),
@@ -290,15 +320,14 @@ impl Runtime {
         let capacity = (cfg.control.rate_hz * HISTORY_S).ceil() as usize;
         let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
         let faults = Arc::new(Mutex::new(Vec::new()));
-        let core = ControlLoop::new(
-            cfg,
-            plant,
+        let io = control_loop::LoopIo {
             cmd_rx,
             state_tx,
-            events_tx.clone(),
-            history.clone(),
-            faults.clone(),
-        )?;
+            events_tx: events_tx.clone(),
+            history: history.clone(),
+            faults: faults.clone(),
+        };
+        let core = ControlLoop::new(cfg, plant, io, load)?;
         Ok((
             core,
             RuntimeHandle {

@@ -1,16 +1,20 @@
 //! Planning off the loop thread: IK for end-effector goals, limit checks for joint goals, move
 //! durations from the speed limits. The loop receives finished plans ([`Plan`]).
 //!
-//! Seams for work that lands later: [`IkSolver`] (now [`StandInIk`], damped least squares inside
-//! the fixed ±q_max; later `pneumarm::ik`'s KKT Newton) and [`Planner::limits_rad`] (now the fixed
-//! ±q_max; later the load-dependent `LoadLimits`).
+//! Seams: [`IkSolver`] is [`KktIk`] (`pneumarm::ik`'s KKT Newton with the barrier cost, made
+//! self-consistent with the load-dependent limits by tightening q_max and re-solving; falls back to
+//! [`StandInIk`], damped least squares, when Newton does not converge) and [`Planner::limits_rad`]
+//! (`pneumarm::limits::LoadLimits` at the pose, inside the fixed ±q_max). When the adaptive
+//! (continuation) solver of eq. 18 lands, it replaces the tightening loop in [`KktIk::solve`].
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use arrayvec::ArrayVec;
 use nalgebra::Vector2;
 use pneumarm::config::ArmConfig;
+use pneumarm::ik::{self, IkError};
 use pneumarm::kinematics::Chain;
+use pneumarm::limits::LoadLimits;
 use pneumarm::{JointVec, MAX_JOINTS};
 
 use super::trajectory::{MAX_DURATION_S, min_duration_s};
@@ -168,6 +172,134 @@ impl IkSolver for StandInIk {
     }
 }
 
+/// Load-dependent limits at `q`, intersected with the fixed ±q_max; the fixed ones when the
+/// muscles cannot hold the pose at all or no load model is configured.
+pub fn current_limits(
+    load: Option<&LoadLimits>,
+    chain: &Chain,
+    qmax_rad: &[f64],
+    q_rad: &[f64],
+) -> LimitVec {
+    let fixed = || qmax_rad.iter().map(|&m| [-m, m]).collect::<LimitVec>();
+    let Some(load) = load else {
+        return fixed();
+    };
+    match load.limits_rad(chain, q_rad) {
+        Ok(pairs) => pairs
+            .iter()
+            .zip(qmax_rad)
+            .map(|([lo, hi], m)| [lo.max(-m), hi.min(*m)])
+            .collect(),
+        Err(_) => fixed(),
+    }
+}
+
+/// The real IK: KKT Newton on the barrier cost (`pneumarm::ik`), iterated until the solution lies
+/// inside the load-dependent limits at itself (each round tightens q_max to what the limits allow
+/// there), with the stand-in as a fallback when Newton does not converge.
+pub struct KktIk {
+    chain: Chain,
+    qmax_rad: JointVec,
+    load: Option<Arc<LoadLimits>>,
+    opts: ik::Options,
+    fallback: StandInIk,
+}
+
+/// Rounds of tightening before giving up on self-consistency.
+const CONSISTENCY_ROUNDS: usize = 6;
+
+impl KktIk {
+    /// A solver for `chain` inside ±`qmax_rad`, and inside `load`'s limits when given.
+    pub fn new(chain: Chain, qmax_rad: &[f64], load: Option<Arc<LoadLimits>>) -> Self {
+        Self {
+            fallback: StandInIk::new(chain.clone(), qmax_rad),
+            chain,
+            qmax_rad: qmax_rad.iter().copied().collect(),
+            load,
+            opts: ik::Options::default(),
+        }
+    }
+
+    fn newton(
+        &self,
+        target_m: [f64; 2],
+        seed: &[f64],
+        qmax: &[f64],
+    ) -> Result<IkSolution, IkFailure> {
+        // The barrier needs a seed strictly inside the limits.
+        let inside: JointVec = seed
+            .iter()
+            .zip(qmax)
+            .map(|(q, m)| {
+                if q.is_finite() {
+                    q.clamp(-0.9 * m, 0.9 * m)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let first = ik::solve(&self.chain, qmax, target_m, &inside, &self.opts);
+        let result = match first {
+            Err(IkError::NotConverged { .. }) => {
+                // A fresh start from the centre often converges where a warm start did not.
+                let zeros = vec![0.0; self.chain.n()];
+                ik::solve(&self.chain, qmax, target_m, &zeros, &self.opts)
+            }
+            other => other,
+        };
+        match result {
+            Ok(sol) => Ok(IkSolution {
+                q_rad: sol.q_rad,
+                iterations: u32::try_from(sol.iterations).unwrap_or(u32::MAX),
+            }),
+            Err(IkError::Unreachable { closest_m, .. }) => {
+                Err(IkFailure::Unreachable { closest_m })
+            }
+            Err(IkError::NotConverged { .. }) => self.fallback.solve(target_m, seed),
+            Err(IkError::InvalidInput(e)) => Err(IkFailure::Failed(e.to_string())),
+        }
+    }
+}
+
+impl IkSolver for KktIk {
+    fn solve(&self, target_m: [f64; 2], seed_rad: &[f64]) -> Result<IkSolution, IkFailure> {
+        let mut qmax = self.qmax_rad.clone();
+        let mut iterations = 0;
+        let mut seed: JointVec = seed_rad.iter().copied().collect();
+        for _ in 0..CONSISTENCY_ROUNDS {
+            let sol = self.newton(target_m, &seed, &qmax)?;
+            iterations += sol.iterations;
+            let lim = current_limits(
+                self.load.as_deref(),
+                &self.chain,
+                &self.qmax_rad,
+                &sol.q_rad,
+            );
+            let inside = sol
+                .q_rad
+                .iter()
+                .zip(&lim)
+                .all(|(q, [lo, hi])| *q >= *lo && *q <= *hi);
+            if inside {
+                return Ok(IkSolution {
+                    q_rad: sol.q_rad,
+                    iterations,
+                });
+            }
+            // Tighten each joint's q_max to 98 % of the symmetric limit found at the solution.
+            for (m, [lo, hi]) in qmax.iter_mut().zip(&lim) {
+                *m = m.min(0.98 * (-lo).min(*hi)).max(1e-3);
+            }
+            seed = sol.q_rad;
+        }
+        // Not self-consistent: the target is not reachable within the load-dependent limits.
+        let closest = self.chain.forward(&seed);
+        Err(IkFailure::Unreachable {
+            closest_m: [closest.x, closest.y],
+        })
+    }
+}
+
 /// A finished plan for the loop.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
@@ -208,6 +340,7 @@ pub struct Planner {
     ik: Box<dyn IkSolver>,
     chain: Chain,
     qmax_rad: JointVec,
+    load: Option<Arc<LoadLimits>>,
     teleop_seed: Mutex<Option<JointVec>>,
 }
 
@@ -216,12 +349,19 @@ impl Planner {
     pub fn new(cfg: &ArmConfig) -> Result<Self, pneumarm::config::ConfigError> {
         let chain = cfg.chain()?;
         let qmax = cfg.qmax_rad();
+        let load = Some(Arc::new(LoadLimits::from_config(cfg)?));
         Ok(Self {
-            ik: Box::new(StandInIk::new(chain.clone(), &qmax)),
+            ik: Box::new(KktIk::new(chain.clone(), &qmax, load.clone())),
             chain,
             qmax_rad: qmax,
+            load,
             teleop_seed: Mutex::new(None),
         })
+    }
+
+    /// The load-dependent limit model (shared with the loop).
+    pub fn load_limits(&self) -> Option<Arc<LoadLimits>> {
+        self.load.clone()
     }
 
     /// The kinematic chain.
@@ -229,9 +369,9 @@ impl Planner {
         &self.chain
     }
 
-    /// Current joint limits at `q`, `[lo, hi]` rad (fixed ±q_max until load-dependent limits land).
-    pub fn limits_rad(&self, _q_rad: &[f64]) -> LimitVec {
-        self.qmax_rad.iter().map(|&m| [-m, m]).collect()
+    /// Current joint limits at `q`, `[lo, hi]` rad: load-dependent, inside the fixed ±q_max.
+    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitVec {
+        current_limits(self.load.as_deref(), &self.chain, &self.qmax_rad, q_rad)
     }
 
     /// IK without motion, seeded from `seed_rad`.
@@ -325,6 +465,8 @@ mod tests {
     fn stand_in_ik_reaches_reachable_targets_within_limits() {
         let p = planner();
         let zeros = [0.0; 6];
+        let stand_in = StandInIk::new(p.chain().clone(), &ArmConfig::builtin().unwrap().qmax_rad());
+        assert!(stand_in.solve([0.1, 0.5], &zeros).is_ok());
         for target in [[0.1, 0.5], [-0.2, 0.45], [0.0, 0.55], [0.3, 0.35]] {
             let sol = p.ik(target, &zeros).unwrap();
             let x = p.chain().forward(&sol.q_rad);

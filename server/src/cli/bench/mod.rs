@@ -6,6 +6,7 @@ use clap::{Args, Subcommand};
 use super::CliError;
 
 pub mod ik;
+pub mod load;
 
 /// Arguments of `pneumarm bench`.
 #[derive(Debug, Args)]
@@ -20,12 +21,15 @@ pub struct BenchArgs {
 pub enum BenchWhat {
     /// IK on the `tests/data` sets: time per solve, share reached and at the best optimum.
     Ik(ik::IkBenchArgs),
+    /// Control loop timing and WebSocket state latency with 0, 50, 200 clients (loopback).
+    Load(load::LoadBenchArgs),
 }
 
 /// Runs `pneumarm bench`.
 pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     match &args.what {
         BenchWhat::Ik(a) => ik::run(a),
+        BenchWhat::Load(a) => load::run(a),
     }
 }
 

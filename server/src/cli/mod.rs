@@ -12,6 +12,8 @@ pub mod figure;
 pub mod ik;
 pub mod limits;
 pub mod serve;
+pub mod step_test;
+pub mod tune;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -58,6 +60,11 @@ pub enum Command {
     Serve(serve::ServeArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
+    /// Run a suite of joint steps on the simulated arm and report rise time, overshoot, settling,
+    /// IAE and steady-state error per controller.
+    StepTest(step_test::StepTestArgs),
+    /// Tune both controllers by the same procedure on the training steps; prints the gains.
+    Tune(tune::TuneArgs),
 }
 
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
@@ -87,6 +94,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Limits(args) => limits::run(&args),
         Command::Serve(args) => serve::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
+        Command::StepTest(args) => step_test::run(&args),
+        Command::Tune(args) => tune::run(&args),
     }
 }
 

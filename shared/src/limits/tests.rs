@@ -262,9 +262,11 @@ proptest! {
         prop_assert!(p[0] == floor[0] || p[1] == floor[1]);
         let agonist = usize::from(p[0] == floor[0]);
         if p[agonist] > floor[agonist] + 10.0 {
+            // 10 Pa less in the agonist no longer reaches the torque.
             let mut lower = p;
             lower[agonist] -= 10.0;
-            prop_assert!((j.torque_nm(theta, lower) - tau).abs() > 1e-6);
+            let short = j.torque_nm(theta, lower);
+            prop_assert!(if agonist == 0 { short < tau } else { short > tau }, "{short} vs {tau}");
         }
     }
 
@@ -305,4 +307,25 @@ proptest! {
         let (mlo, mhi) = l.surface(0).feasible_interval_rad(-tau, l.reserve_nm()).unwrap();
         prop_assert!((elo + mhi).abs() < 1e-9 && (ehi + mlo).abs() < 1e-9);
     }
+}
+
+/// Joints with different mechanical stops get their own surface and fit; the stop caps the
+/// unloaded limit.
+#[test]
+fn mechanical_stops_cap_the_limits() {
+    let mut c = cfg();
+    c.limits.qmax_deg = vec![20.0];
+    c.limits.mechanical_deg = vec![40.0, 40.0, 25.0, 25.0, 25.0, 25.0];
+    let l = LoadLimits::from_config(&c).unwrap();
+    let chain = c.chain().unwrap();
+    let qmax = l.qmax_rad(&chain, &[0.0; 6]).unwrap();
+    assert!((qmax[0] - limits().qmax_rad(&chain, &[0.0; 6]).unwrap()[0]).abs() < 1e-12);
+    for q in &qmax[2..] {
+        assert!((q - deg(25.0)).abs() < deg(0.05), "{}°", q.to_degrees());
+    }
+    assert!(l.fit_error_rad() <= deg(0.05));
+    assert!(matches!(
+        l.surface(3).pressures_for_torque(deg(26.0), 0.0),
+        Err(LimitError::AngleOutOfRange { .. })
+    ));
 }

@@ -6,6 +6,7 @@ use clap::{Args, Subcommand};
 use super::CliError;
 
 pub mod ik;
+pub mod limits;
 pub mod load;
 
 /// Arguments of `pneumarm bench`.
@@ -21,6 +22,8 @@ pub struct BenchArgs {
 pub enum BenchWhat {
     /// IK on the `tests/data` sets: time per solve, share reached and at the best optimum.
     Ik(ik::IkBenchArgs),
+    /// Load-dependent limits: fit build time and error, q ↦ q_max(q), pressure pairs.
+    Limits(limits::LimitsBenchArgs),
     /// Control loop timing and WebSocket state latency with 0, 50, 200 clients (loopback).
     Load(load::LoadBenchArgs),
 }
@@ -29,6 +32,7 @@ pub enum BenchWhat {
 pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     match &args.what {
         BenchWhat::Ik(a) => ik::run(a),
+        BenchWhat::Limits(a) => limits::run(a),
         BenchWhat::Load(a) => load::run(a),
     }
 }

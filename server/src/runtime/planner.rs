@@ -257,6 +257,7 @@ impl KktIk {
             }
             Err(IkError::NotConverged { .. }) => self.fallback.solve(target_m, seed),
             Err(IkError::InvalidInput(e)) => Err(IkFailure::Failed(e.to_string())),
+            Err(e @ IkError::LimitsUnavailable) => Err(IkFailure::Failed(e.to_string())),
         }
     }
 }

@@ -27,7 +27,10 @@ pub struct ServeArgs {
     /// Arm config (TOML); default: the built-in copy of assets/arm.toml.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Plant backend: `sim` (the simulated arm) or `ideal` (a first-order stand-in for tests).
+    /// Plant backend: `sim` (the simulated arm), `ideal` (a first-order stand-in for tests),
+    /// `can:IFACE` (SocketCAN, e.g. can0) or `can-udp:LOCAL_PORT:REMOTE_PORT` (loopback tunnel to
+    /// `pneumarm can-nodes --udp REMOTE_PORT:LOCAL_PORT`); CAN takes an optional `@RATE_HZ`
+    /// (default 200; refused above 80 % worst-case bus load).
     #[arg(long, default_value = "sim")]
     pub plant: PlantSpec,
     /// Seed of the simulator's sensor noise.
@@ -43,7 +46,11 @@ pub struct ServeArgs {
 
 /// Runs `pneumarm serve` until Ctrl-C.
 pub fn run(args: &ServeArgs) -> Result<(), CliError> {
-    let cfg = super::config::load(args.config.as_deref())?;
+    let mut cfg = super::config::load(args.config.as_deref())?;
+    if let Some(hz) = args.plant.loop_rate_hz() {
+        // With a CAN plant the loop runs at the bus cycle (DESIGN.md §5).
+        cfg.control.rate_hz = hz;
+    }
     let token: Option<Arc<str>> = match (&args.token, args.addr.ip().is_loopback()) {
         (Some(t), _) if t.is_empty() => return Err(CliError::usage("--token must not be empty")),
         (Some(t), _) => Some(t.as_str().into()),
@@ -51,15 +58,22 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         (None, false) => Some(generate_token().into()),
     };
     let web_dir = args.web_dir.clone().or_else(default_web_dir);
+    // The planner fits the load-dependent limits: before the plant opens, so a plant that needs
+    // its cycles at once (CAN) does not wait for the fit.
+    let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
     let plant = args
         .plant
         .open(&cfg, args.seed)
         .map_err(|e| CliError::usage(format!("--plant {}: {e}", args.plant)))?;
-    let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
 
     let start = Instant::now();
-    let rt = Runtime::start(&cfg, plant, Arc::new(MonotonicClock::starting_at(start)))
-        .context("starting the control loop")?;
+    let rt = Runtime::start_with(
+        &cfg,
+        plant,
+        Arc::new(MonotonicClock::starting_at(start)),
+        planner.load_limits(),
+    )
+    .context("starting the control loop")?;
     let state = AppState {
         rt: rt.handle(),
         planner: Arc::new(planner),
@@ -81,6 +95,9 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         let local = listener.local_addr()?;
         // The first line on stdout is the address: tests and scripts read it.
         println!("pneumarm listening on http://{local}");
+        if let Some(load) = args.plant.bus_load(cfg.n()) {
+            println!("{load}");
+        }
         if let Some(t) = &token {
             println!("commands need the token: {t}  (Authorization: Bearer {t}; /ws?token={t})");
         }

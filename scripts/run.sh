@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
-# Runs pneumarm on the simulated arm: builds the console (wasm) into web-dist/, then serves it with
-# the control loop at http://127.0.0.1:8080 (arguments go to `pneumarm serve`, e.g. --addr).
+# Runs pneumarm on the simulated arm: builds the console (wasm) into web-dist/, then runs
+# `pneumarm serve` (release build) on http://127.0.0.1:8080: REST under /api, WebSocket /ws, the
+# console at /. Extra flags go to `serve` (e.g. `bash scripts/run.sh --addr 127.0.0.1:9000`).
+# Ctrl-C puts the valves in the safe state.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

@@ -7,6 +7,8 @@ use super::CliError;
 
 pub mod ik;
 pub mod limits;
+pub mod load;
+pub mod sim;
 
 /// Arguments of `pneumarm bench`.
 #[derive(Debug, Args)]
@@ -23,6 +25,10 @@ pub enum BenchWhat {
     Ik(ik::IkBenchArgs),
     /// Load-dependent limits: fit build time and error, q ↦ q_max(q), pressure pairs.
     Limits(limits::LimitsBenchArgs),
+    /// Control loop timing and WebSocket state latency with 0, 50, 200 clients (loopback).
+    Load(load::LoadBenchArgs),
+    /// Plant simulation speed (× real time), alone and in closed loop; controller step cost.
+    Sim(sim::SimBenchArgs),
 }
 
 /// Runs `pneumarm bench`.
@@ -30,6 +36,8 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     match &args.what {
         BenchWhat::Ik(a) => ik::run(a),
         BenchWhat::Limits(a) => limits::run(a),
+        BenchWhat::Load(a) => load::run(a),
+        BenchWhat::Sim(a) => sim::run(a),
     }
 }
 

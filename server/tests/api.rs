@@ -31,7 +31,10 @@ fn server(token: Option<&str>) -> Server {
         &cfg,
         Box::new(IdealPlant::new(cfg.n())),
         Arc::new(MonotonicClock::starting_at(start)),
-        planner.load_limits(),
+        pneumarm_server::runtime::RuntimeParts {
+            load: planner.load_limits(),
+            ..pneumarm_server::runtime::RuntimeParts::stand_in(&cfg)
+        },
     )
     .unwrap();
     let state = AppState {

@@ -14,9 +14,9 @@ use clap::Args;
 use super::CliError;
 use crate::api::{self, AppState};
 use crate::plant::spec::PlantSpec;
-use crate::runtime::Runtime;
 use crate::runtime::clock::MonotonicClock;
 use crate::runtime::planner::Planner;
+use crate::runtime::{Runtime, RuntimeParts};
 
 /// Arguments of `pneumarm serve`.
 #[derive(Debug, Args)]
@@ -61,6 +61,8 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     // The planner fits the load-dependent limits: before the plant opens, so a plant that needs
     // its cycles at once (CAN) does not wait for the fit.
     let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
+    let parts = RuntimeParts::for_plant(&cfg, &args.plant, planner.load_limits())
+        .context("building the controllers")?;
     let plant = args
         .plant
         .open(&cfg, args.seed)
@@ -71,7 +73,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         &cfg,
         plant,
         Arc::new(MonotonicClock::starting_at(start)),
-        planner.load_limits(),
+        parts,
     )
     .context("starting the control loop")?;
     let state = AppState {

@@ -51,6 +51,13 @@ impl fmt::Display for PlantSpec {
 }
 
 impl PlantSpec {
+    /// Whether the model-based controllers of `pneumarm::control` drive this plant (the simulated
+    /// arm); the others get the PI stand-ins (the ideal plant has no muscle model, and the CAN
+    /// tests run the ideal arm behind the nodes). A real CAN arm will want the model ones.
+    pub fn model_controllers(&self) -> bool {
+        matches!(self, Self::Sim)
+    }
+
     /// Opens the backend for `cfg`; `seed` seeds a simulator's noise.
     pub fn open(&self, cfg: &ArmConfig, seed: u64) -> Result<Box<dyn Plant>, PlantError> {
         Ok(match self {

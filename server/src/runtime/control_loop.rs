@@ -92,8 +92,9 @@ impl ControlLoop {
         cfg: &ArmConfig,
         plant: Box<dyn Plant>,
         io: LoopIo,
-        load: Option<Arc<LoadLimits>>,
+        parts: super::RuntimeParts,
     ) -> Result<Self, StartError> {
+        let load = parts.load;
         let n = cfg.n();
         let qmax_rad = cfg.qmax_rad();
         let limits = qmax_rad.iter().map(|&m| [-m, m]).collect();
@@ -103,7 +104,7 @@ impl ControlLoop {
             n,
             chain: cfg.chain()?,
             plant,
-            controllers: Controllers::new(cfg),
+            controllers: parts.controllers,
             kind: ControllerKind::default(),
             sup: Supervisor::new(cfg.safety.teleop_watchdog_ms / 1000.0),
             safe_state: cfg.safety.safe_state,
@@ -294,7 +295,8 @@ impl ControlLoop {
                         self.push_fault(now_s, "plant_reset", &e.to_string());
                     }
                     self.hold_measured();
-                    self.controllers.get(self.kind).reset();
+                    self.controllers
+                        .restart(self.kind, &self.meas, &self.q_ref, &self.cmd);
                     if let Ok(mut f) = self.faults.lock() {
                         f.clear();
                     }
@@ -304,8 +306,9 @@ impl ControlLoop {
                 self.sup.request(Request::Controller, now_s)?;
                 if *k != self.kind {
                     self.kind = *k;
-                    // Bumpless: the new controller starts from a clean state at the current reference.
-                    self.controllers.get(self.kind).reset();
+                    // Bumpless: the new controller continues from the last command.
+                    self.controllers
+                        .switch_to(self.kind, &self.meas, &self.q_ref);
                     self.emit(now_s, EventKind::ControllerChanged { controller: *k });
                 }
             }
@@ -394,8 +397,7 @@ impl ControlLoop {
             return;
         }
         self.controllers
-            .get(self.kind)
-            .step(dt_s, &self.meas, &self.q_ref, &mut self.cmd);
+            .step(self.kind, dt_s, &self.meas, &self.q_ref, &mut self.cmd);
         if let Err(e) = self.plant.write(&self.cmd) {
             self.raise_fault(now_s, "plant", &e.to_string());
         }

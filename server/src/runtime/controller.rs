@@ -1,8 +1,11 @@
-//! The joint controller seam. The loop holds one [`JointController`] per [`ControllerKind`], built
-//! at start, so switching allocates nothing. Until `pneumarm::control` lands, both kinds run the
-//! same stand-in: a biased complementary PI (the paper's baseline form) with anti-windup.
+//! The joint controller seam. [`Controllers`] holds both kinds, built before the loop starts, so
+//! switching allocates nothing. For a plant with muscles (the simulator) they are
+//! `pneumarm::control`'s baseline and proposed controllers ([`Controllers::for_arm`]); for the
+//! ideal stand-in plant, which has no muscle model, both kinds run [`BiasedPi`], a biased
+//! complementary PI tuned to it ([`Controllers::stand_in`]).
 
 use pneumarm::config::ArmConfig;
+use pneumarm::control::{ControllerSet, Reference};
 use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::ControllerKind;
 use pneumarm::{JointVec, PressureVec};
@@ -78,26 +81,97 @@ impl JointController for BiasedPi {
     }
 }
 
-/// Both controllers, indexed by kind.
-pub struct Controllers {
-    proposed: Box<dyn JointController>,
-    baseline: Box<dyn JointController>,
+/// Both controllers of each kind.
+pub enum Controllers {
+    /// `pneumarm::control` on the arm's nominal model.
+    Model {
+        /// Both controllers with bumpless hand-over.
+        set: Box<ControllerSet>,
+        /// The reference handed to them (kept to avoid building one per cycle).
+        reference: Reference,
+    },
+    /// The PI stand-ins for the ideal plant.
+    StandIn {
+        /// Runs for `proposed`.
+        proposed: BiasedPi,
+        /// Runs for `baseline`.
+        baseline: BiasedPi,
+    },
 }
 
 impl Controllers {
-    /// Builds every controller for the arm (the one place to plug in `pneumarm::control`).
-    pub fn new(cfg: &ArmConfig) -> Self {
-        Self {
-            proposed: Box::new(BiasedPi::new(cfg.n())),
-            baseline: Box::new(BiasedPi::new(cfg.n())),
+    /// The PI stand-ins (cheap to build).
+    pub fn stand_in(cfg: &ArmConfig) -> Self {
+        Self::StandIn {
+            proposed: BiasedPi::new(cfg.n()),
+            baseline: BiasedPi::new(cfg.n()),
         }
     }
 
-    /// The controller of `kind`.
-    pub fn get(&mut self, kind: ControllerKind) -> &mut dyn JointController {
-        match kind {
-            ControllerKind::Proposed => self.proposed.as_mut(),
-            ControllerKind::Baseline => self.baseline.as_mut(),
+    /// The model-based controllers of `pneumarm::control` (fits the arm's limits: build them
+    /// before opening a plant that needs its cycles at once).
+    pub fn for_arm(cfg: &ArmConfig) -> Result<Self, pneumarm::nominal::ModelError> {
+        Ok(Self::Model {
+            set: Box::new(ControllerSet::from_config(cfg)?),
+            reference: Reference::default(),
+        })
+    }
+
+    /// One step of `kind`'s controller into `out`.
+    pub fn step(
+        &mut self,
+        kind: ControllerKind,
+        dt_s: f64,
+        meas: &Measurement,
+        q_ref_rad: &[f64],
+        out: &mut PressureCommand,
+    ) {
+        match self {
+            Self::Model { set, reference } => {
+                reference.q_rad.clear();
+                reference.q_rad.extend(q_ref_rad.iter().copied());
+                if set.active() != kind {
+                    set.switch_to(kind, meas, reference);
+                }
+                *out = set.step(dt_s, meas, reference);
+            }
+            Self::StandIn { proposed, baseline } => match kind {
+                ControllerKind::Proposed => proposed.step(dt_s, meas, q_ref_rad, out),
+                ControllerKind::Baseline => baseline.step(dt_s, meas, q_ref_rad, out),
+            },
+        }
+    }
+
+    /// Hands over to `kind` without a jump.
+    pub fn switch_to(&mut self, kind: ControllerKind, meas: &Measurement, q_ref_rad: &[f64]) {
+        match self {
+            Self::Model { set, reference } => {
+                reference.q_rad.clear();
+                reference.q_rad.extend(q_ref_rad.iter().copied());
+                set.switch_to(kind, meas, reference);
+            }
+            Self::StandIn { proposed, baseline } => match kind {
+                ControllerKind::Proposed => proposed.reset(),
+                ControllerKind::Baseline => baseline.reset(),
+            },
+        }
+    }
+
+    /// Restarts after a latch from what the valves hold now (`last`), at the reference.
+    pub fn restart(
+        &mut self,
+        kind: ControllerKind,
+        meas: &Measurement,
+        q_ref_rad: &[f64],
+        last: &PressureCommand,
+    ) {
+        match self {
+            Self::Model { set, reference } => {
+                reference.q_rad.clear();
+                reference.q_rad.extend(q_ref_rad.iter().copied());
+                set.take_over(meas, reference, last);
+            }
+            Self::StandIn { .. } => self.switch_to(kind, meas, q_ref_rad),
         }
     }
 }

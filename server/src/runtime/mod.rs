@@ -175,9 +175,55 @@ pub enum StartError {
     /// The config is unusable.
     #[error(transparent)]
     Config(#[from] pneumarm::config::ConfigError),
+    /// The controllers' arm model could not be built.
+    #[error("controller model: {0}")]
+    Model(String),
     /// The thread could not be started.
     #[error("cannot start the control thread: {0}")]
     Thread(#[from] std::io::Error),
+}
+
+/// What the loop is built with besides the plant: controllers and the limit model.
+pub struct RuntimeParts {
+    /// The joint controllers.
+    pub controllers: controller::Controllers,
+    /// Load-dependent limits (`None`: the fixed ±q_max).
+    pub load: Option<Arc<LoadLimits>>,
+}
+
+impl RuntimeParts {
+    /// PI stand-ins and fixed limits: cheap, for the ideal plant and tests.
+    pub fn stand_in(cfg: &ArmConfig) -> Self {
+        Self {
+            controllers: controller::Controllers::stand_in(cfg),
+            load: None,
+        }
+    }
+
+    /// `pneumarm::control`'s controllers and the load-dependent limits `load` (the planner's).
+    pub fn for_arm(cfg: &ArmConfig, load: Option<Arc<LoadLimits>>) -> Result<Self, StartError> {
+        Ok(Self {
+            controllers: controller::Controllers::for_arm(cfg)
+                .map_err(|e| StartError::Model(e.to_string()))?,
+            load,
+        })
+    }
+
+    /// The parts `plant` needs: model-based for plants with muscles, stand-ins for the ideal one.
+    pub fn for_plant(
+        cfg: &ArmConfig,
+        plant: &crate::plant::spec::PlantSpec,
+        load: Option<Arc<LoadLimits>>,
+    ) -> Result<Self, StartError> {
+        if plant.model_controllers() {
+            Self::for_arm(cfg, load)
+        } else {
+            Ok(Self {
+                load,
+                ..Self::stand_in(cfg)
+            })
+        }
+    }
 }
 
 /// The cheap, cloneable side of the runtime that the API holds.
@@ -257,19 +303,19 @@ impl Runtime {
         plant: Box<dyn Plant>,
         clock: Arc<dyn Clock>,
     ) -> Result<Self, StartError> {
-        Self::start_with(cfg, plant, clock, None)
+        Self::start_with(cfg, plant, clock, RuntimeParts::stand_in(cfg))
     }
 
-    /// [`Runtime::start`] with the load-dependent limits of `load` (the planner's model; `None`:
-    /// the fixed ±q_max). Fit it before opening a plant that needs its cycles at once (CAN).
+    /// [`Runtime::start`] with prepared [`RuntimeParts`] (build them before opening a plant that
+    /// needs its cycles at once, such as CAN: the model-based parts take a limit fit).
     pub fn start_with(
         cfg: &ArmConfig,
         plant: Box<dyn Plant>,
         clock: Arc<dyn Clock>,
-        load: Option<Arc<LoadLimits>>,
+        parts: RuntimeParts,
     ) -> Result<Self, StartError> {
         let (cmd_tx, cmd_rx) = sync_channel(COMMAND_QUEUE);
-        let (core, handle) = Self::build_with(cfg, plant, cmd_tx, cmd_rx, load)?;
+        let (core, handle) = Self::build_with(cfg, plant, cmd_tx, cmd_rx, parts)?;
         let stop = Arc::new(AtomicBool::new(false));
         let stop_flag = stop.clone();
         let period = std::time::Duration::from_nanos((1e9 / cfg.control.rate_hz).round() as u64);
@@ -298,16 +344,16 @@ impl Runtime {
         cmd_tx: SyncSender<Command>,
         cmd_rx: Receiver<Command>,
     ) -> Result<(ControlLoop, RuntimeHandle), StartError> {
-        Self::build_with(cfg, plant, cmd_tx, cmd_rx, None)
+        Self::build_with(cfg, plant, cmd_tx, cmd_rx, RuntimeParts::stand_in(cfg))
     }
 
-    /// [`Runtime::build`] with a given load-limit model.
+    /// [`Runtime::build`] with prepared parts.
     pub fn build_with(
         cfg: &ArmConfig,
         plant: Box<dyn Plant>,
         cmd_tx: SyncSender<Command>,
         cmd_rx: Receiver<Command>,
-        load: Option<Arc<LoadLimits>>,
+        parts: RuntimeParts,
     ) -> Result<(ControlLoop, RuntimeHandle), StartError> {
         if plant.joints() != cfg.n() {
             return Err(StartError::JointCount {
@@ -327,7 +373,7 @@ impl Runtime {
             history: history.clone(),
             faults: faults.clone(),
         };
-        let core = ControlLoop::new(cfg, plant, io, load)?;
+        let core = ControlLoop::new(cfg, plant, io, parts)?;
         Ok((
             core,
             RuntimeHandle {

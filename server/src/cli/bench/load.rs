@@ -19,9 +19,9 @@ use super::median_p99;
 use crate::api::{self, AppState};
 use crate::cli::CliError;
 use crate::plant::spec::PlantSpec;
-use crate::runtime::Runtime;
 use crate::runtime::clock::MonotonicClock;
 use crate::runtime::planner::Planner;
+use crate::runtime::{Runtime, RuntimeParts};
 
 /// Arguments of `pneumarm bench load`.
 #[derive(Debug, Args)]
@@ -126,12 +126,14 @@ pub fn measure(
         .open(cfg, 1)
         .map_err(|e| CliError::usage(format!("--plant {}: {e}", args.plant)))?;
     let planner = Planner::new(cfg).map_err(|e| CliError::usage(e.to_string()))?;
+    let parts = RuntimeParts::for_plant(cfg, &args.plant, planner.load_limits())
+        .context("building the controllers")?;
     let start = Instant::now();
     let rt = Runtime::start_with(
         cfg,
         plant,
         Arc::new(MonotonicClock::starting_at(start)),
-        planner.load_limits(),
+        parts,
     )
     .context("starting the control loop")?;
     let state = AppState {

@@ -8,6 +8,7 @@ use super::CliError;
 pub mod ik;
 pub mod limits;
 pub mod load;
+pub mod sim;
 
 /// Arguments of `pneumarm bench`.
 #[derive(Debug, Args)]
@@ -26,6 +27,8 @@ pub enum BenchWhat {
     Limits(limits::LimitsBenchArgs),
     /// Control loop timing and WebSocket state latency with 0, 50, 200 clients (loopback).
     Load(load::LoadBenchArgs),
+    /// Plant simulation speed (× real time), alone and in closed loop; controller step cost.
+    Sim(sim::SimBenchArgs),
 }
 
 /// Runs `pneumarm bench`.
@@ -34,6 +37,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         BenchWhat::Ik(a) => ik::run(a),
         BenchWhat::Limits(a) => limits::run(a),
         BenchWhat::Load(a) => load::run(a),
+        BenchWhat::Sim(a) => sim::run(a),
     }
 }
 

@@ -18,6 +18,7 @@ pub mod baseline;
 pub mod gains;
 pub mod metrics;
 pub mod proposed;
+pub mod trajectory;
 
 use crate::JointVec;
 use crate::nominal::NominalModel;

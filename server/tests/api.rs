@@ -37,14 +37,14 @@ fn server(token: Option<&str>) -> Server {
         },
     )
     .unwrap();
-    let state = AppState {
-        rt: rt.handle(),
-        planner: Arc::new(planner),
-        cfg: Arc::new(cfg),
-        token: token.map(Into::into),
-        web_dir: None,
+    let state = AppState::new(
+        rt.handle(),
+        Arc::new(planner),
+        Arc::new(cfg),
+        token.map(Into::into),
+        None,
         start,
-    };
+    );
     Server { state, _rt: rt }
 }
 

@@ -12,7 +12,7 @@ pub mod web;
 pub mod ws;
 
 use std::path::PathBuf;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use axum::Router;
@@ -22,6 +22,7 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use pneumarm::config::ArmConfig;
+use pneumarm::protocol::ServerMsg;
 
 use crate::runtime::RuntimeHandle;
 use crate::runtime::planner::Planner;
@@ -42,12 +43,52 @@ pub struct AppState {
     pub web_dir: Option<PathBuf>,
     /// Zero of the loop's clock (state `time_s` counts from it).
     pub start: Instant,
+    /// The latest state encoded once for every WebSocket client: (loop cycle, JSON).
+    pub state_cache: Arc<Mutex<(u64, Arc<str>)>>,
 }
 
 impl AppState {
     /// Seconds on the loop's clock now.
     pub fn now_s(&self) -> f64 {
         self.start.elapsed().as_secs_f64()
+    }
+
+    /// A new state for `rt` and the rest (the cache starts empty).
+    pub fn new(
+        rt: RuntimeHandle,
+        planner: Arc<Planner>,
+        cfg: Arc<ArmConfig>,
+        token: Option<Arc<str>>,
+        web_dir: Option<PathBuf>,
+        start: Instant,
+    ) -> Self {
+        Self {
+            rt,
+            planner,
+            cfg,
+            token,
+            web_dir,
+            start,
+            state_cache: Arc::new(Mutex::new((u64::MAX, Arc::from("")))),
+        }
+    }
+
+    /// The latest state as a WebSocket `state` message, encoded at most once per loop cycle
+    /// however many clients ask (200 clients at 50 Hz would otherwise encode 10,000 a second).
+    pub fn state_json(&self) -> Arc<str> {
+        let snap = self.rt.snapshot();
+        if let Ok(c) = self.state_cache.lock()
+            && c.0 == snap.cycle
+        {
+            return c.1.clone();
+        }
+        let json: Arc<str> = ServerMsg::State(snap.to_state(&self.rt.faults()))
+            .to_json()
+            .into();
+        if let Ok(mut c) = self.state_cache.lock() {
+            *c = (snap.cycle, json.clone());
+        }
+        json
     }
 }
 

@@ -76,14 +76,14 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         parts,
     )
     .context("starting the control loop")?;
-    let state = AppState {
-        rt: rt.handle(),
-        planner: Arc::new(planner),
-        cfg: Arc::new(cfg.clone()),
-        token: token.clone(),
-        web_dir: web_dir.clone(),
+    let state = AppState::new(
+        rt.handle(),
+        Arc::new(planner),
+        Arc::new(cfg.clone()),
+        token.clone(),
+        web_dir.clone(),
         start,
-    };
+    );
     let tokio_rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("http")

@@ -136,14 +136,14 @@ pub fn measure(
         parts,
     )
     .context("starting the control loop")?;
-    let state = AppState {
-        rt: rt.handle(),
-        planner: Arc::new(planner),
-        cfg: Arc::new(cfg.clone()),
-        token: None,
-        web_dir: None,
+    let state = AppState::new(
+        rt.handle(),
+        Arc::new(planner),
+        Arc::new(cfg.clone()),
+        None,
+        None,
         start,
-    };
+    );
     let handle = rt.handle();
     let server_rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)

@@ -152,7 +152,7 @@ fn figures_6_8_9_are_drawn() {
     for (name, needle) in [
         ("fig6", "6.0 bar"),
         ("fig8", "q_max = "),
-        ("fig9", "q_max,1(q)"),
+        ("fig9", "q_max,1(q) at the solution"),
     ] {
         let path = dir.join(format!("{name}.svg"));
         let out = Command::new(env!("CARGO_BIN_EXE_pneumarm"))

@@ -11,6 +11,10 @@ use common::{free_port, http, pneumarm, serve, spawn, wait_state};
 use pneumarm::config::ArmConfig;
 use serde_json::Value;
 
+/// The arm behind the nodes and in the in-process reference (`ideal` or `sim`): `ideal` while the
+/// runtime runs its stand-in PI, which is tuned for it; `sim` once the real controller is in.
+const ARM: &str = "ideal";
+
 /// A reachable goal: the tool point of a modest joint pose.
 fn goal() -> [f64; 2] {
     let cfg = ArmConfig::builtin().unwrap();
@@ -54,7 +58,7 @@ fn a_goal_is_reached_over_can_as_in_process_and_a_dead_heartbeat_faults() {
         || {
             let g = goal();
             // The same arm in-process: the reference.
-            let (_ref_srv, ref_addr) = serve(&["--plant", "ideal"]);
+            let (_ref_srv, ref_addr) = serve(&["--plant", ARM]);
             let (t_ref, e_ref) = reach(ref_addr, g);
 
             let (a, b) = (free_port(), free_port());
@@ -63,7 +67,7 @@ fn a_goal_is_reached_over_can_as_in_process_and_a_dead_heartbeat_faults() {
                 "--udp",
                 &format!("{b}:{a}"),
                 "--arm",
-                "ideal",
+                ARM,
                 "--duration-s",
                 "60",
                 "--kill-heartbeat",

@@ -13,7 +13,7 @@ use serde_json::Value;
 
 /// The arm behind the nodes and in the in-process reference (`ideal` or `sim`): `ideal` while the
 /// runtime runs its stand-in PI, which is tuned for it; `sim` once the real controller is in.
-const ARM: &str = "ideal";
+const ARM: &str = "sim";
 
 /// A reachable goal: the tool point of a modest joint pose.
 fn goal() -> [f64; 2] {
@@ -30,7 +30,7 @@ fn tool_error_m(s: &Value, g: [f64; 2]) -> f64 {
     (t[0].as_f64().unwrap() - g[0]).hypot(t[1].as_f64().unwrap() - g[1])
 }
 
-/// Posts the goal, waits for holding; returns the time it took and the final tool error.
+/// Posts the goal, waits for holding within 2 mm; returns the time it took and the tool error.
 fn reach(addr: std::net::SocketAddr, g: [f64; 2]) -> (f64, f64) {
     let (ok, _) = wait_state(addr, 10.0, |s| {
         s["mode"] == "idle" && s["q_rad"].as_array().is_some_and(|q| q.len() == 6)
@@ -45,8 +45,12 @@ fn reach(addr: std::net::SocketAddr, g: [f64; 2]) -> (f64, f64) {
     );
     assert_eq!(code, 202, "{body}");
     std::thread::sleep(Duration::from_millis(100));
-    let (ok, s) = wait_state(addr, 15.0, |s| s["mode"] == "holding");
-    assert!(ok, "holding after the move: {s}");
+    // Holding, with the tool within 2 mm of the goal (the arm may still creep in after the
+    // trajectory ends).
+    let (ok, s) = wait_state(addr, 15.0, |s| {
+        s["mode"] == "holding" && tool_error_m(s, g) < 2e-3
+    });
+    assert!(ok, "holding within 2 mm after the move: {s}");
     (t0.elapsed().as_secs_f64(), tool_error_m(&s, g))
 }
 
@@ -71,7 +75,7 @@ fn a_goal_is_reached_over_can_as_in_process_and_a_dead_heartbeat_faults() {
                 "--duration-s",
                 "60",
                 "--kill-heartbeat",
-                "5@12",
+                "5@20",
             ]));
             let (srv, addr) = serve(&["--plant", &format!("can-udp:{a}:{b}")]);
             let load = srv.lines.recv_timeout(Duration::from_secs(5)).unwrap();
@@ -94,8 +98,8 @@ fn a_goal_is_reached_over_can_as_in_process_and_a_dead_heartbeat_faults() {
                 "the loop runs at the bus rate: {s}"
             );
 
-            // Node 5's heartbeat stops 12 s after can-nodes started: the server latches fault.
-            let (ok, s) = wait_state(addr, 15.0, |s| s["mode"] == "fault");
+            // Node 5's heartbeat stops 20 s after can-nodes started: the server latches fault.
+            let (ok, s) = wait_state(addr, 25.0, |s| s["mode"] == "fault");
             assert!(ok, "{s}");
             let faults = s["faults"].to_string();
             assert!(

@@ -51,11 +51,11 @@ impl fmt::Display for PlantSpec {
 }
 
 impl PlantSpec {
-    /// Whether the model-based controllers of `pneumarm::control` drive this plant (the simulated
-    /// arm); the others get the PI stand-ins (the ideal plant has no muscle model, and the CAN
-    /// tests run the ideal arm behind the nodes). A real CAN arm will want the model ones.
+    /// Whether the model-based controllers of `pneumarm::control` drive this plant: the simulated
+    /// arm and a CAN arm (real muscles behind the nodes); the ideal plant, which has no muscle
+    /// model, gets the PI stand-ins.
     pub fn model_controllers(&self) -> bool {
-        matches!(self, Self::Sim)
+        matches!(self, Self::Sim | Self::Can(_))
     }
 
     /// Opens the backend for `cfg`; `seed` seeds a simulator's noise.

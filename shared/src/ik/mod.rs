@@ -311,8 +311,26 @@ pub fn solve_attempt(
             }
         }
     }
+    let (closest, distance_m, feasible_q) = closest_reachable(chain, cost, target_m, newton.q());
+    if !beyond_reach && distance_m <= UNREACHABLE_M.max(opts.tol_m) {
+        // Feasibility restoration: the Newton iteration stalled (its line search found no
+        // descent), but a feasible point exists. Re-solve once from it; the KKT system is
+        // regular there, away from the stalled iterate's basin.
+        let mut retry = Newton::new(&feasible_q[..chain.n()], [0.0; 2]);
+        for _ in 0..=opts.max_iterations {
+            match retry.step(&problem, opts) {
+                Ok(Progress::Converged(res)) => {
+                    return Attempt {
+                        solution: snapshot(&retry, Some(res)),
+                        error: None,
+                    };
+                }
+                Ok(Progress::Stepped { .. }) => {}
+                Err(_) => break,
+            }
+        }
+    }
     let solution = snapshot(&newton, None);
-    let (closest, distance_m) = closest_reachable(chain, cost, target_m, newton.q());
     let error = if distance_m > UNREACHABLE_M.max(opts.tol_m) {
         IkError::Unreachable {
             closest_m: [closest.x, closest.y],
@@ -339,18 +357,20 @@ fn closest_reachable(
     cost: Cost<'_>,
     target_m: [f64; 2],
     start: &[f64],
-) -> (Point2<f64>, f64) {
+) -> (Point2<f64>, f64, Vn) {
     let n = chain.n();
     let x = Point2::from(target_m);
     let mut aimed = [0.0; crate::MAX_JOINTS];
     aimed[0] = (x.y.atan2(x.x) - chain.base_rad() + std::f64::consts::PI)
         .rem_euclid(std::f64::consts::TAU)
         - std::f64::consts::PI;
-    let mut best = (chain.forward(start), f64::INFINITY);
+    let mut seed: Vn = [0.0; crate::MAX_JOINTS];
+    seed[..n].copy_from_slice(&start[..n]);
+    let mut best = (chain.forward(start), f64::INFINITY, seed);
     for s in [&start[..n], &aimed[..n]] {
-        let (p, d) = least_squares(chain, cost, x, s);
-        if d < best.1 {
-            best = (p, d);
+        let found = least_squares(chain, cost, x, s);
+        if found.1 < best.1 {
+            best = found;
         }
     }
     best
@@ -362,7 +382,7 @@ fn least_squares(
     cost: Cost<'_>,
     x: Point2<f64>,
     start: &[f64],
-) -> (Point2<f64>, f64) {
+) -> (Point2<f64>, f64, Vn) {
     let n = chain.n();
     let margin = 1e-9;
     let mut q: Vn = [0.0; crate::MAX_JOINTS];
@@ -407,7 +427,7 @@ fn least_squares(
             }
         }
     }
-    (x + c, c.norm())
+    (x + c, c.norm(), q)
 }
 
 #[cfg(test)]

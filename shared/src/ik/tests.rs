@@ -202,3 +202,27 @@ proptest! {
         prop_assert!(kkt_residual_small(&c, qmax, method, &s));
     }
 }
+
+/// Two-joint targets proptest found where the Newton iteration from the stretched chain stalled;
+/// the feasibility restoration must recover them.
+#[test]
+fn stalled_two_joint_cases_recover() {
+    let c = Chain::new(&[0.05, 0.05], 0.0).unwrap();
+    for (u, lim) in [
+        (
+            [-0.589_143_919_655_392_8, -0.691_101_127_151_442_6],
+            0.749_548_516_348_578_8,
+        ),
+        (
+            [-0.689_999_668_749_621_7, -0.601_987_783_520_135_3],
+            0.766_418_274_890_497_4,
+        ),
+    ] {
+        let qmax = [lim, 0.3];
+        let qt = [u[0] * qmax[0], u[1] * qmax[1]];
+        let t = c.forward(&qt);
+        let s = solve(&c, &qmax, [t.x, t.y], &[0.0; 2], &Options::default()).unwrap();
+        assert!((c.forward(&s.q_rad) - t).norm() <= 1e-9);
+        assert!(cost::limit_ratio(&s.q_rad, &qmax) < 1.0);
+    }
+}

@@ -101,8 +101,10 @@ test("a click on a reachable point moves the real arm there", async () => {
   const s2 = await waitForState(page, (s) => {
     const tip = s.joints_px[s.joints_px.length - 1];
     const tool = [(tip[0] - s.origin_px[0]) / s.px_per_m, (s.origin_px[1] - tip[1]) / s.px_per_m];
-    return !s.stale && dist(tool, reached.tool_m) < 0.01;
-  }, "the drawn arm to follow", 20000);
+    // The page draws at ~2 frames/s on SwiftShader: wait until it has caught up with the
+    // server's mode too, not only with the arm's position.
+    return !s.stale && dist(tool, reached.tool_m) < 0.01 && s.mode === "holding";
+  }, "the drawn arm to follow and show holding", 20000);
   assert.equal(s2.mode, "holding");
   await page.screenshot({ path: path.join(OUT_DIR, "console-moved.png") });
   if (process.env.PNEUMARM_SCREENSHOT) fs.copyFileSync(path.join(OUT_DIR, "console-moved.png"), process.env.PNEUMARM_SCREENSHOT);

@@ -141,6 +141,22 @@ pub struct ControlConfig {
     /// Gains of the proposed controller.
     #[serde(default)]
     pub proposed: crate::control::gains::ProposedGains,
+    /// Gains tuned on the slow valve preset (`[control.slow.*]`); absent: the ones above.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub slow: Option<crate::control::gains::GainSet>,
+}
+
+impl ControlConfig {
+    /// Both controllers' gains for a valve preset: the slow rig has its own tuning.
+    pub fn gains(&self, preset: crate::sim::params::ValvePreset) -> crate::control::gains::GainSet {
+        match (preset, self.slow) {
+            (crate::sim::params::ValvePreset::Slow, Some(set)) => set,
+            _ => crate::control::gains::GainSet {
+                baseline: self.baseline,
+                proposed: self.proposed,
+            },
+        }
+    }
 }
 
 fn default_reference_margin_deg() -> f64 {
@@ -158,6 +174,7 @@ impl Default for ControlConfig {
             reference_margin_deg: default_reference_margin_deg(),
             baseline: Default::default(),
             proposed: Default::default(),
+            slow: None,
         }
     }
 }
@@ -341,6 +358,10 @@ impl ArmConfig {
         }
         self.control.baseline.validate()?;
         self.control.proposed.validate()?;
+        if let Some(set) = &self.control.slow {
+            set.baseline.validate()?;
+            set.proposed.validate()?;
+        }
         self.sim.validate()?;
         Ok(())
     }

@@ -115,6 +115,13 @@ impl NominalModel {
             .ok()
     }
 
+    /// Each muscle's floor at θ, `[P_1, P_2]` in Pa: the least pressure that keeps it taut at the
+    /// pretension (below it the muscle goes slack and has no authority), or `None` where it
+    /// cannot be kept taut within p_max.
+    pub fn floor_pressures_pa(&self, joint: usize, theta_rad: f64) -> Option<[f64; 2]> {
+        self.limits.surface(joint).floor_pressures_pa(theta_rad)
+    }
+
     /// ∂τ_req,i/∂q_i at q: how the gravity load of each joint changes as it turns, N·m/rad
     /// (negative for an upright arm: gravity helps it lean further).
     pub fn gravity_stiffness_nm_per_rad(&self, q_rad: &[f64]) -> JointVec {
@@ -122,12 +129,31 @@ impl NominalModel {
         (0..self.n()).map(|i| jac[(i, i)]).collect()
     }
 
+    /// The joint's net stiffness about its equilibrium at the working point (θ, pressures),
+    /// N·m/rad: the muscles' own −∂τ/∂θ plus the growth of the gravity load
+    /// `gravity_stiffness_nm_per_rad` (negative for an upright arm). Kept at ≥ ¼ of the muscles'
+    /// own, so a joint whose load almost cancels its stiffness does not lose all its gain.
+    pub fn net_stiffness_nm_per_rad(
+        &self,
+        joint: usize,
+        theta_rad: f64,
+        pressure_pa: [f64; 2],
+        gravity_stiffness_nm_per_rad: f64,
+    ) -> f64 {
+        const DTH: f64 = 1e-4;
+        let tau = |th: f64| self.joint_torque_nm(joint, th, pressure_pa);
+        let dtau_dth = (tau(theta_rad + DTH) - tau(theta_rad - DTH)) / (2.0 * DTH);
+        (-dtau_dth + gravity_stiffness_nm_per_rad)
+            .max(-0.25 * dtau_dth)
+            .max(1e-3)
+    }
+
     /// Gain-schedule slopes at the working point (θ, pressures), Pa/rad, both ≥ 0,
     /// `[muscle 1, muscle 2]`: how much muscle 1 must rise, or muscle 2 fall, each alone, to move
-    /// the joint's equilibrium by one radian towards +θ against its own stiffness −∂τ/∂θ and the
-    /// growth of its gravity load `gravity_stiffness_nm_per_rad`, i.e.
-    /// (−∂τ/∂θ + ∂τ_req/∂θ) / |∂τ/∂P_m| on the torque surface. Which muscle contracts depends on
-    /// the direction; the two differ away from θ = 0 (section V).
+    /// the joint's equilibrium by one radian towards +θ against its net stiffness
+    /// ([`NominalModel::net_stiffness_nm_per_rad`]), i.e. (−∂τ/∂θ + ∂τ_req/∂θ) / |∂τ/∂P_m| on the
+    /// torque surface. Which muscle contracts depends on the direction; the two differ away from
+    /// θ = 0 (section V).
     pub fn slopes_pa_per_rad(
         &self,
         joint: usize,
@@ -135,18 +161,17 @@ impl NominalModel {
         pressure_pa: [f64; 2],
         gravity_stiffness_nm_per_rad: f64,
     ) -> [f64; 2] {
-        const DTH: f64 = 1e-4;
         const DP: f64 = 1_000.0;
         let [p1, p2] = pressure_pa;
-        let tau = |th: f64, a: f64, b: f64| self.joint_torque_nm(joint, th, [a, b]);
-        let dtau_dth = (tau(theta_rad + DTH, p1, p2) - tau(theta_rad - DTH, p1, p2)) / (2.0 * DTH);
-        let dtau_dp1 = (tau(theta_rad, p1 + DP, p2) - tau(theta_rad, p1, p2)) / DP;
-        let dtau_dp2 = (tau(theta_rad, p1, p2) - tau(theta_rad, p1, p2 + DP)) / DP;
-        // Net stiffness of the equilibrium; kept at ≥ ¼ of the muscles' own so a joint whose load
-        // almost cancels its stiffness does not lose all its gain.
-        let stiffness = (-dtau_dth + gravity_stiffness_nm_per_rad)
-            .max(-0.25 * dtau_dth)
-            .max(1e-3);
+        let tau = |a: f64, b: f64| self.joint_torque_nm(joint, theta_rad, [a, b]);
+        let dtau_dp1 = (tau(p1 + DP, p2) - tau(p1, p2)) / DP;
+        let dtau_dp2 = (tau(p1, p2) - tau(p1, p2 + DP)) / DP;
+        let stiffness = self.net_stiffness_nm_per_rad(
+            joint,
+            theta_rad,
+            pressure_pa,
+            gravity_stiffness_nm_per_rad,
+        );
         // A slack muscle has no authority (∂τ/∂P ≈ 0): cap the slope at the full working range
         // per 10° so the scheduled gain stays finite.
         let cap = self.p_max_pa() / 10f64.to_radians();
@@ -158,9 +183,14 @@ impl NominalModel {
 
     /// Diagonal of the nominal mass matrix at q: each joint's own inertia, kg·m².
     pub fn joint_inertia_kg_m2(&self, q_rad: &[f64]) -> JointVec {
+        let m = self.mass_matrix(q_rad);
+        (0..self.n()).map(|i| m[(i, i)]).collect()
+    }
+
+    /// The nominal mass matrix M(q), kg·m² (the top-left n × n block; the rest is zero).
+    pub fn mass_matrix(&self, q_rad: &[f64]) -> crate::kinematics::JointMatrix {
         let zeros: JointVec = std::iter::repeat_n(0.0, self.n()).collect();
-        let t = crate::sim::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros);
-        (0..self.n()).map(|i| t.mass[(i, i)]).collect()
+        crate::sim::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros).mass
     }
 
     /// Current load-dependent joint limits at q, `[lo, hi]` rad per joint; where the arm cannot

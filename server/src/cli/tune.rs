@@ -53,10 +53,14 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         record: false,
     };
     let mut out = String::new();
+    let prefix = match opts.valves {
+        pneumarm::sim::params::ValvePreset::Fast => "",
+        pneumarm::sim::params::ValvePreset::Slow => "slow.",
+    };
     for kind in [ControllerKind::Baseline, ControllerKind::Proposed] {
         let start = match kind {
-            ControllerKind::Baseline => Gains::Baseline(cfg.control.baseline),
-            ControllerKind::Proposed => Gains::Proposed(cfg.control.proposed),
+            ControllerKind::Baseline => Gains::Baseline(cfg.control.gains(opts.valves).baseline),
+            ControllerKind::Proposed => Gains::Proposed(cfg.control.gains(opts.valves).proposed),
         };
         let t =
             tune(&cfg, kind, start, &training, &opts, args.budget).map_err(anyhow::Error::from)?;
@@ -69,12 +73,12 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         );
         match t.gains {
             Gains::Baseline(g) => out.push_str(&format!(
-                "[control.baseline]\nkp_pa_per_rad = {:.6e}\nki_pa_per_rad_s = {:.6e}\nkd_pa_per_rad_s = {:.6e}\n\n",
+                "[control.{prefix}baseline]\nkp_pa_per_rad = {:.6e}\nki_pa_per_rad_s = {:.6e}\nkd_pa_per_rad_s = {:.6e}\n\n",
                 g.kp_pa_per_rad, g.ki_pa_per_rad_s, g.kd_pa_per_rad_s
             )),
             Gains::Proposed(g) => out.push_str(&format!(
-                "[control.proposed]\nkp = {:.6}\nki_per_s = {:.6}\nkd_s = {:.6}\nmodel_lag_s = {:.6}\n",
-                g.kp, g.ki_per_s, g.kd_s, g.model_lag_s
+                "[control.{prefix}proposed]\nbandwidth = {:.6}\ndamping = {:.6}\nintegral = {:.6}\n",
+                g.bandwidth, g.damping, g.integral
             )),
         }
     }

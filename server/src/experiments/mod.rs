@@ -166,9 +166,11 @@ fn build_controller(
     gains: Option<Gains>,
     opts: &RunOptions,
 ) -> Result<Box<dyn Controller>, ExperimentError> {
+    let preset = cfg.control.gains(opts.valves);
     Ok(match kind {
         ControllerKind::Baseline => {
             let mut c = BaselineController::new(model, &cfg.control);
+            c.set_gains(preset.baseline);
             if let Some(Gains::Baseline(g)) = gains {
                 c.set_gains(g);
             }
@@ -176,6 +178,7 @@ fn build_controller(
         }
         ControllerKind::Proposed => {
             let mut c = ProposedController::new(model, &cfg.control, cfg.sim.timing(opts.valves));
+            c.set_gains(preset.proposed);
             if let Some(Gains::Proposed(g)) = gains {
                 c.set_gains(g);
             }

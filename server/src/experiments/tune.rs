@@ -12,8 +12,9 @@ use pneumarm::protocol::ControllerKind;
 
 use super::{ExperimentError, Gains, RunOptions, StepOutcome, Suite, run_suite};
 
-/// Smallest rate gains the log-space search starts from (a zero has no logarithm).
+/// Smallest rate gain the log-space search starts from (a zero has no logarithm), Pa·s/rad.
 const KD_FLOOR_PA: f64 = 1.0;
+/// The same for the proposed controller's dimensionless gains.
 const KD_FLOOR_S: f64 = 1e-6;
 
 /// Cost evaluations each controller gets.
@@ -49,10 +50,9 @@ fn to_log(g: Gains) -> Vec<f64> {
             b.kd_pa_per_rad_s.max(KD_FLOOR_PA).ln(),
         ],
         Gains::Proposed(p) => vec![
-            p.kp.ln(),
-            p.ki_per_s.ln(),
-            p.kd_s.max(KD_FLOOR_S).ln(),
-            p.model_lag_s.ln(),
+            p.bandwidth.ln(),
+            p.damping.max(KD_FLOOR_S).ln(),
+            p.integral.max(KD_FLOOR_S).ln(),
         ],
     }
 }
@@ -65,10 +65,9 @@ fn from_log(kind: ControllerKind, x: &[f64]) -> Gains {
             kd_pa_per_rad_s: x[2].exp(),
         }),
         ControllerKind::Proposed => Gains::Proposed(ProposedGains {
-            kp: x[0].exp(),
-            ki_per_s: x[1].exp(),
-            kd_s: x[2].exp(),
-            model_lag_s: x[3].exp().clamp(1e-3, 0.5),
+            bandwidth: x[0].exp().clamp(1e-3, 5.0),
+            damping: x[1].exp().min(10.0),
+            integral: x[2].exp().min(10.0),
         }),
     }
 }

@@ -28,31 +28,42 @@ impl Default for BaselineGains {
     }
 }
 
-/// Gains of the proposed controller: a PI in angle units whose output the scheduled ∂P/∂θ slopes
-/// turn into pressures, plus the Smith predictor's model lag.
+/// Gains of the proposed controller. They are dimensionless: each joint's PID gains follow from
+/// them, the valves' measured timing and the joint's own stiffness and inertia at the working
+/// point (`proposed::JointDesign`), so one set serves the heavy proximal and the light distal
+/// joints alike.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ProposedGains {
-    /// Proportional gain, rad of equilibrium shift per rad of error (dimensionless).
-    pub kp: f64,
-    /// Integral gain, 1/s.
-    pub ki_per_s: f64,
-    /// Lag of the predictor's joint model (valve lag plus mechanics), s.
-    pub model_lag_s: f64,
-    /// Rate feedback on the measured joint rate, rad of shift per rad/s, i.e. s.
-    #[serde(default)]
-    pub kd_s: f64,
+    /// Loop bandwidth × (mean dead time + mean lag of the valves): how far the loop is pushed
+    /// against the delay (≈ 0.3-0.8).
+    pub bandwidth: f64,
+    /// Damping ratio the rate term gives the joint at that bandwidth.
+    pub damping: f64,
+    /// Integral zero as a fraction of the loop bandwidth.
+    pub integral: f64,
 }
 
 impl Default for ProposedGains {
     fn default() -> Self {
         Self {
-            kp: 3.0,
-            ki_per_s: 1.0,
-            model_lag_s: 0.03,
-            kd_s: 0.02,
+            bandwidth: 0.5,
+            damping: 0.7,
+            integral: 0.3,
         }
     }
+}
+
+/// Both controllers' gains for one valve preset.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct GainSet {
+    /// Gains of the biased complementary PI.
+    #[serde(default)]
+    pub baseline: BaselineGains,
+    /// Gains of the proposed controller.
+    #[serde(default)]
+    pub proposed: ProposedGains,
 }
 
 impl BaselineGains {
@@ -82,10 +93,9 @@ impl BaselineGains {
 impl ProposedGains {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        check("control.proposed.kp", self.kp, 0.0, 1e3)?;
-        check("control.proposed.ki_per_s", self.ki_per_s, 0.0, 1e4)?;
-        check("control.proposed.model_lag_s", self.model_lag_s, 1e-4, 1.0)?;
-        check("control.proposed.kd_s", self.kd_s, 0.0, 10.0)
+        check("control.proposed.bandwidth", self.bandwidth, 1e-3, 5.0)?;
+        check("control.proposed.damping", self.damping, 0.0, 10.0)?;
+        check("control.proposed.integral", self.integral, 0.0, 10.0)
     }
 }
 

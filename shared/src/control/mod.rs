@@ -43,7 +43,7 @@ pub trait Controller {
 
 /// Low-pass time constant of the measured joint rate used for rate feedback, s: damps the slow
 /// whole-arm mode (≈ 0.5 Hz) without feeding noise and the valves' delay into the fast local ones.
-pub const RATE_FILTER_S: f64 = 0.04;
+pub const RATE_FILTER_S: f64 = 0.01;
 
 /// First-order low-pass of each joint's measured rate.
 #[derive(Debug, Clone, Default)]
@@ -138,13 +138,16 @@ impl ControllerSet {
     /// Both controllers of `cfg`, the proposed one active.
     pub fn from_config(cfg: &crate::config::ArmConfig) -> Result<Self, crate::nominal::ModelError> {
         let model = NominalModel::from_config(cfg)?;
+        // The gains tuned for the valves the arm has.
+        let gains = cfg.control.gains(cfg.sim.valves);
+        let mut baseline = baseline::BaselineController::new(model.clone(), &cfg.control);
+        baseline.set_gains(gains.baseline);
+        let mut proposed =
+            proposed::ProposedController::new(model, &cfg.control, cfg.sim.timing(cfg.sim.valves));
+        proposed.set_gains(gains.proposed);
         Ok(Self {
-            baseline: baseline::BaselineController::new(model.clone(), &cfg.control),
-            proposed: proposed::ProposedController::new(
-                model,
-                &cfg.control,
-                cfg.sim.timing(cfg.sim.valves),
-            ),
+            baseline,
+            proposed,
             active: ControllerKind::Proposed,
             last: PressureCommand::default(),
         })

@@ -1,17 +1,20 @@
 //! The proposed controller (section V, Fig. 10), per joint:
 //! - feed-forward: the minimal-pressure pair that holds the gravity load τ_req(q_ref) at θ_ref on
-//!   the torque surface, so the PI only corrects model errors and disturbances;
-//! - gain schedule: the PI works in angle units; its output v (an equilibrium shift, rad) becomes
-//!   pressures through each muscle's slope ∂P/∂θ at the working point, half by each muscle
+//!   the torque surface, so the feedback only corrects model errors and disturbances;
+//! - gain schedule: the feedback works in angle units; its output v (an equilibrium shift, rad)
+//!   becomes pressures through each muscle's slope ∂P/∂θ at the working point, half by each muscle
 //!   (P_1 += ½ s_1 v, P_2 −= ½ s_2 v), so the loop gain is the same everywhere on the surface and
 //!   the asymmetric muscles get their own slopes; what one saturated muscle cannot give the other
-//!   takes over;
-//! - delay compensation: a Smith predictor with a first-order joint model (lag `model_lag_s`) and
-//!   the measured transport delay of the valves, so the PI acts on the predicted, undelayed angle.
+//!   takes over. The PID gains of each joint follow from its net stiffness K and inertia I at the
+//!   working point and the valves' delay ([`JointDesign`]), from three dimensionless gains;
+//! - delay compensation: a Smith predictor per joint with the nominal joint model (valve lag, then
+//!   the mass-spring I ẍ = K (w − x)) and the measured dead times, one for the filling and one for
+//!   the exhausting muscle, so the feedback acts on the predicted, undelayed angle and rate.
 
 use super::gains::ProposedGains;
 use super::{Controller, FadingOffset, RateFilter, Reference, clamp_reference};
 use crate::config::ControlConfig;
+use crate::kinematics::JointMatrix;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
 use crate::sim::params::ValveTiming;
@@ -19,15 +22,19 @@ use crate::{JointVec, PressureVec};
 
 /// Longest transport delay the predictor can hold, in control steps.
 const DELAY_CAPACITY: usize = 512;
+/// Damping ratio the predictor's joint model assumes for the bare joint (braid friction and
+/// air flow; the nominal model has no damping term, a light one keeps the model's free
+/// oscillation from outliving the real joint's).
+const MODEL_DAMPING: f64 = 0.2;
 
 /// Which parts of the proposed controller are on (for ablations; all on by default).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Features {
     /// Feed-forward pressures from the torque surface (off: the baseline's bias p_max/2).
     pub feedforward: bool,
-    /// Scheduled slopes (off: the fixed slopes of the unloaded arm at θ = 0).
+    /// Scheduled slopes and gains at the working point (off: those of the unloaded arm at q = 0).
     pub schedule: bool,
-    /// Smith predictor for the transport delay (off: plain PI on the measured angle).
+    /// Smith predictor for the transport delay (off: feedback on the measured angle and rate).
     pub delay: bool,
 }
 
@@ -41,36 +48,173 @@ impl Default for Features {
     }
 }
 
-/// Per-joint Smith predictor: the model output x (undelayed) and its history.
+/// The arm's feedback design at a working point, from three dimensionless gains: every joint
+/// gets the loop bandwidth ω = `bandwidth` / (dead time + lag) and damping ratio `damping`
+/// through the nominal mass matrix, τ_fb = M (ω² e − 2ζω q̇) − κ∘e + ∫ k_i e, so the joints do
+/// not shake each other (a torque at joint 1 alone mostly swings the light links above it, whose
+/// high-frequency inertia 1/(M⁻¹)₁₁ is far below M₁₁). κ_i = min(K_i, M_ii ω²) is the part of
+/// the loop stiffness the muscles' own net stiffness K_i already gives; the light distal joints,
+/// whose bare ω exceeds the loop's, get no P term at all. The integral zero sits at
+/// `integral` × ω. The torque becomes an equilibrium shift v_i = τ_i / K_i for the schedule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopDesign {
+    /// Loop bandwidth, rad/s.
+    pub omega_rad_s: f64,
+    /// Damping ratio.
+    pub zeta: f64,
+    /// Nominal mass matrix at the working point, kg·m².
+    pub mass: JointMatrix,
+    /// Its inverse (identity outside the n × n block), for the predictor.
+    pub mass_inv: JointMatrix,
+    /// Net stiffness of each joint at its working point, N·m/rad.
+    pub stiffness_nm_per_rad: JointVec,
+    /// The part of each joint's loop stiffness its muscles give, N·m/rad.
+    pub kappa_nm_per_rad: JointVec,
+    /// Integral gains, N·m per rad·s.
+    pub ki_nm_per_rad_s: JointVec,
+    /// A bound on the predictor model's fastest rate (Gershgorin on M⁻¹K and M⁻¹C), 1/s.
+    pub model_rate_max_per_s: f64,
+}
+
+impl LoopDesign {
+    /// The design for mass matrix `mass` (n × n block used), net stiffnesses `k`, behind valves
+    /// of dead time plus lag `t_s`.
+    pub fn new(gains: &ProposedGains, mass: JointMatrix, k: &[f64], t_s: f64) -> Self {
+        let n = k.len();
+        let omega = gains.bandwidth / t_s.max(1e-4);
+        let mut padded = mass;
+        for i in n..crate::MAX_JOINTS {
+            padded[(i, i)] = 1.0;
+        }
+        let mass_inv = padded
+            .try_inverse()
+            .unwrap_or_else(|| JointMatrix::from_diagonal_element(0.0));
+        let stiffness: JointVec = k.iter().map(|k| k.max(1e-6)).collect();
+        let mut kappa = JointVec::new();
+        let mut ki = JointVec::new();
+        for i in 0..n {
+            let inertial = mass[(i, i)] * omega * omega;
+            kappa.push(stiffness[i].min(inertial));
+            ki.push(gains.integral * omega * stiffness[i].max(inertial));
+        }
+        let (mut stiff, mut damp): (f64, f64) = (0.0, 0.0);
+        for i in 0..n {
+            let (mut ks, mut cs) = (0.0, 0.0);
+            for j in 0..n {
+                let c = 2.0 * MODEL_DAMPING * (stiffness[j] * mass[(j, j)]).sqrt();
+                ks += (mass_inv[(i, j)] * stiffness[j]).abs();
+                cs += (mass_inv[(i, j)] * c).abs();
+            }
+            stiff = stiff.max(ks);
+            damp = damp.max(cs);
+        }
+        Self {
+            model_rate_max_per_s: stiff.sqrt().max(damp),
+            omega_rad_s: omega,
+            zeta: gains.damping,
+            mass,
+            mass_inv,
+            stiffness_nm_per_rad: stiffness,
+            kappa_nm_per_rad: kappa,
+            ki_nm_per_rad_s: ki,
+        }
+    }
+}
+
+/// One entry of the predictor's history: the model's angles and rates.
+type ModelSample = (JointVec, JointVec);
+
+/// The arm's Smith predictor: the nominal linear model from the equilibrium commands w (rad) to
+/// the angles, M ẍ = K∘(w_lag − x) − C ẋ with the valves' lag on w, undelayed, and its history
+/// for the delayed copy.
 #[derive(Debug, Clone)]
 struct Predictor {
-    x_rad: f64,
-    history: Vec<f64>,
+    lagged_rad: JointVec,
+    x_rad: JointVec,
+    xd_rad_s: JointVec,
+    history: Vec<ModelSample>,
     head: usize,
 }
 
 impl Predictor {
-    fn new() -> Self {
+    fn new(n: usize) -> Self {
+        let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
         Self {
-            x_rad: 0.0,
-            history: vec![0.0; DELAY_CAPACITY],
+            lagged_rad: zeros.clone(),
+            x_rad: zeros.clone(),
+            xd_rad_s: zeros.clone(),
+            history: vec![(zeros.clone(), zeros); DELAY_CAPACITY],
             head: 0,
         }
     }
 
-    fn fill(&mut self, x_rad: f64) {
-        self.x_rad = x_rad;
-        self.history.fill(x_rad);
+    fn fill(&mut self, x_rad: &[f64]) {
+        self.lagged_rad.clone_from_slice(x_rad);
+        self.x_rad.clone_from_slice(x_rad);
+        self.xd_rad_s.iter_mut().for_each(|v| *v = 0.0);
+        let zeros = self.xd_rad_s.clone();
+        for h in self.history.iter_mut() {
+            h.0.clone_from_slice(x_rad);
+            h.1.clone_from_slice(&zeros);
+        }
     }
 
-    /// Advances the model by one step with input `w_rad`; returns x(t) − x(t − delay).
-    fn advance(&mut self, w_rad: f64, alpha: f64, delay_steps: usize) -> f64 {
-        self.x_rad += alpha * (w_rad - self.x_rad);
+    fn past(&self, steps: usize) -> &ModelSample {
+        let back = (self.head + DELAY_CAPACITY - steps.min(DELAY_CAPACITY - 1)) % DELAY_CAPACITY;
+        &self.history[back]
+    }
+
+    /// Advances the model by `dt_s` with inputs `w_rad`; writes how far the undelayed model is
+    /// ahead of the delayed one, in angle and rate. Half of a change reaches the joint after the
+    /// filling muscle's dead time, half after the exhausting one's (a differential command fills
+    /// one muscle and vents the other).
+    fn advance(
+        &mut self,
+        dt_s: f64,
+        w_rad: &[f64],
+        alpha: f64,
+        design: &LoopDesign,
+        delays: [usize; 2],
+        ahead: &mut [[f64; 2]],
+    ) {
+        let n = w_rad.len();
+        for i in 0..n {
+            self.lagged_rad[i] += alpha * (w_rad[i] - self.lagged_rad[i]);
+        }
+        // Semi-implicit Euler in sub-steps short enough for the model's fastest rate (≤ ½ per
+        // sub-step; the light distal links swing fast when the joints below them are free).
+        let subs = ((dt_s * design.model_rate_max_per_s / 0.5).ceil() as usize).clamp(1, 64);
+        let h = dt_s / subs as f64;
+        for _ in 0..subs {
+            let mut torque = [0.0; crate::MAX_JOINTS];
+            for i in 0..n {
+                let k = design.stiffness_nm_per_rad[i];
+                let c = 2.0 * MODEL_DAMPING * (k * design.mass[(i, i)]).sqrt();
+                torque[i] = k * (self.lagged_rad[i] - self.x_rad[i]) - c * self.xd_rad_s[i];
+            }
+            for i in 0..n {
+                let mut acc = 0.0;
+                for j in 0..n {
+                    acc += design.mass_inv[(i, j)] * torque[j];
+                }
+                self.xd_rad_s[i] += h * acc;
+            }
+            for i in 0..n {
+                self.x_rad[i] += h * self.xd_rad_s[i];
+            }
+        }
         self.head = (self.head + 1) % DELAY_CAPACITY;
-        self.history[self.head] = self.x_rad;
-        let back =
-            (self.head + DELAY_CAPACITY - delay_steps.min(DELAY_CAPACITY - 1)) % DELAY_CAPACITY;
-        self.x_rad - self.history[back]
+        let (x, xd) = (&self.x_rad, &self.xd_rad_s);
+        let slot = &mut self.history[self.head];
+        slot.0.clone_from(x);
+        slot.1.clone_from(xd);
+        let (a, b) = (self.past(delays[0]), self.past(delays[1]));
+        for i in 0..n {
+            ahead[i] = [
+                self.x_rad[i] - 0.5 * (a.0[i] + b.0[i]),
+                self.xd_rad_s[i] - 0.5 * (a.1[i] + b.1[i]),
+            ];
+        }
     }
 }
 
@@ -78,10 +222,9 @@ impl Predictor {
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct WorkingPoint {
     ff_pa: [f64; 2],
+    /// Below these a muscle is slack: the least pressures the feedback gives, Pa.
+    floor_pa: [f64; 2],
     slope_pa_per_rad: [f64; 2],
-    /// The joint's inertia relative to joint 1's at rest: a light distal joint resonates far
-    /// above what the valves' delay lets the loop reach, so its share of the gain shrinks.
-    inertia_ratio: f64,
 }
 
 /// The proposed controller.
@@ -91,14 +234,16 @@ pub struct ProposedController {
     gains: ProposedGains,
     features: Features,
     margin_rad: f64,
-    delay_s: f64,
-    fixed_slopes: [f64; 2],
-    rest_inertia_kg_m2: JointVec,
-    integral_rad: JointVec,
+    timing: ValveTiming,
+    /// Slopes, net stiffness of the unloaded arm at q = 0, and its mass matrix (schedule off).
+    fixed: arrayvec::ArrayVec<([f64; 2], f64), { crate::MAX_JOINTS }>,
+    fixed_mass: JointMatrix,
+    integral_nm: JointVec,
     last_v_rad: JointVec,
-    predictors: Vec<Predictor>,
+    predictor: Predictor,
     cached_ref: JointVec,
     points: arrayvec::ArrayVec<WorkingPoint, { crate::MAX_JOINTS }>,
+    design: LoopDesign,
     fade: FadingOffset,
     rate: RateFilter,
 }
@@ -108,21 +253,34 @@ impl ProposedController {
     pub fn new(model: NominalModel, cfg: &ControlConfig, valves: ValveTiming) -> Self {
         let n = model.n();
         let bias = 0.5 * model.p_max_pa();
-        // The unloaded arm at θ = 0: what a fixed-gain design would be tuned around.
-        let ff0 = model
-            .pressures_for_torque(0, 0.0, 0.0)
-            .unwrap_or([bias, bias]);
-        let fixed_slopes = model.slopes_pa_per_rad(0, 0.0, ff0, 0.0);
+        // The unloaded arm at q = 0: what a fixed-gain design would be tuned around.
+        let zeros = vec![0.0; n];
+        let gk0 = model.gravity_stiffness_nm_per_rad(&zeros);
+        let fixed: arrayvec::ArrayVec<([f64; 2], f64), { crate::MAX_JOINTS }> = (0..n)
+            .map(|i| {
+                let ff0 = model
+                    .pressures_for_torque(i, 0.0, 0.0)
+                    .unwrap_or([bias, bias]);
+                (
+                    model.slopes_pa_per_rad(i, 0.0, ff0, gk0[i]),
+                    model.net_stiffness_nm_per_rad(i, 0.0, ff0, gk0[i]),
+                )
+            })
+            .collect();
+        let fixed_mass = model.mass_matrix(&zeros);
+        let k0: JointVec = fixed.iter().map(|f| f.1).collect();
+        let t = valves.mean_delay_s() + valves.mean_lag_s();
         Self {
             gains: cfg.proposed,
             features: Features::default(),
             margin_rad: cfg.reference_margin_deg.to_radians(),
-            delay_s: valves.mean_delay_s(),
-            fixed_slopes,
-            rest_inertia_kg_m2: model.joint_inertia_kg_m2(&vec![0.0; n]),
-            integral_rad: std::iter::repeat_n(0.0, n).collect(),
+            timing: valves,
+            design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, t),
+            fixed,
+            fixed_mass,
+            integral_nm: std::iter::repeat_n(0.0, n).collect(),
             last_v_rad: std::iter::repeat_n(0.0, n).collect(),
-            predictors: vec![Predictor::new(); n],
+            predictor: Predictor::new(n),
             cached_ref: JointVec::new(),
             points: arrayvec::ArrayVec::new(),
             fade: FadingOffset::default(),
@@ -139,6 +297,7 @@ impl ProposedController {
     /// Replaces the gains.
     pub fn set_gains(&mut self, gains: ProposedGains) {
         self.gains = gains;
+        self.cached_ref.clear();
     }
 
     /// Switches parts on or off (ablations).
@@ -152,18 +311,23 @@ impl ProposedController {
         self.features
     }
 
-    /// The transport delay the predictor assumes, s.
-    pub fn delay_s(&self) -> f64 {
-        self.delay_s
+    /// The valve timing the predictor and the design assume.
+    pub fn valve_timing(&self) -> ValveTiming {
+        self.timing
     }
 
-    /// The integrator states, rad.
-    pub fn integral_rad(&self) -> &[f64] {
-        &self.integral_rad
+    /// The integrator states, N·m.
+    pub fn integral_nm(&self) -> &[f64] {
+        &self.integral_nm
     }
 
-    /// Feed-forward pair and slopes for every joint at the (clamped) reference; recomputed only
-    /// when the reference moves.
+    /// The feedback design at the last reference.
+    pub fn design(&self) -> &LoopDesign {
+        &self.design
+    }
+
+    /// Feed-forward pair, slopes and design for every joint at the (clamped) reference;
+    /// recomputed only when the reference moves.
     fn refresh(&mut self, q_ref: &[f64]) {
         if self.cached_ref.as_slice() == q_ref {
             return;
@@ -171,13 +335,8 @@ impl ProposedController {
         let bias = 0.5 * self.model.p_max_pa();
         let tau = self.model.gravity_torque_nm(q_ref);
         let gravity_k = self.model.gravity_stiffness_nm_per_rad(q_ref);
-        let inertia = if self.features.schedule {
-            self.model.joint_inertia_kg_m2(q_ref)
-        } else {
-            self.rest_inertia_kg_m2.clone()
-        };
-        let reference_inertia = self.rest_inertia_kg_m2[0].max(1e-9);
         self.points.clear();
+        let mut k = JointVec::new();
         for i in 0..self.model.n() {
             let ff_pa = if self.features.feedforward {
                 self.model
@@ -186,56 +345,107 @@ impl ProposedController {
             } else {
                 [bias, bias]
             };
-            let slope_pa_per_rad = if self.features.schedule {
-                self.model
-                    .slopes_pa_per_rad(i, q_ref[i], ff_pa, gravity_k[i])
+            let (slope_pa_per_rad, k_i) = if self.features.schedule {
+                (
+                    self.model
+                        .slopes_pa_per_rad(i, q_ref[i], ff_pa, gravity_k[i]),
+                    self.model
+                        .net_stiffness_nm_per_rad(i, q_ref[i], ff_pa, gravity_k[i]),
+                )
             } else {
-                self.fixed_slopes
+                self.fixed[i]
             };
+            k.push(k_i);
+            let floor = self
+                .model
+                .floor_pressures_pa(i, q_ref[i])
+                .unwrap_or([0.0, 0.0]);
             self.points.push(WorkingPoint {
                 ff_pa,
+                // Never above the feed-forward itself (the bias pair without feed-forward).
+                floor_pa: [floor[0].min(ff_pa[0]), floor[1].min(ff_pa[1])],
                 slope_pa_per_rad,
-                inertia_ratio: inertia[i] / reference_inertia,
             });
         }
+        let mass = if self.features.schedule {
+            self.model.mass_matrix(q_ref)
+        } else {
+            self.fixed_mass
+        };
+        let t = self.timing.mean_delay_s() + self.timing.mean_lag_s();
+        self.design = LoopDesign::new(&self.gains, mass, &k, t);
         self.cached_ref.clear();
         self.cached_ref.extend(q_ref.iter().copied());
     }
 
-    /// Pressures for an equilibrium shift `v_rad` about a working point, with what a saturated
-    /// muscle cannot give handed to the other. Also says whether the output is saturated in the
-    /// direction of `v_rad`.
+    /// Pressures for an equilibrium shift `v_rad` about a working point, with what a muscle
+    /// cannot give (at p_max, or at the floor below which it goes slack) handed to the other.
+    /// Also says whether the output is saturated in the direction of `v_rad`.
     fn pressures(&self, wp: &WorkingPoint, v_rad: f64) -> ([f64; 2], bool) {
         let p_max = self.model.p_max_pa();
         let [s1, s2] = wp.slope_pa_per_rad;
+        let [f1, f2] = wp.floor_pa;
         let mut p1 = wp.ff_pa[0] + 0.5 * s1 * v_rad;
         let mut p2 = wp.ff_pa[1] - 0.5 * s2 * v_rad;
-        if p2 < 0.0 {
-            p1 += s1 * (-p2) / s2;
-            p2 = 0.0;
+        if p2 < f2 {
+            p1 += s1 * (f2 - p2) / s2;
+            p2 = f2;
         } else if p2 > p_max {
             p1 -= s1 * (p2 - p_max) / s2;
             p2 = p_max;
         }
         let mut saturated = false;
         if p1 > p_max {
-            p2 = (p2 - s2 * (p1 - p_max) / s1).clamp(0.0, p_max);
+            p2 = (p2 - s2 * (p1 - p_max) / s1).clamp(f2, p_max);
             p1 = p_max;
-            saturated = v_rad > 0.0 && p2 <= 0.0;
-        } else if p1 < 0.0 {
-            p2 = (p2 + s2 * (-p1) / s1).clamp(0.0, p_max);
-            p1 = 0.0;
+            saturated = v_rad > 0.0 && p2 <= f2;
+        } else if p1 < f1 {
+            p2 = (p2 + s2 * (f1 - p1) / s1).clamp(f2, p_max);
+            p1 = f1;
             saturated = v_rad < 0.0 && p2 >= p_max;
         }
         ([p1, p2], saturated)
     }
 
-    fn delay_steps(&self, dt_s: f64) -> usize {
-        if dt_s > 0.0 {
-            (self.delay_s / dt_s).round() as usize
+    /// The predictor's dead times in control steps: [filling, exhausting].
+    fn delay_steps(&self, dt_s: f64) -> [usize; 2] {
+        let steps = |d: f64| {
+            if dt_s > 0.0 {
+                (d / dt_s).round() as usize
+            } else {
+                0
+            }
+        };
+        [
+            steps(self.timing.inflate_delay_s),
+            steps(self.timing.deflate_delay_s),
+        ]
+    }
+
+    /// The equilibrium the feed-forward alone sets for joint `i`: the reference, or 0 without
+    /// feed-forward (the bias pair holds the unloaded joint at 0).
+    fn ff_equilibrium(&self, q_ref: &[f64], i: usize) -> f64 {
+        if self.features.feedforward {
+            q_ref[i]
         } else {
-            0
+            0.0
         }
+    }
+
+    /// The feedback torque of every joint without the integral, N·m.
+    fn feedback_nm(&self, e: &[f64], rate: &[f64]) -> JointVec {
+        let d = &self.design;
+        let (w2, c) = (d.omega_rad_s * d.omega_rad_s, 2.0 * d.zeta * d.omega_rad_s);
+        let n = e.len();
+        (0..n)
+            .map(|i| {
+                let mut t = 0.0;
+                for j in 0..n {
+                    t += d.mass[(i, j)] * (w2 * e[j] - c * rate[j]);
+                }
+                t - d.kappa_nm_per_rad[i] * e[i]
+            })
+            .collect()
     }
 }
 
@@ -243,41 +453,35 @@ impl Controller for ProposedController {
     fn step(&mut self, dt_s: f64, meas: &Measurement, reference: &Reference) -> PressureCommand {
         let q_ref = clamp_reference(&self.model, self.margin_rad, &reference.q_rad);
         self.refresh(&q_ref);
-        let alpha = 1.0 - (-dt_s / self.gains.model_lag_s).exp();
+        let n = self.model.n();
+        let alpha = 1.0 - (-dt_s / self.timing.mean_lag_s().max(1e-4)).exp();
         let steps = self.delay_steps(dt_s);
-        let mut out = PressureVec::new();
-        let rate: crate::JointVec = self
-            .rate
-            .update(dt_s, &meas.qd_rad_s)
-            .iter()
-            .copied()
-            .collect();
-        for i in 0..self.model.n() {
-            let wp = self.points[i];
+        let mut ahead = [[0.0; 2]; crate::MAX_JOINTS];
+        if self.features.delay {
             // Prediction from the last step's model input (the output is not known yet).
-            let ff_ref = if self.features.feedforward {
-                q_ref[i]
-            } else {
-                0.0
-            };
-            let v_prev = self.last_v_rad[i];
-            let correction = if self.features.delay {
-                self.predictors[i].advance(ff_ref + v_prev, alpha, steps)
-            } else {
-                0.0
-            };
-            let e = q_ref[i] - (meas.q_rad[i] + correction);
-            // P and rate terms scale with the joint's inertia; the integral, which only corrects
-            // the static balance, does not.
-            let v = wp.inertia_ratio * (self.gains.kp * e - self.gains.kd_s * rate[i])
-                + self.integral_rad[i];
+            let w: JointVec = (0..n)
+                .map(|i| self.ff_equilibrium(&q_ref, i) + self.last_v_rad[i])
+                .collect();
+            self.predictor
+                .advance(dt_s, &w, alpha, &self.design, steps, &mut ahead[..n]);
+        }
+        let filtered = self.rate.update(dt_s, &meas.qd_rad_s);
+        let rate: JointVec = (0..n).map(|i| filtered[i] + ahead[i][1]).collect();
+        let e: JointVec = (0..n)
+            .map(|i| q_ref[i] - (meas.q_rad[i] + ahead[i][0]))
+            .collect();
+        let fb = self.feedback_nm(&e, &rate);
+        let p_max = self.model.p_max_pa();
+        let mut out = PressureVec::new();
+        for i in 0..n {
+            let wp = self.points[i];
+            let v = (fb[i] + self.integral_nm[i]) / self.design.stiffness_nm_per_rad[i];
             self.last_v_rad[i] = v;
             let (pair, saturated) = self.pressures(&wp, v);
-            if !(saturated && v.signum() == e.signum()) {
-                self.integral_rad[i] += self.gains.ki_per_s * e * dt_s;
+            if !(saturated && v.signum() == e[i].signum()) {
+                self.integral_nm[i] += self.design.ki_nm_per_rad_s[i] * e[i] * dt_s;
             }
             let [o1, o2] = self.fade.take(i, dt_s);
-            let p_max = self.model.p_max_pa();
             out.push([
                 (pair[0] + o1).clamp(0.0, p_max),
                 (pair[1] + o2).clamp(0.0, p_max),
@@ -290,29 +494,26 @@ impl Controller for ProposedController {
         let q_ref = clamp_reference(&self.model, self.margin_rad, &reference.q_rad);
         self.cached_ref.clear();
         self.refresh(&q_ref);
+        let n = self.model.n();
         let mut offsets = PressureVec::new();
         self.rate.reset(&meas.qd_rad_s);
-        let rate = &meas.qd_rad_s;
-        for i in 0..self.model.n() {
+        let e: JointVec = (0..n).map(|i| q_ref[i] - meas.q_rad[i]).collect();
+        let fb = self.feedback_nm(&e, &meas.qd_rad_s);
+        let mut w = JointVec::new();
+        for i in 0..n {
             let wp = self.points[i];
             let [p1, p2] = last.pressure_pa[i];
             let [s1, s2] = wp.slope_pa_per_rad;
             // The shift v that best explains the held pair (least squares over both muscles).
             let (a1, a2) = (0.5 * s1, -0.5 * s2);
             let v = (a1 * (p1 - wp.ff_pa[0]) + a2 * (p2 - wp.ff_pa[1])) / (a1 * a1 + a2 * a2);
-            let e = q_ref[i] - meas.q_rad[i];
-            self.integral_rad[i] =
-                v - wp.inertia_ratio * (self.gains.kp * e - self.gains.kd_s * rate[i]);
+            self.integral_nm[i] = v * self.design.stiffness_nm_per_rad[i] - fb[i];
             self.last_v_rad[i] = v;
-            let ff_ref = if self.features.feedforward {
-                q_ref[i]
-            } else {
-                0.0
-            };
-            self.predictors[i].fill(ff_ref + v);
+            w.push(self.ff_equilibrium(&q_ref, i) + v);
             let (pair, _) = self.pressures(&wp, v);
             offsets.push([p1 - pair[0], p2 - pair[1]]);
         }
+        self.predictor.fill(&w);
         self.fade.set(offsets);
     }
 }
@@ -320,15 +521,17 @@ impl Controller for ProposedController {
 impl ProposedController {
     /// Clears the integrators, the predictor and any fading offset.
     pub fn reset(&mut self) {
-        self.integral_rad.iter_mut().for_each(|x| *x = 0.0);
+        self.integral_nm.iter_mut().for_each(|x| *x = 0.0);
         self.last_v_rad.iter_mut().for_each(|x| *x = 0.0);
-        self.predictors.iter_mut().for_each(|p| p.fill(0.0));
+        let zeros = self.last_v_rad.clone();
+        self.predictor.fill(&zeros);
         self.cached_ref.clear();
         self.fade.clear();
     }
 
-    /// Uses another valve timing for the predictor (e.g. the slow rig).
+    /// Uses another valve timing for the predictor and the design (e.g. the slow rig).
     pub fn set_valve_timing(&mut self, valves: ValveTiming) {
-        self.delay_s = valves.mean_delay_s();
+        self.timing = valves;
+        self.cached_ref.clear();
     }
 }

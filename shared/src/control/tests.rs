@@ -69,7 +69,7 @@ fn integrators_do_not_wind_up_while_saturated() {
         p.step(0.002, &meas(&[-0.4; 6]), &far);
     }
     let b_int = b.integral_pa()[0];
-    let p_int = p.integral_rad()[0];
+    let p_int = p.integral_nm()[0];
     for _ in 0..5000 {
         b.step(0.002, &meas(&[-0.4; 6]), &far);
         p.step(0.002, &meas(&[-0.4; 6]), &far);
@@ -80,7 +80,7 @@ fn integrators_do_not_wind_up_while_saturated() {
         "baseline integrator kept growing"
     );
     assert_eq!(
-        p.integral_rad()[0],
+        p.integral_nm()[0],
         p_int,
         "proposed integrator kept growing"
     );

@@ -3,50 +3,17 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-use std::sync::Arc;
-use std::time::{Duration, Instant};
+mod common;
+
+use std::time::Duration;
 
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
+use common::in_process::{InProcess as Server, server};
 use http_body_util::BodyExt;
-use pneumarm::config::ArmConfig;
-use pneumarm_server::api::{AppState, app};
-use pneumarm_server::plant::IdealPlant;
-use pneumarm_server::runtime::Runtime;
-use pneumarm_server::runtime::clock::MonotonicClock;
-use pneumarm_server::runtime::planner::Planner;
+use pneumarm_server::api::app;
 use serde_json::{Value, json};
 use tower::ServiceExt;
-
-struct Server {
-    state: AppState,
-    _rt: Runtime,
-}
-
-fn server(token: Option<&str>) -> Server {
-    let cfg = ArmConfig::builtin().unwrap();
-    let planner = Planner::new(&cfg).unwrap();
-    let start = Instant::now();
-    let rt = Runtime::start_with(
-        &cfg,
-        Box::new(IdealPlant::new(cfg.n())),
-        Arc::new(MonotonicClock::starting_at(start)),
-        pneumarm_server::runtime::RuntimeParts {
-            load: planner.load_limits(),
-            ..pneumarm_server::runtime::RuntimeParts::stand_in(&cfg)
-        },
-    )
-    .unwrap();
-    let state = AppState::new(
-        rt.handle(),
-        Arc::new(planner),
-        Arc::new(cfg),
-        token.map(Into::into),
-        None,
-        start,
-    );
-    Server { state, _rt: rt }
-}
 
 async fn call(s: &Server, method: &str, uri: &str, body: Option<&str>) -> (StatusCode, Value) {
     call_with(s, method, uri, body, None).await
@@ -85,19 +52,12 @@ fn assert_error(v: &Value, code: &str) {
 }
 
 async fn wait_mode(s: &Server, mode: &str, within: Duration) -> Value {
-    let t0 = Instant::now();
-    loop {
-        let (_, st) = call(s, "GET", "/api/state", None).await;
-        if st["mode"] == mode {
-            return st;
-        }
-        assert!(
-            t0.elapsed() < within,
-            "mode {} after {within:?}, wanted {mode}",
-            st["mode"]
-        );
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    common::wait_mode(
+        || async { call(s, "GET", "/api/state", None).await.1 },
+        mode,
+        within,
+    )
+    .await
 }
 
 #[tokio::test]

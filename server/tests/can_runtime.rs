@@ -7,24 +7,17 @@
 
 mod common;
 
-use std::net::UdpSocket;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+use common::{free_port, pneumarm};
 
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::Mode;
 use pneumarm_server::plant::can::CanSpec;
 use pneumarm_server::runtime::clock::MonotonicClock;
 use pneumarm_server::runtime::{CommandKind, Runtime};
-
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 struct Kill(Child);
 impl Drop for Kill {
@@ -53,18 +46,20 @@ fn a_joint_goal_is_reached_over_can_and_a_dead_heartbeat_latches_fault() {
         || {
             let (a, b) = (free_port(), free_port());
             let _nodes = Kill(
-                Command::new(env!("CARGO_BIN_EXE_pneumarm"))
-                    .args([
-                        "can-nodes",
-                        "--udp",
-                        &format!("{b}:{a}"),
-                        "--duration-s",
-                        "30",
-                    ])
-                    .args(["--kill-heartbeat", "4@4", "--arm", "ideal"])
-                    .stdout(Stdio::null())
-                    .spawn()
-                    .unwrap(),
+                pneumarm(&[
+                    "can-nodes",
+                    "--udp",
+                    &format!("{b}:{a}"),
+                    "--duration-s",
+                    "30",
+                    "--kill-heartbeat",
+                    "4@4",
+                    "--arm",
+                    "ideal",
+                ])
+                .stdout(Stdio::null())
+                .spawn()
+                .unwrap(),
             );
             let mut cfg = ArmConfig::builtin().unwrap();
             let spec = CanSpec::parse(&format!("can-udp:{a}:{b}"))

@@ -5,68 +5,22 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
-use std::net::UdpSocket;
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use common::{Proc, free_port, pneumarm, spawn};
 use pneumarm::plant::PressureCommand;
 use pneumarm_server::can::canopen::master::{MasterConfig, codes};
 use pneumarm_server::can::udp::UdpTransport;
 use pneumarm_server::plant::Plant;
 use pneumarm_server::plant::can::CanPlant;
 use pneumarm_server::runtime::clock::MonotonicClock;
-use std::sync::Arc;
 
-/// A free loopback UDP port (bound and released; the OS does not hand it out again at once).
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-struct Nodes {
-    child: Child,
-    lines: mpsc::Receiver<String>,
-}
-
-impl Drop for Nodes {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start_nodes(local: u16, remote: u16, extra: &[&str]) -> Nodes {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
-        .args([
-            "can-nodes",
-            "--udp",
-            &format!("{local}:{remote}"),
-            "--duration-s",
-            "30",
-        ])
-        .args(extra)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let out = child.stdout.take().unwrap();
-    let (tx, lines) = mpsc::channel();
-    std::thread::Builder::new()
-        .name("can-nodes-stdout".into())
-        .spawn(move || {
-            for line in BufReader::new(out).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        })
-        .unwrap();
-    Nodes { child, lines }
+fn start_nodes(local: u16, remote: u16, extra: &[&str]) -> Proc {
+    let udp = format!("{local}:{remote}");
+    let mut args = vec!["can-nodes", "--udp", &udp, "--duration-s", "30"];
+    args.extend_from_slice(extra);
+    spawn(pneumarm(&args))
 }
 
 fn plant(local: u16, remote: u16) -> CanPlant {

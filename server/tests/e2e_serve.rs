@@ -4,84 +4,34 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-use std::io::{BufRead, BufReader, Read};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Arc, Mutex};
+mod common;
+
+use std::net::SocketAddr;
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-use futures_util::{SinkExt, StreamExt};
+use common::Proc;
+use common::ws::{TcpWs as Ws, next_of, send};
+use futures_util::SinkExt;
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
+/// The binary on the ideal plant, its info log captured.
 struct Served {
-    child: Child,
-    base: String,
-    stderr: Arc<Mutex<String>>,
+    proc: Proc,
+    addr: SocketAddr,
 }
 
 impl Served {
     fn start(extra: &[&str]) -> Self {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
-            .args(["serve", "--addr", "127.0.0.1:0", "--plant", "ideal"])
-            .args(extra)
-            .env("RUST_LOG", "info")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut out = BufReader::new(child.stdout.take().unwrap());
-        let mut line = String::new();
-        out.read_line(&mut line).unwrap();
-        let base = line
-            .trim()
-            .strip_prefix("pneumarm listening on ")
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-            .to_owned();
-        // Keep draining both pipes so the server never blocks on them.
-        std::thread::Builder::new()
-            .name("stdout".into())
-            .spawn(move || {
-                let mut sink = String::new();
-                let _ = out.read_to_string(&mut sink);
-            })
-            .unwrap();
-        let stderr = Arc::new(Mutex::new(String::new()));
-        let mut err = child.stderr.take().unwrap();
-        let log = stderr.clone();
-        std::thread::Builder::new()
-            .name("stderr".into())
-            .spawn(move || {
-                let mut buf = [0u8; 4096];
-                while let Ok(n) = err.read(&mut buf) {
-                    if n == 0 {
-                        break;
-                    }
-                    log.lock()
-                        .unwrap()
-                        .push_str(&String::from_utf8_lossy(&buf[..n]));
-                }
-            })
-            .unwrap();
-        Self {
-            child,
-            base,
-            stderr,
-        }
+        let mut args = vec!["--plant", "ideal"];
+        args.extend_from_slice(extra);
+        let (proc, addr) = common::serve_capturing(&args);
+        Self { proc, addr }
     }
 
     fn url(&self, path: &str) -> String {
-        format!("{}{path}", self.base)
-    }
-
-    fn ws_url(&self, query: &str) -> String {
-        format!("{}/ws{query}", self.base.replacen("http://", "ws://", 1))
-    }
-}
-
-impl Drop for Served {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        format!("http://{}{path}", self.addr)
     }
 }
 
@@ -98,52 +48,16 @@ async fn post(c: &reqwest::Client, url: &str, body: &str) -> (u16, Value) {
 }
 
 async fn wait_mode(c: &reqwest::Client, s: &Served, mode: &str, within: Duration) -> Value {
-    let t0 = Instant::now();
-    loop {
-        let (_, st) = get(c, &s.url("/api/state")).await;
-        if st["mode"] == mode {
-            return st;
-        }
-        assert!(
-            t0.elapsed() < within,
-            "mode {} after {within:?}, wanted {mode}",
-            st["mode"]
-        );
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    common::wait_mode(
+        || async { get(c, &s.url("/api/state")).await.1 },
+        mode,
+        within,
+    )
+    .await
 }
-
-type Ws =
-    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
 async fn connect(s: &Served, query: &str) -> Ws {
-    let (ws, _) = tokio_tungstenite::connect_async(s.ws_url(query))
-        .await
-        .unwrap();
-    ws
-}
-
-async fn send(ws: &mut Ws, v: Value) {
-    ws.send(Message::Text(v.to_string().into())).await.unwrap();
-}
-
-/// The next message whose `type` is `ty` (skipping others), within `within`.
-async fn next_of(ws: &mut Ws, ty: &str, within: Duration) -> Value {
-    let deadline = Instant::now() + within;
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let msg = tokio::time::timeout(left, ws.next())
-            .await
-            .unwrap_or_else(|_| panic!("no {ty} within {within:?}"))
-            .unwrap()
-            .unwrap();
-        if let Message::Text(t) = msg {
-            let v: Value = serde_json::from_str(t.as_str()).unwrap();
-            if v["type"] == ty {
-                return v;
-            }
-        }
-    }
+    common::ws::connect(&format!("ws://{}/ws{query}", s.addr)).await
 }
 
 const T: Duration = Duration::from_secs(5);
@@ -370,7 +284,7 @@ async fn with_a_token_commands_need_it_and_watching_stays_open() {
 fn ctrl_c_puts_the_valves_in_the_safe_state_and_exits_cleanly() {
     let mut s = Served::start(&[]);
     std::thread::sleep(Duration::from_millis(300));
-    let pid = s.child.id().to_string();
+    let pid = s.proc.child.id().to_string();
     assert!(
         Command::new("kill")
             .args(["-INT", &pid])
@@ -380,7 +294,7 @@ fn ctrl_c_puts_the_valves_in_the_safe_state_and_exits_cleanly() {
     );
     let t0 = Instant::now();
     let status = loop {
-        if let Some(st) = s.child.try_wait().unwrap() {
+        if let Some(st) = s.proc.child.try_wait().unwrap() {
             break st;
         }
         assert!(
@@ -391,7 +305,7 @@ fn ctrl_c_puts_the_valves_in_the_safe_state_and_exits_cleanly() {
     };
     assert!(status.success(), "{status}");
     std::thread::sleep(Duration::from_millis(100));
-    let log = s.stderr.lock().unwrap().clone();
+    let log = s.proc.stderr.as_ref().unwrap().lock().unwrap().clone();
     let safe = log.find("valves in the safe state").expect(&log);
     let stopped = log.find("stopped").expect(&log);
     assert!(safe < stopped, "{log}");

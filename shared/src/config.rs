@@ -135,6 +135,15 @@ pub struct ControlConfig {
     /// References are kept this far inside the current joint limits, degrees.
     #[serde(default = "default_reference_margin_deg")]
     pub reference_margin_deg: f64,
+    /// The loop sleeps until this long before each deadline and busy-waits the rest, µs: it buys
+    /// punctual cycles (a sleep wakes late, by up to ~1 ms on an idle VM) with this share of a
+    /// core per period. Chosen from `pneumarm bench load`'s wake-up figures; 0 = sleep only.
+    #[serde(default = "default_spin_us")]
+    pub spin_us: f64,
+    /// The sleep before the spin window is taken in slices of at most this, µs (0 = one sleep):
+    /// on a VM a vCPU that sleeps briefly is woken sooner than one that sleeps a whole period.
+    #[serde(default = "default_sleep_slice_us")]
+    pub sleep_slice_us: f64,
     /// Gains of the biased complementary PI.
     #[serde(default)]
     pub baseline: crate::control::gains::BaselineGains,
@@ -151,11 +160,21 @@ fn default_rate_hz() -> f64 {
     500.0
 }
 
+fn default_spin_us() -> f64 {
+    250.0
+}
+
+fn default_sleep_slice_us() -> f64 {
+    0.0
+}
+
 impl Default for ControlConfig {
     fn default() -> Self {
         Self {
             rate_hz: default_rate_hz(),
             reference_margin_deg: default_reference_margin_deg(),
+            spin_us: default_spin_us(),
+            sleep_slice_us: default_sleep_slice_us(),
             baseline: Default::default(),
             proposed: Default::default(),
         }
@@ -323,6 +342,22 @@ impl ArmConfig {
                 "must be in 1..=5000",
             ));
         }
+        let spin = self.control.spin_us;
+        if !(spin.is_finite() && spin >= 0.0 && spin < 1e6 / rate) {
+            return Err(ConfigError::invalid(
+                "control.spin_us",
+                spin,
+                "must be in [0, the loop period 1e6 / control.rate_hz)",
+            ));
+        }
+        let slice = self.control.sleep_slice_us;
+        if !(slice.is_finite() && slice >= 0.0) {
+            return Err(ConfigError::invalid(
+                "control.sleep_slice_us",
+                slice,
+                "must be ≥ 0",
+            ));
+        }
         let wd = self.safety.teleop_watchdog_ms;
         if !(wd.is_finite() && wd > 0.0) {
             return Err(ConfigError::invalid(
@@ -414,6 +449,12 @@ mod tests {
         assert!(e.to_string().contains("limits.qmax_deg` = 2 values"), "{e}");
         let e = with(|c| c.limits.mechanical_deg = vec![10.0]).unwrap_err();
         assert!(e.to_string().contains("limits.mechanical_deg[1]"), "{e}");
+        // The spin window must leave part of the 2 ms period to sleep in.
+        let e = with(|c| c.control.spin_us = 2000.0).unwrap_err();
+        assert!(e.to_string().contains("control.spin_us` = 2000"), "{e}");
+        assert!(with(|c| c.control.spin_us = f64::NAN).is_err());
+        assert!(with(|c| c.control.sleep_slice_us = -1.0).is_err());
+        assert!(with(|c| c.control.spin_us = 0.0).is_ok());
     }
 
     #[test]

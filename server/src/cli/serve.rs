@@ -9,12 +9,15 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
+use axum::serve::{ListenerExt, TapIo};
 use clap::Args;
+use pneumarm::config::ArmConfig;
+use tokio::net::{TcpListener, TcpStream};
 
 use super::CliError;
 use crate::api::{self, AppState};
 use crate::plant::spec::PlantSpec;
-use crate::runtime::clock::MonotonicClock;
+use crate::runtime::clock::{MonotonicClock, WakeStats};
 use crate::runtime::planner::Planner;
 use crate::runtime::{Runtime, RuntimeParts};
 
@@ -58,32 +61,14 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         (None, false) => Some(generate_token().into()),
     };
     let web_dir = args.web_dir.clone().or_else(default_web_dir);
-    // The planner fits the load-dependent limits: before the plant opens, so a plant that needs
-    // its cycles at once (CAN) does not wait for the fit.
-    let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
-    let parts = RuntimeParts::for_plant(&cfg, &args.plant, planner.load_limits())
-        .context("building the controllers")?;
-    let plant = args
-        .plant
-        .open(&cfg, args.seed)
-        .map_err(|e| CliError::usage(format!("--plant {}: {e}", args.plant)))?;
-
-    let start = Instant::now();
-    let rt = Runtime::start_with(
+    let Started { rt, state } = start(
         &cfg,
-        plant,
-        Arc::new(MonotonicClock::starting_at(start)),
-        parts,
-    )
-    .context("starting the control loop")?;
-    let state = AppState::new(
-        rt.handle(),
-        Arc::new(planner),
-        Arc::new(cfg.clone()),
+        &args.plant,
+        args.seed,
         token.clone(),
         web_dir.clone(),
-        start,
-    );
+        None,
+    )?;
     let tokio_rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("http")
@@ -91,10 +76,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         .build()
         .context("starting the async runtime")?;
     let served = tokio_rt.block_on(async {
-        let listener = tokio::net::TcpListener::bind(args.addr)
-            .await
-            .with_context(|| format!("cannot listen on {}", args.addr))?;
-        let local = listener.local_addr()?;
+        let (listener, local) = listen(args.addr).await?;
         // The first line on stdout is the address: tests and scripts read it.
         println!("pneumarm listening on http://{local}");
         if let Some(load) = args.plant.bus_load(cfg.n()) {
@@ -119,6 +101,69 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     rt.shutdown();
     tracing::info!("stopped");
     served.map_err(CliError::Failed)
+}
+
+/// A running control loop and the API state around it: what `serve` and `bench load` share.
+pub(crate) struct Started {
+    /// The control thread.
+    pub rt: Runtime,
+    /// What the router serves.
+    pub state: AppState,
+}
+
+/// Builds the planner (it fits the load-dependent limits: before the plant opens, so a plant that
+/// needs its cycles at once, CAN, does not wait for the fit) and the controllers, opens `plant`,
+/// starts the loop on the clock `cfg.control` asks for (recording its wake-ups into `wake` if
+/// given) and makes the API state on the same time base.
+pub(crate) fn start(
+    cfg: &ArmConfig,
+    plant: &PlantSpec,
+    seed: u64,
+    token: Option<Arc<str>>,
+    web_dir: Option<PathBuf>,
+    wake: Option<Arc<WakeStats>>,
+) -> Result<Started, CliError> {
+    let planner = Planner::new(cfg).map_err(|e| CliError::usage(e.to_string()))?;
+    let parts = RuntimeParts::for_plant(cfg, plant, planner.load_limits())
+        .context("building the controllers")?;
+    let opened = plant
+        .open(cfg, seed)
+        .map_err(|e| CliError::usage(format!("--plant {plant}: {e}")))?;
+    let start = Instant::now();
+    let mut clock = MonotonicClock::for_loop(start, &cfg.control);
+    if let Some(w) = wake {
+        clock = clock.with_wake_stats(w);
+    }
+    let rt = Runtime::start_with(cfg, opened, Arc::new(clock), parts)
+        .context("starting the control loop")?;
+    let state = AppState::new(
+        rt.handle(),
+        Arc::new(planner),
+        Arc::new(cfg.clone()),
+        token,
+        web_dir,
+        start,
+    );
+    Ok(Started { rt, state })
+}
+
+/// The listener type [`listen`] gives.
+pub(crate) type Listener = TapIo<TcpListener, fn(&mut TcpStream)>;
+
+/// Listens on `addr` with `TCP_NODELAY` on every accepted connection: the server writes small
+/// WebSocket frames and a browser rarely answers, so with Nagle on a frame can wait for the
+/// delayed ACK of the previous one (tens of ms). Returns the listener and its real address.
+pub(crate) async fn listen(addr: SocketAddr) -> anyhow::Result<(Listener, SocketAddr)> {
+    let listener = TcpListener::bind(addr)
+        .await
+        .with_context(|| format!("cannot listen on {addr}"))?;
+    let local = listener.local_addr()?;
+    let nodelay: fn(&mut TcpStream) = |tcp| {
+        if let Err(e) = tcp.set_nodelay(true) {
+            tracing::warn!("cannot set TCP_NODELAY on a connection: {e}");
+        }
+    };
+    Ok((listener.tap_io(nodelay), local))
 }
 
 async fn shutdown_signal() {

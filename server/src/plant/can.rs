@@ -162,16 +162,7 @@ impl Plant for CanPlant {
     }
 
     fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        if cmd.pressure_pa.len() != self.joints() {
-            return Err(PlantError::BadCommand(format!(
-                "{} pressure pairs for {} joints",
-                cmd.pressure_pa.len(),
-                self.joints()
-            )));
-        }
-        if cmd.pressure_pa.iter().flatten().any(|p| !p.is_finite()) {
-            return Err(PlantError::BadCommand("non-finite pressure".into()));
-        }
+        super::check_command(cmd, self.joints())?;
         self.master.write_setpoints(&cmd.pressure_pa, &mut self.out);
         self.send_out();
         Ok(())

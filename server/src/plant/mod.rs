@@ -22,6 +22,29 @@ pub enum PlantError {
     Refused(String),
 }
 
+/// Checks a set-point before any backend applies it: one pressure pair per joint (`n`), every
+/// value finite. Allocates only to describe a bad command.
+pub fn check_command(cmd: &PressureCommand, n: usize) -> Result<(), PlantError> {
+    if cmd.pressure_pa.len() != n {
+        return Err(PlantError::BadCommand(format!(
+            "{} pressure pairs for {n} joints",
+            cmd.pressure_pa.len()
+        )));
+    }
+    if let Some(i) = cmd
+        .pressure_pa
+        .iter()
+        .position(|pair| pair.iter().any(|p| !p.is_finite()))
+    {
+        return Err(PlantError::BadCommand(format!(
+            "non-finite pressure at joint {}: {:?}",
+            i + 1,
+            cmd.pressure_pa[i]
+        )));
+    }
+    Ok(())
+}
+
 /// An arm, real or simulated, as the control loop sees it. Called only from the loop thread, once
 /// per cycle in the order `advance → read → write`; implementations must not block for long.
 pub trait Plant: Send {
@@ -98,16 +121,7 @@ impl Plant for IdealPlant {
     }
 
     fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        if cmd.pressure_pa.len() != self.joints() {
-            return Err(PlantError::BadCommand(format!(
-                "{} pressure pairs for {} joints",
-                cmd.pressure_pa.len(),
-                self.joints()
-            )));
-        }
-        if cmd.pressure_pa.iter().flatten().any(|p| !p.is_finite()) {
-            return Err(PlantError::BadCommand("non-finite pressure".into()));
-        }
+        check_command(cmd, self.joints())?;
         self.cmd = cmd.clone();
         Ok(())
     }
@@ -147,5 +161,21 @@ mod tests {
         assert!(m.q_rad[1].abs() < 1e-12);
         assert!((m.q_rad[2] + 0.25).abs() < 1e-6);
         assert!(p.write(&PressureCommand::default()).is_err());
+    }
+
+    #[test]
+    fn commands_are_checked_for_length_and_finite_values() {
+        let pairs = |v: &[[f64; 2]]| PressureCommand {
+            pressure_pa: v.iter().copied().collect(),
+        };
+        assert_eq!(check_command(&pairs(&[[1e5, 2e5], [0.0, 0.0]]), 2), Ok(()));
+        let e = check_command(&pairs(&[[1e5, 2e5]]), 2).unwrap_err();
+        assert!(
+            e.to_string().contains("1 pressure pairs for 2 joints"),
+            "{e}"
+        );
+        let e = check_command(&pairs(&[[1e5, 2e5], [0.0, f64::NAN]]), 2).unwrap_err();
+        assert!(e.to_string().contains("joint 2"), "{e}");
+        assert!(check_command(&pairs(&[[f64::INFINITY, 0.0]]), 1).is_err());
     }
 }

@@ -47,16 +47,7 @@ impl Plant for SimPlant {
     }
 
     fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        if cmd.pressure_pa.len() != self.joints() {
-            return Err(PlantError::BadCommand(format!(
-                "{} pressure pairs for {} joints",
-                cmd.pressure_pa.len(),
-                self.joints()
-            )));
-        }
-        if cmd.pressure_pa.iter().flatten().any(|p| !p.is_finite()) {
-            return Err(PlantError::BadCommand("non-finite pressure".into()));
-        }
+        super::check_command(cmd, self.joints())?;
         self.cmd.clone_from(cmd);
         Ok(())
     }

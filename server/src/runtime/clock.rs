@@ -14,16 +14,22 @@ pub trait Clock: Send + Sync {
     fn sleep_until(&self, deadline: Duration);
 }
 
-/// The OS monotonic clock. Sleeps coarsely, then spins the last stretch: a plain `sleep` wakes
-/// 50-100 µs late on Linux (timer slack, scheduler), more than the loop's period budget.
+/// The OS monotonic clock. Sleeps coarsely, then spins the last stretch (the spin window): a
+/// plain `sleep` wakes late on Linux (timer slack, scheduler; on an idle VM the vCPU itself has to
+/// be woken, which measured up to ~1 ms here, see `pneumarm bench load`), more than the loop's
+/// period budget. Only the spin window is busy-waited, so its length is the CPU price paid for
+/// punctual cycles: `control.spin_us` in the arm config.
 #[derive(Debug, Clone)]
 pub struct MonotonicClock {
     start: Instant,
     spin: Duration,
+    slice: Option<Duration>,
+    wake: Option<Arc<WakeStats>>,
 }
 
 impl MonotonicClock {
-    /// Spin window before each deadline: enough to absorb the usual wake-up latency.
+    /// Spin window of a clock built without a config (tests, tools); the loop takes
+    /// `control.spin_us`.
     pub const DEFAULT_SPIN: Duration = Duration::from_micros(250);
 
     /// A clock starting now.
@@ -36,12 +42,47 @@ impl MonotonicClock {
         Self {
             start,
             spin: Self::DEFAULT_SPIN,
+            slice: None,
+            wake: None,
         }
+    }
+
+    /// The same clock with a spin window of `spin` before each deadline.
+    pub fn with_spin(mut self, spin: Duration) -> Self {
+        self.spin = spin;
+        self
+    }
+
+    /// The same clock, sleeping in slices of at most `slice` (`None` or zero: one sleep).
+    pub fn with_sleep_slice(mut self, slice: Option<Duration>) -> Self {
+        self.slice = slice.filter(|s| !s.is_zero());
+        self
+    }
+
+    /// The clock the control loop runs on for `cfg`: its `control.spin_us` and
+    /// `control.sleep_slice_us` (validated on load, so the conversions cannot fail there).
+    pub fn for_loop(start: Instant, cfg: &pneumarm::config::ControlConfig) -> Self {
+        let us = |v: f64| Duration::try_from_secs_f64(v * 1e-6).ok();
+        Self::starting_at(start)
+            .with_spin(us(cfg.spin_us).unwrap_or(Self::DEFAULT_SPIN))
+            .with_sleep_slice(us(cfg.sleep_slice_us))
+    }
+
+    /// The same clock, recording how late its coarse sleeps wake and how long it spins in
+    /// `stats` (the load bench reads them).
+    pub fn with_wake_stats(mut self, stats: Arc<WakeStats>) -> Self {
+        self.wake = Some(stats);
+        self
     }
 
     /// The instant this clock counts from.
     pub fn start(&self) -> Instant {
         self.start
+    }
+
+    /// The spin window.
+    pub fn spin(&self) -> Duration {
+        self.spin
     }
 }
 
@@ -63,11 +104,125 @@ impl Clock for MonotonicClock {
         }
         let left = deadline - now;
         if left > self.spin {
-            std::thread::sleep(left - self.spin);
+            let wake_at = deadline - self.spin;
+            match self.slice {
+                None => std::thread::sleep(left - self.spin),
+                Some(slice) => loop {
+                    let rest = wake_at.saturating_sub(self.now());
+                    if rest.is_zero() {
+                        break;
+                    }
+                    std::thread::sleep(rest.min(slice));
+                },
+            }
+            if let Some(w) = &self.wake {
+                w.record_wake(self.now().saturating_sub(wake_at));
+            }
         }
+        let spin_from = self.now();
         while self.now() < deadline {
             std::hint::spin_loop();
         }
+        if let Some(w) = &self.wake {
+            w.record_spin(self.now().saturating_sub(spin_from));
+        }
+    }
+}
+
+/// Lateness of wake-ups past this land in the last bin, µs.
+pub const WAKE_BINS_US: usize = 20_000;
+
+/// How late a [`MonotonicClock`]'s coarse sleeps wake (1 µs bins) and how long it spins: the data
+/// to choose the spin window from. Lock-free and allocation-free after construction, so the loop
+/// thread can record into it.
+#[derive(Debug)]
+pub struct WakeStats {
+    late_us: Vec<AtomicU64>,
+    spin_ns: AtomicU64,
+}
+
+impl Default for WakeStats {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl WakeStats {
+    /// Empty statistics.
+    pub fn new() -> Self {
+        Self {
+            late_us: (0..WAKE_BINS_US).map(|_| AtomicU64::new(0)).collect(),
+            spin_ns: AtomicU64::new(0),
+        }
+    }
+
+    fn record_wake(&self, late: Duration) {
+        let bin = usize::try_from(late.as_micros())
+            .unwrap_or(usize::MAX)
+            .min(WAKE_BINS_US - 1);
+        self.late_us[bin].fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn record_spin(&self, spun: Duration) {
+        self.spin_ns.fetch_add(nanos(spun), Ordering::Relaxed);
+    }
+
+    /// The counts so far (subtract two of them for an interval).
+    pub fn read(&self) -> WakeCounts {
+        WakeCounts {
+            late_us: self
+                .late_us
+                .iter()
+                .map(|c| c.load(Ordering::Relaxed))
+                .collect(),
+            spin_ns: self.spin_ns.load(Ordering::Relaxed),
+        }
+    }
+}
+
+/// A copy of [`WakeStats`] at one moment.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct WakeCounts {
+    /// Coarse sleeps by how late they woke, 1 µs bins.
+    pub late_us: Vec<u64>,
+    /// Time spent spinning, ns.
+    pub spin_ns: u64,
+}
+
+impl WakeCounts {
+    /// What happened between `earlier` and `self`.
+    pub fn since(&self, earlier: &WakeCounts) -> WakeCounts {
+        WakeCounts {
+            late_us: self
+                .late_us
+                .iter()
+                .enumerate()
+                .map(|(i, c)| c.saturating_sub(earlier.late_us.get(i).copied().unwrap_or(0)))
+                .collect(),
+            spin_ns: self.spin_ns.saturating_sub(earlier.spin_ns),
+        }
+    }
+
+    /// Coarse sleeps counted.
+    pub fn sleeps(&self) -> u64 {
+        self.late_us.iter().sum()
+    }
+
+    /// The `q` quantile of the lateness, µs (bin resolution); NaN without samples.
+    pub fn late_quantile_us(&self, q: f64) -> f64 {
+        let total = self.sleeps();
+        if total == 0 {
+            return f64::NAN;
+        }
+        let rank = ((q * total as f64).ceil() as u64).clamp(1, total);
+        let mut seen = 0;
+        for (i, c) in self.late_us.iter().enumerate() {
+            seen += c;
+            if seen >= rank {
+                return i as f64;
+            }
+        }
+        (WAKE_BINS_US - 1) as f64
     }
 }
 
@@ -120,10 +275,35 @@ mod tests {
     }
 
     #[test]
-    fn monotonic_clock_reaches_the_deadline() {
-        let c = MonotonicClock::new();
+    fn monotonic_clock_reaches_the_deadline_and_counts_its_sleeps() {
+        let stats = Arc::new(WakeStats::new());
+        let c = MonotonicClock::new()
+            .with_spin(Duration::from_micros(100))
+            .with_wake_stats(stats.clone());
+        let before = stats.read();
         let d = c.now() + Duration::from_millis(2);
         c.sleep_until(d);
         assert!(c.now() >= d);
+        let got = stats.read().since(&before);
+        assert_eq!(got.sleeps(), 1);
+        assert!(got.late_quantile_us(1.0).is_finite());
+    }
+
+    #[test]
+    fn wake_quantiles_come_from_the_bins() {
+        let mut late_us = vec![0; WAKE_BINS_US];
+        late_us[10] = 98;
+        late_us[500] = 2;
+        let w = WakeCounts {
+            late_us,
+            spin_ns: 5,
+        };
+        assert_eq!(w.sleeps(), 100);
+        assert_eq!(w.late_quantile_us(0.5), 10.0);
+        assert_eq!(w.late_quantile_us(0.98), 10.0);
+        assert_eq!(w.late_quantile_us(0.99), 500.0);
+        let none = w.since(&w);
+        assert_eq!(none.sleeps(), 0);
+        assert!(none.late_quantile_us(0.5).is_nan());
     }
 }

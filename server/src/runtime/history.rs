@@ -132,6 +132,17 @@ impl HistoryWriter {
     }
 }
 
+/// Start times of every sample since `from_s`, oldest first.
+pub fn cycle_starts_s(ring: &SharedRing, from_s: f64) -> Vec<f64> {
+    let Ok(ring) = ring.lock() else {
+        return Vec::new();
+    };
+    ring.iter()
+        .map(|s| s.time_s)
+        .filter(|&t| t >= from_s)
+        .collect()
+}
+
 /// Samples of the last `seconds`, decimated to at most `rate_hz`, oldest first.
 pub fn read(ring: &SharedRing, seconds: f64, rate_hz: f64) -> Vec<HistorySample> {
     let Ok(ring) = ring.lock() else {
@@ -213,6 +224,9 @@ mod tests {
         assert!((20..=21).contains(&h.len()), "{}", h.len());
         assert!(h[0].time_s >= 9.998 - 2.0 - 1e-9);
         assert_eq!(h[0].q_rad.len(), 2);
+        let starts = cycle_starts_s(&ring, 9.0);
+        assert_eq!(starts.len(), 500);
+        assert!(starts.windows(2).all(|p| p[1] > p[0]));
         let all = read(&ring, 1.0, 500.0);
         assert!((500..=501).contains(&all.len()), "{}", all.len());
         // Jitter and an overrun followed by an immediate cycle never give close samples.

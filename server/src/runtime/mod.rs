@@ -36,7 +36,8 @@ pub use supervisor::Refusal;
 
 /// Commands waiting for the loop; a full queue refuses more (the API answers 503).
 pub const COMMAND_QUEUE: usize = 64;
-/// Events a subscriber may fall behind by before it is cut off.
+/// Events a subscriber may fall behind by before it is cut off (the default of
+/// [`RuntimeParts::event_queue`]).
 pub const EVENT_QUEUE: usize = 256;
 /// Seconds of history kept at loop rate.
 pub const HISTORY_S: f64 = 60.0;
@@ -189,6 +190,9 @@ pub struct RuntimeParts {
     pub controllers: controller::Controllers,
     /// Load-dependent limits (`None`: the fixed ±q_max).
     pub load: Option<Arc<LoadLimits>>,
+    /// Events each subscriber may fall behind by; one further and it is cut off (a WebSocket
+    /// client is closed with 1008).
+    pub event_queue: usize,
 }
 
 impl RuntimeParts {
@@ -197,6 +201,7 @@ impl RuntimeParts {
         Self {
             controllers: controller::Controllers::stand_in(cfg),
             load: None,
+            event_queue: EVENT_QUEUE,
         }
     }
 
@@ -206,6 +211,7 @@ impl RuntimeParts {
             controllers: controller::Controllers::for_arm(cfg)
                 .map_err(|e| StartError::Model(e.to_string()))?,
             load,
+            event_queue: EVENT_QUEUE,
         })
     }
 
@@ -281,6 +287,12 @@ impl RuntimeHandle {
     /// The latest state in wire form.
     pub fn state(&self) -> State {
         self.snapshot().to_state(&self.faults())
+    }
+
+    /// Start times of every recorded cycle since `from_s`, s, oldest first (undecimated: the load
+    /// bench derives exact period statistics from them).
+    pub fn cycle_starts_s(&self, from_s: f64) -> Vec<f64> {
+        history::cycle_starts_s(&self.history, from_s)
     }
 
     /// Recorded samples of the last `seconds`, decimated to `rate_hz`.
@@ -362,7 +374,7 @@ impl Runtime {
             });
         }
         let (state_tx, state_rx) = watch::channel(Snapshot::default());
-        let (events_tx, _) = broadcast::channel(EVENT_QUEUE);
+        let (events_tx, _) = broadcast::channel(parts.event_queue.max(1));
         let capacity = (cfg.control.rate_hz * HISTORY_S).ceil() as usize;
         let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
         let faults = Arc::new(Mutex::new(Vec::new()));

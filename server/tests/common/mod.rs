@@ -1,11 +1,17 @@
-//! Helpers of the CAN end-to-end tests: free loopback ports, child processes that die with the
-//! test, the server's address from its first stdout line, and a tiny HTTP/1.1 client (std only).
+//! Helpers shared by the integration tests: free loopback ports, child processes that die with
+//! the test, the server's address from its first stdout line, a tiny HTTP/1.1 client (std only),
+//! waiting for a mode, the server in this process ([`in_process`]) and WebSocket clients ([`ws`]).
+//! Each test crate uses a part of it.
 #![allow(dead_code, clippy::expect_used, clippy::unwrap_used)]
 
+pub mod in_process;
+pub mod ws;
+
+use std::future::Future;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream, UdpSocket};
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use std::sync::{Arc, Mutex, mpsc};
 use std::time::{Duration, Instant};
 
 /// A free loopback UDP port (bound and released; the OS does not hand it out again at once).
@@ -23,6 +29,8 @@ pub struct Proc {
     pub child: Child,
     /// Its stdout, line by line.
     pub lines: mpsc::Receiver<String>,
+    /// Its stderr so far, when captured ([`spawn_capturing`]); else it goes to the test's.
+    pub stderr: Option<Arc<Mutex<String>>>,
 }
 
 impl Drop for Proc {
@@ -33,12 +41,44 @@ impl Drop for Proc {
 }
 
 /// Starts `cmd` with stdout piped into [`Proc::lines`] and stderr inherited.
-pub fn spawn(mut cmd: Command) -> Proc {
+pub fn spawn(cmd: Command) -> Proc {
+    start(cmd, false)
+}
+
+/// Starts `cmd` with stdout piped into [`Proc::lines`] and stderr collected in [`Proc::stderr`].
+pub fn spawn_capturing(cmd: Command) -> Proc {
+    start(cmd, true)
+}
+
+fn start(mut cmd: Command, capture: bool) -> Proc {
     let mut child = cmd
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        .stderr(if capture {
+            Stdio::piped()
+        } else {
+            Stdio::inherit()
+        })
         .spawn()
         .unwrap();
+    let stderr = child.stderr.take().map(|mut err| {
+        let log = Arc::new(Mutex::new(String::new()));
+        let sink = log.clone();
+        std::thread::Builder::new()
+            .name("child-stderr".into())
+            .spawn(move || {
+                let mut buf = [0u8; 4096];
+                while let Ok(n) = err.read(&mut buf) {
+                    if n == 0 {
+                        break;
+                    }
+                    sink.lock()
+                        .unwrap()
+                        .push_str(&String::from_utf8_lossy(&buf[..n]));
+                }
+            })
+            .unwrap();
+        log
+    });
     let out = child.stdout.take().unwrap();
     let (tx, lines) = mpsc::channel();
     std::thread::Builder::new()
@@ -51,7 +91,11 @@ pub fn spawn(mut cmd: Command) -> Proc {
             }
         })
         .unwrap();
-    Proc { child, lines }
+    Proc {
+        child,
+        lines,
+        stderr,
+    }
 }
 
 /// The `pneumarm` binary with `args`.
@@ -63,6 +107,18 @@ pub fn pneumarm(args: &[&str]) -> Command {
 
 /// Starts `pneumarm serve` with `args` on 127.0.0.1:0 and returns it with its address.
 pub fn serve(args: &[&str]) -> (Proc, SocketAddr) {
+    serve_cmd(args, spawn)
+}
+
+/// [`serve`] with the server's info log captured in [`Proc::stderr`].
+pub fn serve_capturing(args: &[&str]) -> (Proc, SocketAddr) {
+    serve_cmd(args, |mut c| {
+        c.env("RUST_LOG", "info");
+        spawn_capturing(c)
+    })
+}
+
+fn serve_cmd(args: &[&str], spawn: impl FnOnce(Command) -> Proc) -> (Proc, SocketAddr) {
     let mut all = vec!["serve", "--addr", "127.0.0.1:0"];
     all.extend_from_slice(args);
     let p = spawn(pneumarm(&all));
@@ -143,6 +199,27 @@ pub fn wait_state(
         std::thread::sleep(Duration::from_millis(50));
     }
     (false, last)
+}
+
+/// Polls `state()` until its `mode` is `mode` and returns that state; panics after `within`.
+pub async fn wait_mode<F, Fut>(mut state: F, mode: &str, within: Duration) -> serde_json::Value
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = serde_json::Value>,
+{
+    let t0 = Instant::now();
+    loop {
+        let st = state().await;
+        if st["mode"] == mode {
+            return st;
+        }
+        assert!(
+            t0.elapsed() < within,
+            "mode {} after {within:?}, wanted {mode}",
+            st["mode"]
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }
 
 /// Runs a timing-bound end-to-end scenario up to `n` times and passes if one run passes. These

@@ -1,8 +1,17 @@
-//! `pneumarm bench load`: the runtime target of DESIGN.md §7. For each client count, a fresh
-//! server (control loop + HTTP on 127.0.0.1:0, in this process) runs while that many WebSocket
-//! clients stream state at `--client-rate-hz`; printed: the loop's period p50/p99/max, p99 period
-//! error and overruns during the measurement, and the clients' state latency (receipt time minus
-//! the state's `time_s`, both on the loop's clock) p50/p99/max. Loopback only, bounded in time.
+//! `pneumarm bench load`: the runtime targets of DESIGN.md §7. For each spin window, sleep slice
+//! and client count, a fresh server (control loop + HTTP on 127.0.0.1:0, in this process, started
+//! exactly as `serve` starts it) runs while that many WebSocket clients stream state at
+//! `--client-rate-hz`. Printed per row:
+//! - the loop's periods during the measurement, from the start time of every cycle the loop
+//!   recorded (p50/p99/max, p99 of |period − nominal|) and the overruns it counted;
+//! - how late its coarse sleeps woke (p50/p99/p99.9; the data for choosing `control.spin_us`),
+//!   the share of a core spent spinning and the loop thread's whole CPU share;
+//! - the clients' state latency: receipt time minus the state's `time_s` (the start of the cycle
+//!   that produced it), both on the loop's clock. It includes the state's age in the latest-value
+//!   channel when the client's timer fired (0 to 1 loop period) and the transport.
+//!
+//! Clients connect spread over the warm-up second, so their send timers have independent phases,
+//! as browsers that connect at different times do. Loopback only, bounded in time.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,16 +21,21 @@ use anyhow::Context;
 use clap::Args;
 use futures_util::{SinkExt, StreamExt};
 use pneumarm::config::ArmConfig;
-use pneumarm::protocol::{ClientMsg, LoopStats, ServerMsg};
+use pneumarm::protocol::ClientMsg;
+use serde::Deserialize;
 use tokio_tungstenite::tungstenite::Message;
 
 use super::median_p99;
-use crate::api::{self, AppState};
+use crate::api;
 use crate::cli::CliError;
+use crate::cli::serve::{Started, listen, start};
 use crate::plant::spec::PlantSpec;
-use crate::runtime::clock::MonotonicClock;
-use crate::runtime::planner::Planner;
-use crate::runtime::{Runtime, RuntimeParts};
+use crate::runtime::clock::{WakeCounts, WakeStats};
+
+/// Longest measurement per row, s: the loop's history (60 s) must still hold all of it.
+const MAX_SECONDS: f64 = 50.0;
+/// Warm-up before each measurement (clients connect during its first 800 ms).
+const WARM_UP: Duration = Duration::from_secs(1);
 
 /// Arguments of `pneumarm bench load`.
 #[derive(Debug, Args)]
@@ -32,7 +46,7 @@ pub struct LoadBenchArgs {
     /// State rate each client subscribes to, Hz.
     #[arg(long, default_value_t = 50.0)]
     pub client_rate_hz: f64,
-    /// Measured seconds per client count (after 1 s of warm-up).
+    /// Measured seconds per row (after 1 s of warm-up), at most 50.
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
     /// Plant backend.
@@ -41,6 +55,12 @@ pub struct LoadBenchArgs {
     /// Arm config (TOML); default: the built-in arm (500 Hz loop).
     #[arg(long, value_name = "FILE")]
     pub config: Option<std::path::PathBuf>,
+    /// Spin windows to compare, µs (overrides `control.spin_us`; default: the config's).
+    #[arg(long, value_delimiter = ',', value_name = "US")]
+    pub spin_us: Vec<f64>,
+    /// Sleep slices to compare, µs (overrides `control.sleep_slice_us`; default: the config's).
+    #[arg(long, value_delimiter = ',', value_name = "US")]
+    pub sleep_slice_us: Vec<f64>,
 }
 
 /// One measurement.
@@ -48,10 +68,16 @@ pub struct LoadBenchArgs {
 pub struct LoadFigures {
     /// Clients connected.
     pub clients: usize,
-    /// Loop timing over the measurement.
-    pub loop_stats: LoopStats,
+    /// Period percentiles over the measurement.
+    pub period: PeriodFigures,
     /// Overruns during the measurement.
     pub overruns: u64,
+    /// The clock's coarse sleeps during the measurement.
+    pub wake: WakeCounts,
+    /// Share of one core the loop thread used, %.
+    pub loop_cpu_pct: f64,
+    /// Measured seconds.
+    pub seconds: f64,
     /// States the clients received.
     pub states: usize,
     /// Latency p50, ms.
@@ -64,97 +90,165 @@ pub struct LoadFigures {
     pub failed_clients: usize,
 }
 
+/// Loop periods over one measurement, µs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PeriodFigures {
+    /// Periods measured.
+    pub count: usize,
+    /// Median period.
+    pub p50_us: f64,
+    /// 99th-percentile period.
+    pub p99_us: f64,
+    /// Longest period.
+    pub max_us: f64,
+    /// 99th percentile of |period − nominal|.
+    pub error_p99_us: f64,
+}
+
+impl PeriodFigures {
+    /// Figures of the periods between consecutive `starts_s`, against `nominal_us`.
+    pub fn from_starts(starts_s: &[f64], nominal_us: f64) -> Self {
+        let mut periods: Vec<f64> = starts_s.windows(2).map(|w| (w[1] - w[0]) * 1e6).collect();
+        let mut errors: Vec<f64> = periods.iter().map(|p| (p - nominal_us).abs()).collect();
+        let (p50, p99) = median_p99(&mut periods);
+        let (_, e99) = median_p99(&mut errors);
+        Self {
+            count: periods.len(),
+            p50_us: p50,
+            p99_us: p99,
+            max_us: periods.last().copied().unwrap_or(f64::NAN),
+            error_p99_us: e99,
+        }
+    }
+}
+
 /// Runs `pneumarm bench load`.
 pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     let cfg = crate::cli::config::load(args.config.as_deref())?;
-    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= 120.0) {
-        return Err(CliError::usage("--seconds must be in (0, 120]"));
+    if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= MAX_SECONDS) {
+        return Err(CliError::usage(format!(
+            "--seconds must be in (0, {MAX_SECONDS}]"
+        )));
     }
     if !(1.0..=100.0).contains(&args.client_rate_hz) {
         return Err(CliError::usage("--client-rate-hz must be in 1..=100"));
     }
+    let spins = or_default(&args.spin_us, cfg.control.spin_us);
+    let slices = or_default(&args.sleep_slice_us, cfg.control.sleep_slice_us);
     println!(
-        "bench load: {} Hz loop, plant {}, clients at {} Hz, {} s each",
-        cfg.control.rate_hz, args.plant, args.client_rate_hz, args.seconds
+        "bench load: {} Hz loop, plant {}, clients at {} Hz, {} s each; {}",
+        cfg.control.rate_hz,
+        args.plant,
+        args.client_rate_hz,
+        args.seconds,
+        machine_load()
     );
     println!(
-        "{:>7} {:>9} {:>9} {:>9} {:>11} {:>8} {:>8} {:>9} {:>9} {:>9}",
+        "{:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>10} {:>8} {:>7} {:>7} {:>8} {:>8} {:>8} {:>7} {:>8} {:>8} {:>9}",
+        "spin_us",
+        "slice_us",
         "clients",
         "p50_us",
         "p99_us",
         "max_us",
         "err_p99_us",
         "overruns",
+        "wake50",
+        "wake99",
+        "wake999",
+        "spin_cpu",
+        "loop_cpu",
         "states",
         "lat50_ms",
         "lat99_ms",
         "latmax_ms"
     );
-    for &n in &args.clients {
-        let f = measure(&cfg, args, n)?;
-        println!(
-            "{:>7} {:>9.0} {:>9.0} {:>9.0} {:>11.0} {:>8} {:>8} {:>9.2} {:>9.2} {:>9.2}{}",
-            f.clients,
-            f.loop_stats.period_p50_us,
-            f.loop_stats.period_p99_us,
-            f.loop_stats.period_max_us,
-            f.loop_stats.period_error_p99_us,
-            f.overruns,
-            f.states,
-            f.latency_p50_ms,
-            f.latency_p99_ms,
-            f.latency_max_ms,
-            if f.failed_clients > 0 {
-                format!("  ({} clients failed)", f.failed_clients)
-            } else {
-                String::new()
+    let steal0 = steal_ticks();
+    let t0 = Instant::now();
+    for &spin in &spins {
+        for &slice in &slices {
+            let mut row_cfg = cfg.clone();
+            row_cfg.control.spin_us = spin;
+            row_cfg.control.sleep_slice_us = slice;
+            row_cfg
+                .validate()
+                .map_err(|e| CliError::usage(format!("--spin-us / --sleep-slice-us: {e}")))?;
+            for &n in &args.clients {
+                let f = measure(&row_cfg, args, n)?;
+                let spin_pct = 100.0 * f.wake.spin_ns as f64 * 1e-9 / f.seconds;
+                println!(
+                    "{:>7.0} {:>8.0} {:>7} {:>7.0} {:>7.0} {:>7.0} {:>10.0} {:>8} {:>7.0} {:>7.0} {:>8.0} {:>7.1}% {:>7.1}% {:>7} {:>8.2} {:>8.2} {:>9.2}{}",
+                    spin,
+                    slice,
+                    f.clients,
+                    f.period.p50_us,
+                    f.period.p99_us,
+                    f.period.max_us,
+                    f.period.error_p99_us,
+                    f.overruns,
+                    f.wake.late_quantile_us(0.5),
+                    f.wake.late_quantile_us(0.99),
+                    f.wake.late_quantile_us(0.999),
+                    spin_pct,
+                    f.loop_cpu_pct,
+                    f.states,
+                    f.latency_p50_ms,
+                    f.latency_p99_ms,
+                    f.latency_max_ms,
+                    if f.failed_clients > 0 {
+                        format!("  ({} clients failed)", f.failed_clients)
+                    } else {
+                        String::new()
+                    }
+                );
             }
+        }
+    }
+    if let (Some(a), Some(b)) = (steal0, steal_ticks()) {
+        // /proc/stat counts in USER_HZ (100 on Linux) ticks, summed over the CPUs.
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let pct = 100.0 * (b.saturating_sub(a)) as f64
+            / 100.0
+            / (t0.elapsed().as_secs_f64() * cpus as f64);
+        println!(
+            "host steal during the run: {pct:.1} % of the CPUs; {}",
+            machine_load()
         );
     }
+    println!(
+        "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); spin_cpu, loop_cpu: % of one core"
+    );
     println!("goals (DESIGN.md §7): err_p99_us <= 100 and lat99_ms <= 10 at 200 clients");
     Ok(())
 }
 
-/// Measures one client count on a fresh server.
+fn or_default(given: &[f64], default: f64) -> Vec<f64> {
+    if given.is_empty() {
+        vec![default]
+    } else {
+        given.to_vec()
+    }
+}
+
+/// Measures one client count on a fresh server started as `serve` starts it.
 pub fn measure(
     cfg: &ArmConfig,
     args: &LoadBenchArgs,
     clients: usize,
 ) -> Result<LoadFigures, CliError> {
-    let plant = args
-        .plant
-        .open(cfg, 1)
-        .map_err(|e| CliError::usage(format!("--plant {}: {e}", args.plant)))?;
-    let planner = Planner::new(cfg).map_err(|e| CliError::usage(e.to_string()))?;
-    let parts = RuntimeParts::for_plant(cfg, &args.plant, planner.load_limits())
-        .context("building the controllers")?;
-    let start = Instant::now();
-    let rt = Runtime::start_with(
-        cfg,
-        plant,
-        Arc::new(MonotonicClock::starting_at(start)),
-        parts,
-    )
-    .context("starting the control loop")?;
-    let state = AppState::new(
-        rt.handle(),
-        Arc::new(planner),
-        Arc::new(cfg.clone()),
-        None,
-        None,
-        start,
-    );
+    let wake = Arc::new(WakeStats::new());
+    let Started { rt, state } = start(cfg, &args.plant, 1, None, None, Some(wake.clone()))?;
+    let start_instant = state.start;
     let handle = rt.handle();
     let server_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
+        .worker_threads(2)
         .thread_name("bench-http")
         .enable_all()
         .build()
         .context("server runtime")?;
-    let listener = server_rt
-        .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
-        .context("bind 127.0.0.1:0")?;
-    let addr = listener.local_addr().context("local address")?;
+    let (listener, addr) = server_rt
+        .block_on(listen("127.0.0.1:0".parse().context("loopback address")?))
+        .map_err(CliError::Failed)?;
     let stop = Arc::new(tokio::sync::Notify::new());
     let stop_server = stop.clone();
     let server = server_rt.spawn(async move {
@@ -172,21 +266,35 @@ pub fn measure(
     let measuring = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
     let url = format!("ws://{addr}/ws");
+    let spread = WARM_UP.mul_f64(0.8);
     let tasks: Vec<_> = (0..clients)
-        .map(|_| {
-            let url = url.clone();
-            let measuring = measuring.clone();
-            let done = done.clone();
-            let rate = args.client_rate_hz;
-            client_rt.spawn(client(url, rate, start, measuring, done))
+        .map(|i| {
+            let c = Client {
+                url: url.clone(),
+                rate_hz: args.client_rate_hz,
+                delay: spread.mul_f64(i as f64 / clients.max(1) as f64),
+                start: start_instant,
+                measuring: measuring.clone(),
+                done: done.clone(),
+            };
+            client_rt.spawn(c.run())
         })
         .collect();
 
-    std::thread::sleep(Duration::from_secs(1));
-    let before = handle.snapshot().loop_stats;
+    std::thread::sleep(WARM_UP);
+    let stats_before = handle.snapshot().loop_stats;
+    let wake_before = wake.read();
+    let cpu_before = loop_thread_cpu_ns();
+    let from_s = start_instant.elapsed().as_secs_f64();
     measuring.store(true, Ordering::SeqCst);
+    let t_measure = Instant::now();
     std::thread::sleep(Duration::from_millis((args.seconds * 1e3).round() as u64));
-    let after = handle.snapshot().loop_stats;
+    measuring.store(false, Ordering::SeqCst);
+    let seconds = t_measure.elapsed().as_secs_f64();
+    let stats_after = handle.snapshot().loop_stats;
+    let wake_during = wake.read().since(&wake_before);
+    let cpu_after = loop_thread_cpu_ns();
+    let starts = handle.cycle_starts_s(from_s);
     done.store(true, Ordering::SeqCst);
 
     let mut latencies_ms = Vec::new();
@@ -203,10 +311,17 @@ pub fn measure(
     let states = latencies_ms.len();
     let (p50, p99) = median_p99(&mut latencies_ms);
     let max = latencies_ms.last().copied().unwrap_or(f64::NAN);
+    let loop_cpu_pct = match (cpu_before, cpu_after) {
+        (Some(a), Some(b)) => 100.0 * b.saturating_sub(a) as f64 * 1e-9 / seconds,
+        _ => f64::NAN,
+    };
     Ok(LoadFigures {
         clients,
-        loop_stats: after,
-        overruns: after.overruns.saturating_sub(before.overruns),
+        period: PeriodFigures::from_starts(&starts, 1e6 / cfg.control.rate_hz),
+        overruns: stats_after.overruns.saturating_sub(stats_before.overruns),
+        wake: wake_during,
+        loop_cpu_pct,
+        seconds,
         states,
         latency_p50_ms: p50,
         latency_p99_ms: p99,
@@ -215,30 +330,104 @@ pub fn measure(
     })
 }
 
-/// One client: subscribes, then records the latency of every state while `measuring`.
-async fn client(
+/// CPU time of this process's `control-loop` thread so far, ns (Linux `schedstat`).
+fn loop_thread_cpu_ns() -> Option<u64> {
+    let tasks = std::fs::read_dir("/proc/self/task").ok()?;
+    for t in tasks.flatten() {
+        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
+        if comm.trim() == "control-loop" {
+            let stat = std::fs::read_to_string(t.path().join("schedstat")).ok()?;
+            return stat.split_whitespace().next()?.parse().ok();
+        }
+    }
+    None
+}
+
+/// Steal ticks of all CPUs so far (time the hypervisor ran something else), from `/proc/stat`.
+fn steal_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let cpu = stat.lines().next()?;
+    cpu.split_whitespace().nth(8)?.parse().ok()
+}
+
+/// The 1/5/15-minute load averages and the CPU count, for the record.
+fn machine_load() -> String {
+    let avg = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let three: Vec<&str> = avg.split_whitespace().take(3).collect();
+    format!("load average {} ({cpus} CPUs)", three.join(" "))
+}
+
+/// The only fields a client reads; serde skips the rest of the state without building it.
+#[derive(Deserialize)]
+struct Stamp {
+    #[serde(rename = "type")]
+    kind: String,
+    #[serde(default)]
+    time_s: f64,
+}
+
+/// One benchmark client.
+struct Client {
     url: String,
     rate_hz: f64,
+    delay: Duration,
     start: Instant,
     measuring: Arc<AtomicBool>,
     done: Arc<AtomicBool>,
-) -> Option<Vec<f64>> {
-    let (mut ws, _) = tokio_tungstenite::connect_async(url.as_str()).await.ok()?;
-    let sub = ClientMsg::Subscribe { rate_hz }.to_json();
-    ws.send(Message::Text(sub.into())).await.ok()?;
-    let mut out = Vec::new();
-    while !done.load(Ordering::Relaxed) {
-        let next = tokio::time::timeout(Duration::from_millis(200), ws.next()).await;
-        let Ok(Some(Ok(Message::Text(t)))) = next else {
-            continue;
-        };
-        let now_s = start.elapsed().as_secs_f64();
-        if let Ok(ServerMsg::State(s)) = ServerMsg::from_json(t.as_str())
-            && measuring.load(Ordering::Relaxed)
-        {
-            out.push((now_s - s.time_s) * 1e3);
+}
+
+impl Client {
+    /// Connects after `delay` with Nagle off (as a browser does), subscribes, then records the
+    /// latency of every state while `measuring`.
+    async fn run(self) -> Option<Vec<f64>> {
+        tokio::time::sleep(self.delay).await;
+        let (mut ws, _) =
+            tokio_tungstenite::connect_async_with_config(self.url.as_str(), None, true)
+                .await
+                .ok()?;
+        let sub = ClientMsg::Subscribe {
+            rate_hz: self.rate_hz,
         }
+        .to_json();
+        ws.send(Message::Text(sub.into())).await.ok()?;
+        let mut out = Vec::new();
+        while !self.done.load(Ordering::Relaxed) {
+            let next = tokio::time::timeout(Duration::from_millis(200), ws.next()).await;
+            let msg = match next {
+                Ok(Some(Ok(Message::Text(t)))) => t,
+                Ok(Some(Ok(_))) | Err(_) => continue,
+                // Dropped by the server: this client failed.
+                Ok(Some(Err(_)) | None) => return None,
+            };
+            let now_s = self.start.elapsed().as_secs_f64();
+            if self.measuring.load(Ordering::Relaxed)
+                && let Ok(s) = serde_json::from_str::<Stamp>(msg.as_str())
+                && s.kind == "state"
+            {
+                out.push((now_s - s.time_s) * 1e3);
+            }
+        }
+        let _ = ws.close(None).await;
+        Some(out)
     }
-    let _ = ws.close(None).await;
-    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn period_figures_come_from_consecutive_starts() {
+        // 101 starts 2 ms apart, one of them 300 µs late (a long period, then a short one).
+        let mut starts: Vec<f64> = (0..=100).map(|k| f64::from(k) * 0.002).collect();
+        starts[50] += 300e-6;
+        let f = PeriodFigures::from_starts(&starts, 2000.0);
+        assert_eq!(f.count, 100);
+        assert!((f.p50_us - 2000.0).abs() < 1e-6);
+        assert!((f.max_us - 2300.0).abs() < 1e-6);
+        // 2 of 100 periods are off by 300 µs: the p99 error sees them.
+        assert!((f.error_p99_us - 300.0).abs() < 1e-6, "{f:?}");
+        assert_eq!(PeriodFigures::from_starts(&[1.0], 2000.0).count, 0);
+    }
 }

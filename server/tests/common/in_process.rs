@@ -1,0 +1,101 @@
+//! The server in this process: the control loop on the ideal plant and the router's state, for
+//! tests that drive the router with `oneshot` or serve it over in-memory connections whose
+//! buffers the test sizes ([`DuplexListener`]).
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::serve::Listener;
+use pneumarm::config::ArmConfig;
+use pneumarm_server::api::AppState;
+use pneumarm_server::plant::IdealPlant;
+use pneumarm_server::runtime::clock::MonotonicClock;
+use pneumarm_server::runtime::planner::Planner;
+use pneumarm_server::runtime::{EVENT_QUEUE, Runtime, RuntimeParts};
+use tokio::io::DuplexStream;
+use tokio::sync::mpsc;
+
+/// A running loop and the state the router serves (the loop stops when this is dropped).
+pub struct InProcess {
+    /// What handlers get.
+    pub state: AppState,
+    /// The control thread.
+    pub rt: Runtime,
+}
+
+/// The built-in arm on the ideal plant, with the planner's load-dependent limits; commands need
+/// `token` if given.
+pub fn server(token: Option<&str>) -> InProcess {
+    server_with(token, EVENT_QUEUE)
+}
+
+/// [`server`] with a per-subscriber event queue of `event_queue`.
+pub fn server_with(token: Option<&str>, event_queue: usize) -> InProcess {
+    let cfg = ArmConfig::builtin().unwrap();
+    let planner = Planner::new(&cfg).unwrap();
+    let start = Instant::now();
+    let rt = Runtime::start_with(
+        &cfg,
+        Box::new(IdealPlant::new(cfg.n())),
+        Arc::new(MonotonicClock::starting_at(start)),
+        RuntimeParts {
+            load: planner.load_limits(),
+            event_queue,
+            ..RuntimeParts::stand_in(&cfg)
+        },
+    )
+    .unwrap();
+    let state = AppState::new(
+        rt.handle(),
+        Arc::new(planner),
+        Arc::new(cfg),
+        token.map(Into::into),
+        None,
+        start,
+    );
+    InProcess { state, rt }
+}
+
+/// Accepts in-memory connections handed to it by [`DuplexConnector::connect`]: `axum::serve`
+/// runs on it as on a TCP listener, and each connection's buffer is as small as the test says.
+pub struct DuplexListener {
+    rx: mpsc::Receiver<DuplexStream>,
+}
+
+/// Opens connections to a [`DuplexListener`].
+#[derive(Clone)]
+pub struct DuplexConnector {
+    tx: mpsc::Sender<DuplexStream>,
+}
+
+/// A listener and the connector that dials it.
+pub fn duplex_listener() -> (DuplexListener, DuplexConnector) {
+    let (tx, rx) = mpsc::channel(16);
+    (DuplexListener { rx }, DuplexConnector { tx })
+}
+
+impl DuplexConnector {
+    /// A new connection whose buffer holds `buffer` bytes each way.
+    pub async fn connect(&self, buffer: usize) -> DuplexStream {
+        let (client, server) = tokio::io::duplex(buffer);
+        self.tx.send(server).await.unwrap();
+        client
+    }
+}
+
+impl Listener for DuplexListener {
+    type Io = DuplexStream;
+    type Addr = &'static str;
+
+    async fn accept(&mut self) -> (Self::Io, Self::Addr) {
+        match self.rx.recv().await {
+            Some(io) => (io, "in-memory"),
+            // No connector left: no connection will ever come.
+            None => std::future::pending().await,
+        }
+    }
+
+    fn local_addr(&self) -> std::io::Result<Self::Addr> {
+        Ok("in-memory")
+    }
+}

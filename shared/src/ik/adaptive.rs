@@ -121,6 +121,13 @@ fn strictly_inside(q_rad: &[f64], qmax_rad: &[f64]) -> bool {
         .all(|(q, m)| q.abs() < m * (1.0 - 1e-9))
 }
 
+/// ξ(q) at a new iterate, if it can be given there and q is strictly inside it.
+fn refreshed_limits(limit_fn: &dyn LimitFn, q_rad: &[f64], n: usize) -> Option<JointVec> {
+    limit_fn
+        .qmax_rad(q_rad)
+        .filter(|m| m.len() == n && strictly_inside(q_rad, m))
+}
+
 fn limits_at(limit_fn: &dyn LimitFn, q_rad: &[f64], n: usize) -> Result<JointVec, IkError> {
     match limit_fn.qmax_rad(q_rad) {
         Some(m) if m.len() == n && m.iter().all(|v| v.is_finite() && *v > 0.0) => Ok(m),
@@ -280,9 +287,9 @@ pub fn continue_from(
                 }
                 Ok(Progress::Stepped { .. }) => {
                     total += 1;
-                    match limit_fn.qmax_rad(newton.q()) {
-                        Some(m) if m.len() == n && strictly_inside(newton.q(), &m) => qmax = m,
-                        _ => break,
+                    match refreshed_limits(limit_fn, newton.q(), n) {
+                        Some(m) => qmax = m,
+                        None => break,
                     }
                 }
                 Err(_) => break,
@@ -315,14 +322,7 @@ pub fn continue_from(
                 Ok(Progress::Converged(res)) => {
                     let cost = Cost::Barrier { qmax_rad: &qmax };
                     return Ok(AdaptiveSolution {
-                        solution: Solution {
-                            q_rad: newton.q().iter().copied().collect(),
-                            lambda: newton.lambda(),
-                            iterations: newton.iterations(),
-                            residual_m: res.constraint_m,
-                            stationarity: res.stationarity,
-                            cost: cost.value(newton.q()).unwrap_or(f64::INFINITY),
-                        },
+                        solution: Solution::from_iterate(&newton, &res, cost),
                         qmax_rad: qmax,
                         continuation_steps,
                         newton_steps: total,
@@ -331,9 +331,9 @@ pub fn continue_from(
                 }
                 Ok(Progress::Stepped { .. }) => {
                     total += 1;
-                    match limit_fn.qmax_rad(newton.q()) {
-                        Some(m) if m.len() == n && strictly_inside(newton.q(), &m) => qmax = m,
-                        _ => break,
+                    match refreshed_limits(limit_fn, newton.q(), n) {
+                        Some(m) => qmax = m,
+                        None => break,
                     }
                 }
                 Err(_) => break,

@@ -89,6 +89,20 @@ pub struct Solution {
     pub cost: f64,
 }
 
+impl Solution {
+    /// The Newton iterate as a solution, with its residuals and its cost under `cost`.
+    pub(crate) fn from_iterate(newton: &Newton, res: &Residuals, cost: Cost<'_>) -> Self {
+        Self {
+            q_rad: newton.q().iter().copied().collect(),
+            lambda: newton.lambda(),
+            iterations: newton.iterations(),
+            residual_m: res.constraint_m,
+            stationarity: res.stationarity,
+            cost: cost.value(newton.q()).unwrap_or(f64::INFINITY),
+        }
+    }
+}
+
 /// Why the input was refused.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum InvalidInput {
@@ -263,14 +277,7 @@ pub fn solve_attempt(
             offset: None,
         };
         let res = res.unwrap_or_else(|| newton.residuals(&problem));
-        Solution {
-            q_rad: newton.q().iter().copied().collect(),
-            lambda: newton.lambda(),
-            iterations: newton.iterations(),
-            residual_m: res.constraint_m,
-            stationarity: res.stationarity,
-            cost: cost.value(newton.q()).unwrap_or(f64::INFINITY),
-        }
+        Solution::from_iterate(newton, &res, cost)
     };
     if let Err(e) = validate(chain, qmax_rad, target_m, seed_rad, opts.method) {
         let n = chain.n();

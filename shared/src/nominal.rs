@@ -122,6 +122,12 @@ impl NominalModel {
         self.limits.surface(joint).floor_pressures_pa(theta_rad)
     }
 
+    /// (τ_min, τ_max) the muscles of joint `joint` can give at θ within the working pressures,
+    /// N·m (an empty span where a muscle cannot be kept taut).
+    pub fn torque_span_nm(&self, joint: usize, theta_rad: f64) -> (f64, f64) {
+        self.limits.surface(joint).torque_span_nm(theta_rad)
+    }
+
     /// ∂τ_req,i/∂q_i at q: how the gravity load of each joint changes as it turns, N·m/rad
     /// (negative for an upright arm: gravity helps it lean further).
     pub fn gravity_stiffness_nm_per_rad(&self, q_rad: &[f64]) -> JointVec {

@@ -53,6 +53,8 @@ pub enum Part {
     Schedule,
     /// Delay compensation (off: no Smith predictor).
     Delay,
+    /// Hysteresis compensation (off: no inverse of the muscles' pressure hysteresis).
+    Hysteresis,
 }
 
 /// Arguments of `pneumarm step-test`.
@@ -91,6 +93,7 @@ pub fn features(disable: &[Part]) -> Features {
         feedforward: !disable.contains(&Part::Feedforward),
         schedule: !disable.contains(&Part::Schedule),
         delay: !disable.contains(&Part::Delay),
+        hysteresis: !disable.contains(&Part::Hysteresis),
     }
 }
 

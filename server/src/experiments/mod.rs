@@ -348,3 +348,54 @@ pub fn summarise(suite: &Suite, outcomes: &[StepOutcome]) -> Summary {
     }
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A mid-size joint-1 step on the mismatched plant settles inside its hold with the tuned
+    /// proposed controller (the whole-arm mode and the hysteresis used to keep it ringing).
+    #[test]
+    fn proposed_settles_a_joint_1_step_on_the_mismatched_plant() {
+        let cfg = ArmConfig::builtin().unwrap();
+        assert!(
+            cfg.sim.mismatch.enabled,
+            "the test is about the default mismatch"
+        );
+        let model = NominalModel::from_config(&cfg).unwrap();
+        let step = StepSpec {
+            joint: 1,
+            from_deg: 0.0,
+            to_deg: 12.0,
+            pose_deg: vec![0.0; 6],
+            hold_s: 3.0,
+        };
+        let opts = RunOptions {
+            valves: ValvePreset::Fast,
+            features: Features::default(),
+            seed: 7,
+            record: false,
+        };
+        let run = |kind| run_step(&cfg, &model, kind, None, &step, 7, &opts).unwrap();
+        let StepOutcome::Ran { metrics: m, .. } = run(ControllerKind::Proposed) else {
+            panic!("a 12° step at rest is inside the limits");
+        };
+        let settle = m.settling_time_s.expect("settles within the hold");
+        assert!(settle < 2.5, "settling {settle} s");
+        assert!(m.overshoot_pct < 40.0, "overshoot {} %", m.overshoot_pct);
+        // And with the predictor off it is worse: the part is doing something.
+        let off = RunOptions {
+            features: Features {
+                delay: false,
+                ..Features::default()
+            },
+            ..opts.clone()
+        };
+        let StepOutcome::Ran { metrics: m_off, .. } =
+            run_step(&cfg, &model, ControllerKind::Proposed, None, &step, 7, &off).unwrap()
+        else {
+            panic!("not refused");
+        };
+        assert!(m_off.iae_rad_s > m.iae_rad_s, "{m_off:?} vs {m:?}");
+    }
+}

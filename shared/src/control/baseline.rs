@@ -58,7 +58,7 @@ impl Controller for BaselineController {
         let mut out = PressureVec::new();
         let rate: crate::JointVec = self
             .rate
-            .update(dt_s, &meas.qd_rad_s)
+            .update(dt_s, &meas.q_rad)
             .iter()
             .copied()
             .collect();
@@ -85,7 +85,7 @@ impl Controller for BaselineController {
     fn take_over(&mut self, meas: &Measurement, reference: &Reference, last: &PressureCommand) {
         let q_ref = clamp_reference(&self.model, self.margin_rad, &reference.q_rad);
         let mut offsets = PressureVec::new();
-        self.rate.reset(&meas.qd_rad_s);
+        self.rate.reset(&meas.q_rad, &meas.qd_rad_s);
         let rate = &meas.qd_rad_s;
         for i in 0..self.model.n() {
             let [p1, p2] = last.pressure_pa[i];

@@ -41,35 +41,49 @@ pub trait Controller {
     fn take_over(&mut self, meas: &Measurement, reference: &Reference, last: &PressureCommand);
 }
 
-/// Low-pass time constant of the measured joint rate used for rate feedback, s: damps the slow
-/// whole-arm mode (≈ 0.5 Hz) without feeding noise and the valves' delay into the fast local ones.
+/// Time constant of the rate estimate used for rate feedback, s: short against the loops'
+/// bandwidth (≈ 10-15 rad/s), long enough to smooth the encoder's 0.01° steps.
 pub const RATE_FILTER_S: f64 = 0.01;
 
-/// First-order low-pass of each joint's measured rate.
+/// Each joint's rate, estimated from the measured angles by a filtered difference. The
+/// controllers do not use a plant's own rate field: some plants (the CAN nodes) send it coarsely
+/// quantised or not at all.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct RateFilter {
+    last_q_rad: crate::JointVec,
     rate_rad_s: crate::JointVec,
 }
 
 impl RateFilter {
-    /// Filters `meas` by one step of `dt_s`; returns the filtered rates.
-    pub(crate) fn update(&mut self, dt_s: f64, meas: &[f64]) -> &[f64] {
-        if self.rate_rad_s.len() != meas.len() {
+    /// Advances by one step of `dt_s` with the measured angles `q_rad`; returns the rates.
+    pub(crate) fn update(&mut self, dt_s: f64, q_rad: &[f64]) -> &[f64] {
+        if self.last_q_rad.len() != q_rad.len() || dt_s <= 0.0 {
+            self.last_q_rad.clear();
+            self.last_q_rad.extend(q_rad.iter().copied());
             self.rate_rad_s.clear();
-            self.rate_rad_s.extend(meas.iter().copied());
+            self.rate_rad_s
+                .extend(std::iter::repeat_n(0.0, q_rad.len()));
         } else {
             let a = 1.0 - (-dt_s / RATE_FILTER_S).exp();
-            for (f, m) in self.rate_rad_s.iter_mut().zip(meas) {
-                *f += a * (m - *f);
+            for ((f, last), q) in self
+                .rate_rad_s
+                .iter_mut()
+                .zip(&mut self.last_q_rad)
+                .zip(q_rad)
+            {
+                *f += a * ((q - *last) / dt_s - *f);
+                *last = *q;
             }
         }
         &self.rate_rad_s
     }
 
-    /// Starts again from `meas`.
-    pub(crate) fn reset(&mut self, meas: &[f64]) {
+    /// Starts again at the angles `q_rad` with the rates `qd_rad_s`.
+    pub(crate) fn reset(&mut self, q_rad: &[f64], qd_rad_s: &[f64]) {
+        self.last_q_rad.clear();
+        self.last_q_rad.extend(q_rad.iter().copied());
         self.rate_rad_s.clear();
-        self.rate_rad_s.extend(meas.iter().copied());
+        self.rate_rad_s.extend(qd_rad_s.iter().copied());
     }
 }
 

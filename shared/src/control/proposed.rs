@@ -22,6 +22,10 @@ use crate::{JointVec, PressureVec};
 
 /// Longest transport delay the predictor can hold, in control steps.
 const DELAY_CAPACITY: usize = 512;
+/// Share of a joint's torque headroom (at the reference, towards the error) the P term may ask
+/// for: the rest stays for the rate term to brake with, so a large step does not run into the
+/// target at full torque behind the valves' delay.
+const P_HEADROOM_SHARE: f64 = 0.5;
 /// Damping ratio the predictor's joint model assumes for the bare joint (braid friction and
 /// air flow; the nominal model has no damping term, a light one keeps the model's free
 /// oscillation from outliving the real joint's).
@@ -36,6 +40,8 @@ pub struct Features {
     pub schedule: bool,
     /// Smith predictor for the transport delay (off: feedback on the measured angle and rate).
     pub delay: bool,
+    /// Inverse of the muscles' pressure hysteresis (off: the pressures as computed).
+    pub hysteresis: bool,
 }
 
 impl Default for Features {
@@ -44,6 +50,7 @@ impl Default for Features {
             feedforward: true,
             schedule: true,
             delay: true,
+            hysteresis: true,
         }
     }
 }
@@ -72,14 +79,24 @@ pub struct LoopDesign {
     pub kappa_nm_per_rad: JointVec,
     /// Integral gains, N·m per rad·s.
     pub ki_nm_per_rad_s: JointVec,
+    /// Per joint, the error range the P term acts on, `[−below, above]`, rad: beyond it the P
+    /// demand would exceed [`P_HEADROOM_SHARE`] of the torque headroom.
+    pub error_cap_rad: arrayvec::ArrayVec<[f64; 2], { crate::MAX_JOINTS }>,
     /// A bound on the predictor model's fastest rate (Gershgorin on M⁻¹K and M⁻¹C), 1/s.
     pub model_rate_max_per_s: f64,
 }
 
 impl LoopDesign {
-    /// The design for mass matrix `mass` (n × n block used), net stiffnesses `k`, behind valves
-    /// of dead time plus lag `t_s`.
-    pub fn new(gains: &ProposedGains, mass: JointMatrix, k: &[f64], t_s: f64) -> Self {
+    /// The design for mass matrix `mass` (n × n block used), net stiffnesses `k` and torque
+    /// headroom `[below, above]` (N·m, ≥ 0) at the working point, behind valves of dead time
+    /// plus lag `t_s`.
+    pub fn new(
+        gains: &ProposedGains,
+        mass: JointMatrix,
+        k: &[f64],
+        headroom_nm: &[[f64; 2]],
+        t_s: f64,
+    ) -> Self {
         let n = k.len();
         let omega = gains.bandwidth / t_s.max(1e-4);
         let mut padded = mass;
@@ -108,7 +125,18 @@ impl LoopDesign {
             stiff = stiff.max(ks);
             damp = damp.max(cs);
         }
+        let error_cap_rad = (0..n)
+            .map(|i| {
+                let p = (mass[(i, i)] * omega * omega).max(1e-9);
+                let [below, above] = headroom_nm.get(i).copied().unwrap_or([0.0, 0.0]);
+                [
+                    P_HEADROOM_SHARE * below.max(0.0) / p,
+                    P_HEADROOM_SHARE * above.max(0.0) / p,
+                ]
+            })
+            .collect();
         Self {
+            error_cap_rad,
             model_rate_max_per_s: stiff.sqrt().max(damp),
             omega_rad_s: omega,
             zeta: gains.damping,
@@ -246,7 +274,15 @@ pub struct ProposedController {
     design: LoopDesign,
     fade: FadingOffset,
     rate: RateFilter,
+    /// Per muscle: the last pressure asked for and the direction it last moved (±1).
+    hyst_state: arrayvec::ArrayVec<[(f64, f64); 2], { crate::MAX_JOINTS }>,
 }
+
+/// Fraction of the muscles' hysteresis offset the inverse adds in the direction of motion: a
+/// small reversal only moves along a minor loop, so the full offset would overshoot it.
+const HYSTERESIS_COMPENSATION: f64 = 0.5;
+/// Pressure change below which the direction of a muscle's command is kept, Pa.
+const HYSTERESIS_DEADBAND_PA: f64 = 200.0;
 
 impl ProposedController {
     /// A controller for `model` with the gains of `cfg` and the valves' measured timing.
@@ -275,7 +311,7 @@ impl ProposedController {
             features: Features::default(),
             margin_rad: cfg.reference_margin_deg.to_radians(),
             timing: valves,
-            design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, t),
+            design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, &[], t),
             fixed,
             fixed_mass,
             integral_nm: std::iter::repeat_n(0.0, n).collect(),
@@ -285,8 +321,29 @@ impl ProposedController {
             points: arrayvec::ArrayVec::new(),
             fade: FadingOffset::default(),
             rate: RateFilter::default(),
+            hyst_state: std::iter::repeat_n([(0.0, 0.0); 2], n).collect(),
             model,
         }
+    }
+
+    /// The inverse hysteresis: each muscle's pressure plus a share of the hysteresis offset in
+    /// the direction its command last moved, so the effective pressure follows the one computed.
+    fn compensate(&mut self, i: usize, pair: [f64; 2]) -> [f64; 2] {
+        if !self.features.hysteresis {
+            return pair;
+        }
+        let h = HYSTERESIS_COMPENSATION * self.model.joint().muscle().hysteresis_pa();
+        let mut out = pair;
+        for m in 0..2 {
+            let (last, dir) = &mut self.hyst_state[i][m];
+            let change = pair[m] - *last;
+            if change.abs() > HYSTERESIS_DEADBAND_PA {
+                *dir = change.signum();
+                *last = pair[m];
+            }
+            out[m] = pair[m] + h * *dir;
+        }
+        out
     }
 
     /// The gains in use.
@@ -337,7 +394,10 @@ impl ProposedController {
         let gravity_k = self.model.gravity_stiffness_nm_per_rad(q_ref);
         self.points.clear();
         let mut k = JointVec::new();
+        let mut headroom = arrayvec::ArrayVec::<[f64; 2], { crate::MAX_JOINTS }>::new();
         for i in 0..self.model.n() {
+            let (lo, hi) = self.model.torque_span_nm(i, q_ref[i]);
+            headroom.push([tau[i] - lo, hi - tau[i]]);
             let ff_pa = if self.features.feedforward {
                 self.model
                     .pressures_for_torque(i, q_ref[i], tau[i])
@@ -373,7 +433,7 @@ impl ProposedController {
             self.fixed_mass
         };
         let t = self.timing.mean_delay_s() + self.timing.mean_lag_s();
-        self.design = LoopDesign::new(&self.gains, mass, &k, t);
+        self.design = LoopDesign::new(&self.gains, mass, &k, &headroom, t);
         self.cached_ref.clear();
         self.cached_ref.extend(q_ref.iter().copied());
     }
@@ -437,13 +497,20 @@ impl ProposedController {
         let d = &self.design;
         let (w2, c) = (d.omega_rad_s * d.omega_rad_s, 2.0 * d.zeta * d.omega_rad_s);
         let n = e.len();
+        // The P term sees the error within the caps (a large step asks for part of the torque).
+        let capped: JointVec = (0..n)
+            .map(|j| {
+                let [below, above] = d.error_cap_rad.get(j).copied().unwrap_or([0.0, 0.0]);
+                e[j].clamp(-below, above)
+            })
+            .collect();
         (0..n)
             .map(|i| {
                 let mut t = 0.0;
                 for j in 0..n {
-                    t += d.mass[(i, j)] * (w2 * e[j] - c * rate[j]);
+                    t += d.mass[(i, j)] * (w2 * capped[j] - c * rate[j]);
                 }
-                t - d.kappa_nm_per_rad[i] * e[i]
+                t - d.kappa_nm_per_rad[i] * capped[i]
             })
             .collect()
     }
@@ -465,7 +532,7 @@ impl Controller for ProposedController {
             self.predictor
                 .advance(dt_s, &w, alpha, &self.design, steps, &mut ahead[..n]);
         }
-        let filtered = self.rate.update(dt_s, &meas.qd_rad_s);
+        let filtered = self.rate.update(dt_s, &meas.q_rad);
         let rate: JointVec = (0..n).map(|i| filtered[i] + ahead[i][1]).collect();
         let e: JointVec = (0..n)
             .map(|i| q_ref[i] - (meas.q_rad[i] + ahead[i][0]))
@@ -481,6 +548,7 @@ impl Controller for ProposedController {
             if !(saturated && v.signum() == e[i].signum()) {
                 self.integral_nm[i] += self.design.ki_nm_per_rad_s[i] * e[i] * dt_s;
             }
+            let pair = self.compensate(i, pair);
             let [o1, o2] = self.fade.take(i, dt_s);
             out.push([
                 (pair[0] + o1).clamp(0.0, p_max),
@@ -496,7 +564,7 @@ impl Controller for ProposedController {
         self.refresh(&q_ref);
         let n = self.model.n();
         let mut offsets = PressureVec::new();
-        self.rate.reset(&meas.qd_rad_s);
+        self.rate.reset(&meas.q_rad, &meas.qd_rad_s);
         let e: JointVec = (0..n).map(|i| q_ref[i] - meas.q_rad[i]).collect();
         let fb = self.feedback_nm(&e, &meas.qd_rad_s);
         let mut w = JointVec::new();
@@ -511,6 +579,7 @@ impl Controller for ProposedController {
             self.last_v_rad[i] = v;
             w.push(self.ff_equilibrium(&q_ref, i) + v);
             let (pair, _) = self.pressures(&wp, v);
+            self.hyst_state[i] = [(pair[0], 0.0), (pair[1], 0.0)];
             offsets.push([p1 - pair[0], p2 - pair[1]]);
         }
         self.predictor.fill(&w);

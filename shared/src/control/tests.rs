@@ -101,6 +101,7 @@ fn feedforward_alone_at_zero_error() {
     let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
     p.set_features(Features {
         delay: false,
+        hysteresis: false,
         ..Features::default()
     });
     let q = [0.2, 0.1, -0.1, 0.05, 0.0, 0.1];

@@ -17,6 +17,7 @@ use pneumarm::config::ArmConfig;
 use pneumarm::protocol::Mode;
 use pneumarm_server::plant::can::CanSpec;
 use pneumarm_server::runtime::clock::MonotonicClock;
+use pneumarm_server::runtime::planner::Planner;
 use pneumarm_server::runtime::{CommandKind, Runtime};
 
 struct Kill(Child);
@@ -77,9 +78,12 @@ fn a_joint_goal_is_reached_over_can_and_a_dead_heartbeat_latches_fault() {
             let goal = [0.15, -0.1, 0.1, 0.0, 0.05, -0.1];
             assert!(wait_for(1.0, || h.snapshot().mode == Mode::Idle
                 && !h.snapshot().q_rad.is_empty()));
+            let plan = Planner::new(&cfg)
+                .unwrap()
+                .plan_joints(&goal, Some(1.0), &h.snapshot().q_ref_rad)
+                .unwrap();
             h.send(CommandKind::Move {
-                q_goal_rad: goal.iter().copied().collect(),
-                duration_s: 1.0,
+                plan: Box::new(plan),
                 goal_m: None,
             })
             .unwrap();

@@ -3,8 +3,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-use std::sync::Arc;
 use std::sync::mpsc::sync_channel;
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use pneumarm::JointVec;
@@ -13,6 +13,7 @@ use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::{EventKind, Mode};
 use pneumarm_server::plant::{IdealPlant, Plant, PlantError};
 use pneumarm_server::runtime::clock::{Clock, FakeClock};
+use pneumarm_server::runtime::planner::Planner;
 use pneumarm_server::runtime::{
     COMMAND_QUEUE, CommandKind, ControlLoop, Refusal, Runtime, RuntimeHandle, SendError,
 };
@@ -53,10 +54,18 @@ fn answer(
     rx.try_recv().unwrap()
 }
 
-fn moves(goal: &[f64]) -> CommandKind {
+/// A joint move to `goal` from the reference `h` publishes (before the first cycle: the ideal
+/// plant's rest at q = 0), planned as the API plans it.
+fn moves(h: &RuntimeHandle, goal: &[f64]) -> CommandKind {
+    static PLANNER: OnceLock<Planner> = OnceLock::new();
+    let planner = PLANNER.get_or_init(|| Planner::new(&cfg()).unwrap());
+    let mut from = h.snapshot().q_ref_rad;
+    if from.is_empty() {
+        from = q(&[0.0; 6]);
+    }
+    let plan = planner.plan_joints(goal, Some(0.5), &from).unwrap();
     CommandKind::Move {
-        q_goal_rad: q(goal),
-        duration_s: 0.5,
+        plan: Box::new(plan),
         goal_m: None,
     }
 }
@@ -71,7 +80,7 @@ fn a_move_ends_in_holding_at_the_goal() {
     assert_eq!(h.snapshot().mode, Mode::Idle);
     let goal = [0.2, -0.1, 0.1, 0.0, 0.05, -0.2];
     assert_eq!(
-        answer(&mut core, &h, &mut t, moves(&goal)),
+        answer(&mut core, &h, &mut t, moves(&h, &goal)),
         Ok(Mode::Moving)
     );
     run_for(&mut core, &mut t, 0.2);
@@ -113,7 +122,7 @@ fn estop_latches_until_reset_and_reset_never_moves() {
         &mut core,
         &h,
         &mut t,
-        moves(&[0.3, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        moves(&h, &[0.3, 0.0, 0.0, 0.0, 0.0, 0.0]),
     )
     .unwrap();
     run_for(&mut core, &mut t, 0.3);
@@ -121,7 +130,7 @@ fn estop_latches_until_reset_and_reset_never_moves() {
         answer(&mut core, &h, &mut t, CommandKind::Estop),
         Ok(Mode::Estop)
     );
-    let refused = answer(&mut core, &h, &mut t, moves(&[0.0; 6]));
+    let refused = answer(&mut core, &h, &mut t, moves(&h, &[0.0; 6]));
     assert_eq!(refused, Err(Refusal::Latched(Mode::Estop)));
     run_for(&mut core, &mut t, 0.5);
     assert_eq!(h.snapshot().mode, Mode::Estop);
@@ -138,7 +147,7 @@ fn estop_latches_until_reset_and_reset_never_moves() {
         assert!((a - b).abs() < 1e-12);
     }
     assert_eq!(
-        answer(&mut core, &h, &mut t, moves(&[0.0; 6])),
+        answer(&mut core, &h, &mut t, moves(&h, &[0.0; 6])),
         Ok(Mode::Moving)
     );
 }
@@ -152,7 +161,7 @@ fn stop_holds_the_measured_position_latched() {
         &mut core,
         &h,
         &mut t,
-        moves(&[0.4, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        moves(&h, &[0.4, 0.0, 0.0, 0.0, 0.0, 0.0]),
     )
     .unwrap();
     run_for(&mut core, &mut t, 0.3);
@@ -297,7 +306,7 @@ fn a_plant_failure_latches_fault_and_safe_state() {
             .all(|p| *p == 0.0)
     );
     assert_eq!(
-        answer(&mut core, &h, &mut t, moves(&[0.0; 6])),
+        answer(&mut core, &h, &mut t, moves(&h, &[0.0; 6])),
         Err(Refusal::Latched(Mode::Fault))
     );
     fail.store(false, std::sync::atomic::Ordering::SeqCst);

@@ -60,8 +60,9 @@ pub async fn joints(
     duration_s: Option<f64>,
 ) -> Result<GoalAccepted, ApiError> {
     refuse_if_latched(state)?;
+    let planner = state.planner.clone();
     let q_ref = state.rt.snapshot().q_ref_rad;
-    let plan = state.planner.plan_joints(&q_rad, duration_s, &q_ref)?;
+    let plan = blocking(move || planner.plan_joints(&q_rad, duration_s, &q_ref)).await??;
     start(state, plan, None).await
 }
 
@@ -77,8 +78,7 @@ async fn start(
     state
         .rt
         .request(CommandKind::Move {
-            q_goal_rad: plan.q_goal_rad,
-            duration_s: plan.duration_s,
+            plan: Box::new(plan),
             goal_m,
         })
         .await?;
@@ -91,8 +91,7 @@ pub async fn teleop(state: &AppState, x_m: f64, y_m: f64) -> Result<Mode, ApiErr
     finite("y_m", y_m)?;
     refuse_if_latched(state)?;
     let planner = state.planner.clone();
-    let q_ref = state.rt.snapshot().q_ref_rad;
-    let q_goal = blocking(move || planner.plan_teleop([x_m, y_m], &q_ref)).await??;
+    let q_goal = blocking(move || planner.plan_teleop([x_m, y_m])).await??;
     Ok(state
         .rt
         .request(CommandKind::Teleop {
@@ -113,13 +112,13 @@ pub async fn simple(state: &AppState, kind: CommandKind) -> Result<Mode, ApiErro
     Ok(state.rt.request(kind).await?)
 }
 
-/// IK without motion: the solution and the limits at it.
+/// IK without motion: the adaptive solution (self-consistent with the load-dependent limits, the
+/// same one a goal moves to) and the limits at it.
 pub async fn ik(state: &AppState, x_m: f64, y_m: f64) -> Result<IkAnswer, ApiError> {
     finite("x_m", x_m)?;
     finite("y_m", y_m)?;
     let planner = state.planner.clone();
-    let seed = state.rt.snapshot().q_ref_rad;
-    let sol = blocking(move || planner.ik([x_m, y_m], &seed)).await??;
+    let sol = blocking(move || planner.ik([x_m, y_m])).await??;
     Ok(IkAnswer {
         q_limit_rad: state.planner.limits_rad(&sol.q_rad).to_vec(),
         q_rad: sol.q_rad.to_vec(),

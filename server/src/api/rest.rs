@@ -41,13 +41,14 @@ pub async fn state(State(s): State<AppState>) -> Json<ArmState> {
     Json(s.rt.state())
 }
 
-/// Moves the tool to a goal along a planned trajectory.
+/// Moves the tool to a goal: the adaptive IK solution (inside the load-dependent limits at itself),
+/// reached on a joint-space trapezoid within the speed limits, stretched to `duration_s` if longer.
 #[utoipa::path(post, path = "/api/goal", tag = "commands", request_body = GoalRequest,
     responses(
         (status = 202, description = "Planned and started", body = GoalAccepted),
         (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
         (status = 409, description = "A stop, e-stop or fault is latched", body = pneumarm::protocol::ErrorBody),
-        (status = 422, description = "Unreachable (with closest_m), wrong types or values", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "Unreachable (with closest_m), wrong types or values, or a move that would leave the current limits on the way", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn goal(
     State(s): State<AppState>,
@@ -57,12 +58,12 @@ pub async fn goal(
     Ok((StatusCode::ACCEPTED, Json(a)))
 }
 
-/// Moves the joints to a goal.
+/// Moves the joints to a goal on a joint-space trapezoid within the speed limits.
 #[utoipa::path(post, path = "/api/joints", tag = "commands", request_body = JointsRequest,
     responses(
         (status = 202, description = "Planned and started", body = GoalAccepted),
         (status = 409, description = "Latched", body = pneumarm::protocol::ErrorBody),
-        (status = 422, description = "Outside the limits or of the wrong length", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "Outside the limits, of the wrong length, or a move that would leave the current limits on the way", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn joints(
     State(s): State<AppState>,
@@ -82,7 +83,8 @@ pub struct IkQuery {
     pub y_m: f64,
 }
 
-/// The IK solution for a tool target (no motion).
+/// The adaptive IK solution for a tool target (no motion): the joint goal `POST /api/goal` would
+/// move to, self-consistent with the load-dependent limits.
 #[utoipa::path(get, path = "/api/ik", tag = "planning", params(IkQuery),
     responses(
         (status = 200, description = "Solution and the limits at it", body = IkAnswer),

@@ -22,9 +22,9 @@ use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
 use super::planner::{LimitVec, current_limits};
+use super::reference::Reference;
 use super::stats::PeriodStats;
 use super::supervisor::{Refusal, Request, Supervisor};
-use super::trajectory::Reference;
 use super::{Command, CommandKind, Event, Reply, STATS_WINDOW_S, Snapshot, StartError, zeros};
 use crate::plant::Plant;
 
@@ -65,6 +65,7 @@ pub struct ControlLoop {
     sup: Supervisor,
     safe_state: SafeState,
     reference: Reference,
+    teleop_speed_rad_s: f64,
     move_end_s: f64,
     goal_m: Option<[f64; 2]>,
     goal_q: JointVec,
@@ -109,6 +110,7 @@ impl ControlLoop {
             sup: Supervisor::new(cfg.safety.teleop_watchdog_ms / 1000.0),
             safe_state: cfg.safety.safe_state,
             reference: Reference::Hold,
+            teleop_speed_rad_s: parts.teleop_speed_rad_s,
             move_end_s: 0.0,
             goal_m: None,
             goal_q: zeros(n),
@@ -225,7 +227,7 @@ impl ControlLoop {
 
     fn handle(&mut self, c: Command, now_s: f64) {
         let before = self.sup.mode();
-        let result = self.apply(&c.kind, now_s);
+        let result = self.apply(c.kind, now_s);
         let after = self.sup.mode();
         if after != before {
             self.emit(
@@ -242,26 +244,24 @@ impl ControlLoop {
         }
     }
 
-    fn apply(&mut self, kind: &CommandKind, now_s: f64) -> Result<(), Refusal> {
+    /// Takes the command by value: a plan's trajectory moves into the reference, never copied.
+    fn apply(&mut self, kind: CommandKind, now_s: f64) -> Result<(), Refusal> {
         match kind {
-            CommandKind::Move {
-                q_goal_rad,
-                duration_s,
-                goal_m,
-            } => {
-                if q_goal_rad.len() != self.n {
+            CommandKind::Move { plan, goal_m } => {
+                if plan.q_goal_rad.len() != self.n {
                     return Err(Refusal::BadGoal);
                 }
                 self.sup.request(Request::Move, now_s)?;
-                self.goal_q.clone_from(q_goal_rad);
+                self.goal_q.clone_from(&plan.q_goal_rad);
+                // The trajectory starts at the reference the planner saw (a few ms ago; the
+                // same one while holding). The one it replaces is freed here: a rare path, like
+                // a reply.
+                self.move_end_s = now_s + plan.duration_s;
+                self.goal_m = goal_m;
                 self.reference = Reference::Move {
-                    from: self.q_ref.clone(),
-                    to: q_goal_rad.clone(),
+                    trajectory: plan.trajectory,
                     t0_s: now_s,
-                    duration_s: *duration_s,
                 };
-                self.move_end_s = now_s + duration_s;
-                self.goal_m = *goal_m;
             }
             CommandKind::Teleop { q_goal_rad, goal_m } => {
                 if q_goal_rad.len() != self.n {
@@ -269,9 +269,10 @@ impl ControlLoop {
                 }
                 self.sup.request(Request::Teleop, now_s)?;
                 self.reference = Reference::Track {
-                    target: q_goal_rad.clone(),
+                    target: q_goal_rad,
+                    speed_rad_s: self.teleop_speed_rad_s,
                 };
-                self.goal_m = Some(*goal_m);
+                self.goal_m = Some(goal_m);
             }
             CommandKind::Stop => {
                 self.sup.request(Request::Stop, now_s)?;
@@ -304,12 +305,12 @@ impl ControlLoop {
             }
             CommandKind::SetController(k) => {
                 self.sup.request(Request::Controller, now_s)?;
-                if *k != self.kind {
-                    self.kind = *k;
+                if k != self.kind {
+                    self.kind = k;
                     // Bumpless: the new controller continues from the last command.
                     self.controllers
                         .switch_to(self.kind, &self.meas, &self.q_ref);
-                    self.emit(now_s, EventKind::ControllerChanged { controller: *k });
+                    self.emit(now_s, EventKind::ControllerChanged { controller: k });
                 }
             }
         }

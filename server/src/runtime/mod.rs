@@ -12,9 +12,9 @@ pub mod control_loop;
 pub mod controller;
 pub mod history;
 pub mod planner;
+pub mod reference;
 pub mod stats;
 pub mod supervisor;
-pub mod trajectory;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
@@ -22,6 +22,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use pneumarm::config::ArmConfig;
+use pneumarm::control::trajectory::MotionLimits;
 use pneumarm::limits::LoadLimits;
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
 use pneumarm::{JointVec, PressureVec};
@@ -47,12 +48,10 @@ pub const STATS_WINDOW_S: f64 = 10.0;
 /// What a command asks of the loop.
 #[derive(Debug, Clone, PartialEq)]
 pub enum CommandKind {
-    /// A planned minimum-jerk move.
+    /// A planned move (the planner made and checked its trajectory).
     Move {
-        /// Joint goal, rad.
-        q_goal_rad: JointVec,
-        /// Duration, s.
-        duration_s: f64,
+        /// The plan: goal, duration and trajectory.
+        plan: Box<planner::Plan>,
         /// The end-effector goal it came from, if any.
         goal_m: Option<[f64; 2]>,
     },
@@ -188,6 +187,8 @@ pub enum StartError {
 pub struct RuntimeParts {
     /// The joint controllers.
     pub controllers: controller::Controllers,
+    /// Largest joint speed of the teleop tracker, rad/s (the planner's move speed limit).
+    pub teleop_speed_rad_s: f64,
     /// Load-dependent limits (`None`: the fixed ±q_max).
     pub load: Option<Arc<LoadLimits>>,
     /// Events each subscriber may fall behind by; one further and it is cut off (a WebSocket
@@ -200,6 +201,7 @@ impl RuntimeParts {
     pub fn stand_in(cfg: &ArmConfig) -> Self {
         Self {
             controllers: controller::Controllers::stand_in(cfg),
+            teleop_speed_rad_s: MotionLimits::default().max_velocity_rad_s,
             load: None,
             event_queue: EVENT_QUEUE,
         }
@@ -210,6 +212,7 @@ impl RuntimeParts {
         Ok(Self {
             controllers: controller::Controllers::for_arm(cfg)
                 .map_err(|e| StartError::Model(e.to_string()))?,
+            teleop_speed_rad_s: MotionLimits::default().max_velocity_rad_s,
             load,
             event_queue: EVENT_QUEUE,
         })

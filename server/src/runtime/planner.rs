@@ -1,33 +1,41 @@
-//! Planning off the loop thread: IK for end-effector goals, limit checks for joint goals, move
-//! durations from the speed limits. The loop receives finished plans ([`Plan`]).
-//!
-//! Seams: [`IkSolver`] is [`KktIk`] (`pneumarm::ik`'s KKT Newton with the barrier cost, made
-//! self-consistent with the load-dependent limits by tightening q_max and re-solving; falls back to
-//! [`StandInIk`], damped least squares, when Newton does not converge) and [`Planner::limits_rad`]
-//! (`pneumarm::limits::LoadLimits` at the pose, inside the fixed ±q_max). When the adaptive
-//! (continuation) solver of eq. 18 lands, it replaces the tightening loop in [`KktIk::solve`].
+//! Planning off the loop thread, on `pneumarm`'s own solvers: IK for tool goals with the
+//! load-dependent limits (`pneumarm::ik::adaptive`, the continuation of eq. 18: the solution lies
+//! inside the limits at itself), limit checks for joint goals, and the move itself
+//! (`pneumarm::control::trajectory::joint_move`: a synchronised trapezoid within the speed and
+//! acceleration limits, checked against the current limits along the way). The loop receives
+//! finished plans ([`Plan`]) and only samples them.
 
 use std::sync::{Arc, Mutex};
 
 use arrayvec::ArrayVec;
-use nalgebra::Vector2;
 use pneumarm::config::ArmConfig;
-use pneumarm::ik::{self, IkError};
+use pneumarm::control::trajectory::{MotionLimits, Trajectory, TrajectoryError, joint_move};
+use pneumarm::ik::IkError;
+use pneumarm::ik::adaptive::{
+    AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, LimitFn, continue_from,
+    solve_adaptive_attempt,
+};
 use pneumarm::kinematics::Chain;
 use pneumarm::limits::LoadLimits;
+use pneumarm::nominal::NominalModel;
 use pneumarm::{JointVec, MAX_JOINTS};
-
-use super::trajectory::{MAX_DURATION_S, min_duration_s};
 
 /// One `[lo, hi]` pair per joint, rad.
 pub type LimitVec = ArrayVec<[f64; 2], MAX_JOINTS>;
+
+/// Shortest move, s (a goal next to the reference still takes this long).
+pub const MIN_DURATION_S: f64 = 0.2;
+/// Longest move accepted, s.
+pub const MAX_DURATION_S: f64 = 60.0;
 
 /// An IK answer.
 #[derive(Debug, Clone, PartialEq)]
 pub struct IkSolution {
     /// Joint angles, rad.
     pub q_rad: JointVec,
-    /// Iterations used.
+    /// Multipliers of the position constraint (the warm start of the next teleop target).
+    pub lambda: [f64; 2],
+    /// Newton steps used.
     pub iterations: u32,
 }
 
@@ -43,133 +51,6 @@ pub enum IkFailure {
     /// The solver failed for another reason.
     #[error("ik failed: {0}")]
     Failed(String),
-}
-
-/// The IK seam: target in the base frame, seed joint vector, solution within the limits.
-pub trait IkSolver: Send + Sync {
-    /// Solves for `target_m` starting from `seed_rad`.
-    fn solve(&self, target_m: [f64; 2], seed_rad: &[f64]) -> Result<IkSolution, IkFailure>;
-}
-
-/// Stand-in IK: damped least squares with an active set on the fixed limits, a small null-space
-/// pull towards q = 0, and restarts from bent seeds (the straight chain is singular).
-#[derive(Debug, Clone)]
-pub struct StandInIk {
-    chain: Chain,
-    lim_rad: JointVec,
-}
-
-const TOL_M: f64 = 1e-7;
-const ACCEPT_M: f64 = 1e-6;
-const MAX_ITER: u32 = 400;
-
-impl StandInIk {
-    /// A solver for `chain` with symmetric limits ±`qmax_rad` (kept 2 % inside).
-    pub fn new(chain: Chain, qmax_rad: &[f64]) -> Self {
-        Self {
-            chain,
-            lim_rad: qmax_rad.iter().map(|q| 0.98 * q).collect(),
-        }
-    }
-
-    fn clamp(&self, q: &mut JointVec) {
-        for (v, l) in q.iter_mut().zip(&self.lim_rad) {
-            *v = v.clamp(-l, *l);
-        }
-    }
-
-    fn run(&self, target: Vector2<f64>, seed: &[f64]) -> (JointVec, f64, u32) {
-        let n = self.chain.n();
-        let mut q: JointVec = (0..n)
-            .map(|i| seed.get(i).copied().unwrap_or(0.0))
-            .collect();
-        self.clamp(&mut q);
-        let lambda2 = 1e-6;
-        for it in 0..MAX_ITER {
-            let e = target - self.chain.forward(&q).coords;
-            if e.norm() < TOL_M {
-                return (q, e.norm(), it);
-            }
-            let cols = self.chain.jacobian(&q);
-            // Active set: a joint at its limit that the error pushes further out is frozen.
-            let free: ArrayVec<bool, MAX_JOINTS> = (0..n)
-                .map(|j| {
-                    let g = cols[j].dot(&e);
-                    !((q[j] >= self.lim_rad[j] - 1e-12 && g > 0.0)
-                        || (q[j] <= -self.lim_rad[j] + 1e-12 && g < 0.0))
-                })
-                .collect();
-            let mut a = nalgebra::Matrix2::<f64>::identity() * lambda2;
-            for j in (0..n).filter(|&j| free[j]) {
-                a += cols[j] * cols[j].transpose();
-            }
-            let Some(a_inv) = a.try_inverse() else {
-                break;
-            };
-            let y = a_inv * e;
-            // Null-space pull towards the centre, projected so it does not disturb the task.
-            let z: JointVec = (0..n)
-                .map(|j| if free[j] { -0.05 * q[j] } else { 0.0 })
-                .collect();
-            let jz: Vector2<f64> = (0..n).map(|j| cols[j] * z[j]).sum();
-            let w = a_inv * jz;
-            let mut dq: JointVec = (0..n)
-                .map(|j| {
-                    if free[j] {
-                        cols[j].dot(&y) + z[j] - cols[j].dot(&w)
-                    } else {
-                        0.0
-                    }
-                })
-                .collect();
-            let big = dq.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
-            if big > 0.3 {
-                dq.iter_mut().for_each(|v| *v *= 0.3 / big);
-            }
-            if big < 1e-14 {
-                return (q, e.norm(), it);
-            }
-            for (v, d) in q.iter_mut().zip(&dq) {
-                *v += d;
-            }
-            self.clamp(&mut q);
-        }
-        let err = (target - self.chain.forward(&q).coords).norm();
-        (q, err, MAX_ITER)
-    }
-}
-
-impl IkSolver for StandInIk {
-    fn solve(&self, target_m: [f64; 2], seed_rad: &[f64]) -> Result<IkSolution, IkFailure> {
-        if !(target_m[0].is_finite() && target_m[1].is_finite()) {
-            return Err(IkFailure::Failed("target is not finite".into()));
-        }
-        let target = Vector2::new(target_m[0], target_m[1]);
-        let n = self.chain.n();
-        let bent = |b: f64| -> JointVec { std::iter::repeat_n(b, n).collect() };
-        let seeds = [seed_rad.iter().copied().collect(), bent(0.2), bent(-0.2)];
-        let mut best: Option<(JointVec, f64)> = None;
-        let mut iterations = 0;
-        for s in &seeds {
-            let (q, err, it) = self.run(target, s);
-            iterations += it;
-            if err < ACCEPT_M {
-                return Ok(IkSolution {
-                    q_rad: q,
-                    iterations,
-                });
-            }
-            if best.as_ref().is_none_or(|(_, e)| err < *e) {
-                best = Some((q, err));
-            }
-        }
-        let closest = best
-            .map(|(q, _)| self.chain.forward(&q))
-            .unwrap_or_else(nalgebra::Point2::origin);
-        Err(IkFailure::Unreachable {
-            closest_m: [closest.x, closest.y],
-        })
-    }
 }
 
 /// Load-dependent limits at `q`, intersected with the fixed ±q_max; the fixed ones when the
@@ -194,110 +75,22 @@ pub fn current_limits(
     }
 }
 
-/// The real IK: KKT Newton on the barrier cost (`pneumarm::ik`), iterated until the solution lies
-/// inside the load-dependent limits at itself (each round tightens q_max to what the limits allow
-/// there), with the stand-in as a fallback when Newton does not converge.
-pub struct KktIk {
-    chain: Chain,
-    qmax_rad: JointVec,
-    load: Option<Arc<LoadLimits>>,
-    opts: ik::Options,
-    fallback: StandInIk,
+/// The IK's limit function: the load-dependent ξ(q) (eq. 17) inside the fixed ±q_max.
+struct GoalLimits<'a> {
+    load: &'a LoadLimits,
+    chain: &'a Chain,
+    qmax_rad: &'a [f64],
 }
 
-/// Rounds of tightening before giving up on self-consistency.
-const CONSISTENCY_ROUNDS: usize = 6;
-
-impl KktIk {
-    /// A solver for `chain` inside ±`qmax_rad`, and inside `load`'s limits when given.
-    pub fn new(chain: Chain, qmax_rad: &[f64], load: Option<Arc<LoadLimits>>) -> Self {
-        Self {
-            fallback: StandInIk::new(chain.clone(), qmax_rad),
-            chain,
-            qmax_rad: qmax_rad.iter().copied().collect(),
-            load,
-            opts: ik::Options::default(),
-        }
-    }
-
-    fn newton(
-        &self,
-        target_m: [f64; 2],
-        seed: &[f64],
-        qmax: &[f64],
-    ) -> Result<IkSolution, IkFailure> {
-        // The barrier needs a seed strictly inside the limits.
-        let inside: JointVec = seed
-            .iter()
-            .zip(qmax)
-            .map(|(q, m)| {
-                if q.is_finite() {
-                    q.clamp(-0.9 * m, 0.9 * m)
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        let first = ik::solve(&self.chain, qmax, target_m, &inside, &self.opts);
-        let result = match first {
-            Err(IkError::NotConverged { .. }) => {
-                // A fresh start from the centre often converges where a warm start did not.
-                let zeros = vec![0.0; self.chain.n()];
-                ik::solve(&self.chain, qmax, target_m, &zeros, &self.opts)
-            }
-            other => other,
-        };
-        match result {
-            Ok(sol) => Ok(IkSolution {
-                q_rad: sol.q_rad,
-                iterations: u32::try_from(sol.iterations).unwrap_or(u32::MAX),
-            }),
-            Err(IkError::Unreachable { closest_m, .. }) => {
-                Err(IkFailure::Unreachable { closest_m })
-            }
-            Err(IkError::NotConverged { .. }) => self.fallback.solve(target_m, seed),
-            Err(IkError::InvalidInput(e)) => Err(IkFailure::Failed(e.to_string())),
-            Err(e @ IkError::LimitsUnavailable) => Err(IkFailure::Failed(e.to_string())),
-        }
-    }
-}
-
-impl IkSolver for KktIk {
-    fn solve(&self, target_m: [f64; 2], seed_rad: &[f64]) -> Result<IkSolution, IkFailure> {
-        let mut qmax = self.qmax_rad.clone();
-        let mut iterations = 0;
-        let mut seed: JointVec = seed_rad.iter().copied().collect();
-        for _ in 0..CONSISTENCY_ROUNDS {
-            let sol = self.newton(target_m, &seed, &qmax)?;
-            iterations += sol.iterations;
-            let lim = current_limits(
-                self.load.as_deref(),
-                &self.chain,
-                &self.qmax_rad,
-                &sol.q_rad,
-            );
-            let inside = sol
-                .q_rad
-                .iter()
-                .zip(&lim)
-                .all(|(q, [lo, hi])| *q >= *lo && *q <= *hi);
-            if inside {
-                return Ok(IkSolution {
-                    q_rad: sol.q_rad,
-                    iterations,
-                });
-            }
-            // Tighten each joint's q_max to 98 % of the symmetric limit found at the solution.
-            for (m, [lo, hi]) in qmax.iter_mut().zip(&lim) {
-                *m = m.min(0.98 * (-lo).min(*hi)).max(1e-3);
-            }
-            seed = sol.q_rad;
-        }
-        // Not self-consistent: the target is not reachable within the load-dependent limits.
-        let closest = self.chain.forward(&seed);
-        Err(IkFailure::Unreachable {
-            closest_m: [closest.x, closest.y],
-        })
+impl LimitFn for GoalLimits<'_> {
+    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
+        let xi = self.load.qmax_rad(self.chain, q_rad).ok()?;
+        Some(
+            xi.iter()
+                .zip(self.qmax_rad)
+                .map(|(x, m)| x.min(*m))
+                .collect(),
+        )
     }
 }
 
@@ -308,6 +101,8 @@ pub struct Plan {
     pub q_goal_rad: JointVec,
     /// Move duration, s.
     pub duration_s: f64,
+    /// The reference from the planning-time reference to the goal, over `duration_s`.
+    pub trajectory: Trajectory,
 }
 
 /// Why a goal was not planned.
@@ -319,7 +114,8 @@ pub enum PlanError {
         /// Closest reachable tool position, m.
         closest_m: [f64; 2],
     },
-    /// A value out of range (joint outside its limits, wrong length, bad duration).
+    /// A value out of range (joint outside its limits, wrong length, bad duration, a move that
+    /// would leave the current limits on the way).
     #[error("{0}")]
     Invalid(String),
     /// IK failed otherwise.
@@ -336,33 +132,43 @@ impl From<IkFailure> for PlanError {
     }
 }
 
+impl From<TrajectoryError> for PlanError {
+    fn from(e: TrajectoryError) -> Self {
+        PlanError::Invalid(format!("the move is refused: {e}"))
+    }
+}
+
 /// Plans goals; shared by every API task (it is `Sync`), called on blocking threads.
 pub struct Planner {
-    ik: Box<dyn IkSolver>,
     chain: Chain,
     qmax_rad: JointVec,
-    load: Option<Arc<LoadLimits>>,
-    teleop_seed: Mutex<Option<JointVec>>,
+    load: Arc<LoadLimits>,
+    model: NominalModel,
+    motion: MotionLimits,
+    opts: AdaptiveOptions,
+    teleop_warm: Mutex<Option<IkSolution>>,
 }
 
 impl Planner {
-    /// A planner for the arm (the one place to plug in the real IK and limits).
+    /// A planner for the arm: its load-dependent limits, the default motion limits.
     pub fn new(cfg: &ArmConfig) -> Result<Self, pneumarm::config::ConfigError> {
-        let chain = cfg.chain()?;
-        let qmax = cfg.qmax_rad();
-        let load = Some(Arc::new(LoadLimits::from_config(cfg)?));
+        let model = NominalModel::from_config(cfg).map_err(|e| match e {
+            pneumarm::nominal::ModelError::Config(c) => c,
+        })?;
         Ok(Self {
-            ik: Box::new(KktIk::new(chain.clone(), &qmax, load.clone())),
-            chain,
-            qmax_rad: qmax,
-            load,
-            teleop_seed: Mutex::new(None),
+            chain: cfg.chain()?,
+            qmax_rad: cfg.qmax_rad(),
+            load: Arc::new(LoadLimits::from_config(cfg)?),
+            model,
+            motion: MotionLimits::default(),
+            opts: AdaptiveOptions::default(),
+            teleop_warm: Mutex::new(None),
         })
     }
 
     /// The load-dependent limit model (shared with the loop).
     pub fn load_limits(&self) -> Option<Arc<LoadLimits>> {
-        self.load.clone()
+        Some(self.load.clone())
     }
 
     /// The kinematic chain.
@@ -370,14 +176,68 @@ impl Planner {
         &self.chain
     }
 
-    /// Current joint limits at `q`, `[lo, hi]` rad: load-dependent, inside the fixed ±q_max.
-    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitVec {
-        current_limits(self.load.as_deref(), &self.chain, &self.qmax_rad, q_rad)
+    /// The speed and acceleration limits of moves (and the teleop tracker's speed).
+    pub fn motion_limits(&self) -> MotionLimits {
+        self.motion
     }
 
-    /// IK without motion, seeded from `seed_rad`.
-    pub fn ik(&self, target_m: [f64; 2], seed_rad: &[f64]) -> Result<IkSolution, IkFailure> {
-        self.ik.solve(target_m, seed_rad)
+    /// Current joint limits at `q`, `[lo, hi]` rad: load-dependent, inside the fixed ±q_max.
+    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitVec {
+        current_limits(Some(&self.load), &self.chain, &self.qmax_rad, q_rad)
+    }
+
+    fn limit_fn(&self) -> GoalLimits<'_> {
+        GoalLimits {
+            load: &self.load,
+            chain: &self.chain,
+            qmax_rad: &self.qmax_rad,
+        }
+    }
+
+    /// The adaptive IK solution for `target_m` (no motion): self-consistent with the limits,
+    /// independent of where the arm is.
+    pub fn ik(&self, target_m: [f64; 2]) -> Result<IkSolution, IkFailure> {
+        self.solve(target_m, None)
+    }
+
+    /// Continues from `warm` (the previous solution of a nearby target) when it can, else solves
+    /// from scratch.
+    fn solve(
+        &self,
+        target_m: [f64; 2],
+        warm: Option<&IkSolution>,
+    ) -> Result<IkSolution, IkFailure> {
+        let lf = self.limit_fn();
+        let warm = warm.and_then(|w| {
+            continue_from(&self.chain, &lf, target_m, &w.q_rad, w.lambda, &self.opts).ok()
+        });
+        let result = match warm {
+            Some(r) => Ok(r),
+            None => solve_adaptive_attempt(&self.chain, &lf, target_m, &self.opts),
+        };
+        result.map(solution).map_err(|f| self.failure(target_m, f))
+    }
+
+    fn failure(&self, target_m: [f64; 2], f: AdaptiveFailure) -> IkFailure {
+        match f.error {
+            IkError::Unreachable { closest_m, .. } => IkFailure::Unreachable { closest_m },
+            // The target lies inside the fixed limits but no pose reaches it inside the limits
+            // at itself: unreachable for this load; the last feasible iterate is the nearest
+            // point the continuation found.
+            IkError::NotConverged { .. } | IkError::LimitsUnavailable
+                if f.last_q_rad.len() == self.chain.n() =>
+            {
+                let p = self.chain.forward(&f.last_q_rad);
+                if (p.x - target_m[0]).hypot(p.y - target_m[1]) > 1e-6 {
+                    IkFailure::Unreachable {
+                        closest_m: [p.x, p.y],
+                    }
+                } else {
+                    IkFailure::Failed(f.error.to_string())
+                }
+            }
+            e => IkFailure::Failed(e.to_string()),
+        }
     }
 
     /// Plans a move of the tool to `target_m` from the reference `q_ref_rad`.
@@ -387,12 +247,13 @@ impl Planner {
         duration_s: Option<f64>,
         q_ref_rad: &[f64],
     ) -> Result<Plan, PlanError> {
-        let sol = self.ik.solve(target_m, q_ref_rad)?;
+        let sol = self.ik(target_m)?;
         self.plan_joints(&sol.q_rad, duration_s, q_ref_rad)
     }
 
-    /// Plans a joint move to `q_goal_rad` from `q_ref_rad`: checks length and limits, picks the
-    /// duration (the requested one, stretched to what the speed limits allow).
+    /// Plans a joint move to `q_goal_rad` from `q_ref_rad`: checks length and limits, makes the
+    /// trajectory and stretches it to the requested duration (never shorter than the limits
+    /// allow).
     pub fn plan_joints(
         &self,
         q_goal_rad: &[f64],
@@ -421,36 +282,56 @@ impl Planner {
                 "duration_s = {d} must be in (0, {MAX_DURATION_S}]"
             )));
         }
-        let shortest = min_duration_s(q_ref_rad, q_goal_rad);
+        // The controllers keep their own margin inside the limits; the path only has to stay in.
+        let fastest = joint_move(&self.model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
+        let shortest_s = fastest.duration_s();
+        let want_s = duration_s
+            .map_or(shortest_s, |d| d.max(shortest_s))
+            .max(MIN_DURATION_S);
+        let trajectory = if shortest_s > 0.0 && want_s > shortest_s {
+            // Slower by k: speed / k and acceleration / k² stretch the trapezoid by exactly k.
+            let k = want_s / shortest_s;
+            let slower = MotionLimits {
+                max_velocity_rad_s: self.motion.max_velocity_rad_s / k,
+                max_acceleration_rad_s2: self.motion.max_acceleration_rad_s2 / (k * k),
+            };
+            joint_move(&self.model, q_ref_rad, q_goal_rad, slower, 0.0)?
+        } else {
+            fastest
+        };
         Ok(Plan {
             q_goal_rad: q_goal_rad.iter().copied().collect(),
-            duration_s: duration_s.map_or(shortest, |d| d.max(shortest)),
+            duration_s: want_s,
+            trajectory,
         })
     }
 
-    /// Plans one teleop target, warm-started from the previous one for continuity.
-    pub fn plan_teleop(
-        &self,
-        target_m: [f64; 2],
-        q_ref_rad: &[f64],
-    ) -> Result<JointVec, PlanError> {
-        let mut seed_slot = self
-            .teleop_seed
+    /// Plans one teleop target, continued from the previous one (the solutions of a stream of
+    /// nearby targets follow each other).
+    pub fn plan_teleop(&self, target_m: [f64; 2]) -> Result<JointVec, PlanError> {
+        let mut warm = self
+            .teleop_warm
             .lock()
-            .map_err(|_| PlanError::Failed("teleop seed poisoned".into()))?;
-        let seed = seed_slot
-            .clone()
-            .unwrap_or_else(|| q_ref_rad.iter().copied().collect());
-        let sol = self.ik.solve(target_m, &seed)?;
-        *seed_slot = Some(sol.q_rad.clone());
-        Ok(sol.q_rad)
+            .map_err(|_| PlanError::Failed("teleop warm start poisoned".into()))?;
+        let sol = self.solve(target_m, warm.as_ref())?;
+        let q = sol.q_rad.clone();
+        *warm = Some(sol);
+        Ok(q)
     }
 
     /// Forgets the teleop warm start (after a stream ends).
     pub fn end_teleop(&self) {
-        if let Ok(mut s) = self.teleop_seed.lock() {
+        if let Ok(mut s) = self.teleop_warm.lock() {
             *s = None;
         }
+    }
+}
+
+fn solution(r: AdaptiveSolution) -> IkSolution {
+    IkSolution {
+        q_rad: r.solution.q_rad,
+        lambda: r.solution.lambda,
+        iterations: u32::try_from(r.newton_steps).unwrap_or(u32::MAX),
     }
 }
 
@@ -462,29 +343,56 @@ mod tests {
         Planner::new(&ArmConfig::builtin().unwrap()).unwrap()
     }
 
+    fn inside(p: &Planner, q: &[f64]) -> bool {
+        q.iter()
+            .zip(p.limits_rad(q))
+            .all(|(q, [lo, hi])| (lo..=hi).contains(q))
+    }
+
     #[test]
-    fn stand_in_ik_reaches_reachable_targets_within_limits() {
+    fn goals_are_solved_inside_the_limits_at_the_solution() {
         let p = planner();
-        let zeros = [0.0; 6];
-        let stand_in = StandInIk::new(p.chain().clone(), &ArmConfig::builtin().unwrap().qmax_rad());
-        assert!(stand_in.solve([0.1, 0.5], &zeros).is_ok());
         for target in [[0.1, 0.5], [-0.2, 0.45], [0.0, 0.55], [0.3, 0.35]] {
-            let sol = p.ik(target, &zeros).unwrap();
+            let sol = p.ik(target).unwrap();
             let x = p.chain().forward(&sol.q_rad);
             assert!(
                 (x.x - target[0]).hypot(x.y - target[1]) < 1e-6,
                 "{target:?}"
             );
-            for (q, [lo, hi]) in sol.q_rad.iter().zip(p.limits_rad(&sol.q_rad)) {
-                assert!((lo..=hi).contains(q));
-            }
+            assert!(inside(&p, &sol.q_rad), "{target:?}: {:?}", sol.q_rad);
+            // The same answer wherever the arm is: the IK does not depend on a seed.
+            assert_eq!(p.ik(target).unwrap().q_rad, sol.q_rad);
         }
+    }
+
+    #[test]
+    fn teleop_targets_follow_each_other() {
+        let p = planner();
+        let mut prev: Option<JointVec> = None;
+        for k in 0..20 {
+            let q = p.plan_teleop([0.002 * f64::from(k), 0.55]).unwrap();
+            assert!(inside(&p, &q));
+            if let Some(prev) = prev {
+                let step = q
+                    .iter()
+                    .zip(&prev)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(step < 0.05, "a 2 mm step moved a joint {step} rad");
+            }
+            prev = Some(q);
+        }
+        // A fresh stream gives the fresh solution.
+        p.end_teleop();
+        let q = p.plan_teleop([0.0, 0.55]).unwrap();
+        let fresh = p.ik([0.0, 0.55]).unwrap().q_rad;
+        assert!(q.iter().zip(&fresh).all(|(a, b)| (a - b).abs() < 1e-6));
     }
 
     #[test]
     fn unreachable_targets_report_a_reachable_closest_point() {
         let p = planner();
-        match p.ik([1.0, 0.0], &[0.0; 6]) {
+        match p.ik([1.0, 0.0]) {
             Err(IkFailure::Unreachable { closest_m }) => {
                 let r = closest_m[0].hypot(closest_m[1]);
                 assert!(r <= 0.6 + 1e-9 && closest_m[0] > 0.2, "{closest_m:?}");
@@ -509,9 +417,21 @@ mod tests {
             p.plan_joints(&[0.0; 6], Some(-1.0), &q0),
             Err(PlanError::Invalid(_))
         ));
-        let plan = p
-            .plan_joints(&[0.5, 0.0, 0.0, 0.0, 0.0, 0.0], Some(0.01), &q0)
-            .unwrap();
-        assert!(plan.duration_s >= 1.875 * 0.5 - 1e-9);
+        let goal = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let v = p.motion_limits().max_velocity_rad_s;
+        // Asked for less than the limits allow: as fast as they allow, never faster.
+        let fast = p.plan_joints(&goal, Some(0.01), &q0).unwrap();
+        assert!(fast.duration_s >= 0.3 / v, "{}", fast.duration_s);
+        assert_eq!(fast.duration_s, fast.trajectory.duration_s());
+        // Asked for more: exactly that long, ending at the goal.
+        let slow = p.plan_joints(&goal, Some(4.0), &q0).unwrap();
+        assert!((slow.duration_s - 4.0).abs() < 1e-9);
+        assert!((slow.trajectory.duration_s() - 4.0).abs() < 1e-9);
+        let end = slow.trajectory.sample(4.0);
+        assert!(end.iter().zip(&goal).all(|(a, b)| (a - b).abs() < 1e-12));
+        assert!(slow.trajectory.sample(2.0)[0] < 0.3);
+        // No move at all still takes the shortest duration.
+        let still = p.plan_joints(&q0, None, &q0).unwrap();
+        assert_eq!(still.duration_s, MIN_DURATION_S);
     }
 }

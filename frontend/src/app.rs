@@ -8,9 +8,12 @@ use std::rc::Rc;
 use eframe::egui::{self, Color32, RichText};
 use pneumarm::protocol::{ClientMsg, ControllerKind};
 
+use crate::command::{Command, Sent};
 use crate::draw;
 use crate::link::Action;
-use crate::model::{self, Command, Console, PageState, Sent};
+use crate::model::Console;
+use crate::page::{self, PageState};
+use crate::status;
 use crate::throttle::{PreviewThrottle, TeleopThrottle};
 use crate::view::ArmTransform;
 use crate::web::{self, HttpDone, Socket, SocketEvent};
@@ -35,6 +38,8 @@ pub struct ConsoleApp {
     arm_view: Option<ArmTransform>,
     joints_px: Vec<[f32; 2]>,
     estop_px: Option<[f32; 2]>,
+    teleop_sent: u64,
+    title: &'static str,
 }
 
 impl ConsoleApp {
@@ -52,6 +57,8 @@ impl ConsoleApp {
             arm_view: None,
             joints_px: Vec::new(),
             estop_px: None,
+            teleop_sent: 0,
+            title: "",
         }
     }
 
@@ -127,6 +134,9 @@ impl ConsoleApp {
 
     fn command(&mut self, ctx: &egui::Context, cmd: Command, now_s: f64) {
         let sent = self.console.command(cmd, now_s);
+        if sent == Sent::Queued && matches!(cmd, Command::Teleop(_)) {
+            self.teleop_sent += 1;
+        }
         // E-stop must get through if anything can: without the socket, try the REST route.
         if sent == Sent::LinkDown && cmd == Command::Estop {
             web::http(
@@ -148,12 +158,17 @@ impl ConsoleApp {
                 .state
                 .as_ref()
                 .map_or((None, None), |s| (Some(s.mode), Some(s.controller)));
-            let mode_text = mode.map_or("—", model::mode_name);
+            let mode_text = mode.map_or("—", status::mode_name);
             ui.label(
                 RichText::new(format!(" {} ", mode_text.to_uppercase()))
                     .strong()
                     .color(Color32::BLACK)
-                    .background_color(draw::mode_colour(mode)),
+                    // A mode from a stale state is last known, not current: no mode colour.
+                    .background_color(if self.console.link.is_stale(now_s) {
+                        Color32::GRAY
+                    } else {
+                        draw::mode_colour(mode)
+                    }),
             );
             ui.separator();
             let estop = ui.add(
@@ -182,24 +197,24 @@ impl ConsoleApp {
             ui.label("controller");
             let mut choice = controller.unwrap_or_default();
             egui::ComboBox::from_id_salt("controller")
-                .selected_text(model::controller_name(choice))
+                .selected_text(status::controller_name(choice))
                 .show_ui(ui, |ui| {
                     for k in [ControllerKind::Proposed, ControllerKind::Baseline] {
-                        ui.selectable_value(&mut choice, k, model::controller_name(k));
+                        ui.selectable_value(&mut choice, k, status::controller_name(k));
                     }
                 });
             if controller.is_some_and(|c| c != choice) {
                 self.command(&ctx, Command::Controller(choice), now_s);
             }
             ui.separator();
-            let latency = self
-                .console
-                .link
+            let link = &self.console.link;
+            let latency = link
                 .latency_s()
+                .filter(|_| link.is_open())
                 .map_or("—".to_string(), |l| format!("{:.1} ms", l * 1e3));
             ui.label(format!(
                 "link {} · rtt {latency}",
-                model::link_word(&self.console.link)
+                status::link_word(&self.console.link)
             ));
             if let Some(s) = &self.console.state {
                 let l = &s.loop_stats;
@@ -240,7 +255,7 @@ impl ConsoleApp {
             );
             y += 32.0;
         };
-        if let Some(text) = model::banner_text(&self.console.link, now_s) {
+        if let Some(text) = status::banner_text(&self.console.link, now_s) {
             strip(text, Color32::from_rgb(160, 20, 20));
         }
         if let Some(s) = &self.console.state {
@@ -292,7 +307,7 @@ impl ConsoleApp {
             if self.preview.hover(now_s, target) {
                 web::http(
                     "GET",
-                    &model::ik_url(target),
+                    &page::ik_url(target),
                     HttpTag::Ik(target),
                     &self.http,
                     &ctx,
@@ -309,8 +324,8 @@ impl ConsoleApp {
                 .console
                 .state
                 .as_ref()
-                .map(|s| model::mode_name(s.mode).to_string()),
-            link: model::link_word(link).to_string(),
+                .map(|s| status::mode_name(s.mode).to_string()),
+            link: status::link_word(link).to_string(),
             stale: link.is_stale(now_s),
             arm_drawn: self.first_arm_ms.is_some() && !self.joints_px.is_empty(),
             first_arm_ms: self.first_arm_ms,
@@ -321,6 +336,10 @@ impl ConsoleApp {
             latency_ms: link.latency_s().map(|l| l * 1e3),
             notice: self.console.notice.as_ref().map(|n| n.text.clone()),
             connects: link.connects(),
+            banner: status::banner_text(link, now_s),
+            time_s: self.console.state.as_ref().map(|s| s.time_s),
+            dragging: self.teleop.active(),
+            teleop_sent: self.teleop_sent,
         }
     }
 }
@@ -349,13 +368,20 @@ impl eframe::App for ConsoleApp {
             .resizable(false)
             .exact_size(370.0)
             .show(ui, |ui| {
-                egui::ScrollArea::vertical().show(ui, |ui| draw::side_panel(ui, &self.console));
+                egui::ScrollArea::vertical().show(ui, |ui| {
+                    draw::side_panel(ui, &self.console, self.console.link.is_stale(now_s));
+                });
             });
         egui::CentralPanel::no_frame().show(ui, |ui| self.arm_panel(ui, now_s));
 
         self.send_outbox();
         if let Ok(json) = serde_json::to_string(&self.page_state(now_s)) {
             web::set_page_state(&json);
+        }
+        let title = status::page_title(&self.console.link, now_s);
+        if title != self.title {
+            web::set_title(title);
+            self.title = title;
         }
         // Timers (back-off, pings, staleness) need frames even when nothing arrives.
         ctx.request_repaint_after(std::time::Duration::from_millis(200));

@@ -5,13 +5,15 @@ use eframe::egui::{self, Align2, Color32, FontId, Pos2, Rect, Stroke};
 use egui_plot::{Legend, Line, Plot, PlotPoints};
 use pneumarm::protocol::Mode;
 
-use crate::model::{Console, Preview};
+use crate::model::Console;
+use crate::preview::Preview;
 use crate::view::{self, ArmTransform, MarginLevel};
 
 /// The arm's colour: a saturated orange that nothing else on the page uses, so a screenshot can
 /// tell the arm from the rest (the browser test checks for it along the segments).
 pub const ARM: Color32 = Color32::from_rgb(255, 140, 0);
 const ARM_STALE: Color32 = Color32::from_rgb(120, 120, 120);
+const STALE_BAR: Color32 = Color32::from_gray(85);
 const GHOST: Color32 = Color32::from_rgba_premultiplied(70, 110, 160, 160);
 const PREVIEW: Color32 = Color32::from_rgb(80, 220, 230);
 const GOAL: Color32 = Color32::from_rgb(230, 60, 200);
@@ -194,8 +196,9 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
     }
     if stale && drawn {
         painter.text(
-            rect.center_top() + egui::vec2(0.0, 30.0),
-            Align2::CENTER_TOP,
+            // Low in the view: the top is the banner's, and an upright arm's tool is up there.
+            rect.center_bottom() + egui::vec2(0.0, -34.0),
+            Align2::CENTER_BOTTOM,
             "STALE DATA",
             FontId::proportional(28.0),
             Color32::from_rgb(230, 120, 60),
@@ -257,13 +260,18 @@ fn bar(
     );
 }
 
-/// Margins, pressures and events.
-pub fn side_panel(ui: &mut egui::Ui, console: &Console) {
+/// Margins, pressures and events; `stale` greys the bars (they show the last state known).
+pub fn side_panel(ui: &mut egui::Ui, console: &Console, stale: bool) {
     let Some(s) = &console.state else {
         ui.label("no state yet");
         return;
     };
-    ui.heading("joint margins");
+    let live = |c: Color32| if stale { STALE_BAR } else { c };
+    ui.heading(if stale {
+        "joint margins (stale)"
+    } else {
+        "joint margins"
+    });
     ui.label(hint(
         "bar: angle from 0 within [lower, upper] limit; red below 10 %",
     ));
@@ -278,7 +286,7 @@ pub fn side_panel(ui: &mut egui::Ui, console: &Console) {
             ui,
             zero,
             at,
-            rgb(level.rgb()),
+            live(rgb(level.rgb())),
             Some(zero),
             &format!(
                 "J{} {:+6.1}° [{:+5.1}, {:+5.1}] {:3.0} %",
@@ -291,7 +299,11 @@ pub fn side_panel(ui: &mut egui::Ui, console: &Console) {
         );
     }
     ui.add_space(8.0);
-    ui.heading("pressures");
+    ui.heading(if stale {
+        "pressures (stale)"
+    } else {
+        "pressures"
+    });
     ui.label(hint("bar: measured; white tick: reference (kPa)"));
     let full = view::bar_full_pa(console.history.max_pressure_pa());
     for (i, (p, r)) in s.pressure_pa.iter().zip(&s.pressure_ref_pa).enumerate() {
@@ -300,7 +312,7 @@ pub fn side_panel(ui: &mut egui::Ui, console: &Console) {
                 ui,
                 0.0,
                 view::bar_fraction(p[k], full),
-                Color32::from_rgb(60, 120, 200),
+                live(Color32::from_rgb(60, 120, 200)),
                 Some(view::bar_fraction(r[k], full)),
                 &format!(
                     "J{} m{} {:5.0} / {:5.0} kPa",

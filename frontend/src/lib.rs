@@ -3,13 +3,19 @@
 //! Everything that decides what the operator sees lives in plain modules that build and test on
 //! the host: [`view`] (arm-to-screen transform, margins, colours, bar scaling), [`history`] (plot
 //! buffers), [`link`] (connection state, reconnect back-off, staleness, latency), [`throttle`]
-//! (teleop and preview rate limits) and [`model`] (the console's state fed by server messages).
+//! (teleop and preview rate limits), [`model`] (the console's state fed by server messages) with
+//! [`command`] (what the operator asks for) and [`preview`] (IK previews), [`status`] (the words
+//! shown for mode, link and banner) and [`page`] (URLs, and the page state exposed for tests).
 //! The eframe app (`app`) and its browser glue (`web`) build only for wasm32, so `cargo test` on
 //! the host needs no window system.
 
+pub mod command;
 pub mod history;
 pub mod link;
 pub mod model;
+pub mod page;
+pub mod preview;
+pub mod status;
 pub mod throttle;
 pub mod view;
 

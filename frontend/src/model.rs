@@ -4,13 +4,13 @@
 use std::collections::VecDeque;
 
 use pneumarm::kinematics::Chain;
-use pneumarm::protocol::{
-    ClientMsg, ControllerKind, ErrorBody, EventKind, IkAnswer, PROTOCOL_VERSION, ServerMsg, State,
-};
-use serde::Serialize;
+use pneumarm::protocol::{ClientMsg, EventKind, PROTOCOL_VERSION, ServerMsg, State};
 
+use crate::command::{Command, Sent};
 use crate::history::History;
 use crate::link::Link;
+use crate::preview::Preview;
+use crate::status::{controller_name, mode_name};
 use crate::view;
 
 /// How many event lines the console keeps.
@@ -38,83 +38,6 @@ pub struct Notice {
     pub error: bool,
     /// When, s (console clock).
     pub at_s: f64,
-}
-
-/// The IK preview of a hovered point.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Preview {
-    /// The server solved it: the arm would end in `q_rad`.
-    Reachable {
-        /// Hovered goal, m.
-        target_m: [f64; 2],
-        /// The solution, rad.
-        q_rad: Vec<f64>,
-    },
-    /// Out of reach (or refused): why, and the closest reachable point if the server said.
-    Unreachable {
-        /// Hovered goal, m.
-        target_m: [f64; 2],
-        /// The server's reason.
-        message: String,
-        /// Closest reachable point, m.
-        closest_m: Option<[f64; 2]>,
-    },
-}
-
-impl Preview {
-    /// The hovered goal this preview is for.
-    pub fn target_m(&self) -> [f64; 2] {
-        match self {
-            Self::Reachable { target_m, .. } | Self::Unreachable { target_m, .. } => *target_m,
-        }
-    }
-}
-
-/// What the operator asked for.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Command {
-    /// Move the tool to a goal, m.
-    Goal([f64; 2]),
-    /// One goal of a drag's teleop stream, m.
-    Teleop([f64; 2]),
-    /// Protective stop.
-    Stop,
-    /// Emergency stop.
-    Estop,
-    /// Clear a latch.
-    Reset,
-    /// Choose the controller.
-    Controller(ControllerKind),
-}
-
-impl Command {
-    fn describe(self) -> String {
-        match self {
-            Self::Goal([x, y]) => format!("goal ({:.0}, {:.0}) mm", x * 1e3, y * 1e3),
-            Self::Teleop(_) => "teleop".into(),
-            Self::Stop => "stop".into(),
-            Self::Estop => "e-stop".into(),
-            Self::Reset => "reset".into(),
-            Self::Controller(k) => format!("controller {}", controller_name(k)),
-        }
-    }
-}
-
-/// Whether a command went into the outbox.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Sent {
-    /// Queued for the socket.
-    Queued,
-    /// Not sent: the link is down (the caller may use the REST fallback for e-stop).
-    LinkDown,
-}
-
-/// The display name of a controller.
-pub fn controller_name(kind: ControllerKind) -> &'static str {
-    match kind {
-        ControllerKind::Proposed => "proposed",
-        ControllerKind::Baseline => "baseline",
-    }
 }
 
 /// The console's whole state.
@@ -322,32 +245,7 @@ impl Console {
 
     /// An answer to `GET /api/ik` for `target_m` arrived with HTTP `status` and `body`.
     pub fn ik_answer(&mut self, target_m: [f64; 2], status: u16, body: &str) {
-        self.preview = Some(if status == 200 {
-            match serde_json::from_str::<IkAnswer>(body) {
-                Ok(a) => Preview::Reachable {
-                    target_m,
-                    q_rad: a.q_rad,
-                },
-                Err(e) => Preview::Unreachable {
-                    target_m,
-                    message: format!("unreadable IK answer: {e}"),
-                    closest_m: None,
-                },
-            }
-        } else {
-            match serde_json::from_str::<ErrorBody>(body) {
-                Ok(b) => Preview::Unreachable {
-                    target_m,
-                    message: b.error.message,
-                    closest_m: b.error.closest_m,
-                },
-                Err(_) => Preview::Unreachable {
-                    target_m,
-                    message: format!("HTTP {status}"),
-                    closest_m: None,
-                },
-            }
-        });
+        self.preview = Some(Preview::from_ik_answer(target_m, status, body));
     }
 
     /// A notice for the operator.
@@ -407,100 +305,6 @@ impl Console {
             .zip(&s.q_limit_rad)
             .map(|(q, lim)| view::margin(*q, *lim))
             .collect()
-    }
-}
-
-/// The display name of a mode, as on the wire.
-pub fn mode_name(mode: pneumarm::protocol::Mode) -> &'static str {
-    use pneumarm::protocol::Mode;
-    match mode {
-        Mode::Idle => "idle",
-        Mode::Holding => "holding",
-        Mode::Moving => "moving",
-        Mode::Teleop => "teleop",
-        Mode::Stopped => "stopped",
-        Mode::Estop => "estop",
-        Mode::Fault => "fault",
-    }
-}
-
-/// The WebSocket URL for a page served with `protocol` (`http:`/`https:`), `host` and query
-/// `search` (`?token=..` is passed on, so a token-guarded server accepts the console's commands).
-pub fn ws_url(protocol: &str, host: &str, search: &str) -> String {
-    let scheme = if protocol == "https:" { "wss" } else { "ws" };
-    let token = search
-        .trim_start_matches('?')
-        .split('&')
-        .find_map(|kv| kv.strip_prefix("token="))
-        .filter(|t| !t.is_empty());
-    match token {
-        Some(t) => format!("{scheme}://{host}/ws?token={t}"),
-        None => format!("{scheme}://{host}/ws"),
-    }
-}
-
-/// The URL of the IK preview request for a goal.
-pub fn ik_url(target_m: [f64; 2]) -> String {
-    format!("/api/ik?x_m={:.5}&y_m={:.5}", target_m[0], target_m[1])
-}
-
-/// What the page exposes for tests (`#console-state`, JSON): enough to wait on state instead of
-/// sleeping, and to know where on screen the arm and the buttons are.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct PageState {
-    /// Frames drawn so far.
-    pub frames: u64,
-    /// Supervisor mode, as on the wire, or `null` before the first state.
-    pub mode: Option<String>,
-    /// `connecting`, `open` or `down`.
-    pub link: String,
-    /// True when the shown data is stale.
-    pub stale: bool,
-    /// True once a frame has drawn the measured arm.
-    pub arm_drawn: bool,
-    /// Milliseconds from page navigation to the first frame that drew the arm.
-    pub first_arm_ms: Option<f64>,
-    /// The drawn arm's joints on screen, CSS px, base first.
-    pub joints_px: Vec<[f32; 2]>,
-    /// Screen position of the base origin, CSS px.
-    pub origin_px: Option<[f32; 2]>,
-    /// Pixels per metre of the arm view.
-    pub px_per_m: Option<f64>,
-    /// Centre of the e-stop button, CSS px.
-    pub estop_px: Option<[f32; 2]>,
-    /// Last ping round trip, ms.
-    pub latency_ms: Option<f64>,
-    /// The latest notice.
-    pub notice: Option<String>,
-    /// How often the socket has opened.
-    pub connects: u32,
-}
-
-/// The banner over the arm view: why the link is down and when it retries, or that the data is
-/// stale; `None` while all is well.
-pub fn banner_text(link: &Link, now_s: f64) -> Option<String> {
-    use crate::link::Phase;
-    match link.phase() {
-        Phase::Down { retry_at_s, reason } => Some(format!(
-            "LINK DOWN — {reason}; reconnecting in {:.1} s (attempt {})",
-            (retry_at_s - now_s).max(0.0),
-            link.failures() + 1
-        )),
-        Phase::Connecting { .. } => Some("LINK DOWN — connecting…".to_string()),
-        Phase::Open { .. } if link.is_stale(now_s) => Some(match link.state_age_s(now_s) {
-            Some(age) => format!("STALE — no state for {age:.1} s"),
-            None => "waiting for the first state…".to_string(),
-        }),
-        Phase::Open { .. } => None,
-    }
-}
-
-/// The link phase as a word.
-pub fn link_word(link: &Link) -> &'static str {
-    match link.phase() {
-        crate::link::Phase::Connecting { .. } => "connecting",
-        crate::link::Phase::Open { .. } => "open",
-        crate::link::Phase::Down { .. } => "down",
     }
 }
 
@@ -701,26 +505,6 @@ mod tests {
     }
 
     #[test]
-    fn the_banner_says_down_stale_or_nothing() {
-        let mut l = Link::new();
-        assert!(banner_text(&l, 0.0).unwrap().starts_with("LINK DOWN"));
-        l.connecting(0.0);
-        assert_eq!(banner_text(&l, 0.1).unwrap(), "LINK DOWN — connecting…");
-        l.closed(0.2, "connection failed");
-        let t = banner_text(&l, 0.3).unwrap();
-        assert!(
-            t.contains("connection failed") && t.contains("in 0.2 s") && t.contains("attempt 2"),
-            "{t}"
-        );
-        l.connecting(1.0);
-        l.opened(1.0);
-        assert!(banner_text(&l, 1.1).unwrap().starts_with("waiting"));
-        l.state(1.2);
-        assert_eq!(banner_text(&l, 1.3), None);
-        assert_eq!(banner_text(&l, 3.7).unwrap(), "STALE — no state for 2.5 s");
-    }
-
-    #[test]
     fn ik_previews() {
         let mut c = open_console();
         c.ik_answer(
@@ -747,20 +531,6 @@ mod tests {
         assert!(
             matches!(&c.preview, Some(Preview::Unreachable { message, .. }) if message == "HTTP 502")
         );
-        assert_eq!(ik_url([0.1, -0.25]), "/api/ik?x_m=0.10000&y_m=-0.25000");
-    }
-
-    #[test]
-    fn websocket_urls() {
-        assert_eq!(
-            ws_url("http:", "127.0.0.1:8080", ""),
-            "ws://127.0.0.1:8080/ws"
-        );
-        assert_eq!(
-            ws_url("https:", "arm.lab", "?x=1&token=abc"),
-            "wss://arm.lab/ws?token=abc"
-        );
-        assert_eq!(ws_url("http:", "h:1", "?token="), "ws://h:1/ws");
     }
 
     #[test]
@@ -782,8 +552,6 @@ mod tests {
         );
         assert!(c.notice.as_ref().unwrap().text.contains("cannot draw"));
         assert!(c.arm.is_some(), "the previous arm stays");
-        let json = serde_json::to_string(&PageState::default()).unwrap();
-        assert!(json.contains(r#""arm_drawn":false"#));
-        assert_eq!(link_word(&c.link), "open");
+        assert!(c.link.is_open(), "bad messages do not close the link");
     }
 }

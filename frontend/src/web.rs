@@ -71,7 +71,7 @@ pub fn ws_url() -> String {
         .as_ref()
         .and_then(|l| l.search().ok())
         .unwrap_or_default();
-    crate::model::ws_url(&proto, &host, &search)
+    crate::page::ws_url(&proto, &host, &search)
 }
 
 /// Writes the page state for tests into `#console-state`.
@@ -81,6 +81,13 @@ pub fn set_page_state(json: &str) {
         .and_then(|d| d.get_element_by_id("console-state"))
     {
         el.set_text_content(Some(json));
+    }
+}
+
+/// Sets the document title (the browser tab says when the link is down).
+pub fn set_title(title: &str) {
+    if let Some(d) = web_sys::window().and_then(|w| w.document()) {
+        d.set_title(title);
     }
 }
 

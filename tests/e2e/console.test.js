@@ -1,7 +1,8 @@
 // End-to-end test of the operator console: the real `pneumarm serve` on 127.0.0.1, the console it
 // serves opened in headless Chromium (Debian's, via playwright-core), and checks a person would
 // make: the arm is drawn (pixels, not the backend's word), a click moves the real arm there (seen
-// through /api/state), and e-stop (Esc and the button) latches.
+// through /api/state), a drag streams teleop goals the arm follows, and e-stop (Esc and the
+// button) latches. The link's reconnect is in link.test.js.
 //
 // Needs the release server binary and the built console (server.js: PNEUMARM_BIN,
 // PNEUMARM_WEB_DIR, PNEUMARM_E2E_PLANT). Prints the figures it measures on the way.
@@ -108,6 +109,91 @@ test("a click on a reachable point moves the real arm there", async () => {
   assert.equal(s2.mode, "holding");
   await page.screenshot({ path: path.join(OUT_DIR, "console-moved.png") });
   if (process.env.PNEUMARM_SCREENSHOT) fs.copyFileSync(path.join(OUT_DIR, "console-moved.png"), process.env.PNEUMARM_SCREENSHOT);
+});
+
+// Samples /api/state every ~50 ms until stopped: what the server did while the page was driven.
+function sampler() {
+  const samples = [];
+  let running = true;
+  const done = (async () => {
+    while (running) {
+      const st = (await api("GET", "/api/state")).json;
+      samples.push({ t: Date.now(), mode: st.mode, tool_m: st.tool_m, goal_m: st.goal_m });
+      await sleep(50);
+    }
+  })();
+  return { samples, stop: async () => { running = false; await done; } };
+}
+
+test("a drag streams teleop goals: the tool follows, and holds when the drag stops", async () => {
+  const s0 = await waitForState(page, (p) => !p.stale && p.mode === "holding", "a holding arm", 20000);
+  const st0 = (await api("GET", "/api/state")).json;
+  const toPx = (p) => [s0.origin_px[0] + p[0] * s0.px_per_m, s0.origin_px[1] - p[1] * s0.px_per_m];
+  // A straight path from the tool to a point at least 0.12 m away, every point of it reachable
+  // (the workspace's lower middle is not: the arm cannot curl that far).
+  const from = st0.tool_m;
+  const STEPS = 40;
+  const line = (to) => [...Array(STEPS + 1).keys()].map((i) => [from[0] + (to[0] - from[0]) * i / STEPS, from[1] + (to[1] - from[1]) * i / STEPS]);
+  let to = null;
+  for (const c of [[0, 0.5], [-0.15, 0.5], [0.15, 0.5], [0.25, 0.45], [-0.25, 0.45]]) {
+    if (dist(c, from) < 0.12) continue;
+    let ok = true;
+    for (const p of line(c).filter((_, i) => i % 4 === 0)) {
+      if ((await api("GET", `/api/ik?x_m=${p[0]}&y_m=${p[1]}`)).status !== 200) { ok = false; break; }
+    }
+    if (ok) { to = c; break; }
+  }
+  assert.ok(to, `no reachable drag path from ${from}`);
+  const path = line(to);
+  const len2 = (to[0] - from[0]) ** 2 + (to[1] - from[1]) ** 2;
+  const sent0 = s0.teleop_sent;
+  const rec = sampler();
+  const a = toPx(from);
+  await page.mouse.move(a[0], a[1]);
+  await page.mouse.down();
+  const t0 = Date.now();
+  // Along the path in 12 moves. Each move returns once the page has taken the event, which on
+  // SwiftShader (~3 frames/s, the main thread busy drawing) is a few hundred ms.
+  for (const p of path.filter((_, i) => i % 4 === 0 || i === STEPS)) {
+    const q = toPx(p);
+    await page.mouse.move(q[0], q[1]);
+  }
+  const sDrag = await pageState(page);
+  const dragSecs = (Date.now() - t0) / 1000;
+  const tUp = Date.now();
+  await page.mouse.up();
+  const held = await until("the watchdog to hold the arm after the drag", async () => {
+    const st = (await api("GET", "/api/state")).json;
+    return { ok: st.mode === "holding", mode: st.mode, tool_m: st.tool_m };
+  }, 10000);
+  const holdMs = Date.now() - tUp;
+  await sleep(1000);
+  await rec.stop();
+  const stEnd = (await api("GET", "/api/state")).json;
+  const during = rec.samples.filter((x) => x.t > t0 + 300 && x.t < tUp);
+  const teleop = during.filter((x) => x.mode === "teleop");
+  const sEnd = await waitForState(page, (p) => !p.dragging && p.mode === "holding", "the page to end the drag", 20000);
+  const sent = sEnd.teleop_sent - sent0;
+  console.log(`# figure: drag of ${dragSecs.toFixed(1)} s: ${sent} teleop goals sent (${(sent / dragSecs).toFixed(1)}/s, ${sDrag.frames - s0.frames} frames), mode teleop in ${teleop.length} of ${during.length} samples, holding ${holdMs} ms after the button went up`);
+  assert.ok(sDrag.dragging, "the page does not see a drag");
+  assert.ok(teleop.length > 0, `the server never was in teleop during the drag: ${JSON.stringify(during.map((x) => x.mode))}`);
+  // Throttled: at most 20 goals/s (+ the first and the last).
+  assert.ok(sent >= 2 && sent <= 20 * dragSecs + 2, `${sent} teleop goals in ${dragSecs} s`);
+  // The tool followed: it went most of the way along the path while the button was down, close
+  // to the path all the way, and ended where the pointer was let go.
+  const progress = (p) => ((p[0] - from[0]) * (to[0] - from[0]) + (p[1] - from[1]) * (to[1] - from[1])) / len2;
+  const offLine = (p) => Math.abs((p[0] - from[0]) * (to[1] - from[1]) - (p[1] - from[1]) * (to[0] - from[0])) / Math.sqrt(len2);
+  const atUp = during[during.length - 1];
+  assert.ok(progress(atUp.tool_m) > 0.5, `the tool lagged: ${(progress(atUp.tool_m) * 100).toFixed(0)} % along when the button went up`);
+  const offPath = Math.max(...during.map((x) => offLine(x.tool_m)));
+  assert.ok(offPath < 0.03, `the tool left the path by ${offPath} m`);
+  assert.ok(dist(stEnd.goal_m || held.tool_m, to) < 0.005, `the last goal ${stEnd.goal_m} is not where the drag ended ${to}`);
+  assert.ok(dist(stEnd.tool_m, to) < 0.01, `the tool ${stEnd.tool_m} is not where the drag ended ${to}`);
+  // Holding: it stays put once held.
+  const after = rec.samples.filter((x) => x.t > tUp + holdMs + 200);
+  const drift = Math.max(...after.map((x) => dist(x.tool_m, after[0].tool_m)));
+  assert.ok(after.length > 3 && drift < 0.003, `the held tool drifted ${drift} m`);
+  assert.ok(after.every((x) => x.mode === "holding"), `not holding after the drag: ${after.map((x) => x.mode)}`);
 });
 
 test("e-stop from Esc and from the button latches, and refusals show the server's reason", async () => {

@@ -16,6 +16,9 @@ const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
 const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+// A sleep for the losing side of a race: it does not keep node alive once the race is decided
+// (a plain 60 s timer left pending would hold every test run open for a minute).
+const raceSleep = (ms) => new Promise((r) => setTimeout(r, ms).unref());
 
 async function until(what, fn, timeoutMs) {
   const t0 = Date.now();
@@ -28,18 +31,20 @@ async function until(what, fn, timeoutMs) {
   throw new Error(`timed out after ${timeoutMs} ms: ${what}; last: ${JSON.stringify(last)}`);
 }
 
-async function startServer() {
+// `addr`: where to listen (port 0 by default: the server picks a free one; a test that restarts
+// the server passes the first one's address so the console's reconnect finds it again).
+async function startServer({ addr = "127.0.0.1:0" } = {}) {
   for (const f of [BIN, path.join(WEB_DIR, "index.html")]) {
     if (!fs.existsSync(f)) throw new Error(`${f} is missing: build it first (scripts/test.sh does)`);
   }
   const srv = { log: "", base: null };
-  // Port 0: the server picks a free port and prints the address as its first stdout line.
-  srv.child = spawn(BIN, ["serve", "--addr", "127.0.0.1:0", "--plant", PLANT, "--web-dir", WEB_DIR], {
+  // The server prints the address it listens on as its first stdout line.
+  srv.child = spawn(BIN, ["serve", "--addr", addr, "--plant", PLANT, "--web-dir", WEB_DIR], {
     stdio: ["ignore", "pipe", "pipe"],
     env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "info" },
   });
   const exited = new Promise((r) => srv.child.on("exit", (code) => r(code)));
-  const addr = new Promise((resolve) => {
+  const listening = new Promise((resolve) => {
     srv.child.stdout.on("data", (d) => {
       srv.log += d;
       const m = /listening on (http:\/\/[0-9.:]+)/.exec(srv.log);
@@ -48,9 +53,9 @@ async function startServer() {
   });
   srv.child.stderr.on("data", (d) => { srv.log += d; });
   srv.base = await Promise.race([
-    addr,
+    listening,
     exited.then((code) => { throw new Error(`the server exited (${code}):\n${srv.log}`); }),
-    sleep(60000).then(() => { throw new Error(`the server printed no address in 60 s:\n${srv.log}`); }),
+    raceSleep(60000).then(() => { throw new Error(`the server printed no address in 60 s:\n${srv.log}`); }),
   ]);
   srv.api = async (method, p, body) => {
     const res = await fetch(srv.base + p, {
@@ -66,7 +71,7 @@ async function startServer() {
   srv.stop = async () => {
     if (srv.child.exitCode !== null) return;
     srv.child.kill("SIGINT");
-    const done = await Promise.race([exited.then(() => true), sleep(5000).then(() => false)]);
+    const done = await Promise.race([exited.then(() => true), raceSleep(5000).then(() => false)]);
     if (!done) srv.child.kill("SIGKILL");
   };
   await until("the server's /api/health", async () => {
@@ -75,4 +80,4 @@ async function startServer() {
   return srv;
 }
 
-module.exports = { startServer, until, sleep, ROOT, WEB_DIR };
+module.exports = { startServer, until, sleep, ROOT, WEB_DIR, PLANT };

@@ -1,0 +1,93 @@
+//! What the console exchanges with its page: the URLs it talks to, and the state it exposes for
+//! tests and scripts (`#console-state`, JSON, and the document title).
+
+use serde::Serialize;
+
+/// The WebSocket URL for a page served with `protocol` (`http:`/`https:`), `host` and query
+/// `search` (`?token=..` is passed on, so a token-guarded server accepts the console's commands).
+pub fn ws_url(protocol: &str, host: &str, search: &str) -> String {
+    let scheme = if protocol == "https:" { "wss" } else { "ws" };
+    let token = search
+        .trim_start_matches('?')
+        .split('&')
+        .find_map(|kv| kv.strip_prefix("token="))
+        .filter(|t| !t.is_empty());
+    match token {
+        Some(t) => format!("{scheme}://{host}/ws?token={t}"),
+        None => format!("{scheme}://{host}/ws"),
+    }
+}
+
+/// The URL of the IK preview request for a goal.
+pub fn ik_url(target_m: [f64; 2]) -> String {
+    format!("/api/ik?x_m={:.5}&y_m={:.5}", target_m[0], target_m[1])
+}
+
+/// What the page exposes for tests (`#console-state`, JSON): enough to wait on state instead of
+/// sleeping, and to know where on screen the arm and the buttons are.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct PageState {
+    /// Frames drawn so far.
+    pub frames: u64,
+    /// Supervisor mode, as on the wire, or `null` before the first state.
+    pub mode: Option<String>,
+    /// `connecting`, `open` or `down`.
+    pub link: String,
+    /// True when the shown data is stale.
+    pub stale: bool,
+    /// True once a frame has drawn the measured arm.
+    pub arm_drawn: bool,
+    /// Milliseconds from page navigation to the first frame that drew the arm.
+    pub first_arm_ms: Option<f64>,
+    /// The drawn arm's joints on screen, CSS px, base first.
+    pub joints_px: Vec<[f32; 2]>,
+    /// Screen position of the base origin, CSS px.
+    pub origin_px: Option<[f32; 2]>,
+    /// Pixels per metre of the arm view.
+    pub px_per_m: Option<f64>,
+    /// Centre of the e-stop button, CSS px.
+    pub estop_px: Option<[f32; 2]>,
+    /// Last ping round trip, ms.
+    pub latency_ms: Option<f64>,
+    /// The latest notice.
+    pub notice: Option<String>,
+    /// How often the socket has opened.
+    pub connects: u32,
+    /// The banner over the arm view (link down, stale), as drawn; `null` while all is well.
+    pub banner: Option<String>,
+    /// Server time of the state shown, s (a restarted server starts again near 0).
+    pub time_s: Option<f64>,
+    /// True while a drag streams teleop goals.
+    pub dragging: bool,
+    /// Teleop goals queued for the socket so far (the throttle's output, for rate checks).
+    pub teleop_sent: u64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn websocket_urls() {
+        assert_eq!(
+            ws_url("http:", "127.0.0.1:8080", ""),
+            "ws://127.0.0.1:8080/ws"
+        );
+        assert_eq!(
+            ws_url("https:", "arm.lab", "?x=1&token=abc"),
+            "wss://arm.lab/ws?token=abc"
+        );
+        assert_eq!(ws_url("http:", "h:1", "?token="), "ws://h:1/ws");
+    }
+
+    #[test]
+    fn ik_urls() {
+        assert_eq!(ik_url([0.1, -0.25]), "/api/ik?x_m=0.10000&y_m=-0.25000");
+    }
+
+    #[test]
+    fn page_state_json() {
+        let json = serde_json::to_string(&PageState::default()).unwrap();
+        assert!(json.contains(r#""arm_drawn":false"#), "{json}");
+    }
+}

@@ -196,9 +196,9 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
     }
     if stale && drawn {
         painter.text(
-            // Low in the view: the top is the banner's, and an upright arm's tool is up there.
-            rect.center_bottom() + egui::vec2(0.0, -34.0),
-            Align2::CENTER_BOTTOM,
+            // Top left, under the banner: the middle is where the arm stands and reaches.
+            rect.left_top() + egui::vec2(12.0, 40.0),
+            Align2::LEFT_TOP,
             "STALE DATA",
             FontId::proportional(28.0),
             Color32::from_rgb(230, 120, 60),

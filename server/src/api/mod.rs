@@ -16,6 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use axum::Router;
+use axum::extract::ws::Utf8Bytes;
 use axum::extract::{Request, State};
 use axum::http::Method;
 use axum::middleware::{self, Next};
@@ -43,8 +44,9 @@ pub struct AppState {
     pub web_dir: Option<PathBuf>,
     /// Zero of the loop's clock (state `time_s` counts from it).
     pub start: Instant,
-    /// The latest state encoded once for every WebSocket client: (loop cycle, JSON).
-    pub state_cache: Arc<Mutex<(u64, Arc<str>)>>,
+    /// The latest state encoded once for every WebSocket client: (loop cycle, the `state`
+    /// message's JSON, shared by reference count).
+    pub state_cache: Arc<Mutex<(u64, Utf8Bytes)>>,
 }
 
 impl AppState {
@@ -69,23 +71,26 @@ impl AppState {
             token,
             web_dir,
             start,
-            state_cache: Arc::new(Mutex::new((u64::MAX, Arc::from("")))),
+            state_cache: Arc::new(Mutex::new((u64::MAX, Utf8Bytes::default()))),
         }
     }
 
     /// The latest state as a WebSocket `state` message, encoded at most once per loop cycle
-    /// however many clients ask (200 clients at 50 Hz would otherwise encode 10,000 a second).
-    pub fn state_json(&self) -> Arc<str> {
-        let snap = self.rt.snapshot();
+    /// however many clients ask (200 clients at 50 Hz would otherwise encode 10,000 a second),
+    /// and handed to each client without a copy. A cache hit only reads the cycle number, so the
+    /// loop's latest-value channel is held for as short as possible.
+    pub fn state_json(&self) -> Utf8Bytes {
+        let cycle = self.rt.cycle();
         if let Ok(c) = self.state_cache.lock()
-            && c.0 == snap.cycle
+            && c.0 == cycle
         {
             return c.1.clone();
         }
-        let json: Arc<str> = ServerMsg::State(snap.to_state(&self.rt.faults()))
-            .to_json()
-            .into();
-        if let Ok(mut c) = self.state_cache.lock() {
+        let snap = self.rt.snapshot();
+        let json = Utf8Bytes::from(ServerMsg::State(snap.to_state(&self.rt.faults())).to_json());
+        if let Ok(mut c) = self.state_cache.lock()
+            && (c.0 == u64::MAX || snap.cycle > c.0)
+        {
             *c = (snap.cycle, json.clone());
         }
         json

@@ -92,7 +92,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
     loop {
         tokio::select! {
             _ = ticker.tick() => {
-                send!(Message::Text(state.state_json().as_ref().into()));
+                send!(Message::Text(state.state_json()));
             }
             ev = events.recv() => match ev {
                 Ok(e) => send!(text(&event_msg(e))),

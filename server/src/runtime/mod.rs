@@ -272,6 +272,11 @@ impl RuntimeHandle {
         self.state_rx.borrow().clone()
     }
 
+    /// Cycles the loop has run (the latest snapshot's), read without copying the snapshot.
+    pub fn cycle(&self) -> u64 {
+        self.state_rx.borrow().cycle
+    }
+
     /// A receiver that sees every new snapshot.
     pub fn watch(&self) -> watch::Receiver<Snapshot> {
         self.state_rx.clone()

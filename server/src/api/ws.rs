@@ -26,6 +26,10 @@ pub const DEFAULT_RATE_HZ: f64 = 30.0;
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(2);
 /// Close code for a client that let its event queue overflow (policy violation).
 pub const CLOSE_OVERFLOW: u16 = 1008;
+/// Read buffer per connection, bytes. Clients send small messages; the library's default
+/// (128 KiB) is zero-filled on every read attempt, which with 200 clients at 50 Hz cost more CPU
+/// than everything else the server does (measured with `perf` under `bench load`).
+pub const READ_BUFFER: usize = 4096;
 
 /// Query of `/ws`.
 #[derive(Debug, Deserialize)]
@@ -41,7 +45,8 @@ pub async fn upgrade(
     ws: WebSocketUpgrade,
 ) -> Response {
     let authorized = commands::authorize(&state, q.token.as_deref()).is_ok();
-    ws.on_upgrade(move |socket| client(socket, state, authorized))
+    ws.read_buffer_size(READ_BUFFER)
+        .on_upgrade(move |socket| client(socket, state, authorized))
 }
 
 fn text(msg: &ServerMsg) -> Message {

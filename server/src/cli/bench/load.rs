@@ -24,6 +24,7 @@ use pneumarm::config::ArmConfig;
 use pneumarm::protocol::ClientMsg;
 use serde::Deserialize;
 use tokio_tungstenite::tungstenite::Message;
+use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 
 use super::median_p99;
 use crate::api;
@@ -382,8 +383,11 @@ impl Client {
     /// latency of every state while `measuring`.
     async fn run(self) -> Option<Vec<f64>> {
         tokio::time::sleep(self.delay).await;
+        // A state is ~1.5 KiB: a small read buffer, since the library zero-fills all of it on
+        // every read (its 128 KiB default made the clients, not the server, the bottleneck).
+        let config = WebSocketConfig::default().read_buffer_size(16 * 1024);
         let (mut ws, _) =
-            tokio_tungstenite::connect_async_with_config(self.url.as_str(), None, true)
+            tokio_tungstenite::connect_async_with_config(self.url.as_str(), Some(config), true)
                 .await
                 .ok()?;
         let sub = ClientMsg::Subscribe {

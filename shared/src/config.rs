@@ -135,11 +135,16 @@ pub struct ControlConfig {
     /// References are kept this far inside the current joint limits, degrees.
     #[serde(default = "default_reference_margin_deg")]
     pub reference_margin_deg: f64,
-    /// The loop sleeps until this long before each deadline and busy-waits the rest, µs: it buys
-    /// punctual cycles (a sleep wakes late, by up to ~1 ms on an idle VM) with this share of a
-    /// core per period. Chosen from `pneumarm bench load`'s wake-up figures; 0 = sleep only.
+    /// The loop sleeps until this long before each deadline and busy-waits the rest, µs (the
+    /// largest such window when `spin_adaptive`): it buys punctual cycles (a sleep wakes late, by
+    /// up to ~1 ms on an idle VM) with this share of a core per period. Chosen from
+    /// `pneumarm bench load`'s wake-up figures; 0 = sleep only.
     #[serde(default = "default_spin_us")]
     pub spin_us: f64,
+    /// The spin window follows the p99 of the recent wake-up lateness (+ 50 µs), up to
+    /// `spin_us`: long only while wake-ups are late.
+    #[serde(default = "default_spin_adaptive")]
+    pub spin_adaptive: bool,
     /// The sleep before the spin window is taken in slices of at most this, µs (0 = one sleep):
     /// on a VM a vCPU that sleeps briefly is woken sooner than one that sleeps a whole period.
     #[serde(default = "default_sleep_slice_us")]
@@ -161,7 +166,11 @@ fn default_rate_hz() -> f64 {
 }
 
 fn default_spin_us() -> f64 {
-    250.0
+    1500.0
+}
+
+fn default_spin_adaptive() -> bool {
+    true
 }
 
 fn default_sleep_slice_us() -> f64 {
@@ -174,6 +183,7 @@ impl Default for ControlConfig {
             rate_hz: default_rate_hz(),
             reference_margin_deg: default_reference_margin_deg(),
             spin_us: default_spin_us(),
+            spin_adaptive: default_spin_adaptive(),
             sleep_slice_us: default_sleep_slice_us(),
             baseline: Default::default(),
             proposed: Default::default(),

@@ -2,9 +2,11 @@
 //! an absolute deadline. [`MonotonicClock`] is the real one; [`FakeClock`] jumps to each deadline at
 //! once, so tests run simulated seconds in microseconds and can inject slow cycles.
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+use super::spin::SpinTuner;
 
 /// A monotonic clock the control loop reads and sleeps on.
 pub trait Clock: Send + Sync {
@@ -18,11 +20,13 @@ pub trait Clock: Send + Sync {
 /// plain `sleep` wakes late on Linux (timer slack, scheduler; on an idle VM the vCPU itself has to
 /// be woken, which measured up to ~1 ms here, see `pneumarm bench load`), more than the loop's
 /// period budget. Only the spin window is busy-waited, so its length is the CPU price paid for
-/// punctual cycles: `control.spin_us` in the arm config.
+/// punctual cycles: at most `control.spin_us`, adapted to the measured lateness
+/// ([`SpinTuner`]) unless `control.spin_adaptive = false`.
 #[derive(Debug, Clone)]
 pub struct MonotonicClock {
     start: Instant,
     spin: Duration,
+    tuner: Option<Arc<Mutex<SpinTuner>>>,
     slice: Option<Duration>,
     wake: Option<Arc<WakeStats>>,
 }
@@ -42,14 +46,23 @@ impl MonotonicClock {
         Self {
             start,
             spin: Self::DEFAULT_SPIN,
+            tuner: None,
             slice: None,
             wake: None,
         }
     }
 
-    /// The same clock with a spin window of `spin` before each deadline.
+    /// The same clock with a fixed spin window of `spin` before each deadline.
     pub fn with_spin(mut self, spin: Duration) -> Self {
         self.spin = spin;
+        self.tuner = None;
+        self
+    }
+
+    /// The same clock with a spin window that follows the lateness of its sleeps, at most `max`.
+    pub fn with_adaptive_spin(mut self, max: Duration) -> Self {
+        self.spin = max;
+        self.tuner = Some(Arc::new(Mutex::new(SpinTuner::new(max))));
         self
     }
 
@@ -59,13 +72,19 @@ impl MonotonicClock {
         self
     }
 
-    /// The clock the control loop runs on for `cfg`: its `control.spin_us` and
-    /// `control.sleep_slice_us` (validated on load, so the conversions cannot fail there).
+    /// The clock the control loop runs on for `cfg`: its `control.spin_us`,
+    /// `control.spin_adaptive` and `control.sleep_slice_us` (validated on load, so the
+    /// conversions cannot fail there).
     pub fn for_loop(start: Instant, cfg: &pneumarm::config::ControlConfig) -> Self {
         let us = |v: f64| Duration::try_from_secs_f64(v * 1e-6).ok();
-        Self::starting_at(start)
-            .with_spin(us(cfg.spin_us).unwrap_or(Self::DEFAULT_SPIN))
-            .with_sleep_slice(us(cfg.sleep_slice_us))
+        let spin = us(cfg.spin_us).unwrap_or(Self::DEFAULT_SPIN);
+        let clock = Self::starting_at(start);
+        let clock = if cfg.spin_adaptive {
+            clock.with_adaptive_spin(spin)
+        } else {
+            clock.with_spin(spin)
+        };
+        clock.with_sleep_slice(us(cfg.sleep_slice_us))
     }
 
     /// The same clock, recording how late its coarse sleeps wake and how long it spins in
@@ -80,9 +99,21 @@ impl MonotonicClock {
         self.start
     }
 
-    /// The spin window.
+    /// The spin window now.
     pub fn spin(&self) -> Duration {
-        self.spin
+        match &self.tuner {
+            Some(t) => t.lock().map_or(self.spin, |t| t.window()),
+            None => self.spin,
+        }
+    }
+
+    fn learn(&self, late: Duration) {
+        // Only the loop thread sleeps on its clock, so the lock is never contended.
+        if let Some(t) = &self.tuner
+            && let Ok(mut t) = t.try_lock()
+        {
+            t.record(late);
+        }
     }
 }
 
@@ -103,10 +134,17 @@ impl Clock for MonotonicClock {
             return;
         }
         let left = deadline - now;
-        if left > self.spin {
-            let wake_at = deadline - self.spin;
+        let spin = self.spin();
+        if let Some(w) = &self.wake {
+            w.record_window(spin);
+        }
+        if left <= spin {
+            // No time to sleep: not late either.
+            self.learn(Duration::ZERO);
+        } else {
+            let wake_at = deadline - spin;
             match self.slice {
-                None => std::thread::sleep(left - self.spin),
+                None => std::thread::sleep(left - spin),
                 Some(slice) => loop {
                     let rest = wake_at.saturating_sub(self.now());
                     if rest.is_zero() {
@@ -115,8 +153,10 @@ impl Clock for MonotonicClock {
                     std::thread::sleep(rest.min(slice));
                 },
             }
+            let late = self.now().saturating_sub(wake_at);
+            self.learn(late);
             if let Some(w) = &self.wake {
-                w.record_wake(self.now().saturating_sub(wake_at));
+                w.record_wake(late);
             }
         }
         let spin_from = self.now();
@@ -139,6 +179,8 @@ pub const WAKE_BINS_US: usize = 20_000;
 pub struct WakeStats {
     late_us: Vec<AtomicU64>,
     spin_ns: AtomicU64,
+    window_ns: AtomicU64,
+    calls: AtomicU64,
 }
 
 impl Default for WakeStats {
@@ -153,6 +195,8 @@ impl WakeStats {
         Self {
             late_us: (0..WAKE_BINS_US).map(|_| AtomicU64::new(0)).collect(),
             spin_ns: AtomicU64::new(0),
+            window_ns: AtomicU64::new(0),
+            calls: AtomicU64::new(0),
         }
     }
 
@@ -161,6 +205,11 @@ impl WakeStats {
             .unwrap_or(usize::MAX)
             .min(WAKE_BINS_US - 1);
         self.late_us[bin].fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn record_window(&self, window: Duration) {
+        self.window_ns.fetch_add(nanos(window), Ordering::Relaxed);
+        self.calls.fetch_add(1, Ordering::Relaxed);
     }
 
     fn record_spin(&self, spun: Duration) {
@@ -176,6 +225,8 @@ impl WakeStats {
                 .map(|c| c.load(Ordering::Relaxed))
                 .collect(),
             spin_ns: self.spin_ns.load(Ordering::Relaxed),
+            window_ns: self.window_ns.load(Ordering::Relaxed),
+            calls: self.calls.load(Ordering::Relaxed),
         }
     }
 }
@@ -187,6 +238,10 @@ pub struct WakeCounts {
     pub late_us: Vec<u64>,
     /// Time spent spinning, ns.
     pub spin_ns: u64,
+    /// Sum of the spin windows of every sleep, ns.
+    pub window_ns: u64,
+    /// Sleeps (`sleep_until` calls with time left).
+    pub calls: u64,
 }
 
 impl WakeCounts {
@@ -200,7 +255,17 @@ impl WakeCounts {
                 .map(|(i, c)| c.saturating_sub(earlier.late_us.get(i).copied().unwrap_or(0)))
                 .collect(),
             spin_ns: self.spin_ns.saturating_sub(earlier.spin_ns),
+            window_ns: self.window_ns.saturating_sub(earlier.window_ns),
+            calls: self.calls.saturating_sub(earlier.calls),
         }
+    }
+
+    /// Mean spin window, µs; NaN without sleeps.
+    pub fn mean_window_us(&self) -> f64 {
+        if self.calls == 0 {
+            return f64::NAN;
+        }
+        self.window_ns as f64 / self.calls as f64 / 1e3
     }
 
     /// Coarse sleeps counted.
@@ -286,6 +351,7 @@ mod tests {
         assert!(c.now() >= d);
         let got = stats.read().since(&before);
         assert_eq!(got.sleeps(), 1);
+        assert_eq!(got.mean_window_us(), 100.0);
         assert!(got.late_quantile_us(1.0).is_finite());
     }
 
@@ -297,7 +363,10 @@ mod tests {
         let w = WakeCounts {
             late_us,
             spin_ns: 5,
+            window_ns: 3000,
+            calls: 2,
         };
+        assert_eq!(w.mean_window_us(), 1.5);
         assert_eq!(w.sleeps(), 100);
         assert_eq!(w.late_quantile_us(0.5), 10.0);
         assert_eq!(w.late_quantile_us(0.98), 10.0);

@@ -13,6 +13,7 @@ pub mod controller;
 pub mod history;
 pub mod planner;
 pub mod reference;
+pub mod spin;
 pub mod stats;
 pub mod supervisor;
 

@@ -56,12 +56,25 @@ pub struct LoadBenchArgs {
     /// Arm config (TOML); default: the built-in arm (500 Hz loop).
     #[arg(long, value_name = "FILE")]
     pub config: Option<std::path::PathBuf>,
-    /// Spin windows to compare, µs (overrides `control.spin_us`; default: the config's).
+    /// Spin windows to compare, µs (overrides `control.spin_us`, the largest window when
+    /// adaptive; default: the config's).
     #[arg(long, value_delimiter = ',', value_name = "US")]
     pub spin_us: Vec<f64>,
+    /// Spin modes to compare: `adaptive`, `fixed` (overrides `control.spin_adaptive`).
+    #[arg(long, value_delimiter = ',', value_name = "MODE")]
+    pub spin_mode: Vec<SpinMode>,
     /// Sleep slices to compare, µs (overrides `control.sleep_slice_us`; default: the config's).
     #[arg(long, value_delimiter = ',', value_name = "US")]
     pub sleep_slice_us: Vec<f64>,
+}
+
+/// How the spin window is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SpinMode {
+    /// Follows the recent wake-up lateness, up to `spin_us`.
+    Adaptive,
+    /// Always `spin_us`.
+    Fixed,
 }
 
 /// One measurement.
@@ -136,6 +149,15 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     }
     let spins = or_default(&args.spin_us, cfg.control.spin_us);
     let slices = or_default(&args.sleep_slice_us, cfg.control.sleep_slice_us);
+    let modes = if args.spin_mode.is_empty() {
+        vec![if cfg.control.spin_adaptive {
+            SpinMode::Adaptive
+        } else {
+            SpinMode::Fixed
+        }]
+    } else {
+        args.spin_mode.clone()
+    };
     println!(
         "bench load: {} Hz loop, plant {}, clients at {} Hz, {} s each; {}",
         cfg.control.rate_hz,
@@ -145,7 +167,8 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         machine_load()
     );
     println!(
-        "{:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>10} {:>8} {:>7} {:>7} {:>8} {:>8} {:>8} {:>7} {:>8} {:>8} {:>9}",
+        "{:>8} {:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>10} {:>8} {:>7} {:>7} {:>8} {:>7} {:>8} {:>8} {:>7} {:>8} {:>8} {:>9}",
+        "mode",
         "spin_us",
         "slice_us",
         "clients",
@@ -157,6 +180,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         "wake50",
         "wake99",
         "wake999",
+        "win_us",
         "spin_cpu",
         "loop_cpu",
         "states",
@@ -166,43 +190,52 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     );
     let steal0 = steal_ticks();
     let t0 = Instant::now();
-    for &spin in &spins {
-        for &slice in &slices {
-            let mut row_cfg = cfg.clone();
-            row_cfg.control.spin_us = spin;
-            row_cfg.control.sleep_slice_us = slice;
-            row_cfg
-                .validate()
-                .map_err(|e| CliError::usage(format!("--spin-us / --sleep-slice-us: {e}")))?;
-            for &n in &args.clients {
-                let f = measure(&row_cfg, args, n)?;
-                let spin_pct = 100.0 * f.wake.spin_ns as f64 * 1e-9 / f.seconds;
-                println!(
-                    "{:>7.0} {:>8.0} {:>7} {:>7.0} {:>7.0} {:>7.0} {:>10.0} {:>8} {:>7.0} {:>7.0} {:>8.0} {:>7.1}% {:>7.1}% {:>7} {:>8.2} {:>8.2} {:>9.2}{}",
-                    spin,
-                    slice,
-                    f.clients,
-                    f.period.p50_us,
-                    f.period.p99_us,
-                    f.period.max_us,
-                    f.period.error_p99_us,
-                    f.overruns,
-                    f.wake.late_quantile_us(0.5),
-                    f.wake.late_quantile_us(0.99),
-                    f.wake.late_quantile_us(0.999),
-                    spin_pct,
-                    f.loop_cpu_pct,
-                    f.states,
-                    f.latency_p50_ms,
-                    f.latency_p99_ms,
-                    f.latency_max_ms,
-                    if f.failed_clients > 0 {
-                        format!("  ({} clients failed)", f.failed_clients)
-                    } else {
-                        String::new()
-                    }
-                );
-            }
+    let rows = modes
+        .iter()
+        .flat_map(|m| spins.iter().map(move |s| (*m, *s)))
+        .flat_map(|(m, s)| slices.iter().map(move |l| (m, s, *l)));
+    for (mode, spin, slice) in rows {
+        let mut row_cfg = cfg.clone();
+        row_cfg.control.spin_us = spin;
+        row_cfg.control.spin_adaptive = mode == SpinMode::Adaptive;
+        row_cfg.control.sleep_slice_us = slice;
+        row_cfg
+            .validate()
+            .map_err(|e| CliError::usage(format!("--spin-us / --sleep-slice-us: {e}")))?;
+        for &n in &args.clients {
+            let f = measure(&row_cfg, args, n)?;
+            let spin_pct = 100.0 * f.wake.spin_ns as f64 * 1e-9 / f.seconds;
+            println!(
+                "{:>8} {:>7.0} {:>8.0} {:>7} {:>7.0} {:>7.0} {:>7.0} {:>10.0} {:>8} {:>7.0} {:>7.0} {:>8.0} {:>7.0} {:>7.1}% {:>7.1}% {:>7} {:>8.2} {:>8.2} {:>9.2}{}",
+                if mode == SpinMode::Adaptive {
+                    "adaptive"
+                } else {
+                    "fixed"
+                },
+                spin,
+                slice,
+                f.clients,
+                f.period.p50_us,
+                f.period.p99_us,
+                f.period.max_us,
+                f.period.error_p99_us,
+                f.overruns,
+                f.wake.late_quantile_us(0.5),
+                f.wake.late_quantile_us(0.99),
+                f.wake.late_quantile_us(0.999),
+                f.wake.mean_window_us(),
+                spin_pct,
+                f.loop_cpu_pct,
+                f.states,
+                f.latency_p50_ms,
+                f.latency_p99_ms,
+                f.latency_max_ms,
+                if f.failed_clients > 0 {
+                    format!("  ({} clients failed)", f.failed_clients)
+                } else {
+                    String::new()
+                }
+            );
         }
     }
     if let (Some(a), Some(b)) = (steal0, steal_ticks()) {
@@ -217,7 +250,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         );
     }
     println!(
-        "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); spin_cpu, loop_cpu: % of one core"
+        "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); win_us: mean spin window; spin_cpu, loop_cpu: % of one core"
     );
     println!("goals (DESIGN.md §7): err_p99_us <= 100 and lat99_ms <= 10 at 200 clients");
     Ok(())

@@ -167,7 +167,10 @@ impl Console {
                     .and_then(|id| self.take_pending(id))
                     .unwrap_or_else(|| "command".into());
                 let mut text = format!("{what} refused ({code}): {message}");
-                if let Some([x, y]) = closest_m {
+                // The server's message may name the closest point already; say it once.
+                if let Some([x, y]) = closest_m
+                    && !message.contains("closest")
+                {
                     text.push_str(&format!(
                         " — closest reachable ({:.0}, {:.0}) mm",
                         x * 1e3,
@@ -414,6 +417,17 @@ mod tests {
             "{}",
             n.text
         );
+        c.handle(
+            ServerMsg::Error {
+                code: "unreachable".into(),
+                message: "goal is unreachable; closest reachable point (0.0270, 0.4518) m".into(),
+                id: None,
+                closest_m: Some([0.027, 0.4518]),
+            },
+            1.2,
+        );
+        let text = &c.notice.as_ref().unwrap().text;
+        assert_eq!(text.matches("closest").count(), 1, "{text}");
         c.command(Command::Reset, 2.0);
         c.command(Command::Estop, 2.0);
         let ids: Vec<_> = c

@@ -162,7 +162,9 @@ test("a drag streams teleop goals: the tool follows, and holds when the drag sto
   const dragSecs = (Date.now() - t0) / 1000;
   const tUp = Date.now();
   await page.mouse.up();
-  const held = await until("the watchdog to hold the arm after the drag", async () => {
+  // The page sends the last goal when it sees the button go up, a frame later: then the watchdog.
+  await waitForState(page, (p) => !p.dragging, "the page to end the drag", 20000);
+  await until("the watchdog to hold the arm after the drag", async () => {
     const st = (await api("GET", "/api/state")).json;
     return { ok: st.mode === "holding", mode: st.mode, tool_m: st.tool_m };
   }, 10000);
@@ -172,7 +174,7 @@ test("a drag streams teleop goals: the tool follows, and holds when the drag sto
   const stEnd = (await api("GET", "/api/state")).json;
   const during = rec.samples.filter((x) => x.t > t0 + 300 && x.t < tUp);
   const teleop = during.filter((x) => x.mode === "teleop");
-  const sEnd = await waitForState(page, (p) => !p.dragging && p.mode === "holding", "the page to end the drag", 20000);
+  const sEnd = await waitForState(page, (p) => p.mode === "holding", "the page to show holding", 20000);
   const sent = sEnd.teleop_sent - sent0;
   console.log(`# figure: drag of ${dragSecs.toFixed(1)} s: ${sent} teleop goals sent (${(sent / dragSecs).toFixed(1)}/s, ${sDrag.frames - s0.frames} frames), mode teleop in ${teleop.length} of ${during.length} samples, holding ${holdMs} ms after the button went up`);
   assert.ok(sDrag.dragging, "the page does not see a drag");
@@ -187,7 +189,9 @@ test("a drag streams teleop goals: the tool follows, and holds when the drag sto
   assert.ok(progress(atUp.tool_m) > 0.5, `the tool lagged: ${(progress(atUp.tool_m) * 100).toFixed(0)} % along when the button went up`);
   const offPath = Math.max(...during.map((x) => offLine(x.tool_m)));
   assert.ok(offPath < 0.03, `the tool left the path by ${offPath} m`);
-  assert.ok(dist(stEnd.goal_m || held.tool_m, to) < 0.005, `the last goal ${stEnd.goal_m} is not where the drag ended ${to}`);
+  // The last goal the server had (a hold may clear it) is where the pointer was let go.
+  const lastGoal = rec.samples.filter((x) => x.goal_m).map((x) => x.goal_m).pop();
+  assert.ok(lastGoal && dist(lastGoal, to) < 0.005, `the last goal ${lastGoal} is not where the drag ended ${to}`);
   assert.ok(dist(stEnd.tool_m, to) < 0.01, `the tool ${stEnd.tool_m} is not where the drag ended ${to}`);
   // Holding: it stays put once held.
   const after = rec.samples.filter((x) => x.t > tUp + holdMs + 200);

@@ -95,6 +95,14 @@ test("a click on a reachable point moves the real arm there", async () => {
   }, 60000);
   const s1 = await pageState(page);
   const secs = (Date.now() - t0) / 1000;
+  // And it stays there: not a swing through the goal.
+  let worst = 0;
+  for (const tEnd = Date.now() + 1000; Date.now() < tEnd; await sleep(50)) {
+    const st = (await api("GET", "/api/state")).json;
+    worst = Math.max(worst, dist(st.tool_m, goal));
+  }
+  console.log(`# figure: the tool reached the clicked goal ${secs.toFixed(1)} s after the click, then stayed within ${(worst * 1e3).toFixed(1)} mm for 1 s`);
+  assert.ok(worst < 0.005, `the tool did not stay at the goal: ${(worst * 1e3).toFixed(1)} mm off within 1 s of reaching it`);
   console.log(`# figure: ${((s1.frames - f0) / secs).toFixed(1)} frames/s in headless Chromium while the arm moved (${s1.frames - f0} frames in ${secs.toFixed(1)} s)`);
   assert.ok(dist(st0.tool_m, reached.tool_m) > 0.05, "the arm did not move");
   assert.ok(dist(accepted.goal_m, goal) < tol_m + 1e-3);

@@ -14,6 +14,9 @@ use crate::view::{self, ArmTransform, MarginLevel};
 pub const ARM: Color32 = Color32::from_rgb(255, 140, 0);
 const ARM_STALE: Color32 = Color32::from_rgb(120, 120, 120);
 const STALE_BAR: Color32 = Color32::from_gray(85);
+/// Label columns of the side panel's rows, px (monospace 11: about 6.6 px a character).
+const MARGIN_LABEL_W: f32 = 212.0;
+const PRESSURE_LABEL_W: f32 = 156.0;
 const GHOST: Color32 = Color32::from_rgba_premultiplied(70, 110, 160, 160);
 const PREVIEW: Color32 = Color32::from_rgb(80, 220, 230);
 const GOAL: Color32 = Color32::from_rgb(230, 60, 200);
@@ -218,18 +221,29 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
     }
 }
 
-/// A bar of `frac` (0..=1) in `colour` with `text` on it.
+/// One row: `text` in a label column `label_w` wide, then a bar filled from `frac_lo` to
+/// `frac_hi` (0..=1) in `colour`, with an optional white tick. The text is beside the bar, not on
+/// it, so that it stays readable whatever the fill.
 fn bar(
     ui: &mut egui::Ui,
+    label_w: f32,
     frac_lo: f32,
     frac_hi: f32,
     colour: Color32,
     tick: Option<f32>,
     text: &str,
 ) {
-    let (rect, _) =
+    let (row, _) =
         ui.allocate_exact_size(egui::vec2(ui.available_width(), 16.0), egui::Sense::hover());
     let p = ui.painter();
+    p.text(
+        row.left_center(),
+        Align2::LEFT_CENTER,
+        text,
+        FontId::monospace(11.0),
+        Color32::from_gray(220),
+    );
+    let rect = Rect::from_min_max(Pos2::new(row.min.x + label_w, row.min.y), row.max);
     p.rect_filled(rect, 2.0, Color32::from_gray(45));
     let x = |f: f32| rect.min.x + f.clamp(0.0, 1.0) * rect.width();
     let (a, b) = (x(frac_lo.min(frac_hi)), x(frac_lo.max(frac_hi)));
@@ -251,13 +265,6 @@ fn bar(
             Stroke::new(2.0, Color32::WHITE),
         );
     }
-    p.text(
-        rect.left_center() + egui::vec2(4.0, 0.0),
-        Align2::LEFT_CENTER,
-        text,
-        FontId::monospace(11.0),
-        Color32::WHITE,
-    );
 }
 
 /// Margins, pressures and events; `stale` greys the bars (they show the last state known).
@@ -284,6 +291,7 @@ pub fn side_panel(ui: &mut egui::Ui, console: &Console, stale: bool) {
         let at = ((q - lim[0]) / span) as f32;
         bar(
             ui,
+            MARGIN_LABEL_W,
             zero,
             at,
             live(rgb(level.rgb())),
@@ -310,12 +318,13 @@ pub fn side_panel(ui: &mut egui::Ui, console: &Console, stale: bool) {
         for k in 0..2 {
             bar(
                 ui,
+                PRESSURE_LABEL_W,
                 0.0,
                 view::bar_fraction(p[k], full),
                 live(Color32::from_rgb(60, 120, 200)),
                 Some(view::bar_fraction(r[k], full)),
                 &format!(
-                    "J{} m{} {:5.0} / {:5.0} kPa",
+                    "J{} m{} {:4.0} / {:4.0} kPa",
                     i + 1,
                     k + 1,
                     p[k] / 1e3,

@@ -345,6 +345,11 @@ impl ConsoleApp {
 }
 
 impl eframe::App for ConsoleApp {
+    fn clear_color(&self, _visuals: &egui::Visuals) -> [f32; 4] {
+        // Opaque, and the arm view's own colour: the view needs no fill and the browser no blend.
+        draw::BACKGROUND.to_normalized_gamma_f32()
+    }
+
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
         let ctx = ui.ctx().clone();
         let now_s = web::now_s();

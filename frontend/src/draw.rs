@@ -20,7 +20,8 @@ const PRESSURE_LABEL_W: f32 = 156.0;
 const GHOST: Color32 = Color32::from_rgba_premultiplied(70, 110, 160, 160);
 const PREVIEW: Color32 = Color32::from_rgb(80, 220, 230);
 const GOAL: Color32 = Color32::from_rgb(230, 60, 200);
-const BACKGROUND: Color32 = Color32::from_rgb(24, 26, 30);
+/// The arm view's background, also the colour the frame is cleared to.
+pub const BACKGROUND: Color32 = Color32::from_rgb(24, 26, 30);
 
 fn rgb(c: [u8; 3]) -> Color32 {
     Color32::from_rgb(c[0], c[1], c[2])
@@ -65,7 +66,8 @@ fn cross(painter: &egui::Painter, c: Pos2, r: f32, stroke: Stroke) {
 
 /// Draws the arm view into `rect`.
 pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f64) -> Drawn {
-    painter.rect_filled(rect, 0.0, BACKGROUND);
+    // No fill of its own: the frame is cleared to [`BACKGROUND`] (one full-screen pass less for
+    // a software renderer).
     let Some(arm) = &console.arm else {
         painter.text(
             rect.center(),

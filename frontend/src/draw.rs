@@ -5,17 +5,23 @@ use eframe::egui::{self, Align2, Color32, FontId, Pos2, Rect, Stroke};
 use egui_plot::{Legend, Line, Plot, PlotPoints};
 use pneumarm::protocol::Mode;
 
-use crate::model::{Console, Preview};
+use crate::model::Console;
+use crate::preview::Preview;
 use crate::view::{self, ArmTransform, MarginLevel};
 
 /// The arm's colour: a saturated orange that nothing else on the page uses, so a screenshot can
 /// tell the arm from the rest (the browser test checks for it along the segments).
 pub const ARM: Color32 = Color32::from_rgb(255, 140, 0);
 const ARM_STALE: Color32 = Color32::from_rgb(120, 120, 120);
+const STALE_BAR: Color32 = Color32::from_gray(85);
+/// Label columns of the side panel's rows, px (monospace 11: about 6.6 px a character).
+const MARGIN_LABEL_W: f32 = 212.0;
+const PRESSURE_LABEL_W: f32 = 156.0;
 const GHOST: Color32 = Color32::from_rgba_premultiplied(70, 110, 160, 160);
 const PREVIEW: Color32 = Color32::from_rgb(80, 220, 230);
 const GOAL: Color32 = Color32::from_rgb(230, 60, 200);
-const BACKGROUND: Color32 = Color32::from_rgb(24, 26, 30);
+/// The arm view's background, also the colour the frame is cleared to.
+pub const BACKGROUND: Color32 = Color32::from_rgb(24, 26, 30);
 
 fn rgb(c: [u8; 3]) -> Color32 {
     Color32::from_rgb(c[0], c[1], c[2])
@@ -60,7 +66,8 @@ fn cross(painter: &egui::Painter, c: Pos2, r: f32, stroke: Stroke) {
 
 /// Draws the arm view into `rect`.
 pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f64) -> Drawn {
-    painter.rect_filled(rect, 0.0, BACKGROUND);
+    // No fill of its own: the frame is cleared to [`BACKGROUND`] (one full-screen pass less for
+    // a software renderer).
     let Some(arm) = &console.arm else {
         painter.text(
             rect.center(),
@@ -194,8 +201,9 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
     }
     if stale && drawn {
         painter.text(
-            rect.center_top() + egui::vec2(0.0, 30.0),
-            Align2::CENTER_TOP,
+            // Top left, under the banner: the middle is where the arm stands and reaches.
+            rect.left_top() + egui::vec2(12.0, 40.0),
+            Align2::LEFT_TOP,
             "STALE DATA",
             FontId::proportional(28.0),
             Color32::from_rgb(230, 120, 60),
@@ -215,18 +223,29 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
     }
 }
 
-/// A bar of `frac` (0..=1) in `colour` with `text` on it.
+/// One row: `text` in a label column `label_w` wide, then a bar filled from `frac_lo` to
+/// `frac_hi` (0..=1) in `colour`, with an optional white tick. The text is beside the bar, not on
+/// it, so that it stays readable whatever the fill.
 fn bar(
     ui: &mut egui::Ui,
+    label_w: f32,
     frac_lo: f32,
     frac_hi: f32,
     colour: Color32,
     tick: Option<f32>,
     text: &str,
 ) {
-    let (rect, _) =
+    let (row, _) =
         ui.allocate_exact_size(egui::vec2(ui.available_width(), 16.0), egui::Sense::hover());
     let p = ui.painter();
+    p.text(
+        row.left_center(),
+        Align2::LEFT_CENTER,
+        text,
+        FontId::monospace(11.0),
+        Color32::from_gray(220),
+    );
+    let rect = Rect::from_min_max(Pos2::new(row.min.x + label_w, row.min.y), row.max);
     p.rect_filled(rect, 2.0, Color32::from_gray(45));
     let x = |f: f32| rect.min.x + f.clamp(0.0, 1.0) * rect.width();
     let (a, b) = (x(frac_lo.min(frac_hi)), x(frac_lo.max(frac_hi)));
@@ -248,22 +267,20 @@ fn bar(
             Stroke::new(2.0, Color32::WHITE),
         );
     }
-    p.text(
-        rect.left_center() + egui::vec2(4.0, 0.0),
-        Align2::LEFT_CENTER,
-        text,
-        FontId::monospace(11.0),
-        Color32::WHITE,
-    );
 }
 
-/// Margins, pressures and events.
-pub fn side_panel(ui: &mut egui::Ui, console: &Console) {
+/// Margins, pressures and events; `stale` greys the bars (they show the last state known).
+pub fn side_panel(ui: &mut egui::Ui, console: &Console, stale: bool) {
     let Some(s) = &console.state else {
         ui.label("no state yet");
         return;
     };
-    ui.heading("joint margins");
+    let live = |c: Color32| if stale { STALE_BAR } else { c };
+    ui.heading(if stale {
+        "joint margins (stale)"
+    } else {
+        "joint margins"
+    });
     ui.label(hint(
         "bar: angle from 0 within [lower, upper] limit; red below 10 %",
     ));
@@ -276,9 +293,10 @@ pub fn side_panel(ui: &mut egui::Ui, console: &Console) {
         let at = ((q - lim[0]) / span) as f32;
         bar(
             ui,
+            MARGIN_LABEL_W,
             zero,
             at,
-            rgb(level.rgb()),
+            live(rgb(level.rgb())),
             Some(zero),
             &format!(
                 "J{} {:+6.1}° [{:+5.1}, {:+5.1}] {:3.0} %",
@@ -291,19 +309,24 @@ pub fn side_panel(ui: &mut egui::Ui, console: &Console) {
         );
     }
     ui.add_space(8.0);
-    ui.heading("pressures");
+    ui.heading(if stale {
+        "pressures (stale)"
+    } else {
+        "pressures"
+    });
     ui.label(hint("bar: measured; white tick: reference (kPa)"));
     let full = view::bar_full_pa(console.history.max_pressure_pa());
     for (i, (p, r)) in s.pressure_pa.iter().zip(&s.pressure_ref_pa).enumerate() {
         for k in 0..2 {
             bar(
                 ui,
+                PRESSURE_LABEL_W,
                 0.0,
                 view::bar_fraction(p[k], full),
-                Color32::from_rgb(60, 120, 200),
+                live(Color32::from_rgb(60, 120, 200)),
                 Some(view::bar_fraction(r[k], full)),
                 &format!(
-                    "J{} m{} {:5.0} / {:5.0} kPa",
+                    "J{} m{} {:4.0} / {:4.0} kPa",
                     i + 1,
                     k + 1,
                     p[k] / 1e3,

@@ -17,6 +17,10 @@ const KD_FLOOR_PA: f64 = 1.0;
 /// The same for the proposed controller's dimensionless gains.
 const KD_FLOOR_S: f64 = 1e-6;
 
+/// Largest loop bandwidth × delay the search may choose: 0.6 rad of delay phase at the
+/// crossover leaves a phase margin for the delays the design does not know (a CAN bus's).
+pub const MAX_BANDWIDTH: f64 = 0.6;
+
 /// Cost evaluations each controller gets.
 pub const DEFAULT_BUDGET: usize = 60;
 
@@ -65,7 +69,7 @@ fn from_log(kind: ControllerKind, x: &[f64]) -> Gains {
             kd_pa_per_rad_s: x[2].exp(),
         }),
         ControllerKind::Proposed => Gains::Proposed(ProposedGains {
-            bandwidth: x[0].exp().clamp(1e-3, 5.0),
+            bandwidth: x[0].exp().clamp(1e-3, MAX_BANDWIDTH),
             damping: x[1].exp().min(10.0),
             integral: x[2].exp().min(10.0),
         }),

@@ -346,7 +346,8 @@ impl ConsoleApp {
 
 impl eframe::App for ConsoleApp {
     fn clear_color(&self, _visuals: &egui::Visuals) -> [f32; 4] {
-        // Opaque, and the arm view's own colour: the view needs no fill and the browser no blend.
+        // Opaque, and the console's one background: no view or panel needs a fill of its own, and
+        // the browser needs no blend.
         draw::BACKGROUND.to_normalized_gamma_f32()
     }
 
@@ -362,14 +363,20 @@ impl eframe::App for ConsoleApp {
             self.command(&ctx, Command::Estop, now_s);
         }
 
+        // The panels are not filled: the frame is cleared to the console's one background colour
+        // (`clear_color`), and a software renderer saves a pass over half the screen.
+        let frame = egui::Frame::side_top_panel(&ctx.global_style()).fill(Color32::TRANSPARENT);
         egui::Panel::top("top")
+            .frame(frame)
             .exact_size(64.0)
             .show(ui, |ui| self.top_bar(ui, now_s));
         egui::Panel::bottom("plots")
+            .frame(frame)
             .resizable(false)
             .exact_size(220.0)
             .show(ui, |ui| draw::plots(ui, &self.console));
         egui::Panel::right("side")
+            .frame(frame)
             .resizable(false)
             .exact_size(370.0)
             .show(ui, |ui| {

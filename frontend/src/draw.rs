@@ -352,7 +352,8 @@ fn hint(text: &str) -> egui::RichText {
         .color(Color32::from_gray(150))
 }
 
-/// Time plots of the joint angles and pressures.
+/// Time plots of the joint angles and pressures (on the console's background: a fill of their
+/// own would cost a software renderer a pass over a fifth of the screen).
 pub fn plots(ui: &mut egui::Ui, console: &Console) {
     let h = console.history.window_s();
     let n = console.state.as_ref().map_or(0, |s| s.q_rad.len());
@@ -364,6 +365,7 @@ pub fn plots(ui: &mut egui::Ui, console: &Console) {
             .allow_drag(false)
             .allow_zoom(false)
             .allow_scroll(false)
+            .show_background(false)
             .include_x(-h)
             .include_x(0.0)
             .include_y(-35.0)
@@ -384,6 +386,7 @@ pub fn plots(ui: &mut egui::Ui, console: &Console) {
             .allow_drag(false)
             .allow_zoom(false)
             .allow_scroll(false)
+            .show_background(false)
             .include_x(-h)
             .include_x(0.0)
             .include_y(0.0)

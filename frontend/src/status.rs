@@ -35,7 +35,10 @@ pub fn banner_text(link: &Link, now_s: f64) -> Option<String> {
             (retry_at_s - now_s).max(0.0),
             link.failures() + 1
         )),
-        Phase::Connecting { .. } => Some("LINK DOWN — connecting…".to_string()),
+        Phase::Connecting { .. } => Some(format!(
+            "LINK DOWN — connecting… (attempt {})",
+            link.failures() + 1
+        )),
         Phase::Open { .. } if link.is_stale(now_s) => Some(match link.state_age_s(now_s) {
             Some(age) => format!("STALE — no state for {age:.1} s"),
             None => "waiting for the first state…".to_string(),
@@ -71,7 +74,10 @@ mod tests {
         let mut l = Link::new();
         assert!(banner_text(&l, 0.0).unwrap().starts_with("LINK DOWN"));
         l.connecting(0.0);
-        assert_eq!(banner_text(&l, 0.1).unwrap(), "LINK DOWN — connecting…");
+        assert_eq!(
+            banner_text(&l, 0.1).unwrap(),
+            "LINK DOWN — connecting… (attempt 1)"
+        );
         l.closed(0.2, "connection failed");
         let t = banner_text(&l, 0.3).unwrap();
         assert!(

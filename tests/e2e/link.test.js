@@ -69,10 +69,10 @@ test("the server goes away: link down and stale are shown, and the console recon
   assert.ok(grey.distinctColours > 20, "the page went blank when the link went down");
 
   // Down long enough for a few failed attempts: the back-off grows (0.25 s, 0.5 s, 1 s, 2 s ...).
-  await sleep(4000);
-  const retrying = await pageState(page);
-  const attempt = Number((/attempt (\d+)/.exec(retrying.banner || "") || [])[1]);
-  assert.ok(attempt >= 3, `no retries while down: "${retrying.banner}"`);
+  await sleep(3000);
+  const attemptOf = (st) => Number((/attempt (\d+)/.exec(st.banner || "") || [])[1]);
+  const retrying = await waitForState(page, (st) => attemptOf(st) >= 4, "retries while down", 20000);
+  const attempt = attemptOf(retrying);
   assert.equal(retrying.connects, s0.connects, "connected to nothing?");
 
   srv = await startServer({ addr });

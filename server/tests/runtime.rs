@@ -70,6 +70,13 @@ fn moves(h: &RuntimeHandle, goal: &[f64]) -> CommandKind {
     }
 }
 
+/// Starts a move of joint 1 to `q1_rad` and runs 0.3 s of it.
+fn mid_move(core: &mut ControlLoop, h: &RuntimeHandle, t: &mut f64, q1_rad: f64) {
+    let goal = [q1_rad, 0.0, 0.0, 0.0, 0.0, 0.0];
+    answer(core, h, t, moves(h, &goal)).unwrap();
+    run_for(core, t, 0.3);
+}
+
 #[test]
 fn a_move_ends_in_holding_at_the_goal() {
     let cfg = cfg();
@@ -118,14 +125,7 @@ fn estop_latches_until_reset_and_reset_never_moves() {
     let cfg = cfg();
     let (mut core, h) = build(&cfg);
     let mut t = 0.0;
-    answer(
-        &mut core,
-        &h,
-        &mut t,
-        moves(&h, &[0.3, 0.0, 0.0, 0.0, 0.0, 0.0]),
-    )
-    .unwrap();
-    run_for(&mut core, &mut t, 0.3);
+    mid_move(&mut core, &h, &mut t, 0.3);
     assert_eq!(
         answer(&mut core, &h, &mut t, CommandKind::Estop),
         Ok(Mode::Estop)
@@ -157,14 +157,7 @@ fn stop_holds_the_measured_position_latched() {
     let cfg = cfg();
     let (mut core, h) = build(&cfg);
     let mut t = 0.0;
-    answer(
-        &mut core,
-        &h,
-        &mut t,
-        moves(&h, &[0.4, 0.0, 0.0, 0.0, 0.0, 0.0]),
-    )
-    .unwrap();
-    run_for(&mut core, &mut t, 0.3);
+    mid_move(&mut core, &h, &mut t, 0.4);
     assert_eq!(
         answer(&mut core, &h, &mut t, CommandKind::Stop),
         Ok(Mode::Stopped)

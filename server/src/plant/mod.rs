@@ -45,6 +45,14 @@ pub fn check_command(cmd: &PressureCommand, n: usize) -> Result<(), PlantError> 
     Ok(())
 }
 
+/// The set-points the safe state leaves: `Vent` exhausts both muscles of every joint; `Hold`
+/// closes the valves on the enclosed air, i.e. the last set-points stay.
+pub fn apply_safe_state(cmd: &mut PressureCommand, state: SafeState) {
+    if state == SafeState::Vent {
+        cmd.pressure_pa.iter_mut().for_each(|p| *p = [0.0, 0.0]);
+    }
+}
+
 /// An arm, real or simulated, as the control loop sees it. Called only from the loop thread, once
 /// per cycle in the order `advance → read → write`; implementations must not block for long.
 pub trait Plant: Send {
@@ -127,11 +135,7 @@ impl Plant for IdealPlant {
     }
 
     fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        if state == SafeState::Vent {
-            for p in &mut self.cmd.pressure_pa {
-                *p = [0.0, 0.0];
-            }
-        }
+        apply_safe_state(&mut self.cmd, state);
         Ok(())
     }
 

@@ -53,13 +53,7 @@ impl Plant for SimPlant {
     }
 
     fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        // Hold: the valves close and keep the enclosed air, i.e. the last set-points stay.
-        if state == SafeState::Vent {
-            self.cmd
-                .pressure_pa
-                .iter_mut()
-                .for_each(|p| *p = [0.0, 0.0]);
-        }
+        super::apply_safe_state(&mut self.cmd, state);
         Ok(())
     }
 

@@ -324,12 +324,8 @@ impl ControlLoop {
             // Nothing safer is left to do in software; report it.
             self.push_fault(now_s, "safe_state", &e.to_string());
         }
-        if self.safe_state == SafeState::Vent {
-            self.cmd
-                .pressure_pa
-                .iter_mut()
-                .for_each(|p| *p = [0.0, 0.0]);
-        }
+        // The published command says what the valves now do.
+        crate::plant::apply_safe_state(&mut self.cmd, self.safe_state);
     }
 
     fn push_fault(&mut self, now_s: f64, code: &str, message: &str) {

@@ -9,10 +9,10 @@ const ROOT = path.resolve(__dirname, "../..");
 // A debug build cannot hold the 500 Hz loop, and the simulated arm then shakes: use release.
 const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
-// The plant behind the server. `ideal` (a first-order stand-in the server ships for tests) by
-// default: the simulated arm (`sim`) does not yet hold a pose (it swings in idle and in holding),
-// which would fail the motion check for a reason outside the console. PNEUMARM_E2E_PLANT=sim
-// runs the same test on the simulator.
+// The plant behind the server: `ideal` (a first-order stand-in the server ships for tests) by
+// default, because main's simulated arm does not yet settle within the click test's 3 mm in a
+// bounded time (README, the console section; `npm run settle` measures it).
+// PNEUMARM_E2E_PLANT=sim runs the same tests on the simulator.
 const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));

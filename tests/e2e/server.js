@@ -10,8 +10,8 @@ const ROOT = path.resolve(__dirname, "../..");
 const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
 // The plant behind the server: `ideal` (a first-order stand-in the server ships for tests) by
-// default, because main's simulated arm does not yet settle within the click test's 3 mm in a
-// bounded time (README, the console section; `npm run settle` measures it).
+// default, because the simulated arm does not yet settle reliably within the click test's 3 mm
+// (README, the console section, has the figures; `npm run settle` measures them).
 // PNEUMARM_E2E_PLANT=sim runs the same tests on the simulator.
 const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
 

@@ -189,3 +189,43 @@ fn switching_is_bumpless() {
         assert!(jump > 5_000.0, "test needs a real hand-over, jump {jump}");
     }
 }
+
+#[test]
+fn loop_design_follows_each_joints_inertia_and_stiffness() {
+    let (cfg, model) = setup();
+    let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
+    let q = [0.0; 6];
+    p.step(0.002, &meas(&q), &reference(&q));
+    let d = p.design();
+    let w2 = d.omega_rad_s * d.omega_rad_s;
+    // Joint 1 is heavy: the loop needs far more stiffness than its muscles give, so the P term
+    // adds most of it; joint 6 is light: its muscles alone are stiffer than the loop, no P term.
+    let extra = |i: usize| d.mass[(i, i)] * w2 - d.kappa_nm_per_rad[i];
+    assert!(
+        extra(0) > 3.0 * d.stiffness_nm_per_rad[0],
+        "joint 1 P {}",
+        extra(0)
+    );
+    assert!(extra(5).abs() < 1e-9, "joint 6 P {}", extra(5));
+    assert!(d.stiffness_nm_per_rad[5] > d.mass[(5, 5)] * w2);
+    // The integral is the same fraction of each joint's loop stiffness.
+    let ratio = |i: usize| {
+        d.ki_nm_per_rad_s[i] / (d.stiffness_nm_per_rad[i].max(d.mass[(i, i)] * w2) * d.omega_rad_s)
+    };
+    assert!(
+        (ratio(0) - ratio(5)).abs() < 1e-9
+            && (ratio(0) - cfg.control.proposed.integral).abs() < 1e-9
+    );
+    // The predictor's model matrix is the inverse of the design's mass matrix.
+    let mut id = 0.0f64;
+    for i in 0..6 {
+        for j in 0..6 {
+            let mut s = 0.0;
+            for k in 0..6 {
+                s += d.mass[(i, k)] * d.mass_inv[(k, j)];
+            }
+            id = id.max((s - if i == j { 1.0 } else { 0.0 }).abs());
+        }
+    }
+    assert!(id < 1e-9, "M M⁻¹ − I = {id}");
+}

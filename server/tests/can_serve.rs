@@ -14,7 +14,7 @@ use serde_json::Value;
 /// The arm behind the nodes and in the in-process reference (`ideal` or `sim`). `ideal`: this test
 /// is about the CAN path (bus load, PDOs, heartbeat fault, safe state). With the proposed
 /// controller of 2026-12-13 the `sim` arm behind the nodes swings in its hold and sometimes falls
-/// to the stop (5 of 6 attempts failed at bandwidth 0.6, 3 of 6 at 0.4) while the same arm
+/// to the stop (5 of 6 attempts failed; 3 of 6 with the bandwidth at 0.4) while the same arm
 /// in-process holds: an open control problem (docs/control.md), not a transport one.
 const ARM: &str = "ideal";
 

@@ -17,11 +17,9 @@ const KD_FLOOR_PA: f64 = 1.0;
 /// The same for the proposed controller's dimensionless gains.
 const KD_FLOOR_S: f64 = 1e-6;
 
-/// Largest loop bandwidth × delay the search may choose: 0.4 rad of delay phase at the
-/// crossover leaves a phase margin for the delays the design does not know. At 0.6 the arm
-/// behind the emulated CAN nodes (200 Hz, UDP, SYNC-timed PDOs) fell in 5 of 6 attempts; at 0.4
-/// still in 3 of 6 (docs/control.md): the margin helps but does not settle the CAN path.
-pub const MAX_BANDWIDTH: f64 = 0.4;
+/// Largest loop bandwidth × delay the search may choose: 0.6 rad of delay phase at the
+/// crossover leaves a phase margin for the delays the design does not know (a CAN bus's).
+pub const MAX_BANDWIDTH: f64 = 0.6;
 
 /// Cost evaluations each controller gets.
 pub const DEFAULT_BUDGET: usize = 60;

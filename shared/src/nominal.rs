@@ -135,6 +135,12 @@ impl NominalModel {
         (0..self.n()).map(|i| jac[(i, i)]).collect()
     }
 
+    /// ∂τ_req/∂q at q, the whole matrix (symmetric): how each joint's gravity load changes as
+    /// any joint turns, N·m/rad (top-left n × n block).
+    pub fn gravity_jacobian(&self, q_rad: &[f64]) -> crate::kinematics::JointMatrix {
+        self.masses.gravity_torque_jacobian(&self.chain, q_rad)
+    }
+
     /// The joint's net stiffness about its equilibrium at the working point (θ, pressures),
     /// N·m/rad: the muscles' own −∂τ/∂θ plus the growth of the gravity load
     /// `gravity_stiffness_nm_per_rad` (negative for an upright arm). Kept at ≥ ¼ of the muscles'

@@ -110,7 +110,7 @@ pub fn load_suite(path: Option<&std::path::Path>, n: usize) -> Result<Suite, Cli
     }
 }
 
-fn kinds(which: Which) -> Vec<ControllerKind> {
+pub(super) fn kinds(which: Which) -> Vec<ControllerKind> {
     match which {
         Which::Proposed => vec![ControllerKind::Proposed],
         Which::Baseline => vec![ControllerKind::Baseline],

@@ -8,7 +8,7 @@ use clap::Args;
 use pneumarm::protocol::ControllerKind;
 
 use super::CliError;
-use super::step_test::{Valves, name};
+use super::step_test::{Valves, Which, kinds, name};
 use crate::experiments::tune::{DEFAULT_BUDGET, tune};
 use crate::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
 
@@ -30,6 +30,9 @@ pub struct TuneArgs {
     /// Base seed of the sensor noise.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
+    /// Controller(s) to tune (a second round of one of them from its first round's result).
+    #[arg(long, value_enum, default_value = "both")]
+    pub controller: Which,
 }
 
 /// Runs `pneumarm tune`.
@@ -57,7 +60,10 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         pneumarm::sim::params::ValvePreset::Fast => "",
         pneumarm::sim::params::ValvePreset::Slow => "slow.",
     };
-    for kind in [ControllerKind::Baseline, ControllerKind::Proposed] {
+    let mut order = kinds(args.controller);
+    // Baseline first, as before (the order does not change either result).
+    order.reverse();
+    for kind in order {
         let start = match kind {
             ControllerKind::Baseline => Gains::Baseline(cfg.control.gains(opts.valves).baseline),
             ControllerKind::Proposed => Gains::Proposed(cfg.control.gains(opts.valves).proposed),

@@ -383,7 +383,9 @@ mod tests {
         let settle = m.settling_time_s.expect("settles within the hold");
         assert!(settle < 2.5, "settling {settle} s");
         assert!(m.overshoot_pct < 40.0, "overshoot {} %", m.overshoot_pct);
-        // And with the predictor off it is worse: the part is doing something.
+        // And with the predictor off it settles later and overshoots more: the part is doing
+        // something (its IAE is about the same either way: the early part of the response, where
+        // IAE accrues, is torque-limited).
         let off = RunOptions {
             features: Features {
                 delay: false,
@@ -396,6 +398,60 @@ mod tests {
         else {
             panic!("not refused");
         };
-        assert!(m_off.iae_rad_s > m.iae_rad_s, "{m_off:?} vs {m:?}");
+        let settle_off = m_off.settling_time_s.unwrap_or(step.hold_s);
+        assert!(
+            settle_off > settle && m_off.overshoot_pct > m.overshoot_pct,
+            "{m_off:?} vs {m:?}"
+        );
+    }
+
+    /// The two joint-1 steps that used to hunt (20° → 0° at rest, 15° → 5° leaning) settle on
+    /// the mismatched plant and then stay inside their 2 % band for the rest of a longer hold:
+    /// no limit cycle through the muscles' hysteresis and no slow creep of a wound-up integral.
+    #[test]
+    fn held_joint_1_steps_settle_and_stay_settled() {
+        let cfg = ArmConfig::builtin().unwrap();
+        let model = NominalModel::from_config(&cfg).unwrap();
+        let opts = RunOptions {
+            valves: ValvePreset::Fast,
+            features: Features::default(),
+            seed: 11,
+            record: true,
+        };
+        for (from, to, lean) in [(20.0, 0.0, 0.0), (15.0, 5.0, 5.0)] {
+            let step = StepSpec {
+                joint: 1,
+                from_deg: from,
+                to_deg: to,
+                pose_deg: vec![0.0, lean, lean, lean, 0.0, 0.0],
+                hold_s: 5.0,
+            };
+            let outcome = run_step(
+                &cfg,
+                &model,
+                ControllerKind::Proposed,
+                None,
+                &step,
+                11,
+                &opts,
+            )
+            .unwrap();
+            let StepOutcome::Ran { metrics, trace } = outcome else {
+                panic!("{from}° → {to}° is inside the limits");
+            };
+            let settle = metrics.settling_time_s.expect("settles within the hold");
+            assert!(settle < 3.0, "{from}° → {to}°: settling {settle} s");
+            let band = 0.02 * (to - from).abs().to_radians();
+            let target = f64::to_radians(to);
+            let worst = trace
+                .iter()
+                .filter(|s| s.t_s >= 3.0)
+                .map(|s| (s.q_rad - target).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                worst < band,
+                "{from}° → {to}°: {worst} rad off in the last 2 s (band {band})"
+            );
+        }
     }
 }

@@ -5,11 +5,17 @@
 //!   becomes pressures through each muscle's slope ∂P/∂θ at the working point, half by each muscle
 //!   (P_1 += ½ s_1 v, P_2 −= ½ s_2 v), so the loop gain is the same everywhere on the surface and
 //!   the asymmetric muscles get their own slopes; what one saturated muscle cannot give the other
-//!   takes over. The PID gains of each joint follow from its net stiffness K and inertia I at the
-//!   working point and the valves' delay ([`JointDesign`]), from three dimensionless gains;
-//! - delay compensation: a Smith predictor per joint with the nominal joint model (valve lag, then
-//!   the mass-spring I ẍ = K (w − x)) and the measured dead times, one for the filling and one for
-//!   the exhausting muscle, so the feedback acts on the predicted, undelayed angle and rate.
+//!   takes over. The arm's feedback follows from the mass matrix, the joints' net stiffness and
+//!   gravity coupling at the working point and the valves' delay ([`LoopDesign`]), from three
+//!   dimensionless gains;
+//! - delay compensation: a Smith predictor on the whole arm with the nominal linear model (valve
+//!   lag, then M ẍ = K∘(w − x) − G_c (x − q_ref)) and the measured dead times, one for the
+//!   filling and one for the exhausting muscle, so the feedback acts on the predicted, undelayed
+//!   angle and rate;
+//! - hysteresis: the inverse of the muscles' nominal Prandtl-Ishlinskii operator
+//!   (`sim::hysteresis`), kept in step with the commands through the valves' lag;
+//! - integral action on the deviation from the designed response (a reference model), only
+//!   while the P term is inside its cap, so a large step does not wind it up.
 
 use super::gains::ProposedGains;
 use super::{Controller, FadingOffset, RateFilter, Reference, clamp_reference};
@@ -17,6 +23,7 @@ use crate::config::ControlConfig;
 use crate::kinematics::JointMatrix;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
+use crate::sim::hysteresis::PlayStack;
 use crate::sim::params::ValveTiming;
 use crate::{JointVec, PressureVec};
 
@@ -57,12 +64,16 @@ impl Default for Features {
 
 /// The arm's feedback design at a working point, from three dimensionless gains: every joint
 /// gets the loop bandwidth ω = `bandwidth` / (dead time + lag) and damping ratio `damping`
-/// through the nominal mass matrix, τ_fb = M (ω² e − 2ζω q̇) − κ∘e + ∫ k_i e, so the joints do
+/// through the nominal mass matrix, τ_fb = M (ω² e − 2ζω q̇) − G_c e + ∫ k_i e, so the joints do
 /// not shake each other (a torque at joint 1 alone mostly swings the light links above it, whose
-/// high-frequency inertia 1/(M⁻¹)₁₁ is far below M₁₁). κ_i = min(K_i, M_ii ω²) is the part of
-/// the loop stiffness the muscles' own net stiffness K_i already gives; the light distal joints,
-/// whose bare ω exceeds the loop's, get no P term at all. The integral zero sits at
-/// `integral` × ω. The torque becomes an equilibrium shift v_i = τ_i / K_i for the schedule.
+/// high-frequency inertia 1/(M⁻¹)₁₁ is far below M₁₁). G_c, the off-diagonal part of the gravity
+/// Jacobian ∂τ_req/∂q, cancels the gravity coupling between joints that the per-joint
+/// stiffnesses do not see. The muscles' own net stiffness K_i stays on top of the loop's: it is
+/// the only stiffness not scaled by M, and in the directions where the links are light M ω² is
+/// tiny while the muscles' damping is not, so without K those directions only creep back
+/// (closed-loop poles at −0.2 and −2 s⁻¹ on the upright arm: the slow tails of joint 1). The
+/// integral zero sits at `integral` × ω. The torque becomes an equilibrium shift v_i = τ_i / K_i
+/// for the schedule.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopDesign {
     /// Loop bandwidth, rad/s.
@@ -75,26 +86,32 @@ pub struct LoopDesign {
     pub mass_inv: JointMatrix,
     /// Net stiffness of each joint at its working point, N·m/rad.
     pub stiffness_nm_per_rad: JointVec,
-    /// The part of each joint's loop stiffness its muscles give, N·m/rad.
-    pub kappa_nm_per_rad: JointVec,
     /// Integral gains, N·m per rad·s.
     pub ki_nm_per_rad_s: JointVec,
     /// Per joint, the error range the P term acts on, `[−below, above]`, rad: beyond it the P
     /// demand would exceed [`P_HEADROOM_SHARE`] of the torque headroom.
     pub error_cap_rad: arrayvec::ArrayVec<[f64; 2], { crate::MAX_JOINTS }>,
+    /// The gravity load's coupling between joints, ∂τ_req,i/∂q_j for i ≠ j (zero diagonal),
+    /// N·m/rad: the per-joint stiffnesses do not see it (the links above a joint lean with it,
+    /// which makes the upright arm's whole-arm sway soft). The P term cancels it and the
+    /// predictor's model has it.
+    pub gravity_coupling: JointMatrix,
+    /// The reference the design is for (the coupling acts about it), rad.
+    pub q_ref_rad: JointVec,
     /// A bound on the predictor model's fastest rate (Gershgorin on M⁻¹K and M⁻¹C), 1/s.
     pub model_rate_max_per_s: f64,
 }
 
 impl LoopDesign {
-    /// The design for mass matrix `mass` (n × n block used), net stiffnesses `k` and torque
-    /// headroom `[below, above]` (N·m, ≥ 0) at the working point, behind valves of dead time
-    /// plus lag `t_s`.
+    /// The design for mass matrix `mass` (n × n block used), net stiffnesses `k`, torque
+    /// headroom `[below, above]` (N·m, ≥ 0) and gravity Jacobian ∂τ_req/∂q (`None`: no
+    /// coupling term) at the working point, behind valves of dead time plus lag `t_s`.
     pub fn new(
         gains: &ProposedGains,
         mass: JointMatrix,
         k: &[f64],
         headroom_nm: &[[f64; 2]],
+        gravity_jacobian: Option<&JointMatrix>,
         t_s: f64,
     ) -> Self {
         let n = k.len();
@@ -107,12 +124,21 @@ impl LoopDesign {
             .try_inverse()
             .unwrap_or_else(|| JointMatrix::from_diagonal_element(0.0));
         let stiffness: JointVec = k.iter().map(|k| k.max(1e-6)).collect();
-        let mut kappa = JointVec::new();
-        let mut ki = JointVec::new();
-        for i in 0..n {
-            let inertial = mass[(i, i)] * omega * omega;
-            kappa.push(stiffness[i].min(inertial));
-            ki.push(gains.integral * omega * stiffness[i].max(inertial));
+        let ki: JointVec = (0..n)
+            .map(|i| {
+                let inertial = mass[(i, i)] * omega * omega;
+                gains.integral * omega * stiffness[i].max(inertial)
+            })
+            .collect();
+        let mut gravity_coupling = JointMatrix::zeros();
+        if let Some(jac) = gravity_jacobian {
+            for i in 0..n {
+                for j in 0..n {
+                    if i != j {
+                        gravity_coupling[(i, j)] = jac[(i, j)];
+                    }
+                }
+            }
         }
         let (mut stiff, mut damp): (f64, f64) = (0.0, 0.0);
         for i in 0..n {
@@ -120,6 +146,9 @@ impl LoopDesign {
             for j in 0..n {
                 let c = 2.0 * MODEL_DAMPING * (stiffness[j] * mass[(j, j)]).sqrt();
                 ks += (mass_inv[(i, j)] * stiffness[j]).abs();
+                for l in 0..n {
+                    ks += (mass_inv[(i, l)] * gravity_coupling[(l, j)]).abs();
+                }
                 cs += (mass_inv[(i, j)] * c).abs();
             }
             stiff = stiff.max(ks);
@@ -137,13 +166,14 @@ impl LoopDesign {
             .collect();
         Self {
             error_cap_rad,
+            gravity_coupling,
+            q_ref_rad: JointVec::new(),
             model_rate_max_per_s: stiff.sqrt().max(damp),
             omega_rad_s: omega,
             zeta: gains.damping,
             mass,
             mass_inv,
             stiffness_nm_per_rad: stiffness,
-            kappa_nm_per_rad: kappa,
             ki_nm_per_rad_s: ki,
         }
     }
@@ -219,6 +249,10 @@ impl Predictor {
                 let k = design.stiffness_nm_per_rad[i];
                 let c = 2.0 * MODEL_DAMPING * (k * design.mass[(i, i)]).sqrt();
                 torque[i] = k * (self.lagged_rad[i] - self.x_rad[i]) - c * self.xd_rad_s[i];
+                // The gravity coupling the per-joint stiffnesses leave out, about the reference.
+                for (j, r) in design.q_ref_rad.iter().enumerate().take(n) {
+                    torque[i] -= design.gravity_coupling[(i, j)] * (self.x_rad[j] - r);
+                }
             }
             for i in 0..n {
                 let mut acc = 0.0;
@@ -267,6 +301,9 @@ pub struct ProposedController {
     fixed: arrayvec::ArrayVec<([f64; 2], f64), { crate::MAX_JOINTS }>,
     fixed_mass: JointMatrix,
     integral_nm: JointVec,
+    /// The response the loop is designed for (critically damped at the loop bandwidth), per
+    /// joint: angle and rate. The integrator sees the deviation from it, not the raw error.
+    ref_model: RefModel,
     last_v_rad: JointVec,
     predictor: Predictor,
     cached_ref: JointVec,
@@ -274,15 +311,11 @@ pub struct ProposedController {
     design: LoopDesign,
     fade: FadingOffset,
     rate: RateFilter,
-    /// Per muscle: the last pressure asked for and the direction it last moved (±1).
-    hyst_state: arrayvec::ArrayVec<[(f64, f64); 2], { crate::MAX_JOINTS }>,
+    /// Per muscle, the nominal hysteresis operator fed with the commands sent, and those
+    /// set-points as the valves' lag smooths them, Pa (empty until the controller takes over or
+    /// first runs).
+    hyst_inv: arrayvec::ArrayVec<([PlayStack; 2], [f64; 2]), { crate::MAX_JOINTS }>,
 }
-
-/// Fraction of the muscles' hysteresis offset the inverse adds in the direction of motion: a
-/// small reversal only moves along a minor loop, so the full offset would overshoot it.
-const HYSTERESIS_COMPENSATION: f64 = 0.5;
-/// Pressure change below which the direction of a muscle's command is kept, Pa.
-const HYSTERESIS_DEADBAND_PA: f64 = 200.0;
 
 impl ProposedController {
     /// A controller for `model` with the gains of `cfg` and the valves' measured timing; the
@@ -313,39 +346,61 @@ impl ProposedController {
             features: Features::default(),
             margin_rad: cfg.reference_margin_deg.to_radians(),
             timing: valves,
-            design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, &[], t),
+            design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, &[], None, t),
             fixed,
             fixed_mass,
             integral_nm: std::iter::repeat_n(0.0, n).collect(),
+            ref_model: RefModel::default(),
             last_v_rad: std::iter::repeat_n(0.0, n).collect(),
             predictor: Predictor::new(n),
             cached_ref: JointVec::new(),
             points: arrayvec::ArrayVec::new(),
             fade: FadingOffset::default(),
             rate: RateFilter::default(),
-            hyst_state: std::iter::repeat_n([(0.0, 0.0); 2], n).collect(),
+            hyst_inv: arrayvec::ArrayVec::new(),
             model,
         }
     }
 
-    /// The inverse hysteresis: each muscle's pressure plus a share of the hysteresis offset in
-    /// the direction its command last moved, so the effective pressure follows the one computed.
+    /// The inverse hysteresis: per muscle, the pressure that makes the nominal hysteresis
+    /// operator (a copy kept in step with the commands sent, [`Self::applied`]) give the
+    /// pressure computed.
     fn compensate(&mut self, i: usize, pair: [f64; 2]) -> [f64; 2] {
         if !self.features.hysteresis {
             return pair;
         }
-        let h = HYSTERESIS_COMPENSATION * self.model.joint().muscle().hysteresis_pa();
-        let mut out = pair;
-        for m in 0..2 {
-            let (last, dir) = &mut self.hyst_state[i][m];
-            let change = pair[m] - *last;
-            if change.abs() > HYSTERESIS_DEADBAND_PA {
-                *dir = change.signum();
-                *last = pair[m];
-            }
-            out[m] = pair[m] + h * *dir;
+        if self.hyst_inv.len() <= i {
+            // Not taken over yet: the muscle is assumed at rest at the first command.
+            let offset = self.model.joint().muscle().hysteresis_pa();
+            self.hyst_inv.push((
+                [
+                    PlayStack::new(offset, pair[0]),
+                    PlayStack::new(offset, pair[1]),
+                ],
+                pair,
+            ));
         }
-        out
+        let [a, b] = &self.hyst_inv[i].0;
+        [a.input_for(pair[0]), b.input_for(pair[1])]
+    }
+
+    /// Keeps the nominal hysteresis copy of joint `i` in step with the command sent, through
+    /// the valves' lag: the muscles see the set-point smoothed (a command that jitters from step
+    /// to step barely moves them), and the copy must not drift from them. The dead time needs no
+    /// model: the operator is rate-independent, so a delay only shifts when a state is reached.
+    fn applied(&mut self, i: usize, dt_s: f64, sent: [f64; 2]) {
+        let t = self.timing;
+        if let Some((stacks, lagged)) = self.hyst_inv.get_mut(i) {
+            for m in 0..2 {
+                let lag = if sent[m] > lagged[m] {
+                    t.inflate_lag_s
+                } else {
+                    t.deflate_lag_s
+                };
+                lagged[m] += (1.0 - (-dt_s / lag.max(1e-4)).exp()) * (sent[m] - lagged[m]);
+                stacks[m].update(lagged[m]);
+            }
+        }
     }
 
     /// The gains in use.
@@ -435,7 +490,14 @@ impl ProposedController {
             self.fixed_mass
         };
         let t = self.timing.mean_delay_s() + self.timing.mean_lag_s();
-        self.design = LoopDesign::new(&self.gains, mass, &k, &headroom, t);
+        let jac = if self.features.schedule {
+            self.model.gravity_jacobian(q_ref)
+        } else {
+            let zeros: JointVec = std::iter::repeat_n(0.0, q_ref.len()).collect();
+            self.model.gravity_jacobian(&zeros)
+        };
+        self.design = LoopDesign::new(&self.gains, mass, &k, &headroom, Some(&jac), t);
+        self.design.q_ref_rad = q_ref.iter().copied().collect();
         self.cached_ref.clear();
         self.cached_ref.extend(q_ref.iter().copied());
     }
@@ -510,9 +572,10 @@ impl ProposedController {
             .map(|i| {
                 let mut t = 0.0;
                 for j in 0..n {
-                    t += d.mass[(i, j)] * (w2 * capped[j] - c * rate[j]);
+                    t += d.mass[(i, j)] * (w2 * capped[j] - c * rate[j])
+                        - d.gravity_coupling[(i, j)] * capped[j];
                 }
-                t - d.kappa_nm_per_rad[i] * capped[i]
+                t
             })
             .collect()
     }
@@ -541,21 +604,43 @@ impl Controller for ProposedController {
             .collect();
         let fb = self.feedback_nm(&e, &rate);
         let p_max = self.model.p_max_pa();
+        let model_q: JointVec = self
+            .ref_model
+            .advance(dt_s, &q_ref, self.design.omega_rad_s * REF_MODEL_SHARE)
+            .iter()
+            .copied()
+            .collect();
         let mut out = PressureVec::new();
         for i in 0..n {
             let wp = self.points[i];
             let v = (fb[i] + self.integral_nm[i]) / self.design.stiffness_nm_per_rad[i];
             self.last_v_rad[i] = v;
             let (pair, saturated) = self.pressures(&wp, v);
-            if !(saturated && v.signum() == e[i].signum()) {
-                self.integral_nm[i] += self.design.ki_nm_per_rad_s[i] * e[i] * dt_s;
+            // The integrator learns the model error only: how far the (predicted) angle lags
+            // the designed response, not the transient the P and rate terms are already handling
+            // (integrating the raw error during a large step winds up several N·m that then take
+            // seconds to unwind through the muscles' hysteresis).
+            // And only while the P term is inside its cap: a step larger than the cap is a
+            // torque-limited move the designed response cannot follow.
+            let e_i = model_q[i] - (meas.q_rad[i] + ahead[i][0]);
+            let [below, above] = self
+                .design
+                .error_cap_rad
+                .get(i)
+                .copied()
+                .unwrap_or([0.0, 0.0]);
+            let in_linear = e[i] > -below && e[i] < above;
+            if in_linear && !(saturated && v.signum() == e_i.signum()) {
+                self.integral_nm[i] += self.design.ki_nm_per_rad_s[i] * e_i * dt_s;
             }
             let pair = self.compensate(i, pair);
             let [o1, o2] = self.fade.take(i, dt_s);
-            out.push([
+            let sent = [
                 (pair[0] + o1).clamp(0.0, p_max),
                 (pair[1] + o2).clamp(0.0, p_max),
-            ]);
+            ];
+            self.applied(i, dt_s, sent);
+            out.push(sent);
         }
         PressureCommand { pressure_pa: out }
     }
@@ -566,6 +651,7 @@ impl Controller for ProposedController {
         self.refresh(&q_ref);
         let n = self.model.n();
         let mut offsets = PressureVec::new();
+        let mut pairs = PressureVec::new();
         self.rate.reset(&meas.q_rad, &meas.qd_rad_s);
         let e: JointVec = (0..n).map(|i| q_ref[i] - meas.q_rad[i]).collect();
         let fb = self.feedback_nm(&e, &meas.qd_rad_s);
@@ -581,10 +667,24 @@ impl Controller for ProposedController {
             self.last_v_rad[i] = v;
             w.push(self.ff_equilibrium(&q_ref, i) + v);
             let (pair, _) = self.pressures(&wp, v);
-            self.hyst_state[i] = [(pair[0], 0.0), (pair[1], 0.0)];
             offsets.push([p1 - pair[0], p2 - pair[1]]);
+            pairs.push(pair);
         }
         self.predictor.fill(&w);
+        self.ref_model.reset(&q_ref);
+        // The copy of the hysteresis starts at rest at the pairs the feedback asks for now, so
+        // the inverse adds nothing at the hand-over: the fading offset carries the difference to
+        // `last` (a copy at rest at `last` would make the inverse jump towards the new pairs).
+        let offset = self.model.joint().muscle().hysteresis_pa();
+        self.hyst_inv = pairs
+            .iter()
+            .map(|&[p1, p2]| {
+                (
+                    [PlayStack::new(offset, p1), PlayStack::new(offset, p2)],
+                    [p1, p2],
+                )
+            })
+            .collect();
         self.fade.set(offsets);
     }
 }
@@ -596,6 +696,8 @@ impl ProposedController {
         self.last_v_rad.iter_mut().for_each(|x| *x = 0.0);
         let zeros = self.last_v_rad.clone();
         self.predictor.fill(&zeros);
+        self.ref_model = RefModel::default();
+        self.hyst_inv.clear();
         self.cached_ref.clear();
         self.fade.clear();
     }
@@ -605,6 +707,39 @@ impl ProposedController {
     pub fn set_valve_timing(&mut self, valves: ValveTiming, rate_hz: f64) {
         self.timing = with_loop_latency(valves, rate_hz);
         self.cached_ref.clear();
+    }
+}
+
+/// The reference model's natural frequency as a share of the loop bandwidth.
+const REF_MODEL_SHARE: f64 = 1.0;
+
+/// A critically damped second-order response to the reference, per joint: what the loop would
+/// do with an exact model. Starts at the first reference it sees.
+#[derive(Debug, Clone, Default)]
+struct RefModel {
+    q_rad: JointVec,
+    qd_rad_s: JointVec,
+}
+
+impl RefModel {
+    fn reset(&mut self, q_rad: &[f64]) {
+        self.q_rad.clear();
+        self.q_rad.extend(q_rad.iter().copied());
+        self.qd_rad_s.clear();
+        self.qd_rad_s.extend(std::iter::repeat_n(0.0, q_rad.len()));
+    }
+
+    /// Advances by `dt_s` towards `q_ref` at natural frequency `omega`; returns the angles.
+    fn advance(&mut self, dt_s: f64, q_ref: &[f64], omega: f64) -> &[f64] {
+        if self.q_rad.len() != q_ref.len() {
+            self.reset(q_ref);
+        }
+        for i in 0..q_ref.len() {
+            let acc = omega * omega * (q_ref[i] - self.q_rad[i]) - 2.0 * omega * self.qd_rad_s[i];
+            self.qd_rad_s[i] += dt_s * acc;
+            self.q_rad[i] += dt_s * self.qd_rad_s[i];
+        }
+        &self.q_rad
     }
 }
 

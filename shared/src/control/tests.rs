@@ -199,15 +199,22 @@ fn loop_design_follows_each_joints_inertia_and_stiffness() {
     let d = p.design();
     let w2 = d.omega_rad_s * d.omega_rad_s;
     // Joint 1 is heavy: the loop needs far more stiffness than its muscles give, so the P term
-    // adds most of it; joint 6 is light: its muscles alone are stiffer than the loop, no P term.
-    let extra = |i: usize| d.mass[(i, i)] * w2 - d.kappa_nm_per_rad[i];
-    assert!(
-        extra(0) > 3.0 * d.stiffness_nm_per_rad[0],
-        "joint 1 P {}",
-        extra(0)
-    );
-    assert!(extra(5).abs() < 1e-9, "joint 6 P {}", extra(5));
+    // adds most of it; joint 6 is light: its muscles alone are stiffer than the loop.
+    assert!(d.mass[(0, 0)] * w2 > 3.0 * d.stiffness_nm_per_rad[0]);
     assert!(d.stiffness_nm_per_rad[5] > d.mass[(5, 5)] * w2);
+    // The coupling term is the gravity Jacobian off its diagonal: symmetric, and negative on the
+    // upright arm (the links above a joint lean with it).
+    let jac = model.gravity_jacobian(&q);
+    for i in 0..6 {
+        assert_eq!(d.gravity_coupling[(i, i)], 0.0);
+        for j in 0..6 {
+            if i != j {
+                assert!((d.gravity_coupling[(i, j)] - jac[(i, j)]).abs() < 1e-12);
+                assert!(d.gravity_coupling[(i, j)] < 0.0);
+                assert_eq!(d.gravity_coupling[(i, j)], d.gravity_coupling[(j, i)]);
+            }
+        }
+    }
     // The integral is the same fraction of each joint's loop stiffness.
     let ratio = |i: usize| {
         d.ki_nm_per_rad_s[i] / (d.stiffness_nm_per_rad[i].max(d.mass[(i, i)] * w2) * d.omega_rad_s)

@@ -9,6 +9,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod dynamics;
+pub mod hysteresis;
 pub mod params;
 pub mod sensors;
 pub mod valves;
@@ -16,11 +17,11 @@ pub mod valves;
 use thiserror::Error;
 
 use crate::config::ArmConfig;
-use crate::muscle::PressureHysteresis;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
 use crate::{JointVec, PressureVec};
 use dynamics::Bodies;
+use hysteresis::PlayStack;
 use params::{SimConfig, ValvePreset};
 use sensors::{Noise, quantise};
 use valves::Valve;
@@ -103,7 +104,7 @@ pub struct Simulator {
     q: JointVec,
     qd: JointVec,
     valves: Vec<[Valve; 2]>,
-    hyst: Vec<[MuscleHysteresis; 2]>,
+    hyst: Vec<[PlayStack; 2]>,
     effective_pa: PressureVec,
     noise: Noise,
     meas: Measurement,
@@ -134,10 +135,10 @@ impl Simulator {
         cfg.sim.validate()?;
         let n = model.n();
         let mm = cfg.sim.mismatch;
-        let (mass_scale, force_scale, hyst_on) = if mm.enabled {
-            (mm.mass_scale, mm.force_scale, mm.hysteresis)
-        } else {
-            (1.0, 1.0, false)
+        let (mass_scale, force_scale, hyst_scale) = match (mm.enabled, mm.hysteresis) {
+            (true, true) => (mm.mass_scale, mm.force_scale, mm.hysteresis_scale),
+            (true, false) => (mm.mass_scale, mm.force_scale, 0.0),
+            (false, _) => (1.0, 1.0, 0.0),
         };
         let mut bodies = model.bodies();
         for m in bodies.mass_kg.iter_mut() {
@@ -149,11 +150,7 @@ impl Simulator {
         bodies.payload_kg *= mass_scale;
         let timing = cfg.sim.timing(opts.valves);
         let h = cfg.sim.substep_s;
-        let offset = if hyst_on {
-            model.joint().muscle().hysteresis_pa()
-        } else {
-            0.0
-        };
+        let offset = hyst_scale * model.joint().muscle().hysteresis_pa();
         let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
         let mut sim = Self {
             cfg: cfg.sim.clone(),
@@ -171,7 +168,7 @@ impl Simulator {
                     ]
                 })
                 .collect(),
-            hyst: vec![[MuscleHysteresis::new(offset, 0.0); 2]; n],
+            hyst: vec![[PlayStack::new(offset, 0.0); 2]; n],
             effective_pa: std::iter::repeat_n([0.0, 0.0], n).collect(),
             noise: Noise::new(seed),
             meas: Measurement::default(),
@@ -222,7 +219,7 @@ impl Simulator {
                 .unwrap_or([half, half]);
             for m in 0..2 {
                 self.valves[i][m].reset(pair[m]);
-                self.hyst[i][m] = MuscleHysteresis::new(self.hyst_pa, pair[m]);
+                self.hyst[i][m] = PlayStack::new(self.hyst_pa, pair[m]);
                 self.effective_pa[i][m] = pair[m];
             }
             cmd.pressure_pa.push(pair);
@@ -248,6 +245,11 @@ impl Simulator {
                 .map(|v| [v[0].pressure_pa(), v[1].pressure_pa()])
                 .collect(),
         }
+    }
+
+    /// The pressures each muscle acts with after its hysteresis (for logs and diagnostics), Pa.
+    pub fn effective_pressures_pa(&self) -> &[[f64; 2]] {
+        &self.effective_pa
     }
 
     /// The latest sensor sample.
@@ -443,34 +445,6 @@ impl Simulator {
         self.meas.q_rad = q_meas;
         self.meas.qd_rad_s = qd_meas;
         self.meas.pressure_pa = p_meas;
-    }
-}
-
-/// Play elements of a muscle's Prandtl-Ishlinskii hysteresis.
-const PLAY_ELEMENTS: usize = 6;
-
-/// A muscle's pressure hysteresis as a Prandtl-Ishlinskii operator: the mean of
-/// [`PLAY_ELEMENTS`] play operators (`muscle::PressureHysteresis`) whose half-widths are spread
-/// evenly over [0, 2·offset]. A long sweep sees the full offset of Hunt's model (the mean
-/// half-width), while a small reversal moves the force along a minor loop of finite slope instead
-/// of a dead band as wide as the whole offset, as real muscles do (DESIGN.md §2.3: the
-/// Maxwell-slip option).
-#[derive(Debug, Clone, Copy)]
-struct MuscleHysteresis {
-    plays: [PressureHysteresis; PLAY_ELEMENTS],
-}
-
-impl MuscleHysteresis {
-    fn new(offset_pa: f64, pressure_pa: f64) -> Self {
-        let step = 2.0 * offset_pa / (PLAY_ELEMENTS - 1) as f64;
-        Self {
-            plays: std::array::from_fn(|k| PressureHysteresis::new(step * k as f64, pressure_pa)),
-        }
-    }
-
-    fn update(&mut self, pressure_pa: f64) -> f64 {
-        let sum: f64 = self.plays.iter_mut().map(|h| h.update(pressure_pa)).sum();
-        (sum / PLAY_ELEMENTS as f64).max(0.0)
     }
 }
 

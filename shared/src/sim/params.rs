@@ -77,6 +77,8 @@ pub struct Mismatch {
     pub mass_scale: f64,
     /// Whether the muscles show hysteresis.
     pub hysteresis: bool,
+    /// Plant hysteresis offset / nominal offset (the controller inverts the nominal one).
+    pub hysteresis_scale: f64,
 }
 
 impl Default for Mismatch {
@@ -86,6 +88,7 @@ impl Default for Mismatch {
             force_scale: 0.96,
             mass_scale: 1.10,
             hysteresis: true,
+            hysteresis_scale: 1.0,
         }
     }
 }
@@ -200,6 +203,7 @@ impl SimConfig {
         for (name, v) in [
             ("force_scale", self.mismatch.force_scale),
             ("mass_scale", self.mismatch.mass_scale),
+            ("hysteresis_scale", self.mismatch.hysteresis_scale),
         ] {
             if !(v.is_finite() && (0.5..=2.0).contains(&v)) {
                 return Err(ConfigError::invalid(

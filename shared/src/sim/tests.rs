@@ -180,8 +180,8 @@ fn bad_input_is_an_error() {
 
 #[test]
 fn hysteresis_offsets_long_sweeps_and_keeps_small_reversals_live() {
-    let mut h = MuscleHysteresis::new(15_600.0, 0.0);
-    let mut eff = 0.0;
+    let mut h = PlayStack::new(15_600.0, 0.0);
+    let mut eff = 0.0f64;
     for k in 0..=300 {
         eff = h.update(f64::from(k) * 1_000.0);
     }

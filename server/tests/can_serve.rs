@@ -12,10 +12,9 @@ use pneumarm::config::ArmConfig;
 use serde_json::Value;
 
 /// The arm behind the nodes and in the in-process reference (`ideal` or `sim`). `ideal`: this test
-/// is about the CAN path (bus load, PDOs, heartbeat fault, safe state). With the proposed
-/// controller of 2026-12-13 the `sim` arm behind the nodes swings in its hold and sometimes falls
-/// to the stop (5 of 6 attempts failed; 3 of 6 with the bandwidth at 0.4) while the same arm
-/// in-process holds: an open control problem (docs/control.md), not a transport one.
+/// is about the CAN path (bus load, PDOs, heartbeat fault, safe state). The `sim` arm behind the
+/// nodes holds, but hunts by 12-18 mm at the tool (docs/control.md, "Over CAN"), too much for
+/// this test's 2 mm; `can_lockstep.rs` measures that hold deterministically.
 const ARM: &str = "ideal";
 
 /// A reachable goal: the tool point of a modest joint pose.

@@ -149,6 +149,13 @@ pub struct ControlConfig {
     /// on a VM a vCPU that sleeps briefly is woken sooner than one that sleeps a whole period.
     #[serde(default = "default_sleep_slice_us")]
     pub sleep_slice_us: f64,
+    /// The plant's input/output latency in loop periods, on top of the valves' dead time: how
+    /// old a measurement is when the command is computed plus how long the command waits to be
+    /// applied, plus half a period for holding it. An in-process plant reads now and applies at
+    /// once: 0.5. A CAN bus (`serve --plant can-…` sets it) samples on one SYNC and applies on
+    /// the next: 2.5. The proposed controller's predictor counts it as dead time.
+    #[serde(default = "default_io_latency_periods")]
+    pub io_latency_periods: f64,
     /// Gains of the biased complementary PI.
     #[serde(default)]
     pub baseline: crate::control::gains::BaselineGains,
@@ -193,6 +200,14 @@ fn default_sleep_slice_us() -> f64 {
     0.0
 }
 
+fn default_io_latency_periods() -> f64 {
+    IN_PROCESS_LATENCY_PERIODS
+}
+
+/// [`ControlConfig::io_latency_periods`] of a plant stepped in the loop's own thread: the
+/// command computed from a fresh measurement holds for the period that follows.
+pub const IN_PROCESS_LATENCY_PERIODS: f64 = 0.5;
+
 impl Default for ControlConfig {
     fn default() -> Self {
         Self {
@@ -201,6 +216,7 @@ impl Default for ControlConfig {
             spin_us: default_spin_us(),
             spin_adaptive: default_spin_adaptive(),
             sleep_slice_us: default_sleep_slice_us(),
+            io_latency_periods: default_io_latency_periods(),
             baseline: Default::default(),
             proposed: Default::default(),
             slow: None,

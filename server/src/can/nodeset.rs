@@ -169,6 +169,9 @@ impl NodeSet {
     }
 }
 
+/// Plant steps [`run`] takes at most to catch up after a late wake-up.
+const MAX_CATCH_UP: usize = 50;
+
 /// How [`run`] behaves.
 #[derive(Debug, Clone)]
 pub struct RunOptions {
@@ -223,10 +226,17 @@ pub fn run(
                     Err(e) => return Err(e),
                 }
             }
+            // The arm lives in real time: after a late wake-up it catches up step by step (a
+            // plant that skipped the lost time would run slow against the master's SYNC clock),
+            // up to MAX_CATCH_UP steps; a longer stall is let go.
             let now = now_us(clock);
-            set.step(now, opts.step_s, &mut out)
-                .map_err(|e| TransportError::Malformed(format!("plant: {e}")))?;
-            next_step += step_us;
+            let mut steps = 0;
+            while next_step <= now && steps < MAX_CATCH_UP {
+                set.step(next_step, opts.step_s, &mut out)
+                    .map_err(|e| TransportError::Malformed(format!("plant: {e}")))?;
+                next_step += step_us;
+                steps += 1;
+            }
             if next_step <= now {
                 next_step = now + step_us;
             }
@@ -244,5 +254,82 @@ pub fn run(
         for e in set.take_events() {
             report(&e);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::{Arc, Mutex};
+
+    use pneumarm::config::SafeState;
+    use pneumarm::plant::PlantHealth;
+
+    use super::*;
+    use crate::can::transport::MemoryTransport;
+
+    /// A clock that has moved on by 2.5 ms each time it is read: a process that always wakes
+    /// late.
+    #[derive(Default)]
+    struct LateClock(AtomicU64);
+
+    impl Clock for LateClock {
+        fn now(&self) -> Duration {
+            Duration::from_micros(self.0.fetch_add(2500, Ordering::SeqCst))
+        }
+        fn sleep_until(&self, _deadline: Duration) {}
+    }
+
+    /// One joint that only counts the time it was stepped.
+    struct Counting(Arc<Mutex<f64>>);
+
+    impl Plant for Counting {
+        fn joints(&self) -> usize {
+            1
+        }
+        fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
+            *self
+                .0
+                .lock()
+                .map_err(|_| PlantError::Link("poisoned".into()))? += dt_s;
+            Ok(())
+        }
+        fn read(&mut self) -> Result<Measurement, PlantError> {
+            Ok(Measurement {
+                q_rad: [0.0].into_iter().collect(),
+                qd_rad_s: [0.0].into_iter().collect(),
+                pressure_pa: [[0.0, 0.0]].into_iter().collect(),
+            })
+        }
+        fn write(&mut self, _cmd: &PressureCommand) -> Result<(), PlantError> {
+            Ok(())
+        }
+        fn safe_state(&mut self, _state: SafeState) -> Result<(), PlantError> {
+            Ok(())
+        }
+        fn health(&self) -> PlantHealth {
+            PlantHealth::default()
+        }
+    }
+
+    #[test]
+    fn the_arm_keeps_real_time_when_the_process_wakes_late() {
+        let stepped = Arc::new(Mutex::new(0.0));
+        let mut set = NodeSet::new(Box::new(Counting(stepped.clone())), NodeConfig::new).unwrap();
+        let (mut ours, _theirs) = MemoryTransport::pair(64);
+        let clock = LateClock::default();
+        let opts = RunOptions {
+            step_s: 0.001,
+            duration: Some(Duration::from_millis(200)),
+            kill_heartbeat: None,
+        };
+        run(&mut set, &mut ours, &clock, &opts, |_| {}, || false).unwrap();
+        let elapsed_s = clock.now().as_secs_f64();
+        let stepped_s = *stepped.lock().unwrap();
+        // Every wake-up is ≥ 2.5 steps late: without catching up the arm would run at < 40 %.
+        assert!(
+            stepped_s > 0.9 * (elapsed_s - 0.01),
+            "arm time {stepped_s:.3} s of {elapsed_s:.3} s"
+        );
     }
 }

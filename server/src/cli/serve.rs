@@ -54,6 +54,9 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         // With a CAN plant the loop runs at the bus cycle (DESIGN.md §5).
         cfg.control.rate_hz = hz;
     }
+    if let Some(periods) = args.plant.io_latency_periods() {
+        cfg.control.io_latency_periods = periods;
+    }
     let token: Option<Arc<str>> = match (&args.token, args.addr.ip().is_loopback()) {
         (Some(t), _) if t.is_empty() => return Err(CliError::usage("--token must not be empty")),
         (Some(t), _) => Some(t.as_str().into()),

@@ -10,6 +10,9 @@ use super::can::CanSpec;
 use super::sim::SimPlant;
 use super::{IdealPlant, Plant, PlantError};
 
+/// [`PlantSpec::io_latency_periods`] of a CAN plant.
+pub const CAN_LATENCY_PERIODS: f64 = 2.5;
+
 /// Which plant backend to run.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub enum PlantSpec {
@@ -71,6 +74,16 @@ impl PlantSpec {
     pub fn loop_rate_hz(&self) -> Option<f64> {
         match self {
             Self::Can(c) => Some(c.rate_hz),
+            _ => None,
+        }
+    }
+
+    /// The input/output latency this plant imposes, loop periods (`control.io_latency_periods`):
+    /// a CAN node samples its sensors on one SYNC, the master reads them in the next cycle, and
+    /// a set-point written then is applied on the SYNC after (1 + 1 + ½ for the hold).
+    pub fn io_latency_periods(&self) -> Option<f64> {
+        match self {
+            Self::Can(_) => Some(CAN_LATENCY_PERIODS),
             _ => None,
         }
     }

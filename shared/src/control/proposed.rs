@@ -286,9 +286,10 @@ const HYSTERESIS_DEADBAND_PA: f64 = 200.0;
 
 impl ProposedController {
     /// A controller for `model` with the gains of `cfg` and the valves' measured timing; the
-    /// loop's own latency (`loop_latency_s`) counts as dead time on top of the valves'.
+    /// loop's own latency ([`loop_latency_s`] of `cfg.io_latency_periods`) counts as dead time
+    /// on top of the valves'.
     pub fn new(model: NominalModel, cfg: &ControlConfig, valves: ValveTiming) -> Self {
-        let valves = with_loop_latency(valves, cfg.rate_hz);
+        let valves = with_loop_latency(valves, cfg);
         let n = model.n();
         let bias = 0.5 * model.p_max_pa();
         // The unloaded arm at q = 0: what a fixed-gain design would be tuned around.
@@ -601,23 +602,25 @@ impl ProposedController {
     }
 
     /// Uses another valve timing for the predictor and the design (e.g. the slow rig), plus the
-    /// loop latency at `rate_hz`.
-    pub fn set_valve_timing(&mut self, valves: ValveTiming, rate_hz: f64) {
-        self.timing = with_loop_latency(valves, rate_hz);
+    /// loop latency of `cfg`.
+    pub fn set_valve_timing(&mut self, valves: ValveTiming, cfg: &ControlConfig) {
+        self.timing = with_loop_latency(valves, cfg);
         self.cached_ref.clear();
     }
 }
 
-/// The loop's own dead time at `rate_hz`: the measurement is up to a period old when the command
-/// is computed and the command holds for a period (1.5 periods on average); a field bus that
-/// samples and applies on its SYNC adds up to 1.5 more (CANopen at the loop rate). The design
-/// assumes 3 periods: 6 ms at 500 Hz, 15 ms over CAN at 200 Hz.
-pub fn loop_latency_s(rate_hz: f64) -> f64 {
-    if rate_hz > 0.0 { 3.0 / rate_hz } else { 0.0 }
+/// The loop's own dead time: `periods` loop periods at `rate_hz` (see
+/// [`ControlConfig::io_latency_periods`]): 1 ms in-process at 500 Hz, 12.5 ms over CAN at 200 Hz.
+pub fn loop_latency_s(rate_hz: f64, periods: f64) -> f64 {
+    if rate_hz > 0.0 && periods > 0.0 {
+        periods / rate_hz
+    } else {
+        0.0
+    }
 }
 
-fn with_loop_latency(mut valves: ValveTiming, rate_hz: f64) -> ValveTiming {
-    let extra = loop_latency_s(rate_hz);
+fn with_loop_latency(mut valves: ValveTiming, cfg: &ControlConfig) -> ValveTiming {
+    let extra = loop_latency_s(cfg.rate_hz, cfg.io_latency_periods);
     valves.inflate_delay_s += extra;
     valves.deflate_delay_s += extra;
     valves

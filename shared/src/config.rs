@@ -149,6 +149,12 @@ pub struct ControlConfig {
     /// on a VM a vCPU that sleeps briefly is woken sooner than one that sleeps a whole period.
     #[serde(default = "default_sleep_slice_us")]
     pub sleep_slice_us: f64,
+    /// While the loop runs, idle CPUs may only enter idle states that resume within this many µs
+    /// (Linux PM QoS, `/dev/cpu_dma_latency`; 0 = poll, never halt): an idle VM otherwise wakes
+    /// the loop's CPU up to milliseconds late. Negative: no request. Where it is not permitted
+    /// the loop logs a warning and runs without it.
+    #[serde(default = "default_cpu_latency_qos_us")]
+    pub cpu_latency_qos_us: i64,
     /// Gains of the biased complementary PI.
     #[serde(default)]
     pub baseline: crate::control::gains::BaselineGains,
@@ -161,6 +167,11 @@ pub struct ControlConfig {
 }
 
 impl ControlConfig {
+    /// The CPU latency request `cpu_latency_qos_us` asks for, µs (`None`: none).
+    pub fn cpu_latency_qos(&self) -> Option<u32> {
+        u32::try_from(self.cpu_latency_qos_us).ok()
+    }
+
     /// Both controllers' gains for a valve preset: the slow rig has its own tuning.
     pub fn gains(&self, preset: crate::sim::params::ValvePreset) -> crate::control::gains::GainSet {
         match (preset, self.slow) {
@@ -193,6 +204,10 @@ fn default_sleep_slice_us() -> f64 {
     0.0
 }
 
+fn default_cpu_latency_qos_us() -> i64 {
+    0
+}
+
 impl Default for ControlConfig {
     fn default() -> Self {
         Self {
@@ -201,6 +216,7 @@ impl Default for ControlConfig {
             spin_us: default_spin_us(),
             spin_adaptive: default_spin_adaptive(),
             sleep_slice_us: default_sleep_slice_us(),
+            cpu_latency_qos_us: default_cpu_latency_qos_us(),
             baseline: Default::default(),
             proposed: Default::default(),
             slow: None,
@@ -385,6 +401,14 @@ impl ArmConfig {
                 "must be ≥ 0",
             ));
         }
+        let qos = self.control.cpu_latency_qos_us;
+        if qos > i64::from(i32::MAX) {
+            return Err(ConfigError::invalid(
+                "control.cpu_latency_qos_us",
+                qos,
+                "must be at most 2147483647 (negative: no request)",
+            ));
+        }
         let wd = self.safety.teleop_watchdog_ms;
         if !(wd.is_finite() && wd > 0.0) {
             return Err(ConfigError::invalid(
@@ -486,6 +510,13 @@ mod tests {
         assert!(with(|c| c.control.spin_us = f64::NAN).is_err());
         assert!(with(|c| c.control.sleep_slice_us = -1.0).is_err());
         assert!(with(|c| c.control.spin_us = 0.0).is_ok());
+        let e = with(|c| c.control.cpu_latency_qos_us = 1 << 40).unwrap_err();
+        assert!(e.to_string().contains("control.cpu_latency_qos_us"), "{e}");
+        assert!(with(|c| c.control.cpu_latency_qos_us = -1).is_ok());
+        let mut off = ControlConfig::default();
+        assert_eq!(off.cpu_latency_qos(), Some(0), "the default polls");
+        off.cpu_latency_qos_us = -1;
+        assert_eq!(off.cpu_latency_qos(), None);
     }
 
     #[test]

@@ -12,6 +12,7 @@ pub mod control_loop;
 pub mod controller;
 pub mod history;
 pub mod planner;
+pub mod qos;
 pub mod reference;
 pub mod spin;
 pub mod stats;
@@ -340,9 +341,14 @@ impl Runtime {
         let stop = Arc::new(AtomicBool::new(false));
         let stop_flag = stop.clone();
         let period = std::time::Duration::from_nanos((1e9 / cfg.control.rate_hz).round() as u64);
+        let qos_us = cfg.control.cpu_latency_qos();
         let thread = std::thread::Builder::new()
             .name("control-loop".into())
-            .spawn(move || control_loop::run(core, clock.as_ref(), period, &stop_flag))?;
+            .spawn(move || {
+                // Held exactly as long as the loop runs; released when it ends.
+                let _qos = qos::CpuLatencyQos::hold(qos_us);
+                control_loop::run(core, clock.as_ref(), period, &stop_flag);
+            })?;
         // Return once the first cycle has published, so callers never see an empty state.
         let t0 = std::time::Instant::now();
         while handle.state_rx.borrow().cycle == 0

@@ -66,6 +66,10 @@ pub struct LoadBenchArgs {
     /// Sleep slices to compare, µs (overrides `control.sleep_slice_us`; default: the config's).
     #[arg(long, value_delimiter = ',', value_name = "US")]
     pub sleep_slice_us: Vec<f64>,
+    /// CPU idle-latency requests to compare, µs or `off` (overrides
+    /// `control.cpu_latency_qos_us`), e.g. `off,0` for without and with.
+    #[arg(long, value_delimiter = ',', value_name = "US|off", value_parser = parse_qos)]
+    pub cpu_latency_qos_us: Vec<i64>,
 }
 
 /// How the spin window is chosen.
@@ -149,6 +153,11 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     }
     let spins = or_default(&args.spin_us, cfg.control.spin_us);
     let slices = or_default(&args.sleep_slice_us, cfg.control.sleep_slice_us);
+    let qoses = if args.cpu_latency_qos_us.is_empty() {
+        vec![cfg.control.cpu_latency_qos_us]
+    } else {
+        args.cpu_latency_qos_us.clone()
+    };
     let modes = if args.spin_mode.is_empty() {
         vec![if cfg.control.spin_adaptive {
             SpinMode::Adaptive
@@ -167,10 +176,11 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         machine_load()
     );
     println!(
-        "{:>8} {:>7} {:>8} {:>7} {:>7} {:>7} {:>7} {:>10} {:>8} {:>7} {:>7} {:>8} {:>7} {:>8} {:>8} {:>7} {:>8} {:>8} {:>9}",
+        "{:>8} {:>7} {:>8} {:>6} {:>7} {:>7} {:>7} {:>7} {:>10} {:>8} {:>7} {:>7} {:>8} {:>7} {:>8} {:>8} {:>7} {:>8} {:>8} {:>9}",
         "mode",
         "spin_us",
         "slice_us",
+        "qos_us",
         "clients",
         "p50_us",
         "p99_us",
@@ -193,20 +203,24 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     let rows = modes
         .iter()
         .flat_map(|m| spins.iter().map(move |s| (*m, *s)))
-        .flat_map(|(m, s)| slices.iter().map(move |l| (m, s, *l)));
-    for (mode, spin, slice) in rows {
+        .flat_map(|(m, s)| slices.iter().map(move |l| (m, s, *l)))
+        .flat_map(|(m, s, l)| qoses.iter().map(move |q| (m, s, l, *q)));
+    for (mode, spin, slice, qos) in rows {
         let mut row_cfg = cfg.clone();
         row_cfg.control.spin_us = spin;
         row_cfg.control.spin_adaptive = mode == SpinMode::Adaptive;
         row_cfg.control.sleep_slice_us = slice;
-        row_cfg
-            .validate()
-            .map_err(|e| CliError::usage(format!("--spin-us / --sleep-slice-us: {e}")))?;
+        row_cfg.control.cpu_latency_qos_us = qos;
+        row_cfg.validate().map_err(|e| {
+            CliError::usage(format!(
+                "--spin-us / --sleep-slice-us / --cpu-latency-qos-us: {e}"
+            ))
+        })?;
         for &n in &args.clients {
             let f = measure(&row_cfg, args, n)?;
             let spin_pct = 100.0 * f.wake.spin_ns as f64 * 1e-9 / f.seconds;
             println!(
-                "{:>8} {:>7.0} {:>8.0} {:>7} {:>7.0} {:>7.0} {:>7.0} {:>10.0} {:>8} {:>7.0} {:>7.0} {:>8.0} {:>7.0} {:>7.1}% {:>7.1}% {:>7} {:>8.2} {:>8.2} {:>9.2}{}",
+                "{:>8} {:>7.0} {:>8.0} {:>6} {:>7} {:>7.0} {:>7.0} {:>7.0} {:>10.0} {:>8} {:>7.0} {:>7.0} {:>8.0} {:>7.0} {:>7.1}% {:>7.1}% {:>7} {:>8.2} {:>8.2} {:>9.2}{}",
                 if mode == SpinMode::Adaptive {
                     "adaptive"
                 } else {
@@ -214,6 +228,11 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
                 },
                 spin,
                 slice,
+                if qos < 0 {
+                    "off".to_string()
+                } else {
+                    qos.to_string()
+                },
                 f.clients,
                 f.period.p50_us,
                 f.period.p99_us,
@@ -250,10 +269,20 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         );
     }
     println!(
-        "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); win_us: mean spin window; spin_cpu, loop_cpu: % of one core"
+        "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); win_us: mean spin window; spin_cpu, loop_cpu: % of one core; qos_us: CPU idle-latency request held"
     );
     println!("goals (DESIGN.md §7): err_p99_us <= 100 and lat99_ms <= 10 at 200 clients");
     Ok(())
+}
+
+/// `off` or a non-negative µs count (`off` is the config's negative value).
+fn parse_qos(s: &str) -> Result<i64, String> {
+    if s.eq_ignore_ascii_case("off") {
+        return Ok(-1);
+    }
+    s.parse::<u32>()
+        .map(i64::from)
+        .map_err(|_| format!("`{s}` is neither `off` nor a µs count"))
 }
 
 fn or_default(given: &[f64], default: f64) -> Vec<f64> {

@@ -28,13 +28,17 @@ const HOLD_S: f64 = 4.0;
 /// A modest pose, held from rest.
 const Q_REF: [f64; 6] = [0.15, -0.1, 0.1, 0.0, 0.05, -0.1];
 
-/// Steps the loop at `rate_hz` against `plant` (stepped by `tick`, which also advances time by
-/// one node step); returns the largest joint error in the hold window, rad.
-fn hold_error(
+/// Steps the loop every `period_us` against `plant` (`tick` steps whatever else runs, once per
+/// node step, and moves the clock on). The loop reads `window_ticks` node steps after its
+/// `advance` (the synchronous window), taking feedback in with `collect` first. Returns the
+/// largest joint error in the hold window, rad.
+fn hold_error<P: Plant>(
     cfg: &ArmConfig,
-    plant: &mut dyn Plant,
+    plant: &mut P,
     mut tick: impl FnMut(u64),
+    mut collect: impl FnMut(&mut P),
     period_us: u64,
+    window_ticks: u64,
 ) -> f64 {
     let dt = period_us as f64 * 1e-6;
     let mut ctrl = ControllerSet::from_config(cfg).unwrap();
@@ -47,9 +51,11 @@ fn hold_error(
     let total_us = (RUN_S * 1e6) as u64;
     let mut t = 0;
     while t < total_us {
-        tick(t);
         if t % period_us == 0 {
             plant.advance(dt).unwrap();
+        }
+        if t % period_us == window_ticks * NODE_STEP_US {
+            collect(plant);
             if let Ok(m) = plant.read() {
                 meas = m;
                 if !started {
@@ -68,6 +74,7 @@ fn hold_error(
                 }
             }
         }
+        tick(t);
         t += NODE_STEP_US;
     }
     assert!(plant.health().is_ok(), "{:?}", plant.health());
@@ -81,11 +88,14 @@ fn over_can(mut cfg: ArmConfig) -> f64 {
     cfg.control.io_latency_periods = CAN_LATENCY_PERIODS;
     let (master_end, mut node_end) = MemoryTransport::pair(4096);
     let clock = Arc::new(FakeClock::new());
+    // No waiting inside `advance` on a fake clock: the nodes answer the SYNC in `tick`, and the
+    // loop takes their feedback in (the synchronous window) before it reads.
     let mut plant = CanPlant::new(
         Box::new(master_end),
         clock.clone() as Arc<dyn Clock>,
         spec.master_config(&cfg),
-    );
+    )
+    .with_feedback_window(Duration::ZERO);
     let mut nodes = NodeSet::new(Box::new(SimPlant::new(&cfg, 1).unwrap()), |id| NodeConfig {
         safe_state: cfg.safety.safe_state,
         p_max_pa: cfg.muscle.p_max_pa,
@@ -95,7 +105,8 @@ fn over_can(mut cfg: ArmConfig) -> f64 {
     let mut out = Vec::new();
     let period_us = (1e6 / spec.rate_hz) as u64;
     let tick = |t: u64| {
-        // The nodes: frames in, one arm step, frames out; then the clock moves on.
+        // The nodes: frames in (a SYNC is answered at once), one arm step, frames out; then
+        // the clock moves on.
         while let Some(f) = node_end.recv(Duration::ZERO).unwrap() {
             nodes.on_frame(t, &f, &mut out);
         }
@@ -106,14 +117,15 @@ fn over_can(mut cfg: ArmConfig) -> f64 {
         clock.advance(Duration::from_micros(NODE_STEP_US));
     };
     let cfg_loop = cfg.clone();
-    hold_error(&cfg_loop, &mut plant, tick, period_us)
+    let collect = |p: &mut CanPlant| p.collect_feedback(Duration::ZERO);
+    hold_error(&cfg_loop, &mut plant, tick, collect, period_us, 1)
 }
 
 fn in_process(mut cfg: ArmConfig, rate_hz: f64) -> f64 {
     cfg.control.rate_hz = rate_hz;
     cfg.control.io_latency_periods = IN_PROCESS_LATENCY_PERIODS;
     let mut plant = SimPlant::new(&cfg, 1).unwrap();
-    hold_error(&cfg, &mut plant, |_| {}, (1e6 / rate_hz) as u64)
+    hold_error(&cfg, &mut plant, |_| {}, |_| {}, (1e6 / rate_hz) as u64, 0)
 }
 
 #[test]
@@ -126,9 +138,9 @@ fn the_sim_arm_holds_over_can_about_as_well_as_in_process() {
         can.to_degrees(),
         local.to_degrees()
     );
-    // The bus adds 2 periods of latency: some loss, not a different arm.
+    // The bus adds a period of latency: some loss, not a different arm.
     assert!(
-        can < 1.0f64.to_radians() && can < 3.0 * local.max(0.1f64.to_radians()),
+        can < 1.0f64.to_radians() && can < 2.0 * local.max(0.1f64.to_radians()),
         "over CAN {:.3}°, in-process {:.3}°",
         can.to_degrees(),
         local.to_degrees()

@@ -13,8 +13,8 @@ use serde_json::Value;
 
 /// The arm behind the nodes and in the in-process reference (`ideal` or `sim`). `ideal`: this test
 /// is about the CAN path (bus load, PDOs, heartbeat fault, safe state). The `sim` arm behind the
-/// nodes holds, but hunts by 12-18 mm at the tool (docs/control.md, "Over CAN"), too much for
-/// this test's 2 mm; `can_lockstep.rs` measures that hold deterministically.
+/// nodes holds, but on a loaded machine it hunts by a few mm at the tool (docs/control.md, "Over
+/// CAN"), too close to this test's 2 mm; `can_lockstep.rs` measures that hold deterministically.
 const ARM: &str = "ideal";
 
 /// A reachable goal: the tool point of a modest joint pose.

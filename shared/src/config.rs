@@ -153,7 +153,7 @@ pub struct ControlConfig {
     /// old a measurement is when the command is computed plus how long the command waits to be
     /// applied, plus half a period for holding it. An in-process plant reads now and applies at
     /// once: 0.5. A CAN bus (`serve --plant can-…` sets it) samples on one SYNC and applies on
-    /// the next: 2.5. The proposed controller's predictor counts it as dead time.
+    /// the next: 1.5. The proposed controller's predictor counts it as dead time.
     #[serde(default = "default_io_latency_periods")]
     pub io_latency_periods: f64,
     /// While the loop runs, idle CPUs may only enter idle states that resume within this many µs

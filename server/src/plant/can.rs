@@ -20,6 +20,11 @@ use crate::runtime::clock::Clock;
 
 /// Frames taken from the transport per `advance` at most (a babbling bus cannot stall the loop).
 const MAX_RX_PER_CYCLE: usize = 256;
+/// Share of the SYNC period `advance` waits, after its SYNC, for every node's feedback to that
+/// SYNC (the synchronous window): six TPDO1 frames take ≈ 0.7 ms at 1 Mbit/s.
+const FEEDBACK_WINDOW_SHARE: f64 = 0.4;
+/// Longest sleep between looks at the transport inside the window, µs.
+const WINDOW_POLL_US: u64 = 100;
 
 /// The CAN plant.
 pub struct CanPlant {
@@ -30,11 +35,13 @@ pub struct CanPlant {
     meas: Measurement,
     link_errors: u64,
     last_drain_us: u64,
+    feedback_window: Duration,
 }
 
 impl CanPlant {
     /// A plant on `transport`; call [`CanPlant::start`] (or let the first cycles do it).
     pub fn new(transport: Box<dyn CanTransport>, clock: Arc<dyn Clock>, cfg: MasterConfig) -> Self {
+        let window_us = (cfg.sync_period_us as f64 * FEEDBACK_WINDOW_SHARE) as u64;
         Self {
             transport,
             clock,
@@ -43,6 +50,49 @@ impl CanPlant {
             meas: Measurement::default(),
             link_errors: 0,
             last_drain_us: 0,
+            feedback_window: Duration::from_micros(window_us),
+        }
+    }
+
+    /// How long `advance` waits after its SYNC for the nodes' feedback to it (default 40 % of
+    /// the period; zero: take only what has arrived, the feedback is then a SYNC old).
+    pub fn with_feedback_window(mut self, window: Duration) -> Self {
+        self.feedback_window = window;
+        self
+    }
+
+    /// Takes in frames until every node has answered the last SYNC or `window` has passed.
+    /// Waits in short sleeps, not in the transport's receive timeout: a socket timeout counts
+    /// in kernel ticks (4 ms at HZ = 250), longer than the window itself.
+    pub fn collect_feedback(&mut self, window: Duration) {
+        let deadline = now_us(self.clock.as_ref()) + window.as_micros() as u64;
+        for _ in 0..MAX_RX_PER_CYCLE {
+            if self.master.feedback_fresh() {
+                break;
+            }
+            let now = now_us(self.clock.as_ref());
+            match self.transport.recv(Duration::ZERO) {
+                Ok(Some(frame)) => {
+                    self.master.on_frame(now, &frame, &mut self.out);
+                    continue;
+                }
+                Ok(None) => {}
+                Err(crate::can::transport::TransportError::Malformed(_)) => {
+                    self.link_errors += 1;
+                    continue;
+                }
+                Err(e) => {
+                    self.link_error(now, &e.to_string());
+                    break;
+                }
+            }
+            if now >= deadline {
+                break;
+            }
+            std::thread::sleep(Duration::from_micros((deadline - now).min(WINDOW_POLL_US)));
+        }
+        if !self.out.is_empty() {
+            self.send_out();
         }
     }
 
@@ -103,8 +153,14 @@ impl CanPlant {
                 }
             }
         }
+        let syncs = self.master.syncs_sent();
         self.master.poll(now_us(self.clock.as_ref()), &mut self.out);
         self.send_out();
+        if self.master.syncs_sent() != syncs && !self.feedback_window.is_zero() {
+            // The synchronous window: this cycle's command is computed from the feedback to
+            // this cycle's SYNC, not the previous one (a period less latency).
+            self.collect_feedback(self.feedback_window);
+        }
     }
 
     fn send_out(&mut self) {

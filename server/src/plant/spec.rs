@@ -11,7 +11,7 @@ use super::sim::SimPlant;
 use super::{IdealPlant, Plant, PlantError};
 
 /// [`PlantSpec::io_latency_periods`] of a CAN plant.
-pub const CAN_LATENCY_PERIODS: f64 = 2.5;
+pub const CAN_LATENCY_PERIODS: f64 = 1.5;
 
 /// Which plant backend to run.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -79,8 +79,9 @@ impl PlantSpec {
     }
 
     /// The input/output latency this plant imposes, loop periods (`control.io_latency_periods`):
-    /// a CAN node samples its sensors on one SYNC, the master reads them in the next cycle, and
-    /// a set-point written then is applied on the SYNC after (1 + 1 + ½ for the hold).
+    /// a CAN node samples its sensors on a SYNC, the master takes them in within the same cycle
+    /// (the synchronous window) and the set-point it writes then is applied on the next SYNC
+    /// (1 + ½ for the hold).
     pub fn io_latency_periods(&self) -> Option<f64> {
         match self {
             Self::Can(_) => Some(CAN_LATENCY_PERIODS),

@@ -610,7 +610,7 @@ impl ProposedController {
 }
 
 /// The loop's own dead time: `periods` loop periods at `rate_hz` (see
-/// [`ControlConfig::io_latency_periods`]): 1 ms in-process at 500 Hz, 12.5 ms over CAN at 200 Hz.
+/// [`ControlConfig::io_latency_periods`]): 1 ms in-process at 500 Hz, 7.5 ms over CAN at 200 Hz.
 pub fn loop_latency_s(rate_hz: f64, periods: f64) -> f64 {
     if rate_hz > 0.0 && periods > 0.0 {
         periods / rate_hz

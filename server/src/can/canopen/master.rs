@@ -116,6 +116,8 @@ struct NodeView {
     rate_rad_s: f64,
     rpdo_counter: u8,
     lost_frames: u64,
+    /// The SYNC (by [`Master::syncs_sent`]) after which the last TPDO1 arrived.
+    fb_after_sync: u64,
 }
 
 /// The master state machine.
@@ -128,6 +130,7 @@ pub struct Master {
     mode: ValveMode,
     next_sync_us: u64,
     next_hb_us: u64,
+    syncs_sent: u64,
     faults: Vec<Fault>,
     fault_keys: Vec<(&'static str, u8)>,
     fault_at_us: Option<u64>,
@@ -146,6 +149,7 @@ impl Master {
             phase: Phase::Init,
             next_sync_us: 0,
             next_hb_us: 0,
+            syncs_sent: 0,
             faults: Vec::new(),
             fault_keys: Vec::new(),
             fault_at_us: None,
@@ -353,6 +357,7 @@ impl Master {
         v.fb = Some(fb);
         v.counter_known = true;
         v.last_fb_us = now_us;
+        v.fb_after_sync = self.syncs_sent;
     }
 
     /// Runs the timers: start-up steps, SYNC when due, the master heartbeat, supervision.
@@ -417,6 +422,7 @@ impl Master {
                 self.emit_setpoints(out);
             }
             out.push(Message::Sync.encode(0.0));
+            self.syncs_sent += 1;
             self.next_sync_us =
                 advance_deadline(self.next_sync_us, self.cfg.sync_period_us, now_us);
         }
@@ -513,6 +519,21 @@ impl Master {
                 .encode(p_max),
             );
         }
+    }
+
+    /// SYNCs sent so far.
+    pub fn syncs_sent(&self) -> u64 {
+        self.syncs_sent
+    }
+
+    /// True when every node's latest TPDO1 arrived after the last SYNC: the feedback of this
+    /// cycle is complete (false before the first SYNC).
+    pub fn feedback_fresh(&self) -> bool {
+        self.syncs_sent > 0
+            && self
+                .nodes
+                .iter()
+                .all(|n| n.fb_after_sync == self.syncs_sent)
     }
 
     /// The latest feedback of every node as one measurement; `None` until every node has sent

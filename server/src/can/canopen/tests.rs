@@ -332,3 +332,20 @@ fn nodes_go_safe_by_themselves_when_the_master_stops() {
             .all(|n| n.master_timed_out() && n.valve() == ValveMode::Hold)
     );
 }
+
+#[test]
+fn feedback_is_fresh_only_once_every_node_answered_the_last_sync() {
+    let mut b = Bench::new(3);
+    assert!(!b.master.feedback_fresh(), "nothing before the first SYNC");
+    b.run_ms(100, Some([100e3, 200e3]));
+    assert_eq!(b.master.phase(), Phase::Operational);
+    // The bench delivers at once: every node answered the SYNC of the last cycle.
+    assert!(b.master.feedback_fresh());
+    // A node whose TPDO1 is lost leaves the cycle's feedback incomplete.
+    b.mute_tpdo = Some(2);
+    b.cycle(None);
+    assert!(!b.master.feedback_fresh());
+    b.mute_tpdo = None;
+    b.cycle(None);
+    assert!(b.master.feedback_fresh());
+}

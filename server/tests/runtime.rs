@@ -367,11 +367,10 @@ fn the_thread_counts_overruns_without_catching_up() {
     };
     let rt = Runtime::start(&cfg, Box::new(plant), Arc::new(clock.clone())).unwrap();
     let h = rt.handle();
-    let w = h.watch();
-    // Let it run a few simulated seconds.
+    // Let it run a few simulated seconds (reading the state as the API does meanwhile).
     while clock.now() < Duration::from_secs(3) {
         std::thread::yield_now();
-        let _ = w.has_changed();
+        let _ = h.cycle();
     }
     rt.shutdown();
     let s = h.snapshot();

@@ -77,16 +77,15 @@ impl AppState {
 
     /// The latest state as a WebSocket `state` message, encoded at most once per loop cycle
     /// however many clients ask (200 clients at 50 Hz would otherwise encode 10,000 a second),
-    /// and handed to each client without a copy. A cache hit only reads the cycle number, so the
-    /// loop's latest-value channel is held for as short as possible.
+    /// and handed to each client without a copy. The loop never waits for this: its state cell
+    /// is lock-free, and the cache's lock is the HTTP threads' own.
     pub fn state_json(&self) -> Utf8Bytes {
-        let cycle = self.rt.cycle();
+        let snap = self.rt.latest();
         if let Ok(c) = self.state_cache.lock()
-            && c.0 == cycle
+            && c.0 == snap.cycle
         {
             return c.1.clone();
         }
-        let snap = self.rt.snapshot();
         let json = Utf8Bytes::from(ServerMsg::State(snap.to_state(&self.rt.faults())).to_json());
         if let Ok(mut c) = self.state_cache.lock()
             && (c.0 == u64::MAX || snap.cycle > c.0)

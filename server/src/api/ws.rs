@@ -2,7 +2,8 @@
 //! only: a slow client skips states, never queues them), `event`s in order from a bounded
 //! per-client queue (a client that lets it overflow is closed with 1008), answers to commands
 //! and pings. A send that stalls longer than [`SEND_TIMEOUT`] drops the client: it can never
-//! hold up the loop or the other clients, which only share `watch` and `broadcast` channels.
+//! hold up the loop or the other clients, which only share the loop's lock-free state cell and a
+//! `broadcast` channel of events.
 
 use std::time::Duration;
 

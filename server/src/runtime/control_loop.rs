@@ -1,12 +1,14 @@
 //! One control cycle ([`ControlLoop::cycle`]) and the fixed-rate thread around it ([`run`]).
 //!
 //! The cycle allocates nothing in steady state: every vector is fixed-capacity, the snapshot is
-//! written in place into the `watch` channel, history goes to a preallocated ring. Only rare
-//! paths (a command's reply, an event, a fault) touch the heap.
+//! written into a recycled buffer of the lock-free state cell, history goes to a preallocated
+//! ring. Only rare paths (a command's reply, an event, a fault) touch the heap. It takes no lock
+//! a normal-priority thread can hold it up on ([`super::publish`]; the history ring only with
+//! `try_lock`).
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Receiver;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use arrayvec::ArrayVec;
@@ -16,16 +18,17 @@ use pneumarm::limits::LoadLimits;
 use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, Mode};
 use pneumarm::{JointVec, MAX_JOINTS};
-use tokio::sync::{broadcast, oneshot, watch};
+use tokio::sync::oneshot;
 
 use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
 use super::planner::{LimitVec, current_limits};
+use super::publish::{FaultCell, Outbox, Outgoing, StateCell, StateWriter};
 use super::reference::Reference;
 use super::stats::PeriodStats;
 use super::supervisor::{Refusal, Request, Supervisor};
-use super::{Command, CommandKind, Event, Reply, STATS_WINDOW_S, Snapshot, StartError, zeros};
+use super::{Command, CommandKind, Event, Reply, STATS_WINDOW_S, StartError, zeros};
 use crate::plant::Plant;
 
 /// Commands handled per cycle at most, so a flood cannot stretch a cycle.
@@ -46,13 +49,13 @@ pub(crate) struct LoopIo {
     /// Commands in.
     pub cmd_rx: Receiver<Command>,
     /// Latest state out.
-    pub state_tx: watch::Sender<Snapshot>,
-    /// Events out.
-    pub events_tx: broadcast::Sender<Event>,
+    pub state: StateCell,
+    /// Events and replies out.
+    pub outbox: Outbox,
     /// The history ring.
     pub history: SharedRing,
     /// Active faults.
-    pub faults: Arc<Mutex<Vec<Fault>>>,
+    pub faults: FaultCell,
 }
 
 /// The loop's state: plant, supervisor, reference, controllers and the outgoing channels.
@@ -79,10 +82,10 @@ pub struct ControlLoop {
     stats: PeriodStats,
     cycles: u64,
     cmd_rx: Receiver<Command>,
-    state_tx: watch::Sender<Snapshot>,
-    events_tx: broadcast::Sender<Event>,
+    state: StateWriter,
+    outbox: Outbox,
     history: HistoryWriter,
-    faults: Arc<Mutex<Vec<Fault>>>,
+    faults: FaultCell,
     seq: u64,
     replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
 }
@@ -124,13 +127,18 @@ impl ControlLoop {
             stats: PeriodStats::new(cfg.control.rate_hz, STATS_WINDOW_S),
             cycles: 0,
             cmd_rx: io.cmd_rx,
-            state_tx: io.state_tx,
-            events_tx: io.events_tx,
+            state: StateWriter::new(io.state),
+            outbox: io.outbox,
             history: HistoryWriter::new(io.history),
             faults: io.faults,
             seq: 0,
             replies: ArrayVec::new(),
         })
+    }
+
+    /// Hands events and replies to `outbox` from now on (the relay thread's).
+    pub(crate) fn set_outbox(&mut self, outbox: Outbox) {
+        self.outbox = outbox;
     }
 
     /// The supervisor's mode.
@@ -193,9 +201,9 @@ impl ControlLoop {
         self.publish(now_s);
         // Answer after publishing, so a requester that got its answer sees the new state.
         for (tx, r) in self.replies.drain(..) {
-            // The requester may have gone away; nothing to do then.
-            let _ = tx.send(r);
+            self.outbox.push(Outgoing::Reply(tx, r));
         }
+        self.outbox.flush();
     }
 
     fn sense(&mut self, dt_s: f64) -> Result<(), crate::plant::PlantError> {
@@ -298,8 +306,8 @@ impl ControlLoop {
                     self.hold_measured();
                     self.controllers
                         .restart(self.kind, &self.meas, &self.q_ref, &self.cmd);
-                    if let Ok(mut f) = self.faults.lock() {
-                        f.clear();
+                    if !self.faults.load().is_empty() {
+                        self.faults.store(Arc::new(Vec::new()));
                     }
                 }
             }
@@ -333,9 +341,10 @@ impl ControlLoop {
             code: code.into(),
             message: message.into(),
         };
-        if let Ok(mut f) = self.faults.lock() {
-            f.push(fault.clone());
-        }
+        // A rare path: a new list, published whole (readers never block the loop).
+        let mut list = Vec::clone(&self.faults.load());
+        list.push(fault.clone());
+        self.faults.store(Arc::new(list));
         self.emit(now_s, EventKind::Fault(fault));
     }
 
@@ -420,7 +429,7 @@ impl ControlLoop {
         let summarise = self.cycles % STATS_EVERY == 1;
         let stats = summarise.then(|| self.stats.summary());
         let overruns = self.stats.overruns();
-        self.state_tx.send_modify(|s| {
+        self.state.publish(|s| {
             s.time_s = now_s;
             s.cycle = self.cycles;
             s.mode = self.sup.mode();
@@ -445,12 +454,11 @@ impl ControlLoop {
         if let EventKind::ModeChanged { from, to } = &kind {
             tracing::info!(?from, ?to, "mode");
         }
-        // No subscriber is fine: events are for whoever listens.
-        let _ = self.events_tx.send(Event {
+        self.outbox.push(Outgoing::Event(Event {
             seq: self.seq,
             time_s: now_s,
             kind,
-        });
+        }));
     }
 
     /// Final act: valves to the safe state (graceful shutdown).

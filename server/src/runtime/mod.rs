@@ -3,15 +3,17 @@
 //! simulated plant steps in the same thread on the same clock.
 //!
 //! Talking to it: [`RuntimeHandle`] sends [`Command`]s through a bounded channel (never blocks the
-//! loop: it `try_recv`s), reads the latest [`Snapshot`] from a `watch` channel, subscribes to
-//! [`Event`]s on a bounded `broadcast` channel, and reads the 60 s [`history`] ring. Planning (IK,
-//! durations) happens in [`planner`] on the caller's side, off the loop.
+//! loop: it `try_recv`s), reads the latest [`Snapshot`] from a lock-free latest-value cell,
+//! subscribes to [`Event`]s on a bounded `broadcast` channel (fed by a relay thread, so the loop
+//! never touches a lock or the async runtime: [`publish`]), and reads the 60 s [`history`] ring.
+//! Planning (IK, durations) happens in [`planner`] on the caller's side, off the loop.
 
 pub mod clock;
 pub mod control_loop;
 pub mod controller;
 pub mod history;
 pub mod planner;
+pub mod publish;
 pub mod qos;
 pub mod reference;
 pub mod spin;
@@ -23,12 +25,14 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
+use publish::{Delivery, FaultCell, Outbox, Relay, StateCell};
+
 use pneumarm::config::ArmConfig;
 use pneumarm::control::trajectory::MotionLimits;
 use pneumarm::limits::LoadLimits;
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
 use pneumarm::{JointVec, PressureVec};
-use tokio::sync::{broadcast, oneshot, watch};
+use tokio::sync::{broadcast, oneshot};
 
 use crate::plant::Plant;
 use clock::Clock;
@@ -241,10 +245,10 @@ impl RuntimeParts {
 #[derive(Debug, Clone)]
 pub struct RuntimeHandle {
     cmd_tx: SyncSender<Command>,
-    state_rx: watch::Receiver<Snapshot>,
+    state: StateCell,
     events_tx: broadcast::Sender<Event>,
     history: SharedRing,
-    faults: Arc<Mutex<Vec<Fault>>>,
+    faults: FaultCell,
 }
 
 impl RuntimeHandle {
@@ -269,19 +273,20 @@ impl RuntimeHandle {
         Ok(rx.await.map_err(|_| SendError::Stopped)??)
     }
 
-    /// The latest snapshot.
+    /// The latest snapshot (a copy).
     pub fn snapshot(&self) -> Snapshot {
-        self.state_rx.borrow().clone()
+        Snapshot::clone(&self.state.load())
+    }
+
+    /// The latest snapshot, shared: no copy, and the loop is never held up by it (it publishes
+    /// into a fresh buffer while this one is held).
+    pub fn latest(&self) -> Arc<Snapshot> {
+        self.state.load_full()
     }
 
     /// Cycles the loop has run (the latest snapshot's), read without copying the snapshot.
     pub fn cycle(&self) -> u64 {
-        self.state_rx.borrow().cycle
-    }
-
-    /// A receiver that sees every new snapshot.
-    pub fn watch(&self) -> watch::Receiver<Snapshot> {
-        self.state_rx.clone()
+        self.state.load().cycle
     }
 
     /// Subscribes to events from now on.
@@ -291,7 +296,7 @@ impl RuntimeHandle {
 
     /// The active faults.
     pub fn faults(&self) -> Vec<Fault> {
-        self.faults.lock().map(|f| f.clone()).unwrap_or_default()
+        Vec::clone(&self.faults.load())
     }
 
     /// The latest state in wire form.
@@ -316,6 +321,7 @@ pub struct Runtime {
     handle: RuntimeHandle,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+    relay: Relay,
 }
 
 impl Runtime {
@@ -337,7 +343,9 @@ impl Runtime {
         parts: RuntimeParts,
     ) -> Result<Self, StartError> {
         let (cmd_tx, cmd_rx) = sync_channel(COMMAND_QUEUE);
-        let (core, handle) = Self::build_with(cfg, plant, cmd_tx, cmd_rx, parts)?;
+        let (mut core, handle) = Self::build_with(cfg, plant, cmd_tx, cmd_rx, parts)?;
+        let (relay, outbox) = Relay::start(Delivery::new(handle.events_tx.clone()))?;
+        core.set_outbox(outbox);
         let stop = Arc::new(AtomicBool::new(false));
         let stop_flag = stop.clone();
         let period = std::time::Duration::from_nanos((1e9 / cfg.control.rate_hz).round() as u64);
@@ -351,20 +359,19 @@ impl Runtime {
             })?;
         // Return once the first cycle has published, so callers never see an empty state.
         let t0 = std::time::Instant::now();
-        while handle.state_rx.borrow().cycle == 0
-            && t0.elapsed() < std::time::Duration::from_secs(2)
-        {
+        while handle.cycle() == 0 && t0.elapsed() < std::time::Duration::from_secs(2) {
             std::thread::sleep(std::time::Duration::from_micros(200));
         }
         Ok(Self {
             handle,
             stop,
             thread: Some(thread),
+            relay,
         })
     }
 
     /// Builds the loop and its handle without starting a thread (tests drive
-    /// [`ControlLoop::cycle`] directly).
+    /// [`ControlLoop::cycle`] directly; events and replies are delivered inline).
     pub fn build(
         cfg: &ArmConfig,
         plant: Box<dyn Plant>,
@@ -388,15 +395,15 @@ impl Runtime {
                 config: cfg.n(),
             });
         }
-        let (state_tx, state_rx) = watch::channel(Snapshot::default());
+        let state = publish::state_cell();
         let (events_tx, _) = broadcast::channel(parts.event_queue.max(1));
         let capacity = (cfg.control.rate_hz * HISTORY_S).ceil() as usize;
         let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
-        let faults = Arc::new(Mutex::new(Vec::new()));
+        let faults = publish::fault_cell();
         let io = control_loop::LoopIo {
             cmd_rx,
-            state_tx,
-            events_tx: events_tx.clone(),
+            state: state.clone(),
+            outbox: Outbox::inline(Delivery::new(events_tx.clone())),
             history: history.clone(),
             faults: faults.clone(),
         };
@@ -405,7 +412,7 @@ impl Runtime {
             core,
             RuntimeHandle {
                 cmd_tx,
-                state_rx,
+                state,
                 events_tx,
                 history,
                 faults,
@@ -430,6 +437,8 @@ impl Runtime {
         {
             tracing::error!("the control thread panicked");
         }
+        // After the loop: its last events and replies still go out.
+        self.relay.shutdown();
     }
 }
 

@@ -14,18 +14,17 @@
 //! as browsers that connect at different times do. Loopback only, bounded in time.
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
+
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use anyhow::Context;
 use clap::Args;
-use futures_util::{SinkExt, StreamExt};
 use pneumarm::config::ArmConfig;
-use pneumarm::protocol::ClientMsg;
-use serde::Deserialize;
-use tokio_tungstenite::tungstenite::Message;
-use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 
+use super::load_clients::{self, ClientReport, ServerClock, Switches};
 use super::median_p99;
 use crate::api;
 use crate::cli::CliError;
@@ -70,6 +69,19 @@ pub struct LoadBenchArgs {
     /// `control.cpu_latency_qos_us`), e.g. `off,0` for without and with.
     #[arg(long, value_delimiter = ',', value_name = "US|off", value_parser = parse_qos)]
     pub cpu_latency_qos_us: Vec<i64>,
+    /// Where the clients run: `process` (a child process, so the server's process holds only
+    /// what `serve` holds) or `thread` (a runtime inside the bench's process).
+    #[arg(long, default_value = "process")]
+    pub clients_in: ClientsIn,
+}
+
+/// Where the bench's WebSocket clients run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClientsIn {
+    /// A child process (`pneumarm bench load-clients`).
+    Process,
+    /// A tokio runtime in the bench's process.
+    Thread,
 }
 
 /// How the spin window is chosen.
@@ -94,18 +106,12 @@ pub struct LoadFigures {
     pub wake: WakeCounts,
     /// Share of one core the loop thread used, %.
     pub loop_cpu_pct: f64,
+    /// Share of one core the server's HTTP threads used, %.
+    pub http_cpu_pct: f64,
     /// Measured seconds.
     pub seconds: f64,
-    /// States the clients received.
-    pub states: usize,
-    /// Latency p50, ms.
-    pub latency_p50_ms: f64,
-    /// Latency p99, ms.
-    pub latency_p99_ms: f64,
-    /// Latency max, ms.
-    pub latency_max_ms: f64,
-    /// Clients that failed to connect or were dropped.
-    pub failed_clients: usize,
+    /// What the clients measured (their CPU: of the client process only).
+    pub clients_report: ClientReport,
 }
 
 /// Loop periods over one measurement, µs.
@@ -175,29 +181,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         args.seconds,
         machine_load()
     );
-    println!(
-        "{:>8} {:>7} {:>8} {:>6} {:>7} {:>7} {:>7} {:>7} {:>10} {:>8} {:>7} {:>7} {:>8} {:>7} {:>8} {:>8} {:>7} {:>8} {:>8} {:>9}",
-        "mode",
-        "spin_us",
-        "slice_us",
-        "qos_us",
-        "clients",
-        "p50_us",
-        "p99_us",
-        "max_us",
-        "err_p99_us",
-        "overruns",
-        "wake50",
-        "wake99",
-        "wake999",
-        "win_us",
-        "spin_cpu",
-        "loop_cpu",
-        "states",
-        "lat50_ms",
-        "lat99_ms",
-        "latmax_ms"
-    );
+    println!("{}", header());
     let steal0 = steal_ticks();
     let t0 = Instant::now();
     let rows = modes
@@ -218,43 +202,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         })?;
         for &n in &args.clients {
             let f = measure(&row_cfg, args, n)?;
-            let spin_pct = 100.0 * f.wake.spin_ns as f64 * 1e-9 / f.seconds;
-            println!(
-                "{:>8} {:>7.0} {:>8.0} {:>6} {:>7} {:>7.0} {:>7.0} {:>7.0} {:>10.0} {:>8} {:>7.0} {:>7.0} {:>8.0} {:>7.0} {:>7.1}% {:>7.1}% {:>7} {:>8.2} {:>8.2} {:>9.2}{}",
-                if mode == SpinMode::Adaptive {
-                    "adaptive"
-                } else {
-                    "fixed"
-                },
-                spin,
-                slice,
-                if qos < 0 {
-                    "off".to_string()
-                } else {
-                    qos.to_string()
-                },
-                f.clients,
-                f.period.p50_us,
-                f.period.p99_us,
-                f.period.max_us,
-                f.period.error_p99_us,
-                f.overruns,
-                f.wake.late_quantile_us(0.5),
-                f.wake.late_quantile_us(0.99),
-                f.wake.late_quantile_us(0.999),
-                f.wake.mean_window_us(),
-                spin_pct,
-                f.loop_cpu_pct,
-                f.states,
-                f.latency_p50_ms,
-                f.latency_p99_ms,
-                f.latency_max_ms,
-                if f.failed_clients > 0 {
-                    format!("  ({} clients failed)", f.failed_clients)
-                } else {
-                    String::new()
-                }
-            );
+            println!("{}", row(mode, spin, slice, qos, &f));
         }
     }
     if let (Some(a), Some(b)) = (steal0, steal_ticks()) {
@@ -269,7 +217,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         );
     }
     println!(
-        "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); win_us: mean spin window; spin_cpu, loop_cpu: % of one core; qos_us: CPU idle-latency request held"
+        "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); win_us: mean spin window; spin_cpu, loop_cpu, http_cpu (the server's HTTP threads), cli_cpu (the client process): % of one core; qos_us: CPU idle-latency request held"
     );
     println!("goals (DESIGN.md §7): err_p99_us <= 100 and lat99_ms <= 10 at 200 clients");
     Ok(())
@@ -283,6 +231,82 @@ fn parse_qos(s: &str) -> Result<i64, String> {
     s.parse::<u32>()
         .map(i64::from)
         .map_err(|_| format!("`{s}` is neither `off` nor a µs count"))
+}
+
+/// Columns of a row: name and width.
+const COLUMNS: [(&str, usize); 22] = [
+    ("mode", 8),
+    ("spin_us", 7),
+    ("slice_us", 8),
+    ("qos_us", 6),
+    ("clients", 7),
+    ("p50_us", 6),
+    ("p99_us", 6),
+    ("max_us", 6),
+    ("err_p99_us", 10),
+    ("overruns", 8),
+    ("wake50", 6),
+    ("wake99", 6),
+    ("wake999", 7),
+    ("win_us", 6),
+    ("spin_cpu", 8),
+    ("loop_cpu", 8),
+    ("http_cpu", 8),
+    ("cli_cpu", 7),
+    ("states", 6),
+    ("lat50_ms", 8),
+    ("lat99_ms", 8),
+    ("latmax_ms", 9),
+];
+
+fn header() -> String {
+    let cells: Vec<String> = COLUMNS.iter().map(|(n, w)| format!("{n:>w$}")).collect();
+    cells.join(" ")
+}
+
+fn row(mode: SpinMode, spin: f64, slice: f64, qos: i64, f: &LoadFigures) -> String {
+    let spin_pct = 100.0 * f.wake.spin_ns as f64 * 1e-9 / f.seconds;
+    let c = &f.clients_report;
+    let values = [
+        match mode {
+            SpinMode::Adaptive => "adaptive".to_string(),
+            SpinMode::Fixed => "fixed".to_string(),
+        },
+        format!("{spin:.0}"),
+        format!("{slice:.0}"),
+        if qos < 0 {
+            "off".to_string()
+        } else {
+            qos.to_string()
+        },
+        f.clients.to_string(),
+        format!("{:.0}", f.period.p50_us),
+        format!("{:.0}", f.period.p99_us),
+        format!("{:.0}", f.period.max_us),
+        format!("{:.0}", f.period.error_p99_us),
+        f.overruns.to_string(),
+        format!("{:.0}", f.wake.late_quantile_us(0.5)),
+        format!("{:.0}", f.wake.late_quantile_us(0.99)),
+        format!("{:.0}", f.wake.late_quantile_us(0.999)),
+        format!("{:.0}", f.wake.mean_window_us()),
+        format!("{spin_pct:.1}%"),
+        format!("{:.1}%", f.loop_cpu_pct),
+        format!("{:.1}%", f.http_cpu_pct),
+        format!("{:.1}%", c.cpu_pct),
+        c.states.to_string(),
+        format!("{:.2}", c.latency_p50_ms),
+        format!("{:.2}", c.latency_p99_ms),
+        format!("{:.2}", c.latency_max_ms),
+    ];
+    let mut cells: Vec<String> = COLUMNS
+        .iter()
+        .zip(values)
+        .map(|((_, w), v)| format!("{v:>w$}"))
+        .collect();
+    if c.failed > 0 {
+        cells.push(format!(" ({} clients failed)", c.failed));
+    }
+    cells.join(" ")
 }
 
 fn or_default(given: &[f64], default: f64) -> Vec<f64> {
@@ -320,61 +344,29 @@ pub fn measure(
             .await;
     });
 
-    let client_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .thread_name("bench-clients")
-        .enable_all()
-        .build()
-        .context("client runtime")?;
-    let measuring = Arc::new(AtomicBool::new(false));
-    let done = Arc::new(AtomicBool::new(false));
     let url = format!("ws://{addr}/ws");
-    let spread = WARM_UP.mul_f64(0.8);
-    let tasks: Vec<_> = (0..clients)
-        .map(|i| {
-            let c = Client {
-                url: url.clone(),
-                rate_hz: args.client_rate_hz,
-                delay: spread.mul_f64(i as f64 / clients.max(1) as f64),
-                start: start_instant,
-                measuring: measuring.clone(),
-                done: done.clone(),
-            };
-            client_rt.spawn(c.run())
-        })
-        .collect();
+    let mut side = ClientSide::start(args, clients, &url, start_instant)?;
 
     std::thread::sleep(WARM_UP);
     let stats_before = handle.snapshot().loop_stats;
     let wake_before = wake.read();
-    let cpu_before = loop_thread_cpu_ns();
+    let cpu_before = (thread_cpu_ns("control-loop"), thread_cpu_ns("bench-http"));
     let from_s = start_instant.elapsed().as_secs_f64();
-    measuring.store(true, Ordering::SeqCst);
+    side.measure(true)?;
     let t_measure = Instant::now();
     std::thread::sleep(Duration::from_millis((args.seconds * 1e3).round() as u64));
-    measuring.store(false, Ordering::SeqCst);
+    side.measure(false)?;
     let seconds = t_measure.elapsed().as_secs_f64();
     let stats_after = handle.snapshot().loop_stats;
     let wake_during = wake.read().since(&wake_before);
-    let cpu_after = loop_thread_cpu_ns();
+    let cpu_after = (thread_cpu_ns("control-loop"), thread_cpu_ns("bench-http"));
     let starts = handle.cycle_starts_s(from_s);
-    done.store(true, Ordering::SeqCst);
+    let clients_report = side.finish()?;
 
-    let mut latencies_ms = Vec::new();
-    let mut failed = 0;
-    for t in tasks {
-        match client_rt.block_on(t) {
-            Ok(Some(mut l)) => latencies_ms.append(&mut l),
-            _ => failed += 1,
-        }
-    }
     stop.notify_waiters();
     let _ = server_rt.block_on(server);
     rt.shutdown();
-    let states = latencies_ms.len();
-    let (p50, p99) = median_p99(&mut latencies_ms);
-    let max = latencies_ms.last().copied().unwrap_or(f64::NAN);
-    let loop_cpu_pct = match (cpu_before, cpu_after) {
+    let pct = |a: Option<u64>, b: Option<u64>| match (a, b) {
         (Some(a), Some(b)) => 100.0 * b.saturating_sub(a) as f64 * 1e-9 / seconds,
         _ => f64::NAN,
     };
@@ -383,27 +375,142 @@ pub fn measure(
         period: PeriodFigures::from_starts(&starts, 1e6 / cfg.control.rate_hz),
         overruns: stats_after.overruns.saturating_sub(stats_before.overruns),
         wake: wake_during,
-        loop_cpu_pct,
+        loop_cpu_pct: pct(cpu_before.0, cpu_after.0),
+        http_cpu_pct: pct(cpu_before.1, cpu_after.1),
         seconds,
-        states,
-        latency_p50_ms: p50,
-        latency_p99_ms: p99,
-        latency_max_ms: max,
-        failed_clients: failed,
+        clients_report,
     })
 }
 
-/// CPU time of this process's `control-loop` thread so far, ns (Linux `schedstat`).
-fn loop_thread_cpu_ns() -> Option<u64> {
-    let tasks = std::fs::read_dir("/proc/self/task").ok()?;
-    for t in tasks.flatten() {
-        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
-        if comm.trim() == "control-loop" {
-            let stat = std::fs::read_to_string(t.path().join("schedstat")).ok()?;
-            return stat.split_whitespace().next()?.parse().ok();
+/// The clients of one measurement, wherever they run.
+enum ClientSide {
+    /// No clients.
+    None,
+    /// On a runtime in this process.
+    Thread {
+        rt: tokio::runtime::Runtime,
+        tasks: Vec<tokio::task::JoinHandle<Option<Vec<f64>>>>,
+        switches: Switches,
+    },
+    /// In a child process, driven over its stdin.
+    Process {
+        child: Child,
+        stdin: ChildStdin,
+        stdout: BufReader<ChildStdout>,
+    },
+}
+
+impl ClientSide {
+    /// Starts `n` clients of `url` as `args.clients_in` says; they connect during the warm-up.
+    fn start(args: &LoadBenchArgs, n: usize, url: &str, start: Instant) -> anyhow::Result<Self> {
+        let spread = WARM_UP.mul_f64(0.8);
+        if n == 0 {
+            return Ok(Self::None);
+        }
+        match args.clients_in {
+            ClientsIn::Thread => {
+                let rt = load_clients::client_runtime()?;
+                let switches = Switches::default();
+                let clock = ServerClock::Local(start);
+                let list =
+                    load_clients::clients(url, n, args.client_rate_hz, spread, clock, &switches);
+                let tasks = list.into_iter().map(|c| rt.spawn(c.run())).collect();
+                Ok(Self::Thread {
+                    rt,
+                    tasks,
+                    switches,
+                })
+            }
+            ClientsIn::Process => {
+                let exe = std::env::current_exe().context("the bench's own binary")?;
+                let timeout_s = args.seconds + 60.0;
+                let mut child = Command::new(exe)
+                    .args(["bench", "load-clients", "--url", url])
+                    .args(["--clients", &n.to_string()])
+                    .args(["--rate-hz", &args.client_rate_hz.to_string()])
+                    .args(["--spread-ms", &spread.as_millis().to_string()])
+                    .args([
+                        "--epoch-ns",
+                        &load_clients::monotonic_ns_at(start).to_string(),
+                    ])
+                    .args(["--timeout-s", &timeout_s.to_string()])
+                    .stdin(Stdio::piped())
+                    .stdout(Stdio::piped())
+                    .spawn()
+                    .context("starting the client process")?;
+                let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+                    let _ = child.kill();
+                    anyhow::bail!("the client process has no pipes");
+                };
+                Ok(Self::Process {
+                    child,
+                    stdin,
+                    stdout: BufReader::new(stdout),
+                })
+            }
         }
     }
-    None
+
+    /// Starts or stops recording latencies.
+    fn measure(&mut self, on: bool) -> anyhow::Result<()> {
+        match self {
+            Self::None => {}
+            Self::Thread { switches, .. } => switches.measuring.store(on, Ordering::SeqCst),
+            Self::Process { stdin, .. } => {
+                let word = if on { "measure" } else { "stop" };
+                writeln!(stdin, "{word}").context("telling the client process")?;
+                stdin.flush().context("telling the client process")?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Closes the clients and gathers what they measured.
+    fn finish(self) -> anyhow::Result<ClientReport> {
+        match self {
+            Self::None => Ok(ClientReport::from_latencies(&mut [], 0, f64::NAN)),
+            Self::Thread {
+                rt,
+                tasks,
+                switches,
+            } => {
+                switches.done.store(true, Ordering::SeqCst);
+                let (mut l, failed) = load_clients::collect(&rt, tasks);
+                Ok(ClientReport::from_latencies(&mut l, failed, f64::NAN))
+            }
+            Self::Process {
+                mut child,
+                stdin,
+                mut stdout,
+            } => {
+                drop(stdin);
+                let mut line = String::new();
+                let read = stdout.read_line(&mut line);
+                let status = child.wait();
+                read.context("reading the client process's report")?;
+                if !status.as_ref().is_ok_and(|s| s.success()) {
+                    anyhow::bail!("the client process failed ({status:?})");
+                }
+                serde_json::from_str(line.trim()).context("the client process's report")
+            }
+        }
+    }
+}
+
+/// CPU time so far of this process's threads named `name` (or starting with it), ns (Linux
+/// `schedstat`).
+fn thread_cpu_ns(name: &str) -> Option<u64> {
+    let tasks = std::fs::read_dir("/proc/self/task").ok()?;
+    let mut total = None;
+    for t in tasks.flatten() {
+        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
+        if comm.trim().starts_with(name) {
+            let stat = std::fs::read_to_string(t.path().join("schedstat")).ok()?;
+            let ns: u64 = stat.split_whitespace().next()?.parse().ok()?;
+            total = Some(total.unwrap_or(0) + ns);
+        }
+    }
+    total
 }
 
 /// Steal ticks of all CPUs so far (time the hypervisor ran something else), from `/proc/stat`.
@@ -419,64 +526,6 @@ fn machine_load() -> String {
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
     let three: Vec<&str> = avg.split_whitespace().take(3).collect();
     format!("load average {} ({cpus} CPUs)", three.join(" "))
-}
-
-/// The only fields a client reads; serde skips the rest of the state without building it.
-#[derive(Deserialize)]
-struct Stamp {
-    #[serde(rename = "type")]
-    kind: String,
-    #[serde(default)]
-    time_s: f64,
-}
-
-/// One benchmark client.
-struct Client {
-    url: String,
-    rate_hz: f64,
-    delay: Duration,
-    start: Instant,
-    measuring: Arc<AtomicBool>,
-    done: Arc<AtomicBool>,
-}
-
-impl Client {
-    /// Connects after `delay` with Nagle off (as a browser does), subscribes, then records the
-    /// latency of every state while `measuring`.
-    async fn run(self) -> Option<Vec<f64>> {
-        tokio::time::sleep(self.delay).await;
-        // A state is ~1.5 KiB: a small read buffer, since the library zero-fills all of it on
-        // every read (its 128 KiB default made the clients, not the server, the bottleneck).
-        let config = WebSocketConfig::default().read_buffer_size(16 * 1024);
-        let (mut ws, _) =
-            tokio_tungstenite::connect_async_with_config(self.url.as_str(), Some(config), true)
-                .await
-                .ok()?;
-        let sub = ClientMsg::Subscribe {
-            rate_hz: self.rate_hz,
-        }
-        .to_json();
-        ws.send(Message::Text(sub.into())).await.ok()?;
-        let mut out = Vec::new();
-        while !self.done.load(Ordering::Relaxed) {
-            let next = tokio::time::timeout(Duration::from_millis(200), ws.next()).await;
-            let msg = match next {
-                Ok(Some(Ok(Message::Text(t)))) => t,
-                Ok(Some(Ok(_))) | Err(_) => continue,
-                // Dropped by the server: this client failed.
-                Ok(Some(Err(_)) | None) => return None,
-            };
-            let now_s = self.start.elapsed().as_secs_f64();
-            if self.measuring.load(Ordering::Relaxed)
-                && let Ok(s) = serde_json::from_str::<Stamp>(msg.as_str())
-                && s.kind == "state"
-            {
-                out.push((now_s - s.time_s) * 1e3);
-            }
-        }
-        let _ = ws.close(None).await;
-        Some(out)
-    }
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ use super::CliError;
 pub mod ik;
 pub mod limits;
 pub mod load;
+pub mod load_clients;
 pub mod sim;
 
 /// Arguments of `pneumarm bench`.
@@ -27,6 +28,9 @@ pub enum BenchWhat {
     Limits(limits::LimitsBenchArgs),
     /// Control loop timing and WebSocket state latency with 0, 50, 200 clients (loopback).
     Load(load::LoadBenchArgs),
+    /// The load bench's client process (started by `bench load`).
+    #[command(hide = true)]
+    LoadClients(load_clients::LoadClientsArgs),
     /// Plant simulation speed (× real time), alone and in closed loop; controller step cost.
     Sim(sim::SimBenchArgs),
 }
@@ -37,6 +41,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         BenchWhat::Ik(a) => ik::run(a),
         BenchWhat::Limits(a) => limits::run(a),
         BenchWhat::Load(a) => load::run(a),
+        BenchWhat::LoadClients(a) => load_clients::run(a),
         BenchWhat::Sim(a) => sim::run(a),
     }
 }

@@ -1,0 +1,307 @@
+//! The control loop's ways out, none of which can make the real-time thread wait for a
+//! normal-priority one (a lock a reader holds, preempted, would stall the loop: priority
+//! inversion).
+//!
+//! - State: a lock-free latest-value cell ([`ArcSwap`]); readers load the newest snapshot
+//!   without blocking the writer or each other. The writer recycles the snapshot it published
+//!   two cycles ago when no reader still holds it, so in steady state publishing allocates
+//!   nothing.
+//! - Faults: the same kind of cell, written on the rare fault and reset paths.
+//! - Events and command replies: waking a tokio task from the loop thread would take the async
+//!   runtime's scheduler locks, and `broadcast::send` takes the channel's tail lock that every
+//!   subscriber's `recv` takes too. So the loop pushes them into a lock-free bounded queue and
+//!   unparks a relay thread (a futex wake, no lock), which delivers them, in order, at normal
+//!   priority.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::{JoinHandle, Thread};
+use std::time::Duration;
+
+use arc_swap::ArcSwap;
+use crossbeam_queue::ArrayQueue;
+use pneumarm::protocol::Fault;
+use tokio::sync::{broadcast, oneshot};
+
+use super::{Event, Reply, Snapshot};
+
+/// Items the relay queue holds; the loop pushes at most a few per cycle, so the relay must fall
+/// this far behind (hundreds of ms) before anything is lost.
+pub const RELAY_QUEUE: usize = 4096;
+/// The relay looks at its queue at least this often even if never unparked.
+const RELAY_POLL: Duration = Duration::from_millis(50);
+
+/// The shared latest snapshot.
+pub type StateCell = Arc<ArcSwap<Snapshot>>;
+/// The shared list of active faults.
+pub type FaultCell = Arc<ArcSwap<Vec<Fault>>>;
+
+/// A new state cell holding the default snapshot.
+pub fn state_cell() -> StateCell {
+    Arc::new(ArcSwap::from_pointee(Snapshot::default()))
+}
+
+/// A new, empty fault list.
+pub fn fault_cell() -> FaultCell {
+    Arc::new(ArcSwap::from_pointee(Vec::new()))
+}
+
+/// The loop's side of the state cell.
+#[derive(Debug)]
+pub struct StateWriter {
+    cell: StateCell,
+    current: Arc<Snapshot>,
+    spare: Option<Arc<Snapshot>>,
+    allocations: u64,
+}
+
+impl StateWriter {
+    /// A writer into `cell`.
+    pub fn new(cell: StateCell) -> Self {
+        let current = cell.load_full();
+        Self {
+            cell,
+            current,
+            spare: None,
+            allocations: 0,
+        }
+    }
+
+    /// Publishes the latest snapshot changed by `fill` (which starts from the last one).
+    pub fn publish(&mut self, fill: impl FnOnce(&mut Snapshot)) {
+        // A spare a reader still holds stays with that reader (freed on its thread when done);
+        // one only the writer holds is reused. No reader can newly reach it: it left the cell.
+        let reusable = self.spare.take().filter(|s| Arc::strong_count(s) == 1);
+        let mut next = match reusable {
+            Some(s) => s,
+            None => {
+                self.allocations += 1;
+                Arc::new(Snapshot::default())
+            }
+        };
+        // Never copies: `next` is held only here.
+        let s = Arc::make_mut(&mut next);
+        s.clone_from(&self.current);
+        fill(s);
+        self.cell.store(next.clone());
+        self.spare = Some(std::mem::replace(&mut self.current, next));
+    }
+
+    /// Snapshots allocated because a reader still held the spare one (steady state: none).
+    pub fn allocations(&self) -> u64 {
+        self.allocations
+    }
+}
+
+/// Something the loop hands out through the relay.
+#[derive(Debug)]
+pub enum Outgoing {
+    /// An event for the subscribers.
+    Event(Event),
+    /// A command's answer.
+    Reply(oneshot::Sender<Reply>, Reply),
+}
+
+/// Delivers outgoing items: what the relay thread does (and the loop itself when built without
+/// threads, for tests that drive cycles by hand).
+#[derive(Debug, Clone)]
+pub struct Delivery {
+    events_tx: broadcast::Sender<Event>,
+}
+
+impl Delivery {
+    /// Delivery to `events_tx`'s subscribers.
+    pub fn new(events_tx: broadcast::Sender<Event>) -> Self {
+        Self { events_tx }
+    }
+
+    fn deliver(&self, item: Outgoing) {
+        match item {
+            // No subscriber is fine: events are for whoever listens.
+            Outgoing::Event(e) => {
+                let _ = self.events_tx.send(e);
+            }
+            // The requester may have gone away; nothing to do then.
+            Outgoing::Reply(tx, r) => {
+                let _ = tx.send(r);
+            }
+        }
+    }
+}
+
+/// The loop's side of the relay.
+#[derive(Debug)]
+pub struct Outbox {
+    queue: Arc<ArrayQueue<Outgoing>>,
+    relay: Option<Thread>,
+    inline: Option<Delivery>,
+    pushed: bool,
+    lost: u64,
+}
+
+impl Outbox {
+    /// An outbox that delivers at once on the calling thread (no relay thread).
+    pub fn inline(delivery: Delivery) -> Self {
+        Self {
+            queue: Arc::new(ArrayQueue::new(1)),
+            relay: None,
+            inline: Some(delivery),
+            pushed: false,
+            lost: 0,
+        }
+    }
+
+    /// Hands `item` out: queued for the relay (or delivered, inline).
+    pub fn push(&mut self, item: Outgoing) {
+        if let Some(d) = &self.inline {
+            d.deliver(item);
+            return;
+        }
+        match self.queue.push(item) {
+            Ok(()) => self.pushed = true,
+            Err(_) => {
+                self.lost += 1;
+                tracing::error!(
+                    lost = self.lost,
+                    "the relay thread fell {RELAY_QUEUE} items behind: an event or reply was lost"
+                );
+            }
+        }
+    }
+
+    /// Wakes the relay if anything was queued since the last call (once per cycle).
+    pub fn flush(&mut self) {
+        if std::mem::take(&mut self.pushed)
+            && let Some(t) = &self.relay
+        {
+            t.unpark();
+        }
+    }
+}
+
+/// The running relay thread.
+#[derive(Debug)]
+pub struct Relay {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Relay {
+    /// Starts the relay thread and returns it with the loop's outbox into it.
+    pub fn start(delivery: Delivery) -> std::io::Result<(Self, Outbox)> {
+        let queue = Arc::new(ArrayQueue::new(RELAY_QUEUE));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (q, s) = (queue.clone(), stop.clone());
+        let thread = std::thread::Builder::new()
+            .name("loop-relay".into())
+            .spawn(move || {
+                loop {
+                    // Read the flag before draining, so the items of the loop's last cycle
+                    // (pushed before it set the flag) are delivered.
+                    let stopping = s.load(Ordering::Acquire);
+                    while let Some(item) = q.pop() {
+                        delivery.deliver(item);
+                    }
+                    if stopping {
+                        break;
+                    }
+                    std::thread::park_timeout(RELAY_POLL);
+                }
+            })?;
+        let outbox = Outbox {
+            queue,
+            relay: Some(thread.thread().clone()),
+            inline: None,
+            pushed: false,
+            lost: 0,
+        };
+        Ok((
+            Self {
+                stop,
+                thread: Some(thread),
+            },
+            outbox,
+        ))
+    }
+
+    /// Delivers what is queued, then ends the thread.
+    pub fn shutdown(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark();
+            if t.join().is_err() {
+                tracing::error!("the relay thread panicked");
+            }
+        }
+    }
+}
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pneumarm::protocol::{EventKind, Mode};
+
+    #[test]
+    fn publishing_recycles_snapshots_no_reader_holds() {
+        let cell = state_cell();
+        let mut w = StateWriter::new(cell.clone());
+        for k in 1..=100 {
+            w.publish(|s| s.cycle = k);
+        }
+        // Two buffers in turn (the cell's initial one and one more): one allocation in all.
+        assert_eq!(w.allocations(), 1);
+        assert_eq!(cell.load().cycle, 100);
+        // A reader holding a snapshot gets to keep it; the writer allocates a fresh one.
+        let held = cell.load_full();
+        w.publish(|s| s.cycle = 101);
+        w.publish(|s| s.cycle = 102);
+        assert_eq!(held.cycle, 100);
+        assert_eq!(cell.load().cycle, 102);
+        assert_eq!(w.allocations(), 2);
+        // Fields `fill` leaves alone carry over from the last snapshot.
+        w.publish(|s| s.time_s = 1.5);
+        let s = cell.load();
+        assert_eq!((s.cycle, s.time_s), (102, 1.5));
+    }
+
+    fn event(seq: u64) -> Outgoing {
+        Outgoing::Event(Event {
+            seq,
+            time_s: 0.0,
+            kind: EventKind::ModeChanged {
+                from: Mode::Idle,
+                to: Mode::Holding,
+            },
+        })
+    }
+
+    #[test]
+    fn the_relay_delivers_in_order_and_drains_on_shutdown() {
+        let (tx, mut rx) = broadcast::channel(64);
+        let (mut relay, mut outbox) = Relay::start(Delivery::new(tx)).unwrap();
+        let (reply_tx, mut reply_rx) = oneshot::channel();
+        for seq in 1..=10 {
+            outbox.push(event(seq));
+        }
+        outbox.push(Outgoing::Reply(reply_tx, Ok(Mode::Holding)));
+        outbox.flush();
+        relay.shutdown();
+        let seqs: Vec<u64> = std::iter::from_fn(|| rx.try_recv().ok().map(|e| e.seq)).collect();
+        assert_eq!(seqs, (1..=10).collect::<Vec<_>>());
+        assert_eq!(reply_rx.try_recv().unwrap(), Ok(Mode::Holding));
+    }
+
+    #[test]
+    fn an_inline_outbox_delivers_at_once() {
+        let (tx, mut rx) = broadcast::channel(4);
+        let mut outbox = Outbox::inline(Delivery::new(tx));
+        outbox.push(event(7));
+        assert_eq!(rx.try_recv().unwrap().seq, 7);
+    }
+}

@@ -149,6 +149,13 @@ pub struct ControlConfig {
     /// on a VM a vCPU that sleeps briefly is woken sooner than one that sleeps a whole period.
     #[serde(default = "default_sleep_slice_us")]
     pub sleep_slice_us: f64,
+    /// The plant's input/output latency in loop periods, on top of the valves' dead time: how
+    /// old a measurement is when the command is computed plus how long the command waits to be
+    /// applied, plus half a period for holding it. An in-process plant reads now and applies at
+    /// once: 0.5. A CAN bus (`serve --plant can-…` sets it) samples on one SYNC and applies on
+    /// the next: 2.5. The proposed controller's predictor counts it as dead time.
+    #[serde(default = "default_io_latency_periods")]
+    pub io_latency_periods: f64,
     /// While the loop runs, idle CPUs may only enter idle states that resume within this many µs
     /// (Linux PM QoS, `/dev/cpu_dma_latency`; 0 = poll, never halt): an idle VM otherwise wakes
     /// the loop's CPU up to milliseconds late. Negative: no request. Where it is not permitted
@@ -204,6 +211,14 @@ fn default_sleep_slice_us() -> f64 {
     0.0
 }
 
+fn default_io_latency_periods() -> f64 {
+    IN_PROCESS_LATENCY_PERIODS
+}
+
+/// [`ControlConfig::io_latency_periods`] of a plant stepped in the loop's own thread: the
+/// command computed from a fresh measurement holds for the period that follows.
+pub const IN_PROCESS_LATENCY_PERIODS: f64 = 0.5;
+
 fn default_cpu_latency_qos_us() -> i64 {
     0
 }
@@ -216,6 +231,7 @@ impl Default for ControlConfig {
             spin_us: default_spin_us(),
             spin_adaptive: default_spin_adaptive(),
             sleep_slice_us: default_sleep_slice_us(),
+            io_latency_periods: default_io_latency_periods(),
             cpu_latency_qos_us: default_cpu_latency_qos_us(),
             baseline: Default::default(),
             proposed: Default::default(),

@@ -25,6 +25,7 @@ use clap::Args;
 use pneumarm::config::ArmConfig;
 
 use super::load_clients::{self, ClientReport, ServerClock, Switches};
+use super::machine::{machine_load, other_qos_holders, steal_ticks, thread_cpu_ns};
 use super::median_p99;
 use crate::api;
 use crate::cli::CliError;
@@ -181,6 +182,14 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         args.seconds,
         machine_load()
     );
+    let holders = other_qos_holders();
+    if !holders.is_empty() {
+        println!(
+            "note: other processes hold {} ({}): rows with qos off are not off",
+            crate::runtime::qos::CPU_DMA_LATENCY,
+            holders.join(", ")
+        );
+    }
     println!("{}", header());
     let steal0 = steal_ticks();
     let t0 = Instant::now();
@@ -214,6 +223,14 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         println!(
             "host steal during the run: {pct:.1} % of the CPUs; {}",
             machine_load()
+        );
+    }
+    let holders = other_qos_holders();
+    if !holders.is_empty() {
+        println!(
+            "note: at the end, other processes held {}: {}",
+            crate::runtime::qos::CPU_DMA_LATENCY,
+            holders.join(", ")
         );
     }
     println!(
@@ -495,37 +512,6 @@ impl ClientSide {
             }
         }
     }
-}
-
-/// CPU time so far of this process's threads named `name` (or starting with it), ns (Linux
-/// `schedstat`).
-fn thread_cpu_ns(name: &str) -> Option<u64> {
-    let tasks = std::fs::read_dir("/proc/self/task").ok()?;
-    let mut total = None;
-    for t in tasks.flatten() {
-        let comm = std::fs::read_to_string(t.path().join("comm")).unwrap_or_default();
-        if comm.trim().starts_with(name) {
-            let stat = std::fs::read_to_string(t.path().join("schedstat")).ok()?;
-            let ns: u64 = stat.split_whitespace().next()?.parse().ok()?;
-            total = Some(total.unwrap_or(0) + ns);
-        }
-    }
-    total
-}
-
-/// Steal ticks of all CPUs so far (time the hypervisor ran something else), from `/proc/stat`.
-fn steal_ticks() -> Option<u64> {
-    let stat = std::fs::read_to_string("/proc/stat").ok()?;
-    let cpu = stat.lines().next()?;
-    cpu.split_whitespace().nth(8)?.parse().ok()
-}
-
-/// The 1/5/15-minute load averages and the CPU count, for the record.
-fn machine_load() -> String {
-    let avg = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
-    let three: Vec<&str> = avg.split_whitespace().take(3).collect();
-    format!("load average {} ({cpus} CPUs)", three.join(" "))
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@ pub mod ik;
 pub mod limits;
 pub mod load;
 pub mod load_clients;
+pub mod machine;
 pub mod sim;
 
 /// Arguments of `pneumarm bench`.

@@ -436,7 +436,7 @@ mod tests {
                 &opts,
             )
             .unwrap();
-            let StepOutcome::Ran { metrics, trace } = outcome else {
+            let StepOutcome::Ran { metrics, trace, .. } = outcome else {
                 panic!("{from}° → {to}° is inside the limits");
             };
             let settle = metrics.settling_time_s.expect("settles within the hold");

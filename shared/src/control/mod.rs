@@ -36,8 +36,9 @@ pub struct Reference {
 pub trait Controller {
     /// One control step of length `dt_s`.
     fn step(&mut self, dt_s: f64, meas: &Measurement, reference: &Reference) -> PressureCommand;
-    /// Takes over from `last` (the command the valves hold now) without a jump: the integrators
-    /// are set so the next output continues `last`, and what they cannot absorb fades out.
+    /// Takes over from `last` (the command the valves hold now) without a jump: the next output
+    /// continues `last`, and the difference to the controller's own output fades out (the
+    /// baseline's integrator absorbs what it can of it first).
     fn take_over(&mut self, meas: &Measurement, reference: &Reference, last: &PressureCommand);
 }
 

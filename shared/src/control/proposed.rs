@@ -206,8 +206,9 @@ impl Predictor {
         }
     }
 
-    fn fill(&mut self, x_rad: &[f64]) {
-        self.lagged_rad.clone_from_slice(x_rad);
+    /// At rest at `x_rad` under the lagged input `lagged_rad`.
+    fn fill(&mut self, x_rad: &[f64], lagged_rad: &[f64]) {
+        self.lagged_rad.clone_from_slice(lagged_rad);
         self.x_rad.clone_from_slice(x_rad);
         self.xd_rad_s.iter_mut().for_each(|v| *v = 0.0);
         let zeros = self.xd_rad_s.clone();
@@ -319,9 +320,10 @@ pub struct ProposedController {
 
 impl ProposedController {
     /// A controller for `model` with the gains of `cfg` and the valves' measured timing; the
-    /// loop's own latency (`loop_latency_s`) counts as dead time on top of the valves'.
+    /// loop's own latency ([`loop_latency_s`] of `cfg.io_latency_periods`) counts as dead time
+    /// on top of the valves'.
     pub fn new(model: NominalModel, cfg: &ControlConfig, valves: ValveTiming) -> Self {
-        let valves = with_loop_latency(valves, cfg.rate_hz);
+        let valves = with_loop_latency(valves, cfg);
         let n = model.n();
         let bias = 0.5 * model.p_max_pa();
         // The unloaded arm at q = 0: what a fixed-gain design would be tuned around.
@@ -620,8 +622,8 @@ impl Controller for ProposedController {
             // the designed response, not the transient the P and rate terms are already handling
             // (integrating the raw error during a large step winds up several N·m that then take
             // seconds to unwind through the muscles' hysteresis).
-            // And only while the P term is inside its cap: a step larger than the cap is a
-            // torque-limited move the designed response cannot follow.
+            // And only while the P term is inside its cap (a step larger than the cap is a
+            // torque-limited move the designed response cannot follow), unless it unwinds.
             let e_i = model_q[i] - (meas.q_rad[i] + ahead[i][0]);
             let [below, above] = self
                 .design
@@ -630,7 +632,10 @@ impl Controller for ProposedController {
                 .copied()
                 .unwrap_or([0.0, 0.0]);
             let in_linear = e[i] > -below && e[i] < above;
-            if in_linear && !(saturated && v.signum() == e_i.signum()) {
+            // Unwinding is always allowed: after a bumpless take-over with a large error the
+            // integrator holds the P part of the last command, and must give it up.
+            let unwinds = e_i * self.integral_nm[i] < 0.0;
+            if (in_linear || unwinds) && !(saturated && v.signum() == e_i.signum()) {
                 self.integral_nm[i] += self.design.ki_nm_per_rad_s[i] * e_i * dt_s;
             }
             let pair = self.compensate(i, pair);
@@ -651,32 +656,16 @@ impl Controller for ProposedController {
         self.refresh(&q_ref);
         let n = self.model.n();
         let mut offsets = PressureVec::new();
-        let mut pairs = PressureVec::new();
         self.rate.reset(&meas.q_rad, &meas.qd_rad_s);
         let e: JointVec = (0..n).map(|i| q_ref[i] - meas.q_rad[i]).collect();
         let fb = self.feedback_nm(&e, &meas.qd_rad_s);
         let mut w = JointVec::new();
-        for i in 0..n {
-            let wp = self.points[i];
-            let [p1, p2] = last.pressure_pa[i];
-            let [s1, s2] = wp.slope_pa_per_rad;
-            // The shift v that best explains the held pair (least squares over both muscles).
-            let (a1, a2) = (0.5 * s1, -0.5 * s2);
-            let v = (a1 * (p1 - wp.ff_pa[0]) + a2 * (p2 - wp.ff_pa[1])) / (a1 * a1 + a2 * a2);
-            self.integral_nm[i] = v * self.design.stiffness_nm_per_rad[i] - fb[i];
-            self.last_v_rad[i] = v;
-            w.push(self.ff_equilibrium(&q_ref, i) + v);
-            let (pair, _) = self.pressures(&wp, v);
-            offsets.push([p1 - pair[0], p2 - pair[1]]);
-            pairs.push(pair);
-        }
-        self.predictor.fill(&w);
-        self.ref_model.reset(&q_ref);
-        // The copy of the hysteresis starts at rest at the pairs the feedback asks for now, so
-        // the inverse adds nothing at the hand-over: the fading offset carries the difference to
-        // `last` (a copy at rest at `last` would make the inverse jump towards the new pairs).
+        // The muscles have been held at `last`: the copy of their hysteresis starts at rest
+        // there (as the plant's is), and the fading offset carries the difference between `last`
+        // and what the inverse asks for now.
         let offset = self.model.joint().muscle().hysteresis_pa();
-        self.hyst_inv = pairs
+        self.hyst_inv = last
+            .pressure_pa
             .iter()
             .map(|&[p1, p2]| {
                 (
@@ -685,6 +674,44 @@ impl Controller for ProposedController {
                 )
             })
             .collect();
+        for i in 0..n {
+            let wp = self.points[i];
+            let [p1, p2] = last.pressure_pa[i];
+            // The integrator starts empty and the whole difference between `last` and this
+            // controller's own output fades out: what `last` holds beyond the feed-forward is
+            // the other controller's bias or another pose's feed-forward, not a model error this
+            // integrator has learnt (held in it, it took ≈ 10 s to unwind at the tuned gain).
+            self.integral_nm[i] = 0.0;
+            let v = fb[i] / self.design.stiffness_nm_per_rad[i];
+            self.last_v_rad[i] = v;
+            w.push(self.ff_equilibrium(&q_ref, i) + v);
+            let (pair, _) = self.pressures(&wp, v);
+            let sent = self.compensate(i, pair);
+            offsets.push([p1 - sent[0], p2 - sent[1]]);
+        }
+        // The model at rest under w: K∘(w − x) = G_c (x − q_ref).
+        let d = &self.design;
+        let mut a = JointMatrix::identity();
+        let mut b = crate::kinematics::JointMatrix::zeros();
+        for i in 0..n {
+            for j in 0..n {
+                a[(i, j)] = d.gravity_coupling[(i, j)];
+            }
+            a[(i, i)] = d.stiffness_nm_per_rad[i];
+            let mut r = d.stiffness_nm_per_rad[i] * w[i];
+            for j in 0..n {
+                r += d.gravity_coupling[(i, j)] * q_ref[j];
+            }
+            b[(i, 0)] = r;
+        }
+        let x_eq: JointVec = match a.try_inverse() {
+            Some(inv) => (0..n)
+                .map(|i| (0..n).map(|j| inv[(i, j)] * b[(j, 0)]).sum())
+                .collect(),
+            None => w.clone(),
+        };
+        self.predictor.fill(&x_eq, &w);
+        self.ref_model.reset(&q_ref);
         self.fade.set(offsets);
     }
 }
@@ -695,7 +722,7 @@ impl ProposedController {
         self.integral_nm.iter_mut().for_each(|x| *x = 0.0);
         self.last_v_rad.iter_mut().for_each(|x| *x = 0.0);
         let zeros = self.last_v_rad.clone();
-        self.predictor.fill(&zeros);
+        self.predictor.fill(&zeros, &zeros);
         self.ref_model = RefModel::default();
         self.hyst_inv.clear();
         self.cached_ref.clear();
@@ -703,9 +730,9 @@ impl ProposedController {
     }
 
     /// Uses another valve timing for the predictor and the design (e.g. the slow rig), plus the
-    /// loop latency at `rate_hz`.
-    pub fn set_valve_timing(&mut self, valves: ValveTiming, rate_hz: f64) {
-        self.timing = with_loop_latency(valves, rate_hz);
+    /// loop latency of `cfg`.
+    pub fn set_valve_timing(&mut self, valves: ValveTiming, cfg: &ControlConfig) {
+        self.timing = with_loop_latency(valves, cfg);
         self.cached_ref.clear();
     }
 }
@@ -743,16 +770,18 @@ impl RefModel {
     }
 }
 
-/// The loop's own dead time at `rate_hz`: the measurement is up to a period old when the command
-/// is computed and the command holds for a period (1.5 periods on average); a field bus that
-/// samples and applies on its SYNC adds up to 1.5 more (CANopen at the loop rate). The design
-/// assumes 3 periods: 6 ms at 500 Hz, 15 ms over CAN at 200 Hz.
-pub fn loop_latency_s(rate_hz: f64) -> f64 {
-    if rate_hz > 0.0 { 3.0 / rate_hz } else { 0.0 }
+/// The loop's own dead time: `periods` loop periods at `rate_hz` (see
+/// [`ControlConfig::io_latency_periods`]): 1 ms in-process at 500 Hz, 7.5 ms over CAN at 200 Hz.
+pub fn loop_latency_s(rate_hz: f64, periods: f64) -> f64 {
+    if rate_hz > 0.0 && periods > 0.0 {
+        periods / rate_hz
+    } else {
+        0.0
+    }
 }
 
-fn with_loop_latency(mut valves: ValveTiming, rate_hz: f64) -> ValveTiming {
-    let extra = loop_latency_s(rate_hz);
+fn with_loop_latency(mut valves: ValveTiming, cfg: &ControlConfig) -> ValveTiming {
+    let extra = loop_latency_s(cfg.rate_hz, cfg.io_latency_periods);
     valves.inflate_delay_s += extra;
     valves.deflate_delay_s += extra;
     valves

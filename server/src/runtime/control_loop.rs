@@ -4,7 +4,8 @@
 //! written into a recycled buffer of the lock-free state cell, history goes to a preallocated
 //! ring. Only rare paths (a command's reply, an event, a fault) touch the heap. It takes no lock
 //! a normal-priority thread can hold it up on ([`super::publish`]; the history ring only with
-//! `try_lock`).
+//! `try_lock`). It does not log while it runs either (a log line is a write to stderr under its
+//! lock, which blocks when a pipe is full): the relay logs the events it delivers.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -354,7 +355,7 @@ impl ControlLoop {
             return;
         }
         self.sup.fault();
-        tracing::error!(code, message, "fault: valves to the safe state");
+        // Logged by the relay when it delivers the events (logging writes to stderr under a lock).
         self.push_fault(now_s, code, message);
         self.emit(
             now_s,
@@ -451,9 +452,6 @@ impl ControlLoop {
 
     fn emit(&mut self, now_s: f64, kind: EventKind) {
         self.seq += 1;
-        if let EventKind::ModeChanged { from, to } = &kind {
-            tracing::info!(?from, ?to, "mode");
-        }
         self.outbox.push(Outgoing::Event(Event {
             seq: self.seq,
             time_s: now_s,

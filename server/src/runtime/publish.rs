@@ -11,16 +11,16 @@
 //!   runtime's scheduler locks, and `broadcast::send` takes the channel's tail lock that every
 //!   subscriber's `recv` takes too. So the loop pushes them into a lock-free bounded queue and
 //!   unparks a relay thread (a futex wake, no lock), which delivers them, in order, at normal
-//!   priority.
+//!   priority, and logs them (so the loop never writes a log line while it runs).
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::{JoinHandle, Thread};
 use std::time::Duration;
 
 use arc_swap::ArcSwap;
 use crossbeam_queue::ArrayQueue;
-use pneumarm::protocol::Fault;
+use pneumarm::protocol::{EventKind, Fault, Mode};
 use tokio::sync::{broadcast, oneshot};
 
 use super::{Event, Reply, Snapshot};
@@ -117,8 +117,9 @@ impl Delivery {
 
     fn deliver(&self, item: Outgoing) {
         match item {
-            // No subscriber is fine: events are for whoever listens.
             Outgoing::Event(e) => {
+                log(&e.kind);
+                // No subscriber is fine: events are for whoever listens.
                 let _ = self.events_tx.send(e);
             }
             // The requester may have gone away; nothing to do then.
@@ -129,6 +130,19 @@ impl Delivery {
     }
 }
 
+/// The log line of an event: mode changes and faults.
+fn log(kind: &EventKind) {
+    match kind {
+        EventKind::ModeChanged {
+            from,
+            to: Mode::Fault,
+        } => tracing::error!(?from, "mode: fault, valves to the safe state"),
+        EventKind::ModeChanged { from, to } => tracing::info!(?from, ?to, "mode"),
+        EventKind::Fault(f) => tracing::error!(code = %f.code, message = %f.message, "fault"),
+        _ => {}
+    }
+}
+
 /// The loop's side of the relay.
 #[derive(Debug)]
 pub struct Outbox {
@@ -136,7 +150,7 @@ pub struct Outbox {
     relay: Option<Thread>,
     inline: Option<Delivery>,
     pushed: bool,
-    lost: u64,
+    lost: Arc<AtomicU64>,
 }
 
 impl Outbox {
@@ -147,7 +161,7 @@ impl Outbox {
             relay: None,
             inline: Some(delivery),
             pushed: false,
-            lost: 0,
+            lost: Arc::new(AtomicU64::new(0)),
         }
     }
 
@@ -159,12 +173,10 @@ impl Outbox {
         }
         match self.queue.push(item) {
             Ok(()) => self.pushed = true,
+            // Counted here, logged by the relay.
             Err(_) => {
-                self.lost += 1;
-                tracing::error!(
-                    lost = self.lost,
-                    "the relay thread fell {RELAY_QUEUE} items behind: an event or reply was lost"
-                );
+                self.lost.fetch_add(1, Ordering::Relaxed);
+                self.pushed = true;
             }
         }
     }
@@ -191,16 +203,26 @@ impl Relay {
     pub fn start(delivery: Delivery) -> std::io::Result<(Self, Outbox)> {
         let queue = Arc::new(ArrayQueue::new(RELAY_QUEUE));
         let stop = Arc::new(AtomicBool::new(false));
-        let (q, s) = (queue.clone(), stop.clone());
+        let lost = Arc::new(AtomicU64::new(0));
+        let (q, s, l) = (queue.clone(), stop.clone(), lost.clone());
         let thread = std::thread::Builder::new()
             .name("loop-relay".into())
             .spawn(move || {
+                let mut lost_seen = 0;
                 loop {
                     // Read the flag before draining, so the items of the loop's last cycle
                     // (pushed before it set the flag) are delivered.
                     let stopping = s.load(Ordering::Acquire);
                     while let Some(item) = q.pop() {
                         delivery.deliver(item);
+                    }
+                    let lost_now = l.load(Ordering::Relaxed);
+                    if lost_now > lost_seen {
+                        tracing::error!(
+                            lost = lost_now,
+                            "the relay fell {RELAY_QUEUE} items behind: events or replies were lost"
+                        );
+                        lost_seen = lost_now;
                     }
                     if stopping {
                         break;
@@ -213,7 +235,7 @@ impl Relay {
             relay: Some(thread.thread().clone()),
             inline: None,
             pushed: false,
-            lost: 0,
+            lost,
         };
         Ok((
             Self {

@@ -392,12 +392,33 @@ mod tests {
     #[test]
     fn unreachable_targets_report_a_reachable_closest_point() {
         let p = planner();
-        match p.ik([1.0, 0.0]) {
-            Err(IkFailure::Unreachable { closest_m }) => {
-                let r = closest_m[0].hypot(closest_m[1]);
-                assert!(r <= 0.6 + 1e-9 && closest_m[0] > 0.2, "{closest_m:?}");
+        // Beyond reach, too close to the base for the limits, and curled past them on each side.
+        for target in [[1.0, 0.0], [0.2, 0.3], [0.3, -0.2], [-0.6, 0.1], [0.5, 0.3]] {
+            let closest_m = match p.ik(target) {
+                Err(IkFailure::Unreachable { closest_m }) => closest_m,
+                other => panic!("{target:?}: {other:?}"),
+            };
+            let d = (closest_m[0] - target[0]).hypot(closest_m[1] - target[1]);
+            // The point offered instead is a goal the arm takes, and no farther than need be:
+            // 15 mm on towards the target (beyond the CLOSEST_MARGIN of the limits, ≤ 6 mm at
+            // the tool) is unreachable again, with about the same closest point.
+            let at = p.ik(closest_m);
+            assert!(
+                at.is_ok(),
+                "{target:?}: closest {closest_m:?} refused: {at:?}"
+            );
+            let k = (15e-3 / d).min(1.0);
+            let nearer = [
+                closest_m[0] + k * (target[0] - closest_m[0]),
+                closest_m[1] + k * (target[1] - closest_m[1]),
+            ];
+            match p.ik(nearer) {
+                Err(IkFailure::Unreachable { closest_m: c2 }) => {
+                    let d2 = (c2[0] - target[0]).hypot(c2[1] - target[1]);
+                    assert!(d2 > d - 8e-3, "{target:?}: {closest_m:?} then {c2:?}");
+                }
+                other => panic!("{target:?}: 15 mm nearer than {closest_m:?}: {other:?}"),
             }
-            other => panic!("{other:?}"),
         }
     }
 

@@ -135,6 +135,62 @@ fn limits_at(limit_fn: &dyn LimitFn, q_rad: &[f64], n: usize) -> Result<JointVec
     }
 }
 
+/// Share of each load-dependent limit that [`closest_feasible`] keeps clear of: the point it
+/// reports must solve as a goal of its own, and the barrier cannot reach its own boundary.
+pub const CLOSEST_MARGIN: f64 = 0.02;
+
+/// Moves `q_rad` inside (1 − [`CLOSEST_MARGIN`])·ξ(q) by clamping and re-evaluating ξ at the
+/// clamped pose until it stays put; false where the limits cannot be given or do not settle.
+fn project_inside(limit_fn: &dyn LimitFn, q_rad: &mut [f64]) -> bool {
+    for _ in 0..16 {
+        let Some(m) = limit_fn.qmax_rad(q_rad).filter(|m| m.len() == q_rad.len()) else {
+            return false;
+        };
+        let mut moved: f64 = 0.0;
+        for (q, m) in q_rad.iter_mut().zip(&m) {
+            let b = m * (1.0 - CLOSEST_MARGIN);
+            let c = q.clamp(-b, b);
+            moved = moved.max((c - *q).abs());
+            *q = c;
+        }
+        if moved < 1e-12 {
+            return true;
+        }
+    }
+    // Still moving after 16 rounds: accept only if the last pose lies inside its own limits.
+    limit_fn
+        .qmax_rad(q_rad)
+        .is_some_and(|m| m.len() == q_rad.len() && strictly_inside(q_rad, &m))
+}
+
+/// The reachable tool point nearest `target_m` under the load-dependent limits, and a pose that
+/// reaches it strictly inside its own limits (by [`CLOSEST_MARGIN`]): projected
+/// Levenberg-Marquardt on ½|g(q) − x|² from `start_rad` (e.g. where a failed solve stopped), from
+/// the straight arm and from the straight arm turned towards the target; the best one wins.
+/// `None` if no start gives a pose the muscles can hold.
+pub fn closest_feasible(
+    chain: &Chain,
+    limit_fn: &dyn LimitFn,
+    target_m: [f64; 2],
+    start_rad: &[f64],
+) -> Option<(Point2<f64>, JointVec)> {
+    let n = chain.n();
+    let x = Point2::from(target_m);
+    let zeros = [0.0; crate::MAX_JOINTS];
+    let aimed = super::aimed_at(chain, x);
+    let mut best: Option<(Point2<f64>, f64, JointVec)> = None;
+    for s in [start_rad, &zeros[..n], &aimed[..n]] {
+        if s.len() != n {
+            continue;
+        }
+        let (p, d, q) = super::least_squares(chain, x, s, |q| project_inside(limit_fn, q));
+        if d.is_finite() && best.as_ref().is_none_or(|b| d < b.1) {
+            best = Some((p, d, q[..n].iter().copied().collect()));
+        }
+    }
+    best.map(|(p, _, q)| (p, q))
+}
+
 /// Solves for `target_m` with the limits `limit_fn` gives at the solution.
 ///
 /// Start: the fixed-limit barrier optimum for the limits at q = 0; if that lies inside its own
@@ -176,10 +232,52 @@ pub fn solve_adaptive_attempt(
     target_m: [f64; 2],
     opts: &AdaptiveOptions,
 ) -> Result<AdaptiveSolution, AdaptiveFailure> {
-    let n = chain.n();
     if !(target_m[0].is_finite() && target_m[1].is_finite()) {
         return Err(IkError::from(InvalidInput::Target(target_m[0], target_m[1])).into());
     }
+    let failed = match solve_from_start(chain, limit_fn, target_m, opts) {
+        Ok(r) => return Ok(r),
+        Err(f) if matches!(f.error, IkError::InvalidInput(_)) => return Err(f),
+        Err(f) => f,
+    };
+    // Where the continuation stopped need not be a pose the muscles hold, nor the point nearest
+    // the target (its straight path can leave the workspace of a curled arm). Search inside the
+    // load-dependent limits: a pose that reaches the target restarts the continuation from
+    // there (feasibility restoration); otherwise its point is the closest reachable one.
+    let start: &[f64] = if failed.last_q_rad.len() == chain.n() {
+        &failed.last_q_rad
+    } else {
+        &[]
+    };
+    let Some((p, q)) = closest_feasible(chain, limit_fn, target_m, start) else {
+        return Err(failed);
+    };
+    let distance_m = (p - Point2::from(target_m)).norm();
+    if distance_m <= UNREACHABLE_M.max(opts.newton.tol_m) {
+        let mut r =
+            continue_from(chain, limit_fn, target_m, &q, [0.0; 2], opts).map_err(|_| failed)?;
+        r.from_straight = false;
+        return Ok(r);
+    }
+    Err(AdaptiveFailure {
+        error: IkError::Unreachable {
+            closest_m: [p.x, p.y],
+            distance_m,
+        },
+        last_q_rad: q,
+    })
+}
+
+/// [`solve_adaptive_attempt`] without the restoration: from the fixed-limit optimum, else from
+/// the straight arm.
+#[allow(clippy::result_large_err)]
+fn solve_from_start(
+    chain: &Chain,
+    limit_fn: &dyn LimitFn,
+    target_m: [f64; 2],
+    opts: &AdaptiveOptions,
+) -> Result<AdaptiveSolution, AdaptiveFailure> {
+    let n = chain.n();
     let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
     let qmax0 = limits_at(limit_fn, &zeros, n)?;
     let start = solve_attempt(chain, &qmax0, target_m, &zeros, [0.0; 2], &opts.newton);

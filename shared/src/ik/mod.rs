@@ -367,15 +367,15 @@ fn closest_reachable(
 ) -> (Point2<f64>, f64, Vn) {
     let n = chain.n();
     let x = Point2::from(target_m);
-    let mut aimed = [0.0; crate::MAX_JOINTS];
-    aimed[0] = (x.y.atan2(x.x) - chain.base_rad() + std::f64::consts::PI)
-        .rem_euclid(std::f64::consts::TAU)
-        - std::f64::consts::PI;
+    let aimed = aimed_at(chain, x);
     let mut seed: Vn = [0.0; crate::MAX_JOINTS];
     seed[..n].copy_from_slice(&start[..n]);
     let mut best = (chain.forward(start), f64::INFINITY, seed);
     for s in [&start[..n], &aimed[..n]] {
-        let found = least_squares(chain, cost, x, s);
+        let found = least_squares(chain, x, s, |q| {
+            cost.clamp_inside(q, 1e-9);
+            true
+        });
         if found.1 < best.1 {
             best = found;
         }
@@ -383,18 +383,31 @@ fn closest_reachable(
     best
 }
 
+/// The straight chain with its first joint turned towards `x` (a seed for reaching far).
+pub(crate) fn aimed_at(chain: &Chain, x: Point2<f64>) -> Vn {
+    let mut aimed = [0.0; crate::MAX_JOINTS];
+    aimed[0] = (x.y.atan2(x.x) - chain.base_rad() + std::f64::consts::PI)
+        .rem_euclid(std::f64::consts::TAU)
+        - std::f64::consts::PI;
+    aimed
+}
+
+/// Projected Levenberg-Marquardt on ½|g(q) − x|² from `start`: every trial is first moved into
+/// the domain by `project` (false: no admissible point there, the trial is rejected). Returns the
+/// tool point reached, its distance from `x` and the joint angles.
 #[allow(clippy::needless_range_loop)]
-fn least_squares(
+pub(crate) fn least_squares(
     chain: &Chain,
-    cost: Cost<'_>,
     x: Point2<f64>,
     start: &[f64],
+    mut project: impl FnMut(&mut [f64]) -> bool,
 ) -> (Point2<f64>, f64, Vn) {
     let n = chain.n();
-    let margin = 1e-9;
     let mut q: Vn = [0.0; crate::MAX_JOINTS];
     q[..n].copy_from_slice(start);
-    cost.clamp_inside(&mut q[..n], margin);
+    if !project(&mut q[..n]) {
+        return (chain.forward(&q[..n]), f64::INFINITY, q);
+    }
     let mut c: Vector2<f64> = chain.forward(&q[..n]) - x;
     let mut mu = 1e-3;
     for _ in 0..200 {
@@ -417,9 +430,9 @@ fn least_squares(
         for i in 0..n {
             trial[i] += b[i];
         }
-        cost.clamp_inside(&mut trial[..n], margin);
+        let ok = project(&mut trial[..n]);
         let ct = chain.forward(&trial[..n]) - x;
-        if ct.norm() < c.norm() {
+        if ok && ct.norm() < c.norm() {
             let gain = c.norm() - ct.norm();
             q = trial;
             c = ct;

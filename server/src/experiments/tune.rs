@@ -17,9 +17,21 @@ const KD_FLOOR_PA: f64 = 1.0;
 /// The same for the proposed controller's dimensionless gains.
 const KD_FLOOR_S: f64 = 1e-6;
 
-/// Largest loop bandwidth × delay the search may choose: 0.6 rad of delay phase at the
-/// crossover leaves a phase margin for the delays the design does not know (a CAN bus's).
-pub const MAX_BANDWIDTH: f64 = 0.6;
+/// Largest loop bandwidth the search may choose, rad/s: a delay the design does not know (a CAN
+/// bus's, ≈ 15 ms) then costs at most 0.33 rad of phase at the crossover. On the fast valves
+/// (27.5 ms of delay and lag) that is a bandwidth gain of 0.6 (the cap used before, in those
+/// units, for both presets); on the slow rig (≈ 140 ms) the same margin allows 3.
+pub const MAX_OMEGA_RAD_S: f64 = 22.0;
+
+/// The largest dimensionless bandwidth gain (ω × (dead time + lag)) for the valves of `opts`.
+pub fn max_bandwidth(cfg: &ArmConfig, opts: &RunOptions) -> f64 {
+    let t = cfg.sim.timing(opts.valves);
+    let loop_s = pneumarm::control::proposed::loop_latency_s(
+        cfg.control.rate_hz,
+        cfg.control.io_latency_periods,
+    );
+    MAX_OMEGA_RAD_S * (t.mean_delay_s() + loop_s + t.mean_lag_s())
+}
 
 /// Cost evaluations each controller gets.
 pub const DEFAULT_BUDGET: usize = 60;
@@ -61,7 +73,7 @@ fn to_log(g: Gains) -> Vec<f64> {
     }
 }
 
-fn from_log(kind: ControllerKind, x: &[f64]) -> Gains {
+fn from_log(kind: ControllerKind, x: &[f64], max_bandwidth: f64) -> Gains {
     match kind {
         ControllerKind::Baseline => Gains::Baseline(BaselineGains {
             kp_pa_per_rad: x[0].exp(),
@@ -69,7 +81,7 @@ fn from_log(kind: ControllerKind, x: &[f64]) -> Gains {
             kd_pa_per_rad_s: x[2].exp(),
         }),
         ControllerKind::Proposed => Gains::Proposed(ProposedGains {
-            bandwidth: x[0].exp().clamp(1e-3, MAX_BANDWIDTH),
+            bandwidth: x[0].exp().clamp(1e-3, max_bandwidth),
             damping: x[1].exp().min(10.0),
             integral: x[2].exp().min(10.0),
         }),
@@ -98,16 +110,17 @@ pub fn tune(
     opts: &RunOptions,
     budget: usize,
 ) -> Result<Tuned, ExperimentError> {
+    let cap = max_bandwidth(cfg, opts);
     let mut evals = 0usize;
     let mut f = |x: &[f64]| -> Result<f64, ExperimentError> {
         evals += 1;
-        let c = cost(cfg, kind, from_log(kind, x), training, opts)?;
+        let c = cost(cfg, kind, from_log(kind, x, cap), training, opts)?;
         Ok(if c.is_finite() { c } else { f64::MAX })
     };
     let x0 = to_log(start);
     let (best, best_cost, start_cost) = nelder_mead(&mut f, &x0, 0.7, budget)?;
     Ok(Tuned {
-        gains: from_log(kind, &best),
+        gains: from_log(kind, &best, cap),
         cost: best_cost,
         start_cost,
         evaluations: evals,
@@ -191,6 +204,24 @@ pub fn nelder_mead<E>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_bandwidth_cap_keeps_the_same_margin_for_an_unknown_delay_on_both_rigs() {
+        let cfg = ArmConfig::builtin().unwrap();
+        let opts = |valves| RunOptions {
+            valves,
+            features: Default::default(),
+            seed: 0,
+            record: false,
+        };
+        let fast = max_bandwidth(&cfg, &opts(pneumarm::sim::params::ValvePreset::Fast));
+        let slow = max_bandwidth(&cfg, &opts(pneumarm::sim::params::ValvePreset::Slow));
+        // The fast valves keep the cap they had in these units; the slow rig, 5× slower, may
+        // go 5× further in delay phase for the same phase cost of 15 ms more delay.
+        assert!((fast - 0.6).abs() < 0.02, "fast {fast}");
+        assert!(slow > 4.5 * fast && slow < 5.5 * fast, "slow {slow}");
+        assert!((fast / 0.0275 - MAX_OMEGA_RAD_S).abs() < 1.0);
+    }
 
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {

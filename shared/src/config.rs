@@ -162,6 +162,9 @@ pub struct ControlConfig {
     /// the loop logs a warning and runs without it.
     #[serde(default = "default_cpu_latency_qos_us")]
     pub cpu_latency_qos_us: i64,
+    /// Speed and acceleration limits of planned moves and of teleoperation.
+    #[serde(default)]
+    pub motion: crate::control::trajectory::MotionLimits,
     /// Gains of the biased complementary PI.
     #[serde(default)]
     pub baseline: crate::control::gains::BaselineGains,
@@ -232,6 +235,7 @@ impl Default for ControlConfig {
             spin_adaptive: default_spin_adaptive(),
             sleep_slice_us: default_sleep_slice_us(),
             io_latency_periods: default_io_latency_periods(),
+            motion: Default::default(),
             cpu_latency_qos_us: default_cpu_latency_qos_us(),
             baseline: Default::default(),
             proposed: Default::default(),
@@ -425,6 +429,29 @@ impl ArmConfig {
                 "must be at most 2147483647 (negative: no request)",
             ));
         }
+        let lat = self.control.io_latency_periods;
+        if !(lat.is_finite() && (0.0..=20.0).contains(&lat)) {
+            return Err(ConfigError::invalid(
+                "control.io_latency_periods",
+                lat,
+                "must be in [0, 20]",
+            ));
+        }
+        let motion = self.control.motion;
+        for (field, v) in [
+            (
+                "control.motion.max_velocity_rad_s",
+                motion.max_velocity_rad_s,
+            ),
+            (
+                "control.motion.max_acceleration_rad_s2",
+                motion.max_acceleration_rad_s2,
+            ),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError::invalid(field, v, "must be > 0"));
+            }
+        }
         let wd = self.safety.teleop_watchdog_ms;
         if !(wd.is_finite() && wd > 0.0) {
             return Err(ConfigError::invalid(
@@ -529,6 +556,19 @@ mod tests {
         let e = with(|c| c.control.cpu_latency_qos_us = 1 << 40).unwrap_err();
         assert!(e.to_string().contains("control.cpu_latency_qos_us"), "{e}");
         assert!(with(|c| c.control.cpu_latency_qos_us = -1).is_ok());
+        let e = with(|c| c.control.motion.max_velocity_rad_s = 0.0).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("control.motion.max_velocity_rad_s` = 0"),
+            "{e}"
+        );
+        assert!(with(|c| c.control.motion.max_acceleration_rad_s2 = f64::INFINITY).is_err());
+        assert!(with(|c| c.control.io_latency_periods = -0.5).is_err());
+        assert!(with(|c| c.control.io_latency_periods = f64::NAN).is_err());
+        let text =
+            BUILTIN_ARM_TOML.replace("max_velocity_rad_s = 0.5", "max_velocity_rad_s = 1.25");
+        let faster = ArmConfig::from_toml_str(&text).unwrap();
+        assert_eq!(faster.control.motion.max_velocity_rad_s, 1.25);
         let mut off = ControlConfig::default();
         assert_eq!(off.cpu_latency_qos(), Some(0), "the default polls");
         off.cpu_latency_qos_us = -1;

@@ -28,7 +28,7 @@ use std::thread::JoinHandle;
 use publish::{Delivery, FaultCell, Outbox, Relay, StateCell};
 
 use pneumarm::config::ArmConfig;
-use pneumarm::control::trajectory::MotionLimits;
+
 use pneumarm::limits::LoadLimits;
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
 use pneumarm::{JointVec, PressureVec};
@@ -207,7 +207,7 @@ impl RuntimeParts {
     pub fn stand_in(cfg: &ArmConfig) -> Self {
         Self {
             controllers: controller::Controllers::stand_in(cfg),
-            teleop_speed_rad_s: MotionLimits::default().max_velocity_rad_s,
+            teleop_speed_rad_s: cfg.control.motion.max_velocity_rad_s,
             load: None,
             event_queue: EVENT_QUEUE,
         }
@@ -218,7 +218,7 @@ impl RuntimeParts {
         Ok(Self {
             controllers: controller::Controllers::for_arm(cfg)
                 .map_err(|e| StartError::Model(e.to_string()))?,
-            teleop_speed_rad_s: MotionLimits::default().max_velocity_rad_s,
+            teleop_speed_rad_s: cfg.control.motion.max_velocity_rad_s,
             load,
             event_queue: EVENT_QUEUE,
         })

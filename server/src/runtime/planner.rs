@@ -150,7 +150,7 @@ pub struct Planner {
 }
 
 impl Planner {
-    /// A planner for the arm: its load-dependent limits, the default motion limits.
+    /// A planner for the arm: its load-dependent limits and motion limits (`[control.motion]`).
     pub fn new(cfg: &ArmConfig) -> Result<Self, pneumarm::config::ConfigError> {
         let model = NominalModel::from_config(cfg).map_err(|e| match e {
             pneumarm::nominal::ModelError::Config(c) => c,
@@ -160,7 +160,7 @@ impl Planner {
             qmax_rad: cfg.qmax_rad(),
             load: Arc::new(LoadLimits::from_config(cfg)?),
             model,
-            motion: MotionLimits::default(),
+            motion: cfg.control.motion,
             opts: AdaptiveOptions::default(),
             teleop_warm: Mutex::new(None),
         })
@@ -420,6 +420,20 @@ mod tests {
                 other => panic!("{target:?}: 15 mm nearer than {closest_m:?}: {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn moves_follow_the_configured_motion_limits() {
+        let slow = planner();
+        let mut cfg = ArmConfig::builtin().unwrap();
+        cfg.control.motion.max_velocity_rad_s *= 2.0;
+        cfg.control.motion.max_acceleration_rad_s2 *= 4.0;
+        let fast = Planner::new(&cfg).unwrap();
+        let (q0, q1) = ([0.0; 6], [0.2, -0.1, 0.1, 0.0, 0.05, -0.1]);
+        let d_slow = slow.plan_joints(&q1, None, &q0).unwrap().duration_s;
+        let d_fast = fast.plan_joints(&q1, None, &q0).unwrap().duration_s;
+        // Twice the speed and four times the acceleration: the same trapezoid in half the time.
+        assert!((d_fast - 0.5 * d_slow).abs() < 1e-9, "{d_fast} vs {d_slow}");
     }
 
     #[test]

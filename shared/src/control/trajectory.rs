@@ -9,8 +9,9 @@ use crate::JointVec;
 use crate::ik::{Options, solve};
 use crate::nominal::NominalModel;
 
-/// Speed limits of a trajectory, per joint alike.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Speed limits of a trajectory, per joint alike (`[control.motion]` in the arm config).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MotionLimits {
     /// Largest joint speed, rad/s.
     pub max_velocity_rad_s: f64,

@@ -116,9 +116,8 @@ fn over_can(mut cfg: ArmConfig) -> f64 {
         }
         clock.advance(Duration::from_micros(NODE_STEP_US));
     };
-    let cfg_loop = cfg.clone();
     let collect = |p: &mut CanPlant| p.collect_feedback(Duration::ZERO);
-    hold_error(&cfg_loop, &mut plant, tick, collect, period_us, 1)
+    hold_error(&cfg, &mut plant, tick, collect, period_us, 1)
 }
 
 fn in_process(mut cfg: ArmConfig, rate_hz: f64) -> f64 {

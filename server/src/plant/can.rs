@@ -26,6 +26,17 @@ const FEEDBACK_WINDOW_SHARE: f64 = 0.4;
 /// Longest sleep between looks at the transport inside the window, µs.
 const WINDOW_POLL_US: u64 = 100;
 
+/// What one look at the transport gave.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Received {
+    /// A frame (taken in, or counted as malformed): look again.
+    Frame,
+    /// Nothing queued.
+    Nothing,
+    /// The transport failed (raised as a link fault).
+    LinkError,
+}
+
 /// The CAN plant.
 pub struct CanPlant {
     transport: Box<dyn CanTransport>,
@@ -71,20 +82,10 @@ impl CanPlant {
                 break;
             }
             let now = now_us(self.clock.as_ref());
-            match self.transport.recv(Duration::ZERO) {
-                Ok(Some(frame)) => {
-                    self.master.on_frame(now, &frame, &mut self.out);
-                    continue;
-                }
-                Ok(None) => {}
-                Err(crate::can::transport::TransportError::Malformed(_)) => {
-                    self.link_errors += 1;
-                    continue;
-                }
-                Err(e) => {
-                    self.link_error(now, &e.to_string());
-                    break;
-                }
+            match self.receive_one(now, now) {
+                Received::Frame => continue,
+                Received::Nothing => {}
+                Received::LinkError => break,
             }
             if now >= deadline {
                 break;
@@ -143,14 +144,8 @@ impl CanPlant {
             .max(now.saturating_sub(self.master.config().sync_period_us));
         self.last_drain_us = now;
         for _ in 0..MAX_RX_PER_CYCLE {
-            match self.transport.recv(Duration::ZERO) {
-                Ok(Some(frame)) => self.master.on_frame(stamp, &frame, &mut self.out),
-                Ok(None) => break,
-                Err(crate::can::transport::TransportError::Malformed(_)) => self.link_errors += 1,
-                Err(e) => {
-                    self.link_error(now, &e.to_string());
-                    break;
-                }
+            if self.receive_one(stamp, now) != Received::Frame {
+                break;
             }
         }
         let syncs = self.master.syncs_sent();
@@ -160,6 +155,26 @@ impl CanPlant {
             // The synchronous window: this cycle's command is computed from the feedback to
             // this cycle's SYNC, not the previous one (a period less latency).
             self.collect_feedback(self.feedback_window);
+        }
+    }
+
+    /// Takes one queued frame (no waiting) into the master, stamped `stamp_us`; a malformed one
+    /// is counted and a transport failure raised (at `now_us`).
+    fn receive_one(&mut self, stamp_us: u64, now_us: u64) -> Received {
+        match self.transport.recv(Duration::ZERO) {
+            Ok(Some(frame)) => {
+                self.master.on_frame(stamp_us, &frame, &mut self.out);
+                Received::Frame
+            }
+            Ok(None) => Received::Nothing,
+            Err(crate::can::transport::TransportError::Malformed(_)) => {
+                self.link_errors += 1;
+                Received::Frame
+            }
+            Err(e) => {
+                self.link_error(now_us, &e.to_string());
+                Received::LinkError
+            }
         }
     }
 

@@ -11,6 +11,8 @@ use pneumarm::sim::params::ValvePreset;
 use serde_json::json;
 
 use super::CliError;
+use super::bench::machine::{machine_load, process_cpu_s};
+use crate::experiments::plants::{Distribution, run_plants};
 use crate::experiments::{
     DEFAULT_SUITE_JSON, RunOptions, StepOutcome, Suite, Summary, run_suite, summarise,
 };
@@ -85,6 +87,12 @@ pub struct StepTestArgs {
     /// Write the time series as CSV (t_s,step,controller,joint,q_ref_rad,q_rad,p1_pa,p2_pa).
     #[arg(long, value_name = "FILE.csv")]
     pub out: Option<PathBuf>,
+    /// Also run every controller on N plants drawn from `[sim.uncertainty]` (at least 1).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=10_000))]
+    pub plants: Option<u32>,
+    /// Seed of the first drawn plant: plant i uses seed S + i.
+    #[arg(long, value_name = "S", default_value_t = 1000)]
+    pub plant_seed: u64,
 }
 
 /// Turns `--disable` into the feature switches.
@@ -146,6 +154,7 @@ pub fn run(args: &StepTestArgs) -> Result<(), CliError> {
         features: features(&args.disable),
         seed: args.seed,
         record: csv.is_some(),
+        plant: None,
     };
     let mut reports = Vec::new();
     let mut summaries: Vec<(ControllerKind, Summary)> = Vec::new();
@@ -198,6 +207,8 @@ pub fn run(args: &StepTestArgs) -> Result<(), CliError> {
                 "settling_time_s": summary.settling_time_s,
                 "overshoot_pct": summary.overshoot_pct,
                 "failures": summary.failures,
+                "unsettled": summary.failures,
+                "falls": summary.falls,
                 "refused": summary.refused,
             },
         }));
@@ -208,6 +219,35 @@ pub fn run(args: &StepTestArgs) -> Result<(), CliError> {
     }
     if let Some(mut w) = csv {
         w.flush().map_err(anyhow::Error::from)?;
+    }
+    let kinds = kinds(args.controller);
+    let batch = match args.plants {
+        Some(n) => Some(run_batch(
+            &cfg,
+            &kinds,
+            &suite,
+            &opts,
+            n as usize,
+            args.plant_seed,
+        )?),
+        None => None,
+    };
+    if let Some(dists) = &batch {
+        for (report, d) in reports.iter_mut().zip(dists) {
+            report["median_iae_rad_s"] = json!(d.median_iae_rad_s);
+            report["plants"] = json!(
+                d.plants
+                    .iter()
+                    .map(|p| json!({ "seed": p.seed, "summary": p }))
+                    .collect::<Vec<_>>()
+            );
+            report["summary_worst"] = json!(d.worst);
+            report["unsettled_total"] = json!(d.unsettled_total);
+            report["falls_total"] = json!(d.falls_total);
+        }
+        if !args.json {
+            print_distributions(&kinds, dists);
+        }
     }
     if args.json {
         let doc = json!({ "controllers": reports });
@@ -228,6 +268,75 @@ pub fn run(args: &StepTestArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+/// Runs the drawn plants on every core, with progress on stderr and the batch's wall time, CPU
+/// time and load average after it.
+fn run_batch(
+    cfg: &pneumarm::config::ArmConfig,
+    kinds: &[ControllerKind],
+    suite: &Suite,
+    opts: &RunOptions,
+    plants: usize,
+    seed0: u64,
+) -> Result<Vec<Distribution>, CliError> {
+    let workers = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let load_before = machine_load();
+    let cpu0 = process_cpu_s();
+    let t0 = std::time::Instant::now();
+    let progress = |done: usize, total: usize| {
+        eprintln!(
+            "plants: {done}/{total} done ({:.1} s)",
+            t0.elapsed().as_secs_f64()
+        );
+    };
+    let dists = run_plants(cfg, kinds, suite, opts, plants, seed0, workers, &progress)
+        .map_err(anyhow::Error::from)?;
+    let wall_s = t0.elapsed().as_secs_f64();
+    let cpu = match (cpu0, process_cpu_s()) {
+        (Some(a), Some(b)) => format!(
+            "CPU {:.1} s (wall/CPU {:.2})",
+            b - a,
+            wall_s / (b - a).max(1e-9)
+        ),
+        _ => "CPU time unknown (no /proc/self/stat)".into(),
+    };
+    eprintln!(
+        "batch: {plants} plants (seeds {seed0}..{}), {} controller(s), {} steps, {workers} workers: wall {wall_s:.1} s, {cpu}; before: {load_before}, after: {}",
+        seed0 + plants as u64 - 1,
+        kinds.len(),
+        suite.steps.len(),
+        machine_load()
+    );
+    Ok(dists)
+}
+
+fn print_distributions(kinds: &[ControllerKind], dists: &[Distribution]) {
+    println!("== drawn plants ([sim.uncertainty])");
+    println!(
+        "{:>10} {:>7} {:>12} {:>12} {:>11} {:>12} {:>10} {:>10}",
+        "controller",
+        "plants",
+        "median IAE",
+        "worst IAE",
+        "(seed)",
+        "worst settle",
+        "unsettled",
+        "falls"
+    );
+    for (kind, d) in kinds.iter().zip(dists) {
+        println!(
+            "{:>10} {:>7} {:>12.4} {:>12.4} {:>11} {:>12.3} {:>10} {:>10}",
+            name(*kind),
+            d.plants.len(),
+            d.median_iae_rad_s,
+            d.worst.iae_rad_s,
+            d.worst_iae_seed,
+            d.worst.settling_time_s,
+            d.unsettled_total,
+            d.falls_total
+        );
+    }
 }
 
 fn opt(v: Option<f64>) -> String {
@@ -264,7 +373,7 @@ fn print_table(kind: ControllerKind, suite: &Suite, outcomes: &[StepOutcome], s:
         }
     }
     println!(
-        "summary: IAE {:.5} rad·s, mean settling {:.3} s, mean overshoot {:.2} %, {} not settled, {} refused",
-        s.iae_rad_s, s.settling_time_s, s.overshoot_pct, s.failures, s.refused
+        "summary: IAE {:.5} rad·s, mean settling {:.3} s, mean overshoot {:.2} %, {} not settled, {} falls, {} refused",
+        s.iae_rad_s, s.settling_time_s, s.overshoot_pct, s.failures, s.falls, s.refused
     );
 }

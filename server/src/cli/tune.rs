@@ -54,6 +54,7 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         features: Default::default(),
         seed: args.seed,
         record: false,
+        plant: None,
     };
     let mut out = String::new();
     let prefix = match opts.valves {

@@ -2,6 +2,7 @@
 //! (`pneumarm tune`) and the data of the Fig. 11-style plot. Pure computation on the simulator;
 //! the CLI adds files and printing.
 
+pub mod plants;
 pub mod tune;
 
 use pneumarm::config::ArmConfig;
@@ -13,6 +14,7 @@ use pneumarm::control::{Controller, Reference};
 use pneumarm::nominal::NominalModel;
 use pneumarm::protocol::ControllerKind;
 use pneumarm::sim::params::ValvePreset;
+use pneumarm::sim::uncertainty::PlantDraw;
 use pneumarm::sim::{SimOptions, Simulator};
 use serde::{Deserialize, Serialize};
 
@@ -107,6 +109,8 @@ pub struct RunOptions {
     pub seed: u64,
     /// Record the time series.
     pub record: bool,
+    /// A drawn plant (`[sim.uncertainty]`) instead of the configured one.
+    pub plant: Option<PlantDraw>,
 }
 
 /// Gains to use instead of the config's (the tuner's candidates).
@@ -143,6 +147,8 @@ pub enum StepOutcome {
     Ran {
         /// The metrics.
         metrics: StepMetrics,
+        /// A joint reached its mechanical stop during the step (the arm fell).
+        fell: bool,
         /// The time series (empty unless recorded).
         trace: Vec<Sample>,
     },
@@ -231,7 +237,17 @@ pub fn run_step(
         valves: opts.valves,
         ..SimOptions::from_config(&cfg.sim)
     };
-    let mut sim = Simulator::with_model(cfg, model.clone(), seed, sim_opts)?;
+    let mut sim = match &opts.plant {
+        Some(draw) => Simulator::with_draw(cfg, model.clone(), seed, sim_opts, draw.clone())?,
+        None => Simulator::with_model(cfg, model.clone(), seed, sim_opts)?,
+    };
+    // A joint this close to its mechanical stop has fallen against it.
+    let stops_rad: Vec<f64> = cfg
+        .mechanical_rad()
+        .iter()
+        .map(|m| m - 0.5f64.to_radians())
+        .collect();
+    let mut fell = false;
     let mut ctrl = build_controller(cfg, model.clone(), kind, gains, opts)?;
     let (from, to) = Suite::poses_rad(step);
     let j = step.joint - 1;
@@ -257,6 +273,11 @@ pub fn run_step(
         let meas = sim.measurement();
         let cmd = ctrl.step(dt, &meas, reference);
         sim.step(dt, &cmd)?;
+        fell |= sim
+            .true_angles_rad()
+            .iter()
+            .zip(&stops_rad)
+            .any(|(q, stop)| q.abs() >= *stop);
         let after = sim.measurement();
         if stepped {
             response.push(after.q_rad[j]);
@@ -273,7 +294,11 @@ pub fn run_step(
     let metrics = step_metrics(dt, from[j], to[j], &response).ok_or_else(|| {
         pneumarm::sim::SimError::BadInput("a step needs a hold and a non-zero size".into())
     })?;
-    Ok(StepOutcome::Ran { metrics, trace })
+    Ok(StepOutcome::Ran {
+        metrics,
+        fell,
+        trace,
+    })
 }
 
 /// Summary of a suite for one controller.
@@ -287,6 +312,8 @@ pub struct Summary {
     pub overshoot_pct: f64,
     /// Steps that never settled.
     pub failures: usize,
+    /// Steps in which a joint reached its mechanical stop.
+    pub falls: usize,
     /// Steps refused (outside the limits).
     pub refused: usize,
 }
@@ -325,14 +352,16 @@ pub fn summarise(suite: &Suite, outcomes: &[StepOutcome]) -> Summary {
         settling_time_s: 0.0,
         overshoot_pct: 0.0,
         failures: 0,
+        falls: 0,
         refused: 0,
     };
     let mut ran = 0usize;
     for (spec, o) in suite.steps.iter().zip(outcomes) {
         match o {
             StepOutcome::Refused { .. } => s.refused += 1,
-            StepOutcome::Ran { metrics, .. } => {
+            StepOutcome::Ran { metrics, fell, .. } => {
                 ran += 1;
+                s.falls += usize::from(*fell);
                 s.iae_rad_s += metrics.iae_rad_s;
                 s.overshoot_pct += metrics.overshoot_pct;
                 s.settling_time_s += metrics.settling_time_s.unwrap_or_else(|| {
@@ -353,11 +382,24 @@ pub fn summarise(suite: &Suite, outcomes: &[StepOutcome]) -> Summary {
 mod tests {
     use super::*;
 
+    /// The default arm with the plant built like the nominal model (`fit`/`play`/`lag`, no
+    /// Stribeck friction), only mismatched in mass, force and hysteresis scale: the structure
+    /// the controller's own parts are designed against.
+    fn nominal_structure() -> ArmConfig {
+        use pneumarm::sim::truth::{HysteresisModel, MuscleModel, PneumaticsModel};
+        let mut cfg = ArmConfig::builtin().unwrap();
+        cfg.sim.truth.muscle = MuscleModel::Fit;
+        cfg.sim.truth.hysteresis = HysteresisModel::Play;
+        cfg.sim.truth.pneumatics = PneumaticsModel::Lag;
+        cfg.sim.truth.stribeck = false;
+        cfg
+    }
+
     /// A mid-size joint-1 step on the mismatched plant settles inside its hold with the tuned
     /// proposed controller (the whole-arm mode and the hysteresis used to keep it ringing).
     #[test]
     fn proposed_settles_a_joint_1_step_on_the_mismatched_plant() {
-        let cfg = ArmConfig::builtin().unwrap();
+        let cfg = nominal_structure();
         assert!(
             cfg.sim.mismatch.enabled,
             "the test is about the default mismatch"
@@ -375,6 +417,7 @@ mod tests {
             features: Features::default(),
             seed: 7,
             record: false,
+            plant: None,
         };
         let run = |kind| run_step(&cfg, &model, kind, None, &step, 7, &opts).unwrap();
         let StepOutcome::Ran { metrics: m, .. } = run(ControllerKind::Proposed) else {
@@ -410,13 +453,14 @@ mod tests {
     /// no limit cycle through the muscles' hysteresis and no slow creep of a wound-up integral.
     #[test]
     fn held_joint_1_steps_settle_and_stay_settled() {
-        let cfg = ArmConfig::builtin().unwrap();
+        let cfg = nominal_structure();
         let model = NominalModel::from_config(&cfg).unwrap();
         let opts = RunOptions {
             valves: ValvePreset::Fast,
             features: Features::default(),
             seed: 11,
             record: true,
+            plant: None,
         };
         for (from, to, lean) in [(20.0, 0.0, 0.0), (15.0, 5.0, 5.0)] {
             let step = StepSpec {

@@ -213,6 +213,7 @@ mod tests {
             features: Default::default(),
             seed: 0,
             record: false,
+            plant: None,
         };
         let fast = max_bandwidth(&cfg, &opts(pneumarm::sim::params::ValvePreset::Fast));
         let slow = max_bandwidth(&cfg, &opts(pneumarm::sim::params::ValvePreset::Slow));

@@ -24,6 +24,7 @@ pub fn plot(cfg: &ArmConfig, valves: ValvePreset) -> anyhow::Result<LinePlot> {
         features: Default::default(),
         seed: 11,
         record: true,
+        plant: None,
     };
     let mut series = Vec::new();
     for (k, &to) in TARGETS_DEG.iter().enumerate() {

@@ -2,8 +2,11 @@
 //! friction, muscle torques with hysteresis and damping, valve dead time and lag, and noisy,
 //! quantised sensors. Seeded and stepped by a given `dt`: no clock, no I/O.
 //!
-//! The plant differs from the controllers' nominal model by [`params::Mismatch`] (on by default):
-//! its masses and muscle forces are scaled and its muscles show hysteresis.
+//! The plant differs from the controllers' nominal model by its structure ([`truth`]: Tondu-Lopez
+//! muscles, Maxwell-slip hysteresis, ISO 6358 flow, Stribeck friction by default), by
+//! [`params::Mismatch`] (scaled masses and forces) and, for a drawn plant, by the per-joint
+//! factors of an [`uncertainty::PlantDraw`]. Only the simulator builds these; the controllers and
+//! the planner see the nominal model alone.
 
 // Index loops over joints and muscles read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
@@ -12,6 +15,8 @@ pub mod dynamics;
 pub mod hysteresis;
 pub mod params;
 pub mod sensors;
+pub mod truth;
+pub mod uncertainty;
 pub mod valves;
 
 use thiserror::Error;
@@ -24,6 +29,12 @@ use dynamics::Bodies;
 use hysteresis::PlayStack;
 use params::{SimConfig, ValvePreset};
 use sensors::{Noise, quantise};
+use truth::flow::{FlowValve, MuscleVolume};
+use truth::friction::Stribeck;
+use truth::maxwell::MaxwellSlip;
+use truth::tondu::TonduMuscle;
+use truth::{HysteresisModel, MuscleModel, PneumaticsModel, TruthConfig};
+use uncertainty::PlantDraw;
 use valves::Valve;
 
 /// Stiffness of the mechanical stops beyond `limits.mechanical_deg`, N·m/rad.
@@ -34,6 +45,44 @@ const STOP_DAMPING_NM_S_RAD: f64 = 0.5;
 const COULOMB_SMOOTHING_RAD_S: f64 = 0.01;
 /// Time constant of the velocity estimate from measured angles, s.
 const RATE_FILTER_S: f64 = 0.01;
+/// Below this speed a joint with Stribeck friction counts as stuck: the implicit friction step
+/// then damps it with τ_S / this, so a torque under the static friction creeps at most this fast.
+const STICK_RAD_S: f64 = 1e-5;
+/// Time constant of the supply pressure's droop under flow, s: the volume of the supply line and
+/// manifold (assumption) keeps the droop from following each valve's flow within a sub-step.
+const SUPPLY_LAG_S: f64 = 0.02;
+
+/// The valves and muscle pressures of the plant, as `[sim.truth] pneumatics` picks them.
+#[derive(Debug, Clone)]
+enum Pneumatics {
+    /// Dead time + lag.
+    Lag(Vec<[Valve; 2]>),
+    /// Dead time + ISO 6358 flow into the muscle volume.
+    Flow {
+        valves: Vec<[FlowValve; 2]>,
+        volume: MuscleVolume,
+        droop_pa_s_kg: f64,
+        /// The supply pressure at the valves now, Pa gauge: it sags towards
+        /// `supply_pa − droop · flow` with [`SUPPLY_LAG_S`] (the supply line's own volume).
+        supply_now_pa: f64,
+    },
+}
+
+impl Pneumatics {
+    fn pressure_pa(&self, i: usize, m: usize) -> f64 {
+        match self {
+            Pneumatics::Lag(v) => v[i][m].pressure_pa(),
+            Pneumatics::Flow { valves, .. } => valves[i][m].pressure_pa(),
+        }
+    }
+
+    fn reset(&mut self, i: usize, m: usize, pressure_pa: f64) {
+        match self {
+            Pneumatics::Lag(v) => v[i][m].reset(pressure_pa),
+            Pneumatics::Flow { valves, .. } => valves[i][m].reset(pressure_pa),
+        }
+    }
+}
 
 /// Why the simulator refused a call.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -98,13 +147,20 @@ pub struct Simulator {
     cfg: SimConfig,
     opts: SimOptions,
     bodies: Bodies,
-    force_scale: f64,
-    hyst_pa: f64,
+    truth: TruthConfig,
+    draw: PlantDraw,
+    tondu: TonduMuscle,
+    force_scale: JointVec,
+    hyst_pa: JointVec,
+    maxwell_scale: JointVec,
+    friction: Vec<Stribeck>,
     mech_rad: JointVec,
     q: JointVec,
     qd: JointVec,
-    valves: Vec<[Valve; 2]>,
+    pneumatics: Pneumatics,
     hyst: Vec<[PlayStack; 2]>,
+    maxwell: Vec<[MaxwellSlip; 2]>,
+    maxwell_force_n: PressureVec,
     effective_pa: PressureVec,
     noise: Noise,
     meas: Measurement,
@@ -132,43 +188,140 @@ impl Simulator {
         seed: u64,
         opts: SimOptions,
     ) -> Result<Self, SimError> {
+        let draw = PlantDraw::nominal(model.n());
+        Self::with_draw(cfg, model, seed, opts, draw)
+    }
+
+    /// A drawn plant: the configured one with the per-joint factors of `draw`.
+    pub fn with_draw(
+        cfg: &ArmConfig,
+        model: NominalModel,
+        seed: u64,
+        opts: SimOptions,
+        draw: PlantDraw,
+    ) -> Result<Self, SimError> {
         cfg.sim.validate()?;
         let n = model.n();
+        if draw.mass_scale.len() != n {
+            return Err(SimError::BadInput(format!(
+                "a plant draw for {} joints, the arm has {n}",
+                draw.mass_scale.len()
+            )));
+        }
         let mm = cfg.sim.mismatch;
         let (mass_scale, force_scale, hyst_scale) = match (mm.enabled, mm.hysteresis) {
             (true, true) => (mm.mass_scale, mm.force_scale, mm.hysteresis_scale),
             (true, false) => (mm.mass_scale, mm.force_scale, 0.0),
             (false, _) => (1.0, 1.0, 0.0),
         };
+        let truth = cfg.sim.truth;
         let mut bodies = model.bodies();
-        for m in bodies.mass_kg.iter_mut() {
-            *m *= mass_scale;
+        for (k, m) in bodies.mass_kg.iter_mut().enumerate() {
+            *m *= mass_scale * draw.mass_scale[k];
         }
-        for i in bodies.inertia_kg_m2.iter_mut() {
-            *i *= mass_scale;
+        for (k, i) in bodies.inertia_kg_m2.iter_mut().enumerate() {
+            *i *= mass_scale * draw.mass_scale[k];
         }
-        bodies.payload_kg *= mass_scale;
+        // The payload sits on the last segment: it takes that segment's draw.
+        bodies.payload_kg *= mass_scale * draw.mass_scale[n - 1];
         let timing = cfg.sim.timing(opts.valves);
         let h = cfg.sim.substep_s;
-        let offset = hyst_scale * model.joint().muscle().hysteresis_pa();
+        let play = truth.hysteresis == HysteresisModel::Play;
+        let base_offset = model.joint().muscle().hysteresis_pa();
+        let hyst_pa: JointVec = (0..n)
+            .map(|i| {
+                if play {
+                    hyst_scale * draw.hysteresis_scale[i] * base_offset
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let maxwell_scale: JointVec = (0..n)
+            .map(|i| {
+                if play {
+                    0.0
+                } else {
+                    hyst_scale * draw.hysteresis_scale[i]
+                }
+            })
+            .collect();
+        let delays = |i: usize| {
+            let mut t = timing;
+            t.inflate_delay_s *= draw.delay_scale[i];
+            t.deflate_delay_s *= draw.delay_scale[i];
+            t
+        };
+        let pneumatics = match truth.pneumatics {
+            PneumaticsModel::Lag => Pneumatics::Lag(
+                (0..n)
+                    .map(|i| {
+                        let t = delays(i);
+                        [
+                            Valve::new(&t, h, cfg.sim.supply_pa, 0.0),
+                            Valve::new(&t, h, cfg.sim.supply_pa, 0.0),
+                        ]
+                    })
+                    .collect(),
+            ),
+            PneumaticsModel::Flow => {
+                let valve = truth.flow.valve(opts.valves);
+                Pneumatics::Flow {
+                    valves: (0..n)
+                        .map(|i| {
+                            let t = delays(i);
+                            let v = || {
+                                FlowValve::new(
+                                    &truth.flow,
+                                    valve,
+                                    t.inflate_delay_s,
+                                    t.deflate_delay_s,
+                                    h,
+                                    0.0,
+                                )
+                            };
+                            [v(), v()]
+                        })
+                        .collect(),
+                    volume: MuscleVolume::new(
+                        &truth.flow,
+                        model.joint().muscle().nominal_length_m(),
+                    ),
+                    droop_pa_s_kg: truth.flow.supply_droop_pa_s_kg,
+                    supply_now_pa: cfg.sim.supply_pa,
+                }
+            }
+        };
         let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
+        let lengths = model.joint().muscle_lengths_m(0.0);
         let mut sim = Self {
             cfg: cfg.sim.clone(),
             bodies,
-            force_scale,
-            hyst_pa: offset,
-            mech_rad: cfg.mechanical_rad(),
-            q: zeros.clone(),
-            qd: zeros.clone(),
-            valves: (0..n)
+            truth,
+            tondu: TonduMuscle::new(truth.tondu),
+            force_scale: (0..n).map(|i| force_scale * draw.force_scale[i]).collect(),
+            friction: (0..n)
+                .map(|i| Stribeck::new(truth.friction, draw.friction_scale[i]))
+                .collect(),
+            hyst: (0..n)
+                .map(|i| [PlayStack::new(hyst_pa[i], 0.0); 2])
+                .collect(),
+            maxwell: (0..n)
                 .map(|_| {
                     [
-                        Valve::new(&timing, h, cfg.sim.supply_pa, 0.0),
-                        Valve::new(&timing, h, cfg.sim.supply_pa, 0.0),
+                        MaxwellSlip::new(truth.maxwell, lengths[0]),
+                        MaxwellSlip::new(truth.maxwell, lengths[1]),
                     ]
                 })
                 .collect(),
-            hyst: vec![[PlayStack::new(offset, 0.0); 2]; n],
+            maxwell_force_n: std::iter::repeat_n([0.0, 0.0], n).collect(),
+            hyst_pa,
+            maxwell_scale,
+            draw,
+            mech_rad: cfg.mechanical_rad(),
+            q: zeros.clone(),
+            qd: zeros.clone(),
+            pneumatics,
             effective_pa: std::iter::repeat_n([0.0, 0.0], n).collect(),
             noise: Noise::new(seed),
             meas: Measurement::default(),
@@ -179,6 +332,11 @@ impl Simulator {
         };
         sim.reset_to(&zeros)?;
         Ok(sim)
+    }
+
+    /// The per-joint factors this plant was drawn with.
+    pub fn draw(&self) -> &PlantDraw {
+        &self.draw
     }
 
     /// Number of joints.
@@ -217,12 +375,18 @@ impl Simulator {
                 .model
                 .pressures_for_torque(i, q_rad[i], tau[i])
                 .unwrap_or([half, half]);
+            let lengths = self.model.joint().muscle_lengths_m(q_rad[i]);
             for m in 0..2 {
-                self.valves[i][m].reset(pair[m]);
-                self.hyst[i][m] = PlayStack::new(self.hyst_pa, pair[m]);
+                self.pneumatics.reset(i, m, pair[m]);
+                self.hyst[i][m] = PlayStack::new(self.hyst_pa[i], pair[m]);
+                self.maxwell[i][m] = MaxwellSlip::new(self.truth.maxwell, lengths[m]);
+                self.maxwell_force_n[i][m] = 0.0;
                 self.effective_pa[i][m] = pair[m];
             }
             cmd.pressure_pa.push(pair);
+        }
+        if let Pneumatics::Flow { supply_now_pa, .. } = &mut self.pneumatics {
+            *supply_now_pa = self.cfg.supply_pa;
         }
         self.pending_s = 0.0;
         self.meas = Measurement {
@@ -234,15 +398,23 @@ impl Simulator {
         Ok(cmd)
     }
 
+    /// The true joint angles, rad (no copy: experiments check them every step).
+    pub fn true_angles_rad(&self) -> &[f64] {
+        &self.q
+    }
+
     /// The true state (for tests and logs; a controller reads [`Simulator::measurement`]).
     pub fn true_state(&self) -> TrueState {
         TrueState {
             q_rad: self.q.clone(),
             qd_rad_s: self.qd.clone(),
-            pressure_pa: self
-                .valves
-                .iter()
-                .map(|v| [v[0].pressure_pa(), v[1].pressure_pa()])
+            pressure_pa: (0..self.joints())
+                .map(|i| {
+                    [
+                        self.pneumatics.pressure_pa(i, 0),
+                        self.pneumatics.pressure_pa(i, 1),
+                    ]
+                })
                 .collect(),
         }
     }
@@ -289,11 +461,44 @@ impl Simulator {
 
     fn substep(&mut self, h: f64, cmd: &PressureCommand) -> Result<(), SimError> {
         let n = self.joints();
+        let joint = self.model.joint();
+        match &mut self.pneumatics {
+            Pneumatics::Lag(valves) => {
+                for i in 0..n {
+                    for m in 0..2 {
+                        valves[i][m].step(cmd.pressure_pa[i][m]);
+                    }
+                }
+            }
+            Pneumatics::Flow {
+                valves,
+                volume,
+                droop_pa_s_kg,
+                supply_now_pa,
+            } => {
+                let drawn: f64 = valves.iter().flatten().map(|v| v.fill_flow_kg_s()).sum();
+                let sagged = (self.cfg.supply_pa - *droop_pa_s_kg * drawn).max(0.0);
+                *supply_now_pa += (1.0 - (-h / SUPPLY_LAG_S).exp()) * (sagged - *supply_now_pa);
+                let supply = *supply_now_pa;
+                let ln = joint.muscle().nominal_length_m();
+                for i in 0..n {
+                    let kappa = joint.contractions(self.q[i]);
+                    let [d1, d2] = joint.lever_arms_m(self.q[i]);
+                    let kappa_rate = [d1 / ln * self.qd[i], -d2 / ln * self.qd[i]];
+                    for m in 0..2 {
+                        let (v, dv) = volume.volume_m3(kappa[m]);
+                        valves[i][m].step(h, cmd.pressure_pa[i][m], supply, v, dv * kappa_rate[m]);
+                    }
+                }
+            }
+        }
         for i in 0..n {
+            let lengths = joint.muscle_lengths_m(self.q[i]);
             for m in 0..2 {
-                self.valves[i][m].step(cmd.pressure_pa[i][m]);
-                let p = self.valves[i][m].pressure_pa();
+                let p = self.pneumatics.pressure_pa(i, m);
                 self.effective_pa[i][m] = self.hyst[i][m].update(p);
+                self.maxwell_force_n[i][m] =
+                    self.maxwell[i][m].update(lengths[m], p, self.maxwell_scale[i]);
             }
         }
         // RK4 on (q, q̇) with the pressures held over the sub-step.
@@ -338,7 +543,15 @@ impl Simulator {
         }
         for i in 0..n {
             let [d1, d2] = self.model.lever_arms_m(i, self.q[i]);
-            let c = self.cfg.muscle_damping_n_s_m * (d1 * d1 + d2 * d2) + self.cfg.viscous_nm_s_rad;
+            let mut c =
+                self.cfg.muscle_damping_n_s_m * (d1 * d1 + d2 * d2) + self.cfg.viscous_nm_s_rad;
+            if self.truth.stribeck {
+                // Stribeck friction as a velocity-dependent damping τ_f(|v|)/|v|, implicit: it
+                // brings a joint to rest but never reverses it, and holds it (creeping at most
+                // at STICK_RAD_S) while the torque on it is below the static friction.
+                let v = self.qd[i].abs();
+                c += self.friction[i].magnitude_nm(v) / v.max(STICK_RAD_S);
+            }
             t.mass[(i, i)] += h * c;
         }
         if !dynamics::solve_spd(&mut t.mass, &mut rhs) {
@@ -353,13 +566,25 @@ impl Simulator {
     /// Joint torques other than gravity: muscles, damping, friction, stops.
     fn joint_torques(&self, q: &[f64], qd: &[f64]) -> JointVec {
         let mut tau = JointVec::new();
+        let joint = self.model.joint();
         for i in 0..q.len() {
             let mut t = 0.0;
             if self.opts.actuation {
-                t += self.force_scale * self.model.joint_torque_nm(i, q[i], self.effective_pa[i]);
+                let kappa = joint.contractions(q[i]);
+                let [d1, d2] = joint.lever_arms_m(q[i]);
+                let force = |m: usize| -> f64 {
+                    let p = self.effective_pa[i][m];
+                    let f = match self.truth.muscle {
+                        MuscleModel::Fit => joint.muscle().force_n(p, kappa[m]),
+                        MuscleModel::Tondu => self.tondu.force_n(p, kappa[m]),
+                    };
+                    (f + self.maxwell_force_n[i][m]).max(0.0)
+                };
+                t += self.force_scale[i] * (force(0) * d1 - force(1) * d2);
             }
-            if self.opts.dissipation {
-                // Viscous terms are applied implicitly after the RK4 step (see `damp`).
+            if self.opts.dissipation && !self.truth.stribeck {
+                // Viscous terms (and Stribeck friction) are applied implicitly after the RK4
+                // step (see `damp`).
                 t -= self.cfg.coulomb_nm * (qd[i] / COULOMB_SMOOTHING_RAD_S).tanh();
             }
             let over = q[i].abs() - self.mech_rad[i];
@@ -400,10 +625,11 @@ impl Simulator {
             } else {
                 0.0
             };
+            let q_read = self.q[i] + self.draw.angle_offset_rad[i];
             let qm = if noisy {
-                quantise(self.q[i] + sd * z, res)
+                quantise(q_read + sd * z, res)
             } else {
-                self.q[i]
+                q_read
             };
             q_meas.push(qm);
         }
@@ -428,7 +654,7 @@ impl Simulator {
         for i in 0..n {
             let mut pair = [0.0; 2];
             for (m, slot) in pair.iter_mut().enumerate() {
-                let p = self.valves[i][m].pressure_pa();
+                let p = self.pneumatics.pressure_pa(i, m);
                 let z = if psd > 0.0 {
                     self.noise.standard_normal()
                 } else {

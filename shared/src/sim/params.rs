@@ -124,6 +124,12 @@ pub struct SimConfig {
     /// Plant/model mismatch.
     #[serde(default)]
     pub mismatch: Mismatch,
+    /// The truth plant's structure and parameters.
+    #[serde(default)]
+    pub truth: super::truth::TruthConfig,
+    /// Ranges of drawn plants (`step-test --plants N`).
+    #[serde(default)]
+    pub uncertainty: super::uncertainty::UncertaintyConfig,
 }
 
 impl Default for SimConfig {
@@ -152,6 +158,8 @@ impl Default for SimConfig {
             pressure_noise_pa: 300.0,
             supply_pa: 700_000.0,
             mismatch: Mismatch::default(),
+            truth: super::truth::TruthConfig::default(),
+            uncertainty: super::uncertainty::UncertaintyConfig::default(),
         }
     }
 }
@@ -213,6 +221,7 @@ impl SimConfig {
                 ));
             }
         }
-        Ok(())
+        self.truth.validate()?;
+        self.uncertainty.validate()
     }
 }

@@ -1,9 +1,14 @@
 use super::*;
 use crate::config::ArmConfig;
 
+/// The plant equal to the nominal model: no mismatch, the nominal structure.
 fn exact_cfg() -> ArmConfig {
     let mut cfg = ArmConfig::builtin().unwrap();
     cfg.sim.mismatch.enabled = false;
+    cfg.sim.truth.muscle = truth::MuscleModel::Fit;
+    cfg.sim.truth.hysteresis = truth::HysteresisModel::Play;
+    cfg.sim.truth.pneumatics = truth::PneumaticsModel::Lag;
+    cfg.sim.truth.stribeck = false;
     cfg
 }
 
@@ -194,4 +199,66 @@ fn hysteresis_offsets_long_sweeps_and_keeps_small_reversals_live() {
         eff = h.update(f64::from(k) * 1_000.0);
     }
     assert!((eff - (100_000.0 + 15_600.0)).abs() < 1.0, "{eff}");
+}
+
+/// The truth plant's flow model: a 1 bar step starts after the configured dead time and reaches
+/// 63 % within a few lags of the preset (the flow, not a lag constant, sets it), slower on the
+/// slow rig.
+#[test]
+fn the_flow_model_shows_the_dead_time_and_a_flow_limited_rise() {
+    let cfg = ArmConfig::builtin().unwrap();
+    assert_eq!(cfg.sim.truth.pneumatics, truth::PneumaticsModel::Flow);
+    let mut rise = Vec::new();
+    for preset in [ValvePreset::Fast, ValvePreset::Slow] {
+        let opts = SimOptions {
+            valves: preset,
+            ..quiet(&cfg)
+        };
+        let mut sim = Simulator::with_options(&cfg, 4, opts).unwrap();
+        let mut cmd = sim.reset_to(&[0.0; 6]).unwrap();
+        let p0 = sim.true_state().pressure_pa[2][0];
+        cmd.pressure_pa[2][0] = p0 + 100_000.0;
+        let (mut t_move, mut t63) = (f64::NAN, f64::NAN);
+        for k in 1..2000 {
+            sim.step(0.0005, &cmd).unwrap();
+            let p = sim.true_state().pressure_pa[2][0];
+            let t = k as f64 * 0.0005;
+            if t_move.is_nan() && p > p0 + 100.0 {
+                t_move = t;
+            }
+            if t63.is_nan() && p >= p0 + 63_200.0 {
+                t63 = t;
+            }
+        }
+        let timing = cfg.sim.timing(preset);
+        assert!(
+            (t_move - timing.inflate_delay_s).abs() < 1.6e-3,
+            "{preset:?}: moved at {t_move}"
+        );
+        let lag = t63 - timing.inflate_delay_s;
+        assert!(
+            lag > 0.2 * timing.inflate_lag_s && lag < 3.0 * timing.inflate_lag_s,
+            "{preset:?}: 63 % {lag} s after the dead time (lag model {} s)",
+            timing.inflate_lag_s
+        );
+        rise.push(lag);
+    }
+    assert!(rise[1] > 2.0 * rise[0], "{rise:?}");
+}
+
+/// On the truth plant a muscle's pressure moves when the arm moves (its volume changes), and
+/// stiction holds a joint that the muscles barely push.
+#[test]
+fn truth_plant_pressure_follows_the_volume() {
+    let cfg = ArmConfig::builtin().unwrap();
+    let mut sim = Simulator::with_options(&cfg, 5, quiet(&cfg)).unwrap();
+    let cmd = sim.reset_to(&[0.0; 6]).unwrap();
+    // Push joint 6 by hand: set its state moving and watch the muscle pressures split.
+    sim.qd[5] = 0.5;
+    let before = sim.true_state().pressure_pa[5];
+    sim.step(0.002, &cmd).unwrap();
+    let after = sim.true_state().pressure_pa[5];
+    // Muscle 1 contracts as θ grows (its volume grows: pressure falls), muscle 2 stretches.
+    assert!(after[0] < before[0] - 50.0, "{before:?} → {after:?}");
+    assert!(after[1] > before[1] + 50.0, "{before:?} → {after:?}");
 }

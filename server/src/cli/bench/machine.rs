@@ -52,6 +52,18 @@ pub fn steal_ticks() -> Option<u64> {
     cpu.split_whitespace().nth(8)?.parse().ok()
 }
 
+/// CPU time the whole process has used so far (user + system, every thread including finished
+/// ones), s, from `/proc/self/stat` (in USER_HZ = 100 ticks per second on Linux).
+pub fn process_cpu_s() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // The command name may hold spaces: the fields after its closing parenthesis are fixed.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}
+
 /// The 1/5/15-minute load averages and the CPU count, for the record.
 pub fn machine_load() -> String {
     let avg = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();

@@ -1,0 +1,179 @@
+//! `[sim.uncertainty]`: how far a drawn plant may differ from the configured one, and the draw.
+//! Every factor is uniform in its range and independent per joint; plant i of a batch uses seed
+//! S + i (`pneumarm step-test --plants N --plant-seed S`).
+
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::JointVec;
+use crate::config::ConfigError;
+
+/// `[sim.uncertainty]`: half-widths in % around 1, ranges as `[lo, hi]` factors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UncertaintyConfig {
+    /// Segment mass (and inertia): × 1 ± mass_pct/100.
+    pub mass_pct: f64,
+    /// Muscle force: × 1 ± force_pct/100.
+    pub force_pct: f64,
+    /// Valve dead times: × 1 ± delay_pct/100.
+    pub delay_pct: f64,
+    /// Hysteresis (play offset or Maxwell slip force): × [lo, hi].
+    pub hysteresis_scale: [f64; 2],
+    /// Joint friction: × [lo, hi].
+    pub friction_scale: [f64; 2],
+    /// Encoder zero offset: ± angle_offset_deg.
+    pub angle_offset_deg: f64,
+}
+
+impl Default for UncertaintyConfig {
+    fn default() -> Self {
+        Self {
+            mass_pct: 15.0,
+            force_pct: 10.0,
+            delay_pct: 30.0,
+            hysteresis_scale: [0.5, 2.0],
+            friction_scale: [0.5, 2.0],
+            angle_offset_deg: 0.2,
+        }
+    }
+}
+
+impl UncertaintyConfig {
+    /// Checks every range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for (name, v, hi) in [
+            ("mass_pct", self.mass_pct, 90.0),
+            ("force_pct", self.force_pct, 90.0),
+            ("delay_pct", self.delay_pct, 90.0),
+            ("angle_offset_deg", self.angle_offset_deg, 5.0),
+        ] {
+            if !(v.is_finite() && (0.0..=hi).contains(&v)) {
+                return Err(ConfigError::invalid(
+                    format!("sim.uncertainty.{name}"),
+                    v,
+                    format!("a half-width: must be in [0, {hi}]"),
+                ));
+            }
+        }
+        for (name, [lo, hi]) in [
+            ("hysteresis_scale", self.hysteresis_scale),
+            ("friction_scale", self.friction_scale),
+        ] {
+            if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo <= hi && hi <= 10.0) {
+                return Err(ConfigError::invalid(
+                    format!("sim.uncertainty.{name}"),
+                    format!("[{lo}, {hi}]"),
+                    "must be [lo, hi] with 0 ≤ lo ≤ hi ≤ 10",
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Plant `seed`'s factors for `n` joints.
+    pub fn draw(&self, n: usize, seed: u64) -> PlantDraw {
+        let mut rng = StdRng::seed_from_u64(seed);
+        let mut pct = |w: f64| -> JointVec {
+            (0..n)
+                .map(|_| 1.0 + w / 100.0 * (2.0 * rng.random::<f64>() - 1.0))
+                .collect()
+        };
+        let mass = pct(self.mass_pct);
+        let force = pct(self.force_pct);
+        let delay = pct(self.delay_pct);
+        let mut range = |[lo, hi]: [f64; 2]| -> JointVec {
+            (0..n)
+                .map(|_| lo + (hi - lo) * rng.random::<f64>())
+                .collect()
+        };
+        let hysteresis = range(self.hysteresis_scale);
+        let friction = range(self.friction_scale);
+        let w = self.angle_offset_deg.to_radians();
+        let offset = (0..n)
+            .map(|_| w * (2.0 * rng.random::<f64>() - 1.0))
+            .collect();
+        PlantDraw {
+            mass_scale: mass,
+            force_scale: force,
+            delay_scale: delay,
+            hysteresis_scale: hysteresis,
+            friction_scale: friction,
+            angle_offset_rad: offset,
+        }
+    }
+}
+
+/// One drawn plant: per-joint factors on top of the configured truth plant.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantDraw {
+    /// Segment mass and inertia factor.
+    pub mass_scale: JointVec,
+    /// Muscle force factor.
+    pub force_scale: JointVec,
+    /// Valve dead-time factor.
+    pub delay_scale: JointVec,
+    /// Hysteresis factor.
+    pub hysteresis_scale: JointVec,
+    /// Joint friction factor.
+    pub friction_scale: JointVec,
+    /// Encoder zero offset: the sensor reads the true angle plus this, rad.
+    pub angle_offset_rad: JointVec,
+}
+
+impl PlantDraw {
+    /// The configured plant itself (every factor 1, no offset).
+    pub fn nominal(n: usize) -> Self {
+        let ones: JointVec = std::iter::repeat_n(1.0, n).collect();
+        Self {
+            mass_scale: ones.clone(),
+            force_scale: ones.clone(),
+            delay_scale: ones.clone(),
+            hysteresis_scale: ones.clone(),
+            friction_scale: ones,
+            angle_offset_rad: std::iter::repeat_n(0.0, n).collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_stay_in_their_ranges_and_follow_the_seed() {
+        let u = UncertaintyConfig::default();
+        let a = u.draw(6, 7);
+        assert_eq!(a, u.draw(6, 7));
+        assert_ne!(a, u.draw(6, 8));
+        for k in 0..6 {
+            assert!((0.85..=1.15).contains(&a.mass_scale[k]));
+            assert!((0.9..=1.1).contains(&a.force_scale[k]));
+            assert!((0.7..=1.3).contains(&a.delay_scale[k]));
+            assert!((0.5..=2.0).contains(&a.hysteresis_scale[k]));
+            assert!((0.5..=2.0).contains(&a.friction_scale[k]));
+            assert!(a.angle_offset_rad[k].abs() <= 0.2f64.to_radians());
+        }
+        // Independent per joint.
+        assert_ne!(a.mass_scale[0], a.mass_scale[1]);
+    }
+
+    #[test]
+    fn bad_ranges_name_the_key_and_value() {
+        let mut u = UncertaintyConfig::default();
+        u.hysteresis_scale = [2.0, 0.5];
+        let e = u.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("sim.uncertainty.hysteresis_scale") && e.contains("[2, 0.5]"),
+            "{e}"
+        );
+        let mut u = UncertaintyConfig::default();
+        u.mass_pct = -1.0;
+        let e = u.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("sim.uncertainty.mass_pct") && e.contains("-1"),
+            "{e}"
+        );
+    }
+}

@@ -4,7 +4,7 @@
 use std::collections::VecDeque;
 
 use pneumarm::kinematics::Chain;
-use pneumarm::protocol::{ClientMsg, EventKind, PROTOCOL_VERSION, ServerMsg, State};
+use pneumarm::protocol::{ClientMsg, ErrorCode, EventKind, PROTOCOL_VERSION, ServerMsg, State};
 
 use crate::command::{Command, Sent};
 use crate::history::History;
@@ -166,17 +166,7 @@ impl Console {
                 let what = id
                     .and_then(|id| self.take_pending(id))
                     .unwrap_or_else(|| "command".into());
-                let mut text = format!("{what} refused ({code}): {message}");
-                // The server's message may name the closest point already; say it once.
-                if let Some([x, y]) = closest_m
-                    && !message.contains("closest")
-                {
-                    text.push_str(&format!(
-                        " — closest reachable ({:.0}, {:.0}) mm",
-                        x * 1e3,
-                        y * 1e3
-                    ));
-                }
+                let text = refusal_text(&what, code, &message, closest_m);
                 self.note(now_s, true, text);
             }
         }
@@ -311,6 +301,20 @@ impl Console {
     }
 }
 
+/// What the notice line says about a refused command, from its code and structured fields: an
+/// unreachable goal names the closest reachable point (the server's message says the same in
+/// words); every other refusal shows the server's message.
+fn refusal_text(what: &str, code: ErrorCode, message: &str, closest_m: Option<[f64; 2]>) -> String {
+    match (code, closest_m) {
+        (ErrorCode::Unreachable, Some([x, y])) => format!(
+            "{what} refused ({code}): closest reachable point ({:.0}, {:.0}) mm",
+            x * 1e3,
+            y * 1e3
+        ),
+        _ => format!("{what} refused ({code}): {message}"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -398,8 +402,8 @@ mod tests {
             panic!("{out:?}");
         };
         let refusal = ServerMsg::Error {
-            code: "unreachable".into(),
-            message: "goal is 0.905 m from the base, reach is 0.3 m".into(),
+            code: ErrorCode::Unreachable,
+            message: "goal is unreachable; closest reachable point (0.2900, 0.0300) m".into(),
             id: Some(id),
             closest_m: Some([0.29, 0.03]),
         };
@@ -412,22 +416,27 @@ mod tests {
             "{}",
             n.text
         );
+        // The closest point comes from the structured field, in mm, and is said once.
         assert!(
-            n.text.contains("reach is 0.3 m") && n.text.contains("(290, 30) mm"),
+            n.text.ends_with("closest reachable point (290, 30) mm"),
             "{}",
             n.text
         );
+        assert_eq!(n.text.matches("closest").count(), 1, "{}", n.text);
+        // Without the structured field, the server's words are shown as they are.
         c.handle(
             ServerMsg::Error {
-                code: "unreachable".into(),
-                message: "goal is unreachable; closest reachable point (0.0270, 0.4518) m".into(),
+                code: ErrorCode::Unreachable,
+                message: "too far".into(),
                 id: None,
-                closest_m: Some([0.027, 0.4518]),
+                closest_m: None,
             },
             1.2,
         );
-        let text = &c.notice.as_ref().unwrap().text;
-        assert_eq!(text.matches("closest").count(), 1, "{text}");
+        assert_eq!(
+            c.notice.as_ref().unwrap().text,
+            "command refused (unreachable): too far"
+        );
         c.command(Command::Reset, 2.0);
         c.command(Command::Estop, 2.0);
         let ids: Vec<_> = c
@@ -443,7 +452,7 @@ mod tests {
         assert_eq!(c.notice.as_ref().unwrap().text, "e-stop: accepted");
         c.handle(
             ServerMsg::Error {
-                code: "latched".into(),
+                code: ErrorCode::Latched,
                 message: "e-stop is latched; reset first".into(),
                 id: None,
                 closest_m: None,
@@ -495,8 +504,8 @@ mod tests {
                     seq: i,
                     time_s: 0.0,
                     kind: EventKind::Fault(Fault {
-                        code: format!("f{i}"),
-                        message: "x".into(),
+                        code: ErrorCode::Plant,
+                        message: format!("f{i}"),
                     }),
                 },
                 0.1,
@@ -515,7 +524,7 @@ mod tests {
         );
         assert_eq!(c.events.len(), EVENT_LINES);
         assert_eq!(c.events.back().unwrap(), "mode moving → estop");
-        assert_eq!(c.events.front().unwrap(), "fault f9: x");
+        assert_eq!(c.events.front().unwrap(), "fault plant: f9");
     }
 
     #[test]

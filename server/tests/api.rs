@@ -326,6 +326,18 @@ async fn the_openapi_document_lists_every_route() {
     );
     assert!(v["components"]["schemas"]["State"].is_object());
     assert!(v["components"]["schemas"]["ErrorBody"].is_object());
+    // The error codes are listed, every one, as their wire names.
+    let listed: Vec<&str> = v["components"]["schemas"]["ErrorCode"]["enum"]
+        .as_array()
+        .expect("ErrorCode is an enum of strings")
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    let all: Vec<&str> = pneumarm::protocol::ErrorCode::ALL
+        .iter()
+        .map(|c| c.as_str())
+        .collect();
+    assert_eq!(listed, all);
 }
 
 #[tokio::test]

@@ -12,7 +12,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use pneumarm::plant::PressureCommand;
-use pneumarm_server::can::canopen::master::{MasterConfig, codes};
+use pneumarm::protocol::ErrorCode;
+use pneumarm_server::can::canopen::master::MasterConfig;
 use pneumarm_server::can::udp::UdpTransport;
 use pneumarm_server::plant::Plant;
 use pneumarm_server::plant::can::CanPlant;
@@ -111,7 +112,7 @@ fn python_can_cantools_nodes_against_the_master() {
         }
         let faults = plant.health().faults;
         assert_eq!(faults.len(), 1, "{faults:?}");
-        assert_eq!(faults[0].code, codes::HEARTBEAT_LOST);
+        assert_eq!(faults[0].code, ErrorCode::CanHeartbeatLost);
         assert!(
             faults[0].message.contains("node 2"),
             "{}",

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use common::{free_port, pneumarm};
 
 use pneumarm::config::ArmConfig;
-use pneumarm::protocol::Mode;
+use pneumarm::protocol::{ErrorCode, Mode};
 use pneumarm_server::plant::can::CanSpec;
 use pneumarm_server::runtime::clock::MonotonicClock;
 use pneumarm_server::runtime::planner::Planner;
@@ -115,7 +115,7 @@ fn a_joint_goal_is_reached_over_can_and_a_dead_heartbeat_latches_fault() {
             assert!(
                 faults
                     .iter()
-                    .any(|f| f.code == "can_heartbeat_lost" && f.message.contains("node 4")),
+                    .any(|f| f.code == ErrorCode::CanHeartbeatLost && f.message.contains("node 4")),
                 "{faults:?}"
             );
             // Reset restarts the nodes, but node 4's heartbeat stays dead: the fault comes back.

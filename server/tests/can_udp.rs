@@ -10,7 +10,8 @@ use std::time::{Duration, Instant};
 
 use common::{Proc, free_port, pneumarm, spawn};
 use pneumarm::plant::PressureCommand;
-use pneumarm_server::can::canopen::master::{MasterConfig, codes};
+use pneumarm::protocol::ErrorCode;
+use pneumarm_server::can::canopen::master::MasterConfig;
 use pneumarm_server::can::udp::UdpTransport;
 use pneumarm_server::plant::Plant;
 use pneumarm_server::plant::can::CanPlant;
@@ -105,7 +106,7 @@ fn a_killed_heartbeat_faults_and_every_valve_goes_safe_in_time() {
             });
             let faults = p.health().faults;
             assert_eq!(faults.len(), 1, "{faults:?}");
-            assert_eq!(faults[0].code, codes::HEARTBEAT_LOST);
+            assert_eq!(faults[0].code, ErrorCode::CanHeartbeatLost);
             assert!(
                 faults[0].message.contains("node 3"),
                 "{}",

@@ -290,7 +290,7 @@ fn a_plant_failure_latches_fault_and_safe_state() {
     run_for(&mut core, &mut t, 0.01);
     assert_eq!(h.snapshot().mode, Mode::Fault);
     assert_eq!(*safe.lock().unwrap(), Some(SafeState::Vent));
-    assert_eq!(h.faults()[0].code, "plant");
+    assert_eq!(h.faults()[0].code, pneumarm::protocol::ErrorCode::Plant);
     assert!(
         h.snapshot()
             .pressure_ref_pa

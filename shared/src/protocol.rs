@@ -7,6 +7,10 @@
 
 use serde::{Deserialize, Serialize};
 
+mod error_code;
+
+pub use error_code::ErrorCode;
+
 /// The protocol version in `hello`; bump on any incompatible change.
 pub const PROTOCOL_VERSION: u32 = 1;
 
@@ -55,8 +59,8 @@ pub enum ControllerKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Fault {
-    /// Machine-readable code, e.g. `heartbeat_lost`.
-    pub code: String,
+    /// What failed, e.g. `can_heartbeat_lost`.
+    pub code: ErrorCode,
     /// What happened, for a person.
     pub message: String,
 }
@@ -143,6 +147,8 @@ pub enum EventKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
+// `State` is most of the traffic and lives on the stack; boxing it would allocate per state sent.
+#[allow(clippy::large_enum_variant)]
 pub enum ServerMsg {
     /// First message on every connection.
     Hello {
@@ -185,8 +191,8 @@ pub enum ServerMsg {
     },
     /// A message was malformed or refused; the connection stays up.
     Error {
-        /// Machine-readable code (`bad_message`, `unreachable`, `latched`, ...).
-        code: String,
+        /// Why (`bad_message`, `unreachable`, `latched`, ...).
+        code: ErrorCode,
         /// What was wrong, for a person.
         message: String,
         /// The refused message's id, if it had one.
@@ -405,8 +411,8 @@ pub struct ErrorBody {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorDetail {
-    /// Machine-readable code.
-    pub code: String,
+    /// Why.
+    pub code: ErrorCode,
     /// For a person.
     pub message: String,
     /// For `unreachable`: the closest reachable point, m.

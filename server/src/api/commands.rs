@@ -1,7 +1,6 @@
 //! What REST and WebSocket commands do, in one place: check values, plan off the loop thread
 //! (`spawn_blocking`), hand the plan to the loop, map refusals to [`ApiError`]s.
 
-use axum::http::StatusCode;
 use pneumarm::protocol::{GoalAccepted, IkAnswer, Mode};
 
 use super::AppState;
@@ -140,10 +139,8 @@ pub fn check_subscribe_rate(rate_hz: f64) -> Result<f64, ApiError> {
     if rate_hz.is_finite() && (1.0..=100.0).contains(&rate_hz) {
         Ok(rate_hz)
     } else {
-        Err(ApiError::new(
-            StatusCode::UNPROCESSABLE_ENTITY,
-            "invalid",
-            format!("rate_hz = {rate_hz} must be in 1..=100"),
-        ))
+        Err(ApiError::invalid(format!(
+            "rate_hz = {rate_hz} must be in 1..=100"
+        )))
     }
 }

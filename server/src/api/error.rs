@@ -1,11 +1,12 @@
 //! The one API error: every failure becomes `{"error":{"code","message"}}` with a fitting status
-//! (and `closest_m` for `unreachable`). WebSocket refusals reuse it as an `error` message.
+//! (and `closest_m` for `unreachable`). WebSocket refusals reuse it as an `error` message. The
+//! codes are [`ErrorCode`]s.
 
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use pneumarm::protocol::{ErrorBody, ErrorDetail, ServerMsg};
+use pneumarm::protocol::{ErrorBody, ErrorCode, ErrorDetail, ServerMsg};
 
-use crate::runtime::planner::{IkFailure, PlanError};
+use crate::runtime::planner::PlanError;
 use crate::runtime::{Refusal, SendError};
 
 /// An API failure with its HTTP status and machine-readable code.
@@ -13,8 +14,8 @@ use crate::runtime::{Refusal, SendError};
 pub struct ApiError {
     /// HTTP status.
     pub status: StatusCode,
-    /// Machine-readable code.
-    pub code: &'static str,
+    /// Why, for a program.
+    pub code: ErrorCode,
     /// For a person.
     pub message: String,
     /// For `unreachable`: the closest reachable point, m.
@@ -23,7 +24,7 @@ pub struct ApiError {
 
 impl ApiError {
     /// An error with `status`, `code` and `message`.
-    pub fn new(status: StatusCode, code: &'static str, message: impl Into<String>) -> Self {
+    pub fn new(status: StatusCode, code: ErrorCode, message: impl Into<String>) -> Self {
         Self {
             status,
             code,
@@ -34,19 +35,23 @@ impl ApiError {
 
     /// 400 `bad_json`: the body is not JSON.
     pub fn bad_json(message: impl Into<String>) -> Self {
-        Self::new(StatusCode::BAD_REQUEST, "bad_json", message)
+        Self::new(StatusCode::BAD_REQUEST, ErrorCode::BadJson, message)
     }
 
     /// 422 `invalid`: JSON or query of the wrong shape, type or value.
     pub fn invalid(message: impl Into<String>) -> Self {
-        Self::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", message)
+        Self::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            ErrorCode::Invalid,
+            message,
+        )
     }
 
     /// 401 `unauthorized`.
     pub fn unauthorized() -> Self {
         Self::new(
             StatusCode::UNAUTHORIZED,
-            "unauthorized",
+            ErrorCode::Unauthorized,
             "commands need the server's token (Authorization: Bearer TOKEN, or ?token= on /ws)",
         )
     }
@@ -55,20 +60,24 @@ impl ApiError {
     pub fn not_found(what: &str) -> Self {
         Self::new(
             StatusCode::NOT_FOUND,
-            "not_found",
+            ErrorCode::NotFound,
             format!("no such resource: {what}"),
         )
     }
 
     /// 500 `internal`.
     pub fn internal(message: impl Into<String>) -> Self {
-        Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)
+        Self::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            ErrorCode::Internal,
+            message,
+        )
     }
 
     /// The WebSocket form, echoing `id`.
     pub fn to_ws(&self, id: Option<u64>) -> ServerMsg {
         ServerMsg::Error {
-            code: self.code.into(),
+            code: self.code,
             message: self.message.clone(),
             id,
             closest_m: self.closest_m,
@@ -80,7 +89,7 @@ impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         let body = ErrorBody {
             error: ErrorDetail {
-                code: self.code.into(),
+                code: self.code,
                 message: self.message,
                 closest_m: self.closest_m,
             },
@@ -96,35 +105,119 @@ impl From<PlanError> for ApiError {
                 closest_m: Some(closest_m),
                 ..Self::new(
                     StatusCode::UNPROCESSABLE_ENTITY,
-                    "unreachable",
+                    ErrorCode::Unreachable,
                     e.to_string(),
                 )
             },
             PlanError::Invalid(m) => Self::invalid(m),
-            PlanError::Failed(m) => Self::new(StatusCode::UNPROCESSABLE_ENTITY, "ik_failed", m),
+            PlanError::Failed(m) => {
+                Self::new(StatusCode::UNPROCESSABLE_ENTITY, ErrorCode::IkFailed, m)
+            }
         }
-    }
-}
-
-impl From<IkFailure> for ApiError {
-    fn from(e: IkFailure) -> Self {
-        PlanError::from(e).into()
     }
 }
 
 impl From<SendError> for ApiError {
     fn from(e: SendError) -> Self {
         match e {
-            SendError::Busy => Self::new(StatusCode::SERVICE_UNAVAILABLE, "busy", e.to_string()),
-            SendError::Stopped => {
-                Self::new(StatusCode::SERVICE_UNAVAILABLE, "stopped", e.to_string())
-            }
+            SendError::Busy => Self::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                ErrorCode::Busy,
+                e.to_string(),
+            ),
+            SendError::Stopped => Self::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                ErrorCode::Stopped,
+                e.to_string(),
+            ),
             SendError::Refused(Refusal::Latched(mode)) => Self::new(
                 StatusCode::CONFLICT,
-                "latched",
+                ErrorCode::Latched,
                 format!("{mode:?} is latched; POST /api/reset first").to_lowercase(),
             ),
             SendError::Refused(Refusal::BadGoal) => Self::invalid(e.to_string()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use axum::body::to_bytes;
+    use pneumarm::protocol::Mode;
+
+    use super::*;
+
+    /// Status and wire body of an error as a client receives it.
+    async fn wire(e: ApiError) -> (u16, serde_json::Value) {
+        let resp = e.into_response();
+        let status = resp.status().as_u16();
+        let bytes = to_bytes(resp.into_body(), 1 << 16).await.unwrap();
+        (status, serde_json::from_slice(&bytes).unwrap())
+    }
+
+    /// Every error the API emits keeps its HTTP status and code string: the constructors, the
+    /// conversions from the planner's and the runtime's errors, and the WebSocket form.
+    #[tokio::test]
+    async fn every_error_keeps_its_status_and_code() {
+        let cases = [
+            (ApiError::bad_json("x"), 400, "bad_json"),
+            (ApiError::invalid("x"), 422, "invalid"),
+            (ApiError::unauthorized(), 401, "unauthorized"),
+            (ApiError::not_found("/x"), 404, "not_found"),
+            (ApiError::internal("x"), 500, "internal"),
+            (
+                ApiError::new(StatusCode::PAYLOAD_TOO_LARGE, ErrorCode::BadBody, "x"),
+                413,
+                "bad_body",
+            ),
+            (
+                PlanError::Unreachable {
+                    closest_m: [0.1, 0.2],
+                }
+                .into(),
+                422,
+                "unreachable",
+            ),
+            (PlanError::Invalid("x".into()).into(), 422, "invalid"),
+            (PlanError::Failed("x".into()).into(), 422, "ik_failed"),
+            (SendError::Busy.into(), 503, "busy"),
+            (SendError::Stopped.into(), 503, "stopped"),
+            (
+                SendError::Refused(Refusal::Latched(Mode::Estop)).into(),
+                409,
+                "latched",
+            ),
+            (SendError::Refused(Refusal::BadGoal).into(), 422, "invalid"),
+        ];
+        for (e, status, code) in cases {
+            let ws = serde_json::to_value(e.to_ws(Some(7))).unwrap();
+            assert_eq!(
+                (ws["type"].as_str(), ws["code"].as_str(), ws["id"].as_u64()),
+                (Some("error"), Some(code), Some(7)),
+                "{ws}"
+            );
+            let (st, v) = wire(e).await;
+            assert_eq!(
+                (st, v["error"]["code"].as_str()),
+                (status, Some(code)),
+                "{v}"
+            );
+            assert!(
+                v["error"]["message"]
+                    .as_str()
+                    .is_some_and(|m| !m.is_empty())
+            );
+        }
+        // The structured detail travels in its field, on both forms.
+        let e: ApiError = PlanError::Unreachable {
+            closest_m: [0.1, 0.2],
+        }
+        .into();
+        let ws = serde_json::to_value(e.to_ws(None)).unwrap();
+        assert_eq!(ws["closest_m"], serde_json::json!([0.1, 0.2]));
+        assert_eq!(
+            wire(e).await.1["error"]["closest_m"],
+            serde_json::json!([0.1, 0.2])
+        );
     }
 }

@@ -26,7 +26,12 @@ use utoipa::OpenApi;
         super::rest::controller,
         super::rest::history,
     ),
-    components(schemas(pneumarm::protocol::ServerMsg, pneumarm::protocol::ClientMsg))
+    components(schemas(
+        pneumarm::protocol::ServerMsg,
+        pneumarm::protocol::ClientMsg,
+        pneumarm::protocol::ErrorBody,
+        pneumarm::protocol::ErrorCode,
+    ))
 )]
 pub struct ApiDoc;
 

@@ -11,7 +11,7 @@ use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
 use axum::response::Response;
 use futures_util::{SinkExt, StreamExt};
-use pneumarm::protocol::{ClientMsg, PROTOCOL_VERSION, ServerMsg};
+use pneumarm::protocol::{ClientMsg, ErrorCode, PROTOCOL_VERSION, ServerMsg};
 use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 use tokio::time::{MissedTickBehavior, interval};
@@ -126,7 +126,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
                 Some(Ok(Message::Binary(_))) => {
                     send!(text(&ApiError::new(
                         axum::http::StatusCode::UNPROCESSABLE_ENTITY,
-                        "bad_message",
+                        ErrorCode::BadMessage,
                         "binary messages are not understood; send JSON text",
                     ).to_ws(None)));
                 }
@@ -151,7 +151,7 @@ async fn on_text(
                 .and_then(|v| v.get("id").and_then(serde_json::Value::as_u64));
             let err = ApiError::new(
                 axum::http::StatusCode::UNPROCESSABLE_ENTITY,
-                "bad_message",
+                ErrorCode::BadMessage,
                 format!("not a client message: {e}"),
             );
             return (Some(err.to_ws(id)), None);

@@ -7,12 +7,12 @@ use std::time::Duration;
 
 use pneumarm::config::SafeState;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
-use pneumarm::protocol::Fault;
+use pneumarm::protocol::{ErrorCode, Fault};
 
 use super::{Plant, PlantError};
 use std::sync::Arc;
 
-use crate::can::canopen::master::{Master, MasterConfig, Phase, codes};
+use crate::can::canopen::master::{Master, MasterConfig, Phase};
 use crate::can::frame::CanFrame;
 use crate::can::now_us;
 use crate::can::transport::CanTransport;
@@ -202,7 +202,8 @@ impl CanPlant {
         self.link_errors += 1;
         let msg = format!("{}: {e}", self.transport.describe());
         let mut discard = Vec::new();
-        self.master.raise(now_us, codes::LINK, 0, msg, &mut discard);
+        self.master
+            .raise(now_us, ErrorCode::CanLink, 0, msg, &mut discard);
         // Try once to get the safe set-points out; the nodes' own timeouts cover the rest.
         for f in &discard {
             if self.transport.send(f).is_err() {

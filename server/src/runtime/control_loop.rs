@@ -17,7 +17,7 @@ use pneumarm::config::{ArmConfig, SafeState};
 use pneumarm::kinematics::Chain;
 use pneumarm::limits::LoadLimits;
 use pneumarm::plant::{Measurement, PressureCommand};
-use pneumarm::protocol::{ControllerKind, EventKind, Fault, Mode};
+use pneumarm::protocol::{ControllerKind, ErrorCode, EventKind, Fault, Mode};
 use pneumarm::{JointVec, MAX_JOINTS};
 use tokio::sync::oneshot;
 
@@ -160,7 +160,7 @@ impl ControlLoop {
     /// One cycle at `now_s`, `dt_s` after the previous one.
     pub fn cycle(&mut self, now_s: f64, dt_s: f64) {
         if let Err(e) = self.sense(dt_s) {
-            self.raise_fault(now_s, "plant", &e.to_string());
+            self.raise_fault(now_s, ErrorCode::Plant, &e.to_string());
         }
         if self.cycles.is_multiple_of(LIMITS_EVERY) {
             self.limits = current_limits(
@@ -178,7 +178,7 @@ impl ControlLoop {
         let health = self.plant.health();
         if !health.is_ok() && self.sup.mode() != Mode::Fault {
             for f in &health.faults {
-                self.raise_fault(now_s, &f.code, &f.message);
+                self.raise_fault(now_s, f.code, &f.message);
             }
         }
         for _ in 0..COMMANDS_PER_CYCLE {
@@ -302,7 +302,7 @@ impl ControlLoop {
                 if was_latched {
                     // The plant's own latches too (a CAN plant restarts its nodes).
                     if let Err(e) = self.plant.reset() {
-                        self.push_fault(now_s, "plant_reset", &e.to_string());
+                        self.push_fault(now_s, ErrorCode::PlantReset, &e.to_string());
                     }
                     self.hold_measured();
                     self.controllers
@@ -331,15 +331,15 @@ impl ControlLoop {
         self.goal_m = None;
         if let Err(e) = self.plant.safe_state(self.safe_state) {
             // Nothing safer is left to do in software; report it.
-            self.push_fault(now_s, "safe_state", &e.to_string());
+            self.push_fault(now_s, ErrorCode::SafeState, &e.to_string());
         }
         // The published command says what the valves now do.
         crate::plant::apply_safe_state(&mut self.cmd, self.safe_state);
     }
 
-    fn push_fault(&mut self, now_s: f64, code: &str, message: &str) {
+    fn push_fault(&mut self, now_s: f64, code: ErrorCode, message: &str) {
         let fault = Fault {
-            code: code.into(),
+            code,
             message: message.into(),
         };
         // A rare path: a new list, published whole (readers never block the loop).
@@ -349,7 +349,7 @@ impl ControlLoop {
         self.emit(now_s, EventKind::Fault(fault));
     }
 
-    fn raise_fault(&mut self, now_s: f64, code: &str, message: &str) {
+    fn raise_fault(&mut self, now_s: f64, code: ErrorCode, message: &str) {
         let before = self.sup.mode();
         if before == Mode::Fault {
             return;
@@ -406,7 +406,7 @@ impl ControlLoop {
         self.controllers
             .step(self.kind, dt_s, &self.meas, &self.q_ref, &mut self.cmd);
         if let Err(e) = self.plant.write(&self.cmd) {
-            self.raise_fault(now_s, "plant", &e.to_string());
+            self.raise_fault(now_s, ErrorCode::Plant, &e.to_string());
         }
     }
 

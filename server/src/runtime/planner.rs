@@ -39,20 +39,6 @@ pub struct IkSolution {
     pub iterations: u32,
 }
 
-/// Why IK gave no solution.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum IkFailure {
-    /// The target is outside the workspace within the limits.
-    #[error("target is unreachable; closest reachable point ({:.4}, {:.4}) m", closest_m[0], closest_m[1])]
-    Unreachable {
-        /// Closest reachable tool position, m.
-        closest_m: [f64; 2],
-    },
-    /// The solver failed for another reason.
-    #[error("ik failed: {0}")]
-    Failed(String),
-}
-
 /// Load-dependent limits at `q`, intersected with the fixed ±q_max; the fixed ones when the
 /// muscles cannot hold the pose at all or no load model is configured.
 pub fn current_limits(
@@ -123,11 +109,11 @@ pub enum PlanError {
     Failed(String),
 }
 
-impl From<IkFailure> for PlanError {
-    fn from(e: IkFailure) -> Self {
-        match e {
-            IkFailure::Unreachable { closest_m } => PlanError::Unreachable { closest_m },
-            IkFailure::Failed(m) => PlanError::Failed(m),
+impl From<AdaptiveFailure> for PlanError {
+    fn from(f: AdaptiveFailure) -> Self {
+        match f.error {
+            IkError::Unreachable { closest_m, .. } => PlanError::Unreachable { closest_m },
+            e => PlanError::Failed(e.to_string()),
         }
     }
 }
@@ -196,7 +182,7 @@ impl Planner {
 
     /// The adaptive IK solution for `target_m` (no motion): self-consistent with the limits,
     /// independent of where the arm is.
-    pub fn ik(&self, target_m: [f64; 2]) -> Result<IkSolution, IkFailure> {
+    pub fn ik(&self, target_m: [f64; 2]) -> Result<IkSolution, PlanError> {
         self.solve(target_m, None)
     }
 
@@ -206,7 +192,7 @@ impl Planner {
         &self,
         target_m: [f64; 2],
         warm: Option<&IkSolution>,
-    ) -> Result<IkSolution, IkFailure> {
+    ) -> Result<IkSolution, PlanError> {
         let lf = self.limit_fn();
         let warm = warm.and_then(|w| {
             continue_from(&self.chain, &lf, target_m, &w.q_rad, w.lambda, &self.opts).ok()
@@ -215,29 +201,7 @@ impl Planner {
             Some(r) => Ok(r),
             None => solve_adaptive_attempt(&self.chain, &lf, target_m, &self.opts),
         };
-        result.map(solution).map_err(|f| self.failure(target_m, f))
-    }
-
-    fn failure(&self, target_m: [f64; 2], f: AdaptiveFailure) -> IkFailure {
-        match f.error {
-            IkError::Unreachable { closest_m, .. } => IkFailure::Unreachable { closest_m },
-            // The target lies inside the fixed limits but no pose reaches it inside the limits
-            // at itself: unreachable for this load; the last feasible iterate is the nearest
-            // point the continuation found.
-            IkError::NotConverged { .. } | IkError::LimitsUnavailable
-                if f.last_q_rad.len() == self.chain.n() =>
-            {
-                let p = self.chain.forward(&f.last_q_rad);
-                if (p.x - target_m[0]).hypot(p.y - target_m[1]) > 1e-6 {
-                    IkFailure::Unreachable {
-                        closest_m: [p.x, p.y],
-                    }
-                } else {
-                    IkFailure::Failed(f.error.to_string())
-                }
-            }
-            e => IkFailure::Failed(e.to_string()),
-        }
+        result.map(solution).map_err(PlanError::from)
     }
 
     /// Plans a move of the tool to `target_m` from the reference `q_ref_rad`.
@@ -395,7 +359,7 @@ mod tests {
         // Beyond reach, too close to the base for the limits, and curled past them on each side.
         for target in [[1.0, 0.0], [0.2, 0.3], [0.3, -0.2], [-0.6, 0.1], [0.5, 0.3]] {
             let closest_m = match p.ik(target) {
-                Err(IkFailure::Unreachable { closest_m }) => closest_m,
+                Err(PlanError::Unreachable { closest_m }) => closest_m,
                 other => panic!("{target:?}: {other:?}"),
             };
             let d = (closest_m[0] - target[0]).hypot(closest_m[1] - target[1]);
@@ -413,7 +377,7 @@ mod tests {
                 closest_m[1] + k * (target[1] - closest_m[1]),
             ];
             match p.ik(nearer) {
-                Err(IkFailure::Unreachable { closest_m: c2 }) => {
+                Err(PlanError::Unreachable { closest_m: c2 }) => {
                     let d2 = (c2[0] - target[0]).hypot(c2[1] - target[1]);
                     assert!(d2 > d - 8e-3, "{target:?}: {closest_m:?} then {c2:?}");
                 }

@@ -250,12 +250,12 @@ pub fn solve_adaptive_attempt(
         &[]
     };
     let Some((p, q)) = closest_feasible(chain, limit_fn, target_m, start) else {
-        return Err(failed);
+        return Err(stalled(chain, target_m, failed));
     };
     let distance_m = (p - Point2::from(target_m)).norm();
     if distance_m <= UNREACHABLE_M.max(opts.newton.tol_m) {
-        let mut r =
-            continue_from(chain, limit_fn, target_m, &q, [0.0; 2], opts).map_err(|_| failed)?;
+        let mut r = continue_from(chain, limit_fn, target_m, &q, [0.0; 2], opts)
+            .map_err(|_| stalled(chain, target_m, failed))?;
         r.from_straight = false;
         return Ok(r);
     }
@@ -266,6 +266,35 @@ pub fn solve_adaptive_attempt(
         },
         last_q_rad: q,
     })
+}
+
+/// A continuation that stopped short of the target at a pose of the arm: the target lies inside
+/// the fixed limits but no pose reaches it inside the limits at itself, so it is unreachable for
+/// this load and the last iterate's point is the nearest one found. Other failures stay as they
+/// are.
+fn stalled(chain: &Chain, target_m: [f64; 2], f: AdaptiveFailure) -> AdaptiveFailure {
+    /// Farther than this from the target, a stall point counts as "unreachable", m.
+    const STALLED_M: f64 = 1e-6;
+    match f.error {
+        IkError::NotConverged { .. } | IkError::LimitsUnavailable
+            if f.last_q_rad.len() == chain.n() =>
+        {
+            let p = chain.forward(&f.last_q_rad);
+            let distance_m = (p - Point2::from(target_m)).norm();
+            if distance_m > STALLED_M {
+                AdaptiveFailure {
+                    error: IkError::Unreachable {
+                        closest_m: [p.x, p.y],
+                        distance_m,
+                    },
+                    last_q_rad: f.last_q_rad,
+                }
+            } else {
+                f
+            }
+        }
+        _ => f,
+    }
 }
 
 /// [`solve_adaptive_attempt`] without the restoration: from the fixed-limit optimum, else from

@@ -5,39 +5,13 @@
 
 use pneumarm::config::SafeState;
 use pneumarm::plant::Measurement;
-use pneumarm::protocol::Fault;
+use pneumarm::protocol::{ErrorCode, Fault};
 
 use super::{HEARTBEAT_PERIOD_US, HEARTBEAT_TIMEOUT_PERIODS};
 use crate::can::codec::{
     Feedback, MASTER_NODE_ID, MAX_NODE_ID, Message, NmtCommand, NmtState, Setpoint, ValveMode,
 };
 use crate::can::frame::CanFrame;
-
-/// Fault codes the master raises (the `code` of [`Fault`]).
-pub mod codes {
-    /// A node's heartbeat stopped for 3 periods.
-    pub const HEARTBEAT_LOST: &str = "can_heartbeat_lost";
-    /// A node left the operational state (reset, stop, reboot).
-    pub const NODE_STATE: &str = "can_node_state";
-    /// Nodes did not boot or start in time.
-    pub const STARTUP_TIMEOUT: &str = "can_startup_timeout";
-    /// No TPDO1 from a node for too many SYNC periods.
-    pub const FEEDBACK_STALE: &str = "can_feedback_stale";
-    /// A TPDO1 counter repeated, went backwards or jumped.
-    pub const FEEDBACK_ORDER: &str = "can_feedback_out_of_order";
-    /// A measured value outside what the hardware can produce.
-    pub const IMPLAUSIBLE: &str = "can_implausible_value";
-    /// A node reports a sensor fault or that it timed out on the master.
-    pub const NODE_REPORTED: &str = "can_node_fault";
-    /// An EMCY with a non-zero error code.
-    pub const EMCY: &str = "can_emcy";
-    /// The controller went bus-off.
-    pub const BUS_OFF: &str = "can_bus_off";
-    /// The controller became error-passive.
-    pub const ERROR_PASSIVE: &str = "can_error_passive";
-    /// The transport failed (send error, queue full, disconnected).
-    pub const LINK: &str = "can_link";
-}
 
 /// Settings of the master.
 #[derive(Debug, Clone, PartialEq)]
@@ -132,7 +106,7 @@ pub struct Master {
     next_hb_us: u64,
     syncs_sent: u64,
     faults: Vec<Fault>,
-    fault_keys: Vec<(&'static str, u8)>,
+    fault_keys: Vec<(ErrorCode, u8)>,
     fault_at_us: Option<u64>,
     /// Frames received that this protocol does not know (counted, ignored).
     pub unknown_frames: u64,
@@ -204,7 +178,7 @@ impl Master {
     pub fn raise(
         &mut self,
         now_us: u64,
-        code: &'static str,
+        code: ErrorCode,
         node: u8,
         message: String,
         out: &mut Vec<CanFrame>,
@@ -213,10 +187,7 @@ impl Master {
             return;
         }
         self.fault_keys.push((code, node));
-        self.faults.push(Fault {
-            code: code.to_string(),
-            message,
-        });
+        self.faults.push(Fault { code, message });
         self.fault_at_us.get_or_insert(now_us);
         if self.phase != Phase::Fault {
             self.phase = Phase::Fault;
@@ -231,7 +202,7 @@ impl Master {
             if err.bus_off {
                 self.raise(
                     now_us,
-                    codes::BUS_OFF,
+                    ErrorCode::CanBusOff,
                     0,
                     "CAN controller is bus-off".into(),
                     out,
@@ -239,7 +210,7 @@ impl Master {
             } else if err.error_passive {
                 self.raise(
                     now_us,
-                    codes::ERROR_PASSIVE,
+                    ErrorCode::CanErrorPassive,
                     0,
                     "CAN controller is error-passive (error counter ≥ 128)".into(),
                     out,
@@ -265,7 +236,7 @@ impl Master {
                     emcy.describe(),
                     emcy.register
                 );
-                self.raise(now_us, codes::EMCY, node, msg, out);
+                self.raise(now_us, ErrorCode::CanEmcy, node, msg, out);
             }
             // Our own traffic (seen on some interfaces), EMCY resets, other ids: nothing to do.
             _ => {}
@@ -289,7 +260,7 @@ impl Master {
             }
             Phase::Operational if state != NmtState::Operational => {
                 let msg = format!("node {node} left operational: heartbeat reports {state:?}");
-                self.raise(now_us, codes::NODE_STATE, node, msg, out);
+                self.raise(now_us, ErrorCode::CanNodeState, node, msg, out);
             }
             _ => {}
         }
@@ -306,7 +277,7 @@ impl Master {
             let step = fb.counter.wrapping_sub(prev.counter);
             if step == 0 || step > self.cfg.max_counter_step {
                 problem = Some((
-                    codes::FEEDBACK_ORDER,
+                    ErrorCode::CanFeedbackOutOfOrder,
                     format!(
                         "node {node} TPDO1 counter {} after {} (step {step}, at most {} accepted)",
                         fb.counter, prev.counter, self.cfg.max_counter_step
@@ -321,7 +292,7 @@ impl Master {
         let pmax = self.cfg.plausible_pressure_max_pa;
         if fb.pressure_pa.iter().any(|p| !(0.0..=pmax).contains(p)) {
             problem = Some((
-                codes::IMPLAUSIBLE,
+                ErrorCode::CanImplausibleValue,
                 format!(
                     "node {node} pressures {:.1}/{:.1} kPa outside 0..{:.0} kPa",
                     fb.pressure_pa[0] / 1e3,
@@ -331,7 +302,7 @@ impl Master {
             ));
         } else if fb.angle_rad.abs() > self.cfg.plausible_angle_max_rad {
             problem = Some((
-                codes::IMPLAUSIBLE,
+                ErrorCode::CanImplausibleValue,
                 format!(
                     "node {node} angle {:.2}° beyond ±{:.1}°",
                     fb.angle_rad.to_degrees(),
@@ -344,12 +315,15 @@ impl Master {
             } else {
                 "that SYNC or the master heartbeat timed out"
             };
-            problem = Some((codes::NODE_REPORTED, format!("node {node} reports {what}")));
+            problem = Some((
+                ErrorCode::CanNodeFault,
+                format!("node {node} reports {what}"),
+            ));
         }
         if let Some((code, msg)) = problem {
             // Out-of-order or implausible data is not used; the previous sample stays.
             self.raise(now_us, code, node, msg, out);
-            if code != codes::NODE_REPORTED {
+            if code != ErrorCode::CanNodeFault {
                 return;
             }
         }
@@ -448,7 +422,7 @@ impl Master {
                 missing.join(", "),
                 self.cfg.startup_timeout_us / 1000
             );
-            self.raise(now_us, codes::STARTUP_TIMEOUT, 0, msg, out);
+            self.raise(now_us, ErrorCode::CanStartupTimeout, 0, msg, out);
         }
     }
 
@@ -466,7 +440,7 @@ impl Master {
                     hb_age as f64 / 1e3,
                     hb_timeout / 1000
                 );
-                self.raise(now_us, codes::HEARTBEAT_LOST, node, msg, out);
+                self.raise(now_us, ErrorCode::CanHeartbeatLost, node, msg, out);
             }
             if fb_age > stale {
                 let msg = format!(
@@ -474,7 +448,7 @@ impl Master {
                     fb_age as f64 / 1e3,
                     self.cfg.stale_after_syncs
                 );
-                self.raise(now_us, codes::FEEDBACK_STALE, node, msg, out);
+                self.raise(now_us, ErrorCode::CanFeedbackStale, node, msg, out);
             }
         }
     }

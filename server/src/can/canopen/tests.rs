@@ -3,10 +3,11 @@
 use pneumarm::config::SafeState;
 use pneumarm::plant::Measurement;
 
-use super::master::{Master, MasterConfig, Phase, codes};
+use super::master::{Master, MasterConfig, Phase};
 use super::node::{NodeConfig, NodeEmu};
 use crate::can::codec::{Message, NmtState, ValveMode};
 use crate::can::frame::{CanFrame, err_class};
+use pneumarm::protocol::ErrorCode;
 
 /// A bus with one master and `n` nodes; frames arrive at once, in order. Time in µs.
 struct Bench {
@@ -86,12 +87,8 @@ impl Bench {
         }
     }
 
-    fn codes(&self) -> Vec<String> {
-        self.master
-            .faults()
-            .iter()
-            .map(|f| f.code.clone())
-            .collect()
+    fn codes(&self) -> Vec<ErrorCode> {
+        self.master.faults().iter().map(|f| f.code).collect()
     }
 }
 
@@ -172,7 +169,7 @@ fn lost_heartbeat_faults_within_three_periods_and_one_cycle() {
         }
     }
     assert_eq!(b.master.phase(), Phase::Fault);
-    assert_eq!(b.codes(), vec![codes::HEARTBEAT_LOST.to_string()]);
+    assert_eq!(b.codes(), vec![ErrorCode::CanHeartbeatLost]);
     assert!(b.master.faults()[0].message.contains("node 3"));
     let fault_at = b.master.fault_at_us().unwrap();
     let safe_at = safe_at.expect("valves went to the safe state");
@@ -221,7 +218,7 @@ fn counters_wrap_without_a_fault_and_a_repeat_is_out_of_order() {
     };
     // Counter 0 is far from the current one after 400 frames (400 mod 256 = 144).
     b.master.on_frame(b.now, &dup.encode(0.0), &mut b.to_nodes);
-    assert_eq!(b.codes(), vec![codes::FEEDBACK_ORDER.to_string()]);
+    assert_eq!(b.codes(), vec![ErrorCode::CanFeedbackOutOfOrder]);
     b.deliver();
     b.cycle(None);
     assert!(b.nodes.iter().all(|n| n.valve() == ValveMode::Hold));
@@ -244,7 +241,7 @@ fn bus_off_and_error_passive_fault_and_command_the_safe_state() {
     assert!(b.codes().is_empty(), "a warning alone is no fault");
     let off = CanFrame::error(err_class::BUSOFF, &[0; 8]).unwrap();
     b.master.on_frame(b.now, &off, &mut b.to_nodes);
-    assert_eq!(b.codes(), vec![codes::BUS_OFF.to_string()]);
+    assert_eq!(b.codes(), vec![ErrorCode::CanBusOff]);
     b.deliver();
     b.cycle(Some([300e3, 300e3]));
     assert!(b.nodes.iter().all(|n| n.valve() == ValveMode::Vent));
@@ -271,7 +268,7 @@ fn a_missing_node_fails_start_up_by_name() {
     b.run_ms(2100, None);
     assert_eq!(b.master.phase(), Phase::Fault);
     let f = &b.master.faults()[0];
-    assert_eq!(f.code, codes::STARTUP_TIMEOUT);
+    assert_eq!(f.code, ErrorCode::CanStartupTimeout);
     assert!(
         f.message.contains("node(s) 3 did not boot"),
         "{}",
@@ -287,13 +284,13 @@ fn stale_feedback_implausible_values_and_emcy_fault() {
     b.run_ms(45, Some([0.0, 0.0]));
     assert!(b.codes().is_empty(), "9 silent cycles are tolerated");
     b.run_ms(15, Some([0.0, 0.0]));
-    assert_eq!(b.codes(), vec![codes::FEEDBACK_STALE.to_string()]);
+    assert_eq!(b.codes(), vec![ErrorCode::CanFeedbackStale]);
 
     let mut b = Bench::new(2);
     b.run_ms(100, Some([0.0, 0.0]));
     b.nodes[1].sensors.angle_rad = 1.5;
     b.run_ms(10, None);
-    assert_eq!(b.codes(), vec![codes::IMPLAUSIBLE.to_string()]);
+    assert_eq!(b.codes(), vec![ErrorCode::CanImplausibleValue]);
     assert!(
         b.master.faults()[0].message.contains("node 2 angle"),
         "{:?}",
@@ -305,7 +302,7 @@ fn stale_feedback_implausible_values_and_emcy_fault() {
     let emcy = CanFrame::new(0x82, &[0x10, 0x42, 0x08, 0, 0, 0, 0, 0]).unwrap();
     b.master.on_frame(b.now, &emcy, &mut b.to_nodes);
     let f = &b.master.faults()[0];
-    assert_eq!(f.code, codes::EMCY);
+    assert_eq!(f.code, ErrorCode::CanEmcy);
     assert!(
         f.message.contains("node 2 EMCY 0x4210 (temperature)"),
         "{}",

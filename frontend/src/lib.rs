@@ -1,4 +1,4 @@
-//! `pneumarm-console`: the operator console (DESIGN.md §6).
+//! `pneumarm-console`: the operator console (docs/design.md §6).
 //!
 //! Everything that decides what the operator sees lives in plain modules that build and test on
 //! the host: [`view`] (arm-to-screen transform, margins, colours, bar scaling), [`history`] (plot

@@ -3,7 +3,7 @@
 
 /// Sends teleop goals during a drag at most every `interval_s`, and at least every
 /// `keepalive_s` while the drag lasts even if the pointer rests (the server's teleop watchdog
-/// holds the arm when goals stop coming, DESIGN.md §3).
+/// holds the arm when goals stop coming, docs/design.md §3).
 #[derive(Debug, Clone)]
 pub struct TeleopThrottle {
     interval_s: f64,

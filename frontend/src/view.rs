@@ -2,7 +2,7 @@
 //! which colour warns. Screen coordinates are egui's logical pixels, y down; arm coordinates are
 //! the base frame in metres, y up.
 
-/// Margin below which a joint is shown in the danger colour (DESIGN.md §2.5: red below 10 %).
+/// Margin below which a joint is shown in the danger colour (docs/design.md §2.5: red below 10 %).
 pub const MARGIN_DANGER: f64 = 0.10;
 /// Margin below which a joint is shown in the warning colour.
 pub const MARGIN_WARN: f64 = 0.25;
@@ -98,7 +98,7 @@ impl ArmTransform {
     }
 }
 
-/// How much of the way to the limit in the direction of travel is left (DESIGN.md §2.5):
+/// How much of the way to the limit in the direction of travel is left (docs/design.md §2.5):
 /// `1 − q/hi` for `q ≥ 0`, `1 − q/lo` for `q < 0`; 1 = centred, 0 = at (or past) the limit.
 /// A limit on the wrong side of zero leaves no margin on that side.
 pub fn margin(q_rad: f64, limit_rad: [f64; 2]) -> f64 {

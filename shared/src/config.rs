@@ -98,7 +98,7 @@ pub struct LimitsConfig {
     pub mechanical_deg: Vec<f64>,
 }
 
-/// `[masses]`: what the muscles must hold (DESIGN.md §2.2); read by [`crate::masses::MassModel`].
+/// `[masses]`: what the muscles must hold (docs/design.md §2.2); read by [`crate::masses::MassModel`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MassesConfig {
@@ -114,7 +114,7 @@ pub struct MassesConfig {
     pub payload_kg: f64,
 }
 
-/// What the valves do in an e-stop (DESIGN.md §3).
+/// What the valves do in an e-stop (docs/design.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum SafeState {

@@ -1,4 +1,4 @@
-//! The antagonistic joint (DESIGN.md §2.4, eqs. 12-15): attachment geometry, muscle lengths
+//! The antagonistic joint (docs/design.md §2.4, eqs. 12-15): attachment geometry, muscle lengths
 //! l(θ), lever arms d(θ) and the net torque τ = F_1 d(θ) − F_2 d(−θ).
 //!
 //! With P = (r_u, l_u) and u(θ) = R(θ)(−r_0, l_0), muscle 1 spans w = P + u, l(θ) = |w| (eq. 15).

@@ -1,4 +1,4 @@
-//! Planar serial chain (DESIGN.md §2.1): forward kinematics, joint positions, the Jacobian of the
+//! Planar serial chain (docs/design.md §2.1): forward kinematics, joint positions, the Jacobian of the
 //! tool position and the Hessian of λᵀg needed by the KKT Newton step (eq. 9).
 //!
 //! Joint i sits at p_i; its absolute angle is φ_i = φ_base + Σ_{k≤i} q_k, and segment i runs from

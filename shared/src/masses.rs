@@ -1,4 +1,4 @@
-//! Segment masses, centres of mass and the gravity torques the muscles must hold (DESIGN.md §2.2).
+//! Segment masses, centres of mass and the gravity torques the muscles must hold (docs/design.md §2.2).
 //!
 //! About joint i gravity exerts Σ_{k≥i} m_k (c_k − p_i) × g (2-D cross product, the payload is a
 //! point mass at the tool). The muscles must supply the negative of that:

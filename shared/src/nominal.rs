@@ -84,7 +84,7 @@ impl NominalModel {
         }
     }
 
-    /// τ_req(q): the torque the muscles must supply to hold the arm at q, N·m (DESIGN.md §2.2).
+    /// τ_req(q): the torque the muscles must supply to hold the arm at q, N·m (docs/design.md §2.2).
     pub fn gravity_torque_nm(&self, q_rad: &[f64]) -> JointVec {
         self.masses.gravity_torque_nm(&self.chain, q_rad)
     }

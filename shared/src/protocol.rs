@@ -1,4 +1,4 @@
-//! Wire types of the REST API and the `/ws` WebSocket, versioned (DESIGN.md §4).
+//! Wire types of the REST API and the `/ws` WebSocket, versioned (docs/design.md §4).
 //!
 //! Organised by direction: [`ServerMsg`] flows server → client, [`ClientMsg`] client → server.
 //! Both are tagged by `"type"`; [`PROTOCOL_VERSION`] is sent in the first message (`hello`).
@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 /// The protocol version in `hello`; bump on any incompatible change.
 pub const PROTOCOL_VERSION: u32 = 1;
 
-/// Supervisor mode (DESIGN.md §3).
+/// Supervisor mode (docs/design.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
@@ -73,7 +73,7 @@ pub struct LoopStats {
     pub period_p99_us: f64,
     /// Longest period seen, µs.
     pub period_max_us: f64,
-    /// 99th-percentile of |period − nominal period|, µs (the timing target of DESIGN.md §7).
+    /// 99th-percentile of |period − nominal period|, µs (the timing target of docs/design.md §7).
     #[serde(default)]
     pub period_error_p99_us: f64,
     /// Cycles that missed their deadline.

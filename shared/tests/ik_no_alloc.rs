@@ -1,4 +1,4 @@
-//! The IK solves must not touch the heap (DESIGN.md §2.6): a counting allocator checks it.
+//! The IK solves must not touch the heap (docs/design.md §2.6): a counting allocator checks it.
 // A global allocator needs `unsafe impl`; it only forwards to the system allocator.
 #![allow(unsafe_code, clippy::unwrap_used)]
 

@@ -1,7 +1,7 @@
 """A python-can Bus speaking cannelloni version-2 datagrams on a unicast loopback UDP socket.
 
 python-can's own UDP interface is multicast, so this small Bus subclass carries the framing of
-DESIGN.md section 5 instead: header u8 version 2, u8 op 0 (data), u8 sequence, u16 BE frame count;
+docs/design.md §5 instead: header u8 version 2, u8 op 0 (data), u8 sequence, u16 BE frame count;
 per frame u32 BE SocketCAN id word (EFF/RTR/ERR flags), u8 length (0x80 = CAN FD), data.
 """
 

@@ -1,5 +1,5 @@
 // Launches Debian's Chromium through playwright-core (never a downloaded browser) with the flags
-// that give wgpu a working WebGL2 in headless mode (DESIGN.md §6), and reads the console's page
+// that give wgpu a working WebGL2 in headless mode (docs/design.md §6), and reads the console's page
 // state (#console-state, JSON) so tests wait on state, not on sleeps.
 "use strict";
 const fs = require("node:fs");
@@ -24,7 +24,7 @@ const FLAGS = [
   "--enable-unsafe-swiftshader",
 ];
 
-// PNEUMARM_E2E_WEBGPU=1: the WebGPU path instead (Vulkan on SwiftShader; DESIGN.md §6).
+// PNEUMARM_E2E_WEBGPU=1: the WebGPU path instead (Vulkan on SwiftShader; docs/design.md §6).
 const WEBGPU_FLAGS = FLAGS.filter((f) => f !== "--disable-gpu").concat([
   "--enable-unsafe-webgpu",
   "--enable-features=Vulkan",

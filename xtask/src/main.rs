@@ -3,8 +3,8 @@
 //!
 //! Steps: `cargo build` of `pneumarm-console` for wasm32 in the size-tuned `web` profile, then
 //! wasm-bindgen through the `wasm-bindgen-cli-support` library (pinned in Cargo.lock, so the
-//! bindings always match the `wasm-bindgen` the wasm was built with; DESIGN.md §6), then the page.
-//! No wasm-opt: Debian's binaryen breaks the module (DESIGN.md §6).
+//! bindings always match the `wasm-bindgen` the wasm was built with; docs/design.md §6), then the page.
+//! No wasm-opt: Debian's binaryen breaks the module (docs/design.md §6).
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};

@@ -1,4 +1,4 @@
-//! The HTTP side (DESIGN.md §4): `fn app(state) -> Router` with the REST API under `/api`, the
+//! The HTTP side (docs/design.md §4): `fn app(state) -> Router` with the REST API under `/api`, the
 //! OpenAPI document at `/api/openapi.json`, the `/ws` WebSocket and the console's static files at
 //! `/`. Handlers only talk to the loop through [`RuntimeHandle`] (bounded and latest-value
 //! channels), never hold a lock across `.await`.

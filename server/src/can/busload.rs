@@ -1,4 +1,4 @@
-//! Bus-load arithmetic for classic CAN with 11-bit ids (DESIGN.md §5): how much of the bus one
+//! Bus-load arithmetic for classic CAN with 11-bit ids (docs/design.md §5): how much of the bus one
 //! control cycle of this protocol takes, nominal and with worst-case bit stuffing, so a rate that
 //! would overload the bus is refused with the figures that show why.
 

@@ -1,4 +1,4 @@
-//! cannelloni version-2 datagrams (DESIGN.md §5), the framing the `cannelloni` tool uses to tunnel
+//! cannelloni version-2 datagrams (docs/design.md §5), the framing the `cannelloni` tool uses to tunnel
 //! SocketCAN over UDP: header `u8 version = 2, u8 op = 0 (data), u8 sequence, u16 BE frame count`,
 //! then per frame `u32 BE id word (with EFF/RTR/ERR flags), u8 length (0x80 = CAN FD, then one
 //! flags byte), data`. Pure encode/decode; the socket is in `udp.rs`.

@@ -1,4 +1,4 @@
-//! CAN (DESIGN.md §5): our own frame type ([`frame`]), the message codec checked against
+//! CAN (docs/design.md §5): our own frame type ([`frame`]), the message codec checked against
 //! `assets/arm.dbc` ([`codec`]), transports behind [`transport::CanTransport`] (in-memory,
 //! cannelloni over loopback UDP, SocketCAN on Linux), the CANopen master and node state machines
 //! ([`canopen`]), the bus-load arithmetic ([`busload`]) and the node set that the `can-nodes`

@@ -1,4 +1,4 @@
-//! `pneumarm limits`: the load-dependent limits of every joint at a given pose (DESIGN.md §2.5):
+//! `pneumarm limits`: the load-dependent limits of every joint at a given pose (docs/design.md §2.5):
 //! the torque each joint must hold there, the feed-forward pressure pair, the feasible interval,
 //! the symmetric q_max and the margin.
 

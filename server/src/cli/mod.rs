@@ -49,7 +49,7 @@ pub enum Command {
     Config(config::ConfigArgs),
     /// Solve the redundancy resolution for every target of a CSV file (one row out per row in).
     Ik(ik::IkArgs),
-    /// Measure the figures of DESIGN.md §7 (`bench ik`, ...); build with --release.
+    /// Measure the figures of docs/design.md §7 (`bench ik`, ...); build with --release.
     Bench(bench::BenchArgs),
     /// Redraw one of the paper's figures as SVG (`figure fig4 --out docs/fig4.svg`).
     Figure(figure::FigureArgs),

@@ -51,7 +51,7 @@ pub struct ServeArgs {
 pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     let mut cfg = super::config::load(args.config.as_deref())?;
     if let Some(hz) = args.plant.loop_rate_hz() {
-        // With a CAN plant the loop runs at the bus cycle (DESIGN.md §5).
+        // With a CAN plant the loop runs at the bus cycle (docs/design.md §5).
         cfg.control.rate_hz = hz;
     }
     if let Some(periods) = args.plant.io_latency_periods() {

@@ -10,7 +10,7 @@ use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::ControllerKind;
 use pneumarm::{JointVec, PressureVec};
 
-/// Valve supply limit until the muscle config lands: DMSP-10 default p_max (DESIGN.md §2.3), Pa.
+/// Valve supply limit until the muscle config lands: DMSP-10 default p_max (docs/design.md §2.3), Pa.
 pub const P_MAX_PA: f64 = 600_000.0;
 
 /// A per-cycle joint controller: measurement and reference in, valve set-points out.

@@ -1,4 +1,4 @@
-//! The real-time runtime (DESIGN.md §3): a named OS thread runs read sensors → supervisor →
+//! The real-time runtime (docs/design.md §3): a named OS thread runs read sensors → supervisor →
 //! reference → controller → write valves at `control.rate_hz` with absolute deadlines; the
 //! simulated plant steps in the same thread on the same clock.
 //!

@@ -1,4 +1,4 @@
-//! The supervisor: which mode the arm is in and which requests it accepts (DESIGN.md §3). Pure:
+//! The supervisor: which mode the arm is in and which requests it accepts (docs/design.md §3). Pure:
 //! time is passed in, the loop acts on the transitions it returns.
 //!
 //! Latches: `stopped` (protective stop, holds the measured position), `estop` and `fault` (valves

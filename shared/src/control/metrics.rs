@@ -1,4 +1,4 @@
-//! Step-response metrics (DESIGN.md §2.7): rise time (10-90 %), overshoot, 2 % settling time,
+//! Step-response metrics (docs/design.md §2.7): rise time (10-90 %), overshoot, 2 % settling time,
 //! IAE and steady-state error, from a sampled response that starts at the step.
 
 use serde::Serialize;

@@ -1,4 +1,4 @@
-//! Joint control (DESIGN.md §2.7, paper section V): one interface, two controllers, and
+//! Joint control (docs/design.md §2.7, paper section V): one interface, two controllers, and
 //! trajectory generation.
 //!
 //! - [`baseline::BaselineController`]: the biased complementary PI the paper compares with,

@@ -1,4 +1,4 @@
-//! Trajectory generation (DESIGN.md §2.7): time-parametrised joint references with velocity and
+//! Trajectory generation (docs/design.md §2.7): time-parametrised joint references with velocity and
 //! acceleration limits, in joint space (synchronised trapezoid) or along a straight line of the
 //! tool (IK at points along the line, warm-started), checked against the current load-dependent
 //! limits before they start.

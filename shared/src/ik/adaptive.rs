@@ -1,4 +1,4 @@
-//! Continuation IK with load-dependent limits (paper section IV, eq. 18; DESIGN.md §2.6).
+//! Continuation IK with load-dependent limits (paper section IV, eq. 18; docs/design.md §2.6).
 //!
 //! The limits depend on the pose: q_max,i(q) = ξ_i(q) (eq. 17). Solved is the fixed point "q is the
 //! barrier optimum for the limits at q", by the homotopy

@@ -1,4 +1,4 @@
-//! The two costs of the redundancy resolution (DESIGN.md §2.6): the log barrier of eq. 1 and the
+//! The two costs of the redundancy resolution (docs/design.md §2.6): the log barrier of eq. 1 and the
 //! unweighted qᵀq, with their gradients and (diagonal) Hessians and the barrier's domain.
 
 /// Which cost the KKT Newton solver minimises.

@@ -1,4 +1,4 @@
-//! Redundancy resolution (section II, DESIGN.md §2.6): the tool position is fixed, the spare
+//! Redundancy resolution (section II, docs/design.md §2.6): the tool position is fixed, the spare
 //! degrees of freedom minimise a cost, solved as a KKT system by a safeguarded Newton method.
 //!
 //! [`solve`] is the entry point for one target; [`path::PathSolver`] warm-starts along a path;
@@ -35,7 +35,7 @@ pub enum Method {
     Unweighted,
 }
 
-/// Solver settings; the defaults are the reference's (DESIGN.md §2.6).
+/// Solver settings; the defaults are the reference's (docs/design.md §2.6).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Options {
     /// The cost.

@@ -1,4 +1,4 @@
-//! One safeguarded KKT Newton iteration (eqs. 6-11, DESIGN.md §2.6), exposed so that callers can
+//! One safeguarded KKT Newton iteration (eqs. 6-11, docs/design.md §2.6), exposed so that callers can
 //! change the limits or the homotopy offset between iterations (the continuation of eq. 18).
 //!
 //! The residual solved is `G(q, λ) = ∇Λ(q, λ) − offset`, with ∇Λ = [∇f + Jᵀλ; g(q) − x]. An

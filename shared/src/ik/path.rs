@@ -1,5 +1,5 @@
 //! Solving a path point by point, each warm-started from the previous solution (q and λ), with
-//! branch jumps reported instead of hidden (DESIGN.md §2.6).
+//! branch jumps reported instead of hidden (docs/design.md §2.6).
 
 use super::{Attempt, Options, solve_attempt};
 use crate::JointVec;

@@ -1,4 +1,4 @@
-//! Load-dependent joint limits (DESIGN.md §2.5, paper section III): a joint can only go where its
+//! Load-dependent joint limits (docs/design.md §2.5, paper section III): a joint can only go where its
 //! muscles can still hold the torque the arm needs there.
 //!
 //! - [`TorqueSurface`]: the exact computations of one joint (Φ, torque span, minimal-pressure
@@ -25,7 +25,7 @@ use crate::kinematics::{Chain, JointMatrix};
 use crate::masses::MassModel;
 use crate::{JointVec, MAX_JOINTS};
 
-/// Fit tolerance of h(τ), rad (DESIGN.md asks for ≤ 0.05°; pieces are split at 0.02°).
+/// Fit tolerance of h(τ), rad (docs/design.md §2.5: pieces are split at 0.02°).
 const FIT_TOLERANCE_RAD: f64 = 0.02 * std::f64::consts::PI / 180.0;
 /// Independent points on which the fit error is measured.
 const FIT_VERIFY_POINTS: usize = 2001;
@@ -133,7 +133,7 @@ impl LimitError {
 /// Per-joint asymmetric limits `[θ_lo, θ_hi]`, rad.
 pub type LimitPairs = ArrayVec<[f64; 2], MAX_JOINTS>;
 
-/// How much of the way to the limit in the direction of travel is left (DESIGN.md §2.5):
+/// How much of the way to the limit in the direction of travel is left (docs/design.md §2.5):
 /// 1 − q/θ_hi for q ≥ 0, 1 − q/θ_lo for q < 0. 1 = centred, 0 = at the limit, negative = beyond
 /// it (also when the limit lies on the other side of 0).
 pub fn margin(q_rad: f64, limit_rad: [f64; 2]) -> f64 {

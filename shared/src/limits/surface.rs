@@ -1,4 +1,4 @@
-//! The characteristic surface Φ(θ, P) of one joint and what follows from it exactly (DESIGN.md
+//! The characteristic surface Φ(θ, P) of one joint and what follows from it exactly (docs/design.md
 //! §2.5): the torque span at an angle, the minimal-pressure pair for a required torque, the
 //! feasible angle interval for a required torque, and the pressure slopes for gain scheduling.
 

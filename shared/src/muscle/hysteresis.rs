@@ -1,4 +1,4 @@
-//! Pressure hysteresis of a muscle for the simulator (DESIGN.md §2.3).
+//! Pressure hysteresis of a muscle for the simulator (docs/design.md §2.3).
 
 /// Pressure hysteresis as a play (backlash) operator of half-width δ: while the pressure rises the
 /// muscle acts as if at P − δ, while it falls as if at P + δ, and it switches over smoothly when

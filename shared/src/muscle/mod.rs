@@ -1,4 +1,4 @@
-//! The pneumatic muscle (DESIGN.md §2.3): force F(P, κ) of a FESTO DMSP-10-150N from coefficients
+//! The pneumatic muscle (docs/design.md §2.3): force F(P, κ) of a FESTO DMSP-10-150N from coefficients
 //! kept in `assets/arm.toml`, its working area and a pressure-hysteresis model for the simulator.
 //!
 //! Contraction κ = (l_n − l)/l_n as a fraction (κ < 0 is stretch); pressure P in Pa, gauge.

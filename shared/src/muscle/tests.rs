@@ -1,4 +1,4 @@
-//! The muscle against the measured figures of DESIGN.md §2.3.
+//! The muscle against the measured figures of docs/design.md §2.3.
 
 use super::*;
 use crate::config::ArmConfig;
@@ -37,7 +37,7 @@ fn fit_matches_the_measured_250_mm_map() {
     }
 }
 
-/// κ_max of the 150 mm muscle: ≈ 15 % at 6 bar, ≈ 6.6 % at 3 bar (DESIGN.md §2.3), within
+/// κ_max of the 150 mm muscle: ≈ 15 % at 6 bar, ≈ 6.6 % at 3 bar (docs/design.md §2.3), within
 /// 0.3 points; Hunt's 153 mm muscle reaches 14.9 % at 620 kPa (within 0.6 points).
 #[test]
 fn short_muscle_contracts_less() {

@@ -74,7 +74,7 @@ pub struct DynamicsTerms {
     pub mass: JointMatrix,
     /// Coriolis and centrifugal generalised forces c(q, q̇), N·m (left-hand side).
     pub bias_nm: JointVec,
-    /// Generalised gravity forces Q_g(q), N·m (right-hand side; −τ_req of DESIGN.md §2.2).
+    /// Generalised gravity forces Q_g(q), N·m (right-hand side; −τ_req of docs/design.md §2.2).
     pub gravity_nm: JointVec,
 }
 

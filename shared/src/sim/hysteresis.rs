@@ -4,7 +4,7 @@
 //! The operator is the mean of [`PLAY_ELEMENTS`] play (backlash) elements whose half-widths are
 //! spread evenly over [0, 2·offset]: a long sweep sees the full offset of Hunt's model (the mean
 //! half-width), a small reversal moves along a minor loop of finite slope instead of through a
-//! dead band as wide as the whole offset (DESIGN.md §2.3: the Maxwell-slip option).
+//! dead band as wide as the whole offset (docs/design.md §2.3: the Maxwell-slip option).
 
 use crate::muscle::PressureHysteresis;
 

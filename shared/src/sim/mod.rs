@@ -1,4 +1,4 @@
-//! Plant simulation (DESIGN.md §2.8): the planar chain's rigid-body dynamics under gravity, joint
+//! Plant simulation (docs/design.md §2.8): the planar chain's rigid-body dynamics under gravity, joint
 //! friction, muscle torques with hysteresis and damping, valve dead time and lag, and noisy,
 //! quantised sensors. Seeded and stepped by a given `dt`: no clock, no I/O.
 //!

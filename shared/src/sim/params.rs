@@ -1,4 +1,4 @@
-//! `[sim]`: the plant simulation's parameters (DESIGN.md §2.8), as `assets/arm.toml` states them.
+//! `[sim]`: the plant simulation's parameters (docs/design.md §2.8), as `assets/arm.toml` states them.
 //! Two valve presets live side by side so `--valves fast|slow` only picks one.
 
 use serde::{Deserialize, Serialize};
@@ -65,7 +65,7 @@ impl ValveTiming {
     }
 }
 
-/// How the simulated plant differs from the controller's nominal model (DESIGN.md §2.8).
+/// How the simulated plant differs from the controller's nominal model (docs/design.md §2.8).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Mismatch {

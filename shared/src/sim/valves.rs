@@ -1,5 +1,5 @@
 //! Valve pressure dynamics: a transport delay then a first-order lag, each with its own value for
-//! filling and for exhausting (DESIGN.md §2.8). Time advances in fixed sub-steps `h`.
+//! filling and for exhausting (docs/design.md §2.8). Time advances in fixed sub-steps `h`.
 
 use super::params::ValveTiming;
 

@@ -5,7 +5,7 @@
 pub mod master;
 pub mod node;
 
-/// Heartbeat period both ways, µs (DESIGN.md §5: 20 ms).
+/// Heartbeat period both ways, µs (docs/design.md §5: 20 ms).
 pub const HEARTBEAT_PERIOD_US: u64 = 20_000;
 /// A heartbeat is lost after this many periods without one.
 pub const HEARTBEAT_TIMEOUT_PERIODS: u64 = 3;

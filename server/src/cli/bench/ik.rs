@@ -1,4 +1,4 @@
-//! `pneumarm bench ik`: the IK figures of DESIGN.md §7 on the `tests/data` sets: median and p99
+//! `pneumarm bench ik`: the IK figures of docs/design.md §7 on the `tests/data` sets: median and p99
 //! time per solve (random targets from q = 0; path points warm-started), share of targets
 //! reached and at the best-known optimum, and the ratio to IPOPT's 1.8 ms median.
 

@@ -1,4 +1,4 @@
-//! `pneumarm bench limits`: the cost of the load-dependent limits (DESIGN.md §2.5): building
+//! `pneumarm bench limits`: the cost of the load-dependent limits (docs/design.md §2.5): building
 //! `LoadLimits` (the fit of ξ) and its fit error, then per call q ↦ q_max(q) and q ↦ [θ_lo, θ_hi]
 //! for all joints (target ≤ 1 µs), the exact interval, and the controller's pressure pair and
 //! slopes for one joint, on seeded random poses inside the design range.

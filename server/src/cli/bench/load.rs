@@ -1,4 +1,4 @@
-//! `pneumarm bench load`: the runtime targets of DESIGN.md §7. For each spin window, sleep slice
+//! `pneumarm bench load`: the runtime targets of docs/design.md §7. For each spin window, sleep slice
 //! and client count, a fresh server (control loop + HTTP on 127.0.0.1:0, in this process, started
 //! exactly as `serve` starts it) runs while that many WebSocket clients stream state at
 //! `--client-rate-hz`. Printed per row:
@@ -236,7 +236,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     println!(
         "wake*: how late the loop's coarse sleep woke, µs (p50/p99/p99.9); win_us: mean spin window; spin_cpu, loop_cpu, http_cpu (the server's HTTP threads), cli_cpu (the client process): % of one core; qos_us: CPU idle-latency request held"
     );
-    println!("goals (DESIGN.md §7): err_p99_us <= 100 and lat99_ms <= 10 at 200 clients");
+    println!("goals (docs/design.md §7): err_p99_us <= 100 and lat99_ms <= 10 at 200 clients");
     Ok(())
 }
 

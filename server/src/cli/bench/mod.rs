@@ -1,4 +1,4 @@
-//! `pneumarm bench <what>`: measured figures for the targets of DESIGN.md §7, printed as text.
+//! `pneumarm bench <what>`: measured figures for the targets of docs/design.md §7, printed as text.
 //! One file per subject; build with `--release` for meaningful numbers.
 
 use clap::{Args, Subcommand};

@@ -1,5 +1,5 @@
 //! `pneumarm bench sim`: how much faster than real time the plant simulation runs (target
-//! ≥ 100×, DESIGN.md §7), alone and in closed loop with each controller, and the cost of one
+//! ≥ 100×, docs/design.md §7), alone and in closed loop with each controller, and the cost of one
 //! controller step (it runs in the 500 Hz loop: µs, no allocation).
 
 use std::path::PathBuf;

@@ -183,6 +183,7 @@ fn bench_limits_prints_its_figures() {
         "fit error of ξ",
         "qmax_rad (6 joints",
         "pressures_for_torque",
+        "slopes at θ = 10°, τ = 1 N·m",
     ] {
         assert!(text.contains(needle), "{needle}: {text}");
     }

@@ -1,6 +1,7 @@
 //! `pneumarm bench ik`: the IK figures of docs/design.md §7 on the `tests/data` sets: median and p99
 //! time per solve (random targets from q = 0; path points warm-started), share of targets
-//! reached and at the best-known optimum, and the ratio to IPOPT's 1.8 ms median.
+//! reached and at the best-known optimum, and the ratio to casadi + IPOPT on the same targets,
+//! measured in the same run by `scripts/ipopt/ik_ipopt.py` (skipped, and said so, without it).
 
 use std::hint::black_box;
 use std::path::{Path, PathBuf};
@@ -21,8 +22,8 @@ use super::median_p99;
 use crate::cli::CliError;
 use crate::cli::ik::is_ok;
 
-/// casadi+IPOPT's median on the random set (`tests/data/README.md`), µs.
-pub const IPOPT_MEDIAN_US: f64 = 1800.0;
+/// The IPOPT peer, relative to the repository root.
+const IPOPT_SCRIPT: &str = "scripts/ipopt/ik_ipopt.py";
 
 /// A relative cost gap at most this counts as "at the best optimum".
 pub const OPTIMUM_GAP: f64 = 1e-9;
@@ -39,6 +40,26 @@ pub struct IkBenchArgs {
     /// Random targets for the load-dependent (adaptive) part.
     #[arg(long, default_value_t = 1000)]
     pub adaptive_targets: usize,
+    /// Python with casadi for the IPOPT peer (`scripts/ipopt/requirements.txt`).
+    #[arg(long, default_value = ".venv/bin/python")]
+    pub peer_python: PathBuf,
+}
+
+/// Runs the IPOPT peer on the random set: its JSON summary, or why it did not run.
+fn ipopt_peer(python: &Path, data: &Path) -> Result<serde_json::Value, String> {
+    let out = std::process::Command::new(python)
+        .arg(IPOPT_SCRIPT)
+        .arg("--data")
+        .arg(data)
+        .output()
+        .map_err(|e| format!("{}: {e}", python.display()))?;
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let last = err.lines().last().unwrap_or("").to_owned();
+        return Err(format!("{IPOPT_SCRIPT} failed ({}): {last}", out.status));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.trim()).map_err(|e| format!("{IPOPT_SCRIPT} printed no summary: {e}"))
 }
 
 /// Reads an answer-key CSV (`x,y,f_best,q1..`): rows of numbers.
@@ -111,10 +132,24 @@ pub fn run(args: &IkBenchArgs) -> Result<(), CliError> {
         100.0 * at_best as f64 / n,
         iterations as f64 / reached.max(1) as f64
     );
-    println!(
-        "  IPOPT median {IPOPT_MEDIAN_US} µs: {:.0}× faster",
-        IPOPT_MEDIAN_US / median
-    );
+    match ipopt_peer(&args.peer_python, &args.data) {
+        Ok(peer) => {
+            let num = |k: &str| peer[k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "  {} on the same targets, this run: median {:.0} µs, p99 {:.0} µs, reached {:.1} %, at the best optimum {:.1} % (gap ≤ {:e}); median ratio {:.0}×",
+                peer["solver"].as_str().unwrap_or("IPOPT"),
+                num("median_us"),
+                num("p99_us"),
+                num("reached_pct"),
+                num("at_best_pct"),
+                num("gap"),
+                num("median_us") / median
+            );
+        }
+        Err(why) => println!(
+            "  IPOPT peer not run ({why}); for it: .venv/bin/python -m pip install -r scripts/ipopt/requirements.txt"
+        ),
+    }
 
     // The path, warm-started point to point.
     for method in [Method::Barrier, Method::Unweighted] {

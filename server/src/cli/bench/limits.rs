@@ -1,7 +1,8 @@
 //! `pneumarm bench limits`: the cost of the load-dependent limits (docs/design.md §2.5): building
 //! `LoadLimits` (the fit of ξ) and its fit error, then per call q ↦ q_max(q) and q ↦ [θ_lo, θ_hi]
 //! for all joints (target ≤ 1 µs), the exact interval, and the controller's pressure pair and
-//! slopes for one joint, on seeded random poses inside the design range.
+//! slopes for one joint, on seeded random poses inside the design range; then the slopes at the
+//! working point docs/limits.md quotes.
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -119,5 +120,25 @@ pub fn run(args: &LimitsBenchArgs) -> Result<(), CliError> {
         black_box(surface.pressure_slopes(q[0], tau_of(q))).ok();
     });
     println!("pressure_slopes, one joint: median {m:.0} ns, p99 {p:.0} ns per call");
+    // The working point docs/limits.md quotes for the gain schedule.
+    let (theta_deg, tau_nm) = (10.0_f64, 1.0);
+    match surface.pressure_slopes(theta_deg.to_radians(), tau_nm) {
+        Ok(sl) => {
+            let bar = |pa: f64| pa / 1e5;
+            let [c, e] = [sl.contracting, 1 - sl.contracting];
+            println!(
+                "slopes at θ = {theta_deg}°, τ = {tau_nm} N·m: pair ({:.3}, {:.3}) bar; isotorque ∂P/∂θ {:+.2} bar/rad (contracting muscle {}), {:+.2} bar/rad (stretching muscle {}); feed-forward pair dP/dθ ({:+.2}, {:+.2}) bar/rad",
+                bar(sl.pressure_pa[0]),
+                bar(sl.pressure_pa[1]),
+                bar(sl.dp_dtheta_pa_per_rad[c]),
+                c + 1,
+                bar(sl.dp_dtheta_pa_per_rad[e]),
+                e + 1,
+                bar(sl.feedforward_dp_dtheta_pa_per_rad[0]),
+                bar(sl.feedforward_dp_dtheta_pa_per_rad[1]),
+            );
+        }
+        Err(e) => println!("slopes at θ = {theta_deg}°, τ = {tau_nm} N·m: {e}"),
+    }
     Ok(())
 }

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use pneumarm::config::ArmConfig;
+use pneumarm::protocol::ErrorCode;
 use pneumarm_server::api::{app, openapi::ApiDoc};
 use serde_json::Value;
 use tower::ServiceExt;
@@ -169,9 +170,9 @@ fn api_md_documents_every_websocket_message_event_and_mode() {
     }
 }
 
-/// The codes the server emits, read from its source: the string after `StatusCode::X,` and the
-/// second argument of `ApiError::new` (REST and WebSocket errors), the code of `raise_fault` / `push_fault` (loop faults) and every `"can_…"`
-/// literal (the CAN master's faults).
+/// The codes the server emits, read from its source: every `ErrorCode::Variant` named in
+/// `server/src` (REST and WebSocket errors, loop and CAN faults), as its wire name. Codes the
+/// enum holds but the server does not use yet are not emitted.
 fn emitted_codes() -> BTreeSet<String> {
     let mut files = Vec::new();
     let mut dirs = vec![repo().join("server/src")];
@@ -185,50 +186,21 @@ fn emitted_codes() -> BTreeSet<String> {
             }
         }
     }
-    let literal_after = |text: &str, at: usize| -> Option<String> {
-        let rest = text[at..].trim_start();
-        let rest = rest.strip_prefix('"')?;
-        let end = rest.find('"')?;
-        let code = &rest[..end];
-        (!code.is_empty() && code.bytes().all(|b| b.is_ascii_lowercase() || b == b'_'))
-            .then(|| code.to_owned())
-    };
+    let wire: std::collections::BTreeMap<String, &str> = ErrorCode::ALL
+        .iter()
+        .map(|c| (format!("{c:?}"), c.as_str()))
+        .collect();
     let mut codes = BTreeSet::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();
-        for (i, _) in text.match_indices("StatusCode::") {
-            let i = i + "StatusCode::".len();
-            let after = &text[i..];
-            let name_end = after
-                .find(|c: char| !(c.is_ascii_uppercase() || c == '_'))
+        for (i, _) in text.match_indices("ErrorCode::") {
+            let after = &text[i + "ErrorCode::".len()..];
+            let end = after
+                .find(|c: char| !c.is_ascii_alphanumeric())
                 .unwrap_or(after.len());
-            if after[name_end..].starts_with(',') {
-                codes.extend(literal_after(&text, i + name_end + 1));
+            if let Some(code) = wire.get(&after[..end]) {
+                codes.insert((*code).to_owned());
             }
-        }
-        // `ApiError::new(status_expr, "code", ..)` with a computed status.
-        for (i, _) in text.match_indices("ApiError::new(") {
-            let args = &text[i + "ApiError::new(".len()..];
-            let mut depth = 0;
-            let comma = args.char_indices().find(|&(_, c)| {
-                match c {
-                    '(' => depth += 1,
-                    ')' => depth -= 1,
-                    _ => {}
-                }
-                c == ',' && depth == 0
-            });
-            if let Some((at, _)) = comma {
-                codes.extend(literal_after(args, at + 1));
-            }
-        }
-        for pat in ["raise_fault(now_s,", "push_fault(now_s,"] {
-            for (i, _) in text.match_indices(pat) {
-                codes.extend(literal_after(&text, i + pat.len()));
-            }
-        }
-        for (i, _) in text.match_indices("\"can_") {
-            codes.extend(literal_after(&text, i));
         }
     }
     codes

@@ -354,7 +354,7 @@ mod tests {
     use super::*;
 
     /// A mid-size joint-1 step on the mismatched plant settles inside its hold with the tuned
-    /// proposed controller (the whole-arm mode and the hysteresis used to keep it ringing).
+    /// proposed controller (the whole-arm mode and the hysteresis could keep it ringing).
     #[test]
     fn proposed_settles_a_joint_1_step_on_the_mismatched_plant() {
         let cfg = ArmConfig::builtin().unwrap();
@@ -405,7 +405,7 @@ mod tests {
         );
     }
 
-    /// The two joint-1 steps that used to hunt (20° → 0° at rest, 15° → 5° leaning) settle on
+    /// The two hardest joint-1 steps (20° → 0° at rest, 15° → 5° leaning) settle on
     /// the mismatched plant and then stay inside their 2 % band for the rest of a longer hold:
     /// no limit cycle through the muscles' hysteresis and no slow creep of a wound-up integral.
     #[test]

@@ -11,7 +11,7 @@ const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
 // The plant behind the server: `ideal` (a first-order stand-in the server ships for tests) by
 // default. The simulated arm passes these tests in most runs, but its hold is not yet inside the
-// click test's 5 mm every time (a clean CI run measured 6.8 mm): README, the console section.
+// click test's 5 mm every time (a clean CI run measured 6.8 mm): docs/results.md, "Console".
 // PNEUMARM_E2E_PLANT=sim runs the same tests on the simulator.
 const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
 

@@ -1,5 +1,5 @@
 // How long the arm behind `pneumarm serve` takes to bring the tool to the goals the browser test
-// clicks: the figure that decides which plant the e2e runs on (README, the console section).
+// clicks: the figure that decides which plant the e2e runs on (docs/results.md, "Console").
 // `npm run settle` (PNEUMARM_E2E_PLANT=sim|ideal, default sim here); a release server build first.
 // Prints, per goal, the distance left after 1, 2, 4 and 8 s, and the time after which the tool
 // stays within 3 mm of the goal with the server in `holding` (what the click test waits for).

@@ -5,7 +5,6 @@
 pub mod api;
 pub mod can;
 pub mod cli;
-pub mod experiments;
-pub mod figures;
+pub mod lab;
 pub mod plant;
 pub mod runtime;

@@ -5,15 +5,11 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-pub mod bench;
 pub mod can_nodes;
 pub mod config;
-pub mod figure;
 pub mod ik;
 pub mod limits;
 pub mod serve;
-pub mod step_test;
-pub mod tune;
 
 /// An error that ends the command.
 #[derive(Debug, thiserror::Error)]
@@ -50,9 +46,9 @@ pub enum Command {
     /// Solve the redundancy resolution for every target of a CSV file (one row out per row in).
     Ik(ik::IkArgs),
     /// Measure the figures of docs/design.md §7 (`bench ik`, ...); build with --release.
-    Bench(bench::BenchArgs),
+    Bench(crate::lab::bench::BenchArgs),
     /// Redraw one of the paper's figures as SVG (`figure fig4 --out docs/fig4.svg`).
-    Figure(figure::FigureArgs),
+    Figure(crate::lab::cli::figure::FigureArgs),
     /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
     Limits(limits::LimitsArgs),
     /// Run the arm (simulated by default) in the real-time loop behind the REST/WebSocket API
@@ -62,9 +58,9 @@ pub enum Command {
     CanNodes(can_nodes::CanNodesArgs),
     /// Run a suite of joint steps on the simulated arm and report rise time, overshoot, settling,
     /// IAE and steady-state error per controller.
-    StepTest(step_test::StepTestArgs),
+    StepTest(crate::lab::cli::step_test::StepTestArgs),
     /// Tune both controllers by the same procedure on the training steps; prints the gains.
-    Tune(tune::TuneArgs),
+    Tune(crate::lab::cli::tune::TuneArgs),
 }
 
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
@@ -89,13 +85,13 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Config(args) => config::run(&args),
         Command::Ik(args) => ik::run(&args),
-        Command::Bench(args) => bench::run(&args),
-        Command::Figure(args) => figure::run(&args),
+        Command::Bench(args) => crate::lab::bench::run(&args),
+        Command::Figure(args) => crate::lab::cli::figure::run(&args),
         Command::Limits(args) => limits::run(&args),
         Command::Serve(args) => serve::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
-        Command::StepTest(args) => step_test::run(&args),
-        Command::Tune(args) => tune::run(&args),
+        Command::StepTest(args) => crate::lab::cli::step_test::run(&args),
+        Command::Tune(args) => crate::lab::cli::tune::run(&args),
     }
 }
 

@@ -9,7 +9,7 @@ use pneumarm::protocol::ControllerKind;
 use pneumarm::sim::params::ValvePreset;
 
 use super::{LinePlot, PALETTE, Series};
-use crate::experiments::{RunOptions, StepOutcome, StepSpec, run_step};
+use crate::lab::experiments::{RunOptions, StepOutcome, StepSpec, run_step};
 
 /// The steps drawn: joint 1 from rest to these angles, deg.
 pub const TARGETS_DEG: [f64; 3] = [5.0, 10.0, 20.0];

@@ -7,10 +7,10 @@ use std::path::PathBuf;
 use clap::Args;
 use pneumarm::protocol::ControllerKind;
 
-use super::CliError;
 use super::step_test::{Valves, Which, kinds, name};
-use crate::experiments::tune::{DEFAULT_BUDGET, tune};
-use crate::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
+use crate::cli::CliError;
+use crate::lab::experiments::tune::{DEFAULT_BUDGET, tune};
+use crate::lab::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
 
 /// Arguments of `pneumarm tune`.
 #[derive(Debug, Args)]
@@ -37,7 +37,7 @@ pub struct TuneArgs {
 
 /// Runs `pneumarm tune`.
 pub fn run(args: &TuneArgs) -> Result<(), CliError> {
-    let cfg = super::config::load(args.config.as_deref())?;
+    let cfg = crate::cli::config::load(args.config.as_deref())?;
     let training = match &args.suite {
         Some(p) => super::step_test::load_suite(Some(p), cfg.n())?,
         None => Suite::from_json(TUNING_SUITE_JSON, cfg.n())

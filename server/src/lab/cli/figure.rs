@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use super::CliError;
-use crate::figures;
+use crate::cli::CliError;
+use crate::lab::figures;
 
 /// The figures that can be drawn.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -62,21 +62,21 @@ pub fn run(args: &FigureArgs) -> Result<(), CliError> {
     match args.name {
         FigureName::Fig4 => figures::fig4::render(&args.data, &out)?,
         FigureName::Fig6 => {
-            figures::fig6::render(&super::config::load(args.config.as_deref())?, &out)?
+            figures::fig6::render(&crate::cli::config::load(args.config.as_deref())?, &out)?
         }
         FigureName::Fig8 => {
-            figures::fig8::render(&super::config::load(args.config.as_deref())?, &out)?
+            figures::fig8::render(&crate::cli::config::load(args.config.as_deref())?, &out)?
         }
         FigureName::Fig9 => {
-            figures::fig9::render(&super::config::load(args.config.as_deref())?, &out)?
+            figures::fig9::render(&crate::cli::config::load(args.config.as_deref())?, &out)?
         }
         FigureName::Fig11 => figures::fig11::render(
-            &super::config::load(args.config.as_deref())?,
+            &crate::cli::config::load(args.config.as_deref())?,
             pneumarm::sim::params::ValvePreset::Fast,
             &out,
         )?,
         FigureName::Fig11Slow => figures::fig11::render(
-            &super::config::load(args.config.as_deref())?,
+            &crate::cli::config::load(args.config.as_deref())?,
             pneumarm::sim::params::ValvePreset::Slow,
             &out,
         )?,

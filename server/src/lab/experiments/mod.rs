@@ -17,9 +17,9 @@ use pneumarm::sim::{SimOptions, Simulator};
 use serde::{Deserialize, Serialize};
 
 /// The default suite, `assets/step_suite.json`, compiled in.
-pub const DEFAULT_SUITE_JSON: &str = include_str!("../../../assets/step_suite.json");
+pub const DEFAULT_SUITE_JSON: &str = include_str!("../../../../assets/step_suite.json");
 /// The tuning set, `assets/tuning_steps.json`: other steps than the suite's.
-pub const TUNING_SUITE_JSON: &str = include_str!("../../../assets/tuning_steps.json");
+pub const TUNING_SUITE_JSON: &str = include_str!("../../../../assets/tuning_steps.json");
 
 /// Time the loop holds the start before the step, so every step starts settled, s.
 pub const SETTLE_S: f64 = 1.5;

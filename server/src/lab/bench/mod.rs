@@ -3,7 +3,7 @@
 
 use clap::{Args, Subcommand};
 
-use super::CliError;
+use crate::cli::CliError;
 
 pub mod ik;
 pub mod limits;

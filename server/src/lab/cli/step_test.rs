@@ -10,8 +10,8 @@ use pneumarm::protocol::ControllerKind;
 use pneumarm::sim::params::ValvePreset;
 use serde_json::json;
 
-use super::CliError;
-use crate::experiments::{
+use crate::cli::CliError;
+use crate::lab::experiments::{
     DEFAULT_SUITE_JSON, RunOptions, StepOutcome, Suite, Summary, run_suite, summarise,
 };
 
@@ -128,7 +128,7 @@ pub fn name(kind: ControllerKind) -> &'static str {
 
 /// Runs `pneumarm step-test`.
 pub fn run(args: &StepTestArgs) -> Result<(), CliError> {
-    let cfg = super::config::load(args.config.as_deref())?;
+    let cfg = crate::cli::config::load(args.config.as_deref())?;
     let suite = load_suite(args.suite.as_deref(), cfg.n())?;
     let mut csv = match &args.out {
         Some(p) => {

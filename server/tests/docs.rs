@@ -313,3 +313,76 @@ fn config_md_documents_every_key_of_the_built_in_arm_with_its_value() {
         problems.join("\n")
     );
 }
+
+/// Text files of the repository that may name other files (sources, docs, configs, scripts).
+fn text_files() -> Vec<PathBuf> {
+    let skip = ["target", "node_modules", "web-dist"];
+    let mut files = Vec::new();
+    let mut dirs = vec![repo()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            if name.starts_with('.') || skip.contains(&name.as_str()) {
+                continue;
+            }
+            if p.is_dir() {
+                dirs.push(p);
+            } else if ["rs", "md", "toml", "js", "py", "sh", "html", "json"]
+                .iter()
+                .any(|x| p.extension().is_some_and(|e| e == *x))
+                && name != "package-lock.json"
+            {
+                files.push(p);
+            }
+        }
+    }
+    files
+}
+
+#[test]
+fn every_repository_path_the_code_and_docs_name_exists() {
+    let tops = [
+        "shared/",
+        "server/",
+        "frontend/",
+        "tests/",
+        "assets/",
+        "docs/",
+        "scripts/",
+        "xtask/",
+    ];
+    let path_char = |c: char| c.is_ascii_alphanumeric() || "_.-/".contains(c);
+    let files = text_files();
+    assert!(files.len() > 100, "{}", files.len());
+    let mut dead = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap_or_default();
+        for top in tops {
+            for (i, _) in text.match_indices(top) {
+                if text[..i].chars().next_back().is_some_and(path_char) {
+                    continue; // part of a longer path (`../shared/`, `src/tests/`)
+                }
+                let rest = &text[i..];
+                let len = rest.find(|c: char| !path_char(c)).unwrap_or(rest.len());
+                let path = rest[..len].trim_end_matches(['.', '-']);
+                // `shared/src/{a,b}.rs` and generated folders are not single paths.
+                let generated = ["node_modules", "target/", "web-dist"];
+                if rest[len..].starts_with('{') || generated.iter().any(|g| path.contains(g)) {
+                    continue;
+                }
+                if !repo().join(path).exists() {
+                    let rel = f.strip_prefix(repo()).unwrap_or(f).display().to_string();
+                    dead.push(format!("{rel}: {path}"));
+                }
+            }
+        }
+    }
+    dead.sort();
+    dead.dedup();
+    assert!(
+        dead.is_empty(),
+        "names of files that do not exist:\n{}",
+        dead.join("\n")
+    );
+}

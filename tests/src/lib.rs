@@ -1,4 +1,4 @@
-//! Helpers for the end-to-end tests in `tests/tests/`: locate the built `pneumarm` binary, start it
+//! Helpers for this crate's end-to-end tests: locate the built `pneumarm` binary, start it
 //! on a free loopback port and stop it when the test ends.
 
 use std::path::PathBuf;

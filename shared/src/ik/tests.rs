@@ -1,4 +1,4 @@
-//! Tests of the IK solver: properties on random chains and the `tests/data/ik` sets.
+//! Tests of the IK solver: properties on random chains and the `tests/data` sets.
 
 use super::*;
 use crate::ik::path::PathSolver;

@@ -95,3 +95,86 @@ fn bad_input_exits_2() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
 }
+
+/// `--plants N`: one summary per drawn plant with its seed, the worst-plant summary, and the
+/// batch's wall and CPU time on stderr; `--plants 0`, a non-number, an inverted range or an
+/// unknown `[sim.truth]` model exit 2 naming what is wrong.
+#[test]
+fn drawn_plants_report_and_bad_batches() {
+    let suite = temp(
+        "one.json",
+        r#"{"steps":[{"joint":5,"from_deg":0,"to_deg":5,"pose_deg":[0,0,0,0,0,0],"hold_s":0.5}]}"#,
+    );
+    let out = bin()
+        .args([
+            "step-test",
+            "--json",
+            "--plants",
+            "2",
+            "--plant-seed",
+            "40",
+            "--suite",
+        ])
+        .arg(&suite)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("wall") && err.contains("CPU") && err.contains("load average"),
+        "{err}"
+    );
+    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for c in doc["controllers"].as_array().unwrap() {
+        let plants = c["plants"].as_array().unwrap();
+        assert_eq!(plants.len(), 2);
+        assert_eq!(plants[0]["seed"], 40);
+        assert_eq!(plants[1]["seed"], 41);
+        let worst = &c["summary_worst"];
+        for key in [
+            "iae_rad_s",
+            "settling_time_s",
+            "overshoot_pct",
+            "unsettled",
+            "falls",
+        ] {
+            assert!(
+                plants[0]["summary"].get(key).is_some(),
+                "plant summary lacks {key}"
+            );
+            assert!(worst.get(key).is_some(), "summary_worst lacks {key}");
+        }
+        let most = plants
+            .iter()
+            .map(|p| p["summary"]["iae_rad_s"].as_f64().unwrap())
+            .fold(0.0, f64::max);
+        assert_eq!(worst["iae_rad_s"].as_f64().unwrap(), most);
+        // The nominal plant's fields stay.
+        assert!(c["summary"]["iae_rad_s"].as_f64().unwrap() > 0.0);
+    }
+    for bad in ["0", "many"] {
+        let out = bin().args(["step-test", "--plants", bad]).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "--plants {bad}");
+    }
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/arm.toml"))
+        .unwrap();
+    for (from, to, named) in [
+        (
+            "hysteresis_scale = [0.5, 2.0]",
+            "hysteresis_scale = [2.0, 0.5]",
+            "sim.uncertainty.hysteresis_scale",
+        ),
+        ("muscle = \"tondu\"", "muscle = \"hill\"", "hill"),
+    ] {
+        assert!(text.contains(from), "{from}");
+        let cfg = temp("bad_arm.toml", &text.replacen(from, to, 1));
+        let out = bin()
+            .args(["step-test", "--config"])
+            .arg(&cfg)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains(named), "{err}");
+    }
+}

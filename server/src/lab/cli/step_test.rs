@@ -12,7 +12,7 @@ use serde_json::json;
 
 use crate::cli::CliError;
 use crate::lab::bench::machine::{machine_load, process_cpu_s};
-use crate::lab::experiments::plants::{Distribution, run_plants};
+use crate::lab::experiments::plants::{Batch, Distribution, run_plants};
 use crate::lab::experiments::{
     DEFAULT_SUITE_JSON, RunOptions, StepOutcome, Suite, Summary, run_suite, summarise,
 };
@@ -290,8 +290,13 @@ fn run_batch(
             t0.elapsed().as_secs_f64()
         );
     };
-    let dists = run_plants(cfg, kinds, suite, opts, plants, seed0, workers, &progress)
-        .map_err(anyhow::Error::from)?;
+    let batch = Batch {
+        plants,
+        seed0,
+        workers,
+    };
+    let dists =
+        run_plants(cfg, kinds, suite, opts, batch, &progress).map_err(anyhow::Error::from)?;
     let wall_s = t0.elapsed().as_secs_f64();
     let cpu = match (cpu0, process_cpu_s()) {
         (Some(a), Some(b)) => format!(

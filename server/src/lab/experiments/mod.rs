@@ -498,4 +498,35 @@ mod tests {
             );
         }
     }
+
+    /// On two plants drawn around the default truth plant (Tondu muscle, Maxwell-slip
+    /// hysteresis, ISO 6358 flow, Stribeck friction), the proposed controller's IAE on three
+    /// suite steps is well below the baseline's on each plant, and it never lets a joint fall to
+    /// its stop (docs/control.md, "Truth plant").
+    #[test]
+    fn proposed_beats_the_baseline_on_drawn_truth_plants() {
+        let cfg = ArmConfig::builtin().unwrap();
+        let all = Suite::from_json(DEFAULT_SUITE_JSON, cfg.n()).unwrap();
+        // Joint 1 at rest, joint 1 leaning, joint 5 at rest: the heavy and a light joint.
+        let suite = Suite {
+            steps: [2, 7, 11].iter().map(|&k| all.steps[k].clone()).collect(),
+        };
+        for seed in [1, 2] {
+            let opts = RunOptions {
+                valves: ValvePreset::Fast,
+                features: Features::default(),
+                seed,
+                record: false,
+                plant: Some(cfg.sim.uncertainty.draw(cfg.n(), seed)),
+            };
+            let run =
+                |kind| summarise(&suite, &run_suite(&cfg, kind, None, &suite, &opts).unwrap());
+            let (p, b) = (run(ControllerKind::Proposed), run(ControllerKind::Baseline));
+            assert_eq!(p.falls, 0, "plant {seed}: {p:?}");
+            assert!(
+                p.iae_rad_s < 0.5 * b.iae_rad_s,
+                "plant {seed}: proposed {p:?} vs baseline {b:?}"
+            );
+        }
+    }
 }

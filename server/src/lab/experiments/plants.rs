@@ -97,23 +97,38 @@ impl Distribution {
     }
 }
 
-/// Runs every controller of `kinds` on `plants` drawn plants (seeds `seed0`, `seed0 + 1`, …)
-/// on `workers` threads; `progress(done, total)` after each plant. Returns one distribution per
-/// controller, in the order of `kinds`.
+/// Which plants a batch draws and how many threads run them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Batch {
+    /// Number of plants.
+    pub plants: usize,
+    /// Seed of the first: plant i uses `seed0 + i`.
+    pub seed0: u64,
+    /// Worker threads.
+    pub workers: usize,
+}
+
+/// One plant's summaries, one per controller.
+type PlantResult = Result<Vec<PlantSummary>, ExperimentError>;
+
+/// Runs every controller of `kinds` on the plants of `batch`; `progress(done, total)` after
+/// each plant. Returns one distribution per controller, in the order of `kinds`.
 pub fn run_plants(
     cfg: &ArmConfig,
     kinds: &[ControllerKind],
     suite: &Suite,
     opts: &RunOptions,
-    plants: usize,
-    seed0: u64,
-    workers: usize,
+    batch: Batch,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Vec<Distribution>, ExperimentError> {
+    let Batch {
+        plants,
+        seed0,
+        workers,
+    } = batch;
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<Vec<PlantSummary>, ExperimentError>>>> =
-        Mutex::new((0..plants).map(|_| None).collect());
+    let results: Mutex<Vec<Option<PlantResult>>> = Mutex::new((0..plants).map(|_| None).collect());
     let n = cfg.n();
     std::thread::scope(|scope| {
         for w in 0..workers.clamp(1, plants.max(1)) {
@@ -131,7 +146,7 @@ pub fn run_plants(
                             plant: Some(cfg.sim.uncertainty.draw(n, seed)),
                             ..opts.clone()
                         };
-                        let one: Result<Vec<PlantSummary>, ExperimentError> = kinds
+                        let one: PlantResult = kinds
                             .iter()
                             .map(|&kind| {
                                 let outcomes = run_suite(cfg, kind, None, suite, &plant_opts)?;

@@ -161,15 +161,19 @@ mod tests {
 
     #[test]
     fn bad_ranges_name_the_key_and_value() {
-        let mut u = UncertaintyConfig::default();
-        u.hysteresis_scale = [2.0, 0.5];
+        let u = UncertaintyConfig {
+            hysteresis_scale: [2.0, 0.5],
+            ..UncertaintyConfig::default()
+        };
         let e = u.validate().unwrap_err().to_string();
         assert!(
             e.contains("sim.uncertainty.hysteresis_scale") && e.contains("[2, 0.5]"),
             "{e}"
         );
-        let mut u = UncertaintyConfig::default();
-        u.mass_pct = -1.0;
+        let u = UncertaintyConfig {
+            mass_pct: -1.0,
+            ..UncertaintyConfig::default()
+        };
         let e = u.validate().unwrap_err().to_string();
         assert!(
             e.contains("sim.uncertainty.mass_pct") && e.contains("-1"),

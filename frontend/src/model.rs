@@ -143,6 +143,14 @@ impl Console {
                             goal_m[1] * 1e3
                         )
                     }
+                    EventKind::RecordingStarted { path } => format!("recording {path}"),
+                    EventKind::RecordingStopped { path, error: None } => {
+                        format!("recording stopped: {path}")
+                    }
+                    EventKind::RecordingStopped {
+                        path,
+                        error: Some(e),
+                    } => format!("recording failed ({path}): {e}"),
                 };
                 if self.events.len() == EVENT_LINES {
                     self.events.pop_front();

@@ -8,4 +8,5 @@ pub mod cli;
 pub mod experiments;
 pub mod figures;
 pub mod plant;
+pub mod record;
 pub mod runtime;

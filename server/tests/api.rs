@@ -305,6 +305,8 @@ async fn the_openapi_document_lists_every_route() {
         ("/api/reset", "post"),
         ("/api/controller", "put"),
         ("/api/history", "get"),
+        // POST/DELETE would start a recording in the working directory: tests/recording.rs.
+        ("/api/recording", "get"),
     ] {
         assert!(
             paths.get(p).and_then(|x| x.get(m)).is_some(),
@@ -320,7 +322,7 @@ async fn the_openapi_document_lists_every_route() {
     }
     assert_eq!(
         paths.len(),
-        11,
+        12,
         "undocumented or extra paths: {:?}",
         paths.keys()
     );

@@ -50,6 +50,7 @@ impl ConfigError {
 
 /// How the base is fixed in the world; sets gravity in the base frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Mounting {
     /// Vertical plane, gravity along −y of the base frame (with base 90° the arm stands up).
@@ -74,6 +75,7 @@ impl Mounting {
 
 /// `[chain]`: the planar chain's geometry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ChainConfig {
     /// Number of segments (= joints), 2..=12.
@@ -90,6 +92,7 @@ pub struct ChainConfig {
 
 /// `[limits]`: fixed joint limits (the paper's design range) and the mechanical stops.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct LimitsConfig {
     /// Symmetric design limit q_max per joint for fixed-limit IK, degrees.
@@ -100,6 +103,7 @@ pub struct LimitsConfig {
 
 /// `[masses]`: what the muscles must hold (DESIGN.md §2.2); read by [`crate::masses::MassModel`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct MassesConfig {
     /// Mass per segment (link, both muscles, fittings, valve block), kg.
@@ -116,6 +120,7 @@ pub struct MassesConfig {
 
 /// What the valves do in an e-stop (DESIGN.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum SafeState {
     /// Close the valves and keep the enclosed air: an upright arm does not collapse.
@@ -127,6 +132,7 @@ pub enum SafeState {
 
 /// `[control]`: the control loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ControlConfig {
     /// Loop rate in Hz.
@@ -246,6 +252,7 @@ impl Default for ControlConfig {
 
 /// `[safety]`: supervisor settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct SafetyConfig {
     /// Valve state on e-stop.
@@ -269,8 +276,83 @@ impl Default for SafetyConfig {
     }
 }
 
+/// How recorded chunks are compressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum RecordingCompression {
+    /// Zstandard, the MCAP tools' default.
+    #[default]
+    Zstd,
+    /// Uncompressed chunks.
+    None,
+}
+
+/// `[recording]`: MCAP recordings of the control loop.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct RecordingConfig {
+    /// Directory of the recordings `POST /api/recording` starts (relative: to the server's
+    /// working directory); created when missing.
+    #[serde(default = "default_recording_dir")]
+    pub dir: String,
+    /// Chunk compression.
+    #[serde(default)]
+    pub compression: RecordingCompression,
+    /// A recording continues in a new file once its file passes this size, MB (10⁶ bytes).
+    #[serde(default = "default_max_file_mb")]
+    pub max_file_mb: f64,
+}
+
+fn default_recording_dir() -> String {
+    "recordings".into()
+}
+
+fn default_max_file_mb() -> f64 {
+    1024.0
+}
+
+impl Default for RecordingConfig {
+    fn default() -> Self {
+        Self {
+            dir: default_recording_dir(),
+            compression: RecordingCompression::default(),
+            max_file_mb: default_max_file_mb(),
+        }
+    }
+}
+
+/// `[server]`: the HTTP side's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct ServerConfig {
+    /// Web origins (`scheme://host[:port]`) allowed to open `/foxglove` from a browser; the
+    /// desktop apps send no `Origin` and are always let in.
+    #[serde(default)]
+    pub foxglove_origins: Vec<String>,
+    /// Highest rate of each `/foxglove` channel, Hz (the loop's states are decimated to it).
+    #[serde(default = "default_foxglove_rate_hz")]
+    pub foxglove_rate_hz: f64,
+}
+
+fn default_foxglove_rate_hz() -> f64 {
+    60.0
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            foxglove_origins: Vec::new(),
+            foxglove_rate_hz: default_foxglove_rate_hz(),
+        }
+    }
+}
+
 /// The whole arm, as loaded from TOML and validated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ArmConfig {
     /// Geometry.
@@ -294,6 +376,12 @@ pub struct ArmConfig {
     /// Plant simulation.
     #[serde(default)]
     pub sim: crate::sim::params::SimConfig,
+    /// MCAP recordings.
+    #[serde(default)]
+    pub recording: RecordingConfig,
+    /// The HTTP side.
+    #[serde(default)]
+    pub server: ServerConfig,
 }
 
 /// Expands a per-joint list (one value for all, or one per joint) and checks every value.
@@ -459,6 +547,38 @@ impl ArmConfig {
                 wd,
                 "must be > 0",
             ));
+        }
+        let mb = self.recording.max_file_mb;
+        if !(mb.is_finite() && mb >= 1.0) {
+            return Err(ConfigError::invalid(
+                "recording.max_file_mb",
+                mb,
+                "must be ≥ 1",
+            ));
+        }
+        if self.recording.dir.is_empty() {
+            return Err(ConfigError::invalid(
+                "recording.dir",
+                "\"\"",
+                "must name a directory",
+            ));
+        }
+        let fox_hz = self.server.foxglove_rate_hz;
+        if !(fox_hz.is_finite() && fox_hz > 0.0 && fox_hz <= 1000.0) {
+            return Err(ConfigError::invalid(
+                "server.foxglove_rate_hz",
+                fox_hz,
+                "must be in (0, 1000]",
+            ));
+        }
+        for (i, o) in self.server.foxglove_origins.iter().enumerate() {
+            if !(o.starts_with("http://") || o.starts_with("https://")) || o.ends_with('/') {
+                return Err(ConfigError::invalid(
+                    format!("server.foxglove_origins[{}]", i + 1),
+                    o,
+                    "must be an origin: http(s)://host[:port], no path",
+                ));
+            }
         }
         let margin = self.control.reference_margin_deg;
         if !(margin.is_finite() && (0.0..=10.0).contains(&margin)) {

@@ -16,6 +16,7 @@ use crate::muscle::Muscle;
 
 /// `[joint]`: the attachment geometry every joint shares (the paper's symbols).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct JointConfig {
     /// Lateral offset r_u of the upper attachment from the joint axis, m.

@@ -13,6 +13,7 @@ pub const PROTOCOL_VERSION: u32 = 1;
 /// Supervisor mode (DESIGN.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// Powered, not yet commanded.
@@ -42,6 +43,7 @@ impl Mode {
 /// Which joint controller runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ControllerKind {
     /// Feed-forward from the torque surface, gain-scheduled PI, delay compensation (section V).
@@ -54,6 +56,7 @@ pub enum ControllerKind {
 /// A fault as published.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Fault {
     /// Machine-readable code, e.g. `heartbeat_lost`.
     pub code: String,
@@ -64,6 +67,7 @@ pub struct Fault {
 /// Control-loop timing as published.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct LoopStats {
     /// Configured rate, Hz.
     pub rate_hz: f64,
@@ -83,9 +87,13 @@ pub struct LoopStats {
 /// The published state of the arm (REST `GET /api/state`, WebSocket `state`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct State {
     /// Seconds since the server started.
     pub time_s: f64,
+    /// The control loop's cycle number (from 1; recordings hold every one).
+    #[serde(default)]
+    pub cycle: u64,
     /// Supervisor mode.
     pub mode: Mode,
     /// Active controller.
@@ -116,6 +124,7 @@ pub struct State {
 /// What an event reports.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum EventKind {
     /// The supervisor changed mode.
@@ -137,11 +146,25 @@ pub enum EventKind {
         /// The goal, m.
         goal_m: [f64; 2],
     },
+    /// An MCAP recording started (its first file).
+    RecordingStarted {
+        /// The file written.
+        path: String,
+    },
+    /// An MCAP recording ended: asked to, or because writing failed (`error` says why).
+    RecordingStopped {
+        /// The last file written.
+        path: String,
+        /// Why writing failed, if it did (disk full, unwritable path).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        error: Option<String>,
+    },
 }
 
 /// Server → client WebSocket messages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ServerMsg {
     /// First message on every connection.
@@ -201,6 +224,7 @@ pub enum ServerMsg {
 /// Client → server WebSocket messages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMsg {
     /// Set the state rate (1-100 Hz).
@@ -291,6 +315,7 @@ impl ClientMsg {
 /// REST `POST /api/goal` body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct GoalRequest {
     /// Goal x, m.
@@ -305,6 +330,7 @@ pub struct GoalRequest {
 /// REST `POST /api/goal` answer (202).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct GoalAccepted {
     /// Planned duration, s.
     pub duration_s: f64,
@@ -315,6 +341,7 @@ pub struct GoalAccepted {
 /// REST `POST /api/joints` body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct JointsRequest {
     /// Joint goal, rad.
@@ -327,6 +354,7 @@ pub struct JointsRequest {
 /// REST `GET /api/ik` answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct IkAnswer {
     /// Joint solution, rad.
     pub q_rad: Vec<f64>,
@@ -339,6 +367,7 @@ pub struct IkAnswer {
 /// REST `PUT /api/controller` body.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ControllerRequest {
     /// Which controller.
@@ -348,6 +377,7 @@ pub struct ControllerRequest {
 /// One recorded loop sample of `GET /api/history`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct HistorySample {
     /// Seconds since the server started.
     pub time_s: f64,
@@ -368,6 +398,7 @@ pub struct HistorySample {
 /// REST `GET /api/history` answer: samples oldest first, decimated to `rate_hz`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct History {
     /// Sample rate of `samples`, Hz.
     pub rate_hz: f64,
@@ -378,14 +409,90 @@ pub struct History {
 /// REST `POST /api/stop|estop|reset` and `PUT /api/controller` answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct CommandAccepted {
     /// Mode after the command.
     pub mode: Mode,
 }
 
+/// REST `POST /api/recording` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct RecordingRequest {
+    /// File name inside `[recording] dir` (letters, digits, `-`, `_`, `.`; `.mcap` added when
+    /// missing); default: `pneumarm-<UTC time>.mcap`.
+    #[serde(default)]
+    pub name: Option<String>,
+}
+
+/// REST `GET|POST|DELETE /api/recording` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct RecordingStatus {
+    /// Whether a recording is being written.
+    pub active: bool,
+    /// The file being written, or the last one written.
+    pub path: Option<String>,
+    /// Messages written so far (or in all, once stopped).
+    pub messages: u64,
+    /// Bytes written so far, across the recording's files.
+    pub bytes: u64,
+    /// Cycles, events or commands that could not be written (queue full).
+    pub dropped: u64,
+    /// Why the last recording stopped on its own (disk full, unwritable path).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// What `POST /api/replay` asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum ReplayAction {
+    /// Play from where it stands.
+    Play,
+    /// Stop where it stands.
+    Pause,
+    /// Jump to `t_s`.
+    Seek,
+}
+
+/// REST `POST /api/replay` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct ReplayRequest {
+    /// What to do.
+    pub action: ReplayAction,
+    /// For `seek`: seconds from the recording's start.
+    #[serde(default)]
+    pub t_s: Option<f64>,
+    /// A new speed (0.01-100, 1 = real time).
+    #[serde(default)]
+    pub speed: Option<f64>,
+}
+
+/// REST `GET|POST /api/replay` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ReplayStatus {
+    /// The recording replayed.
+    pub path: String,
+    /// Whether it plays.
+    pub playing: bool,
+    /// Position, s from the recording's start.
+    pub t_s: f64,
+    /// Length of the recording, s.
+    pub duration_s: f64,
+    /// Playback speed (1 = real time).
+    pub speed: f64,
+}
+
 /// REST `GET /api/health` answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct Health {
     /// `ok`.
     pub status: String,
@@ -396,6 +503,7 @@ pub struct Health {
 /// The one REST error shape: `{"error":{"code":..,"message":..}}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct ErrorBody {
     /// The error.
     pub error: ErrorDetail,
@@ -404,6 +512,7 @@ pub struct ErrorBody {
 /// Inside [`ErrorBody`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 pub struct ErrorDetail {
     /// Machine-readable code.
     pub code: String,

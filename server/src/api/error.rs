@@ -76,8 +76,13 @@ impl ApiError {
     }
 }
 
+/// The code of an error response, attached to it for the command log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ErrorCodeTag(pub &'static str);
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
+        let code = self.code;
         let body = ErrorBody {
             error: ErrorDetail {
                 code: self.code.into(),
@@ -85,7 +90,24 @@ impl IntoResponse for ApiError {
                 closest_m: self.closest_m,
             },
         };
-        (self.status, axum::Json(body)).into_response()
+        let mut r = (self.status, axum::Json(body)).into_response();
+        r.extensions_mut().insert(ErrorCodeTag(code));
+        r
+    }
+}
+
+impl From<crate::record::RecordError> for ApiError {
+    fn from(e: crate::record::RecordError) -> Self {
+        use crate::record::RecordError as E;
+        use crate::record::file::FileError as F;
+        let (status, code) = match &e {
+            E::Active(_) => (StatusCode::CONFLICT, "recording_active"),
+            E::NotRecording => (StatusCode::CONFLICT, "not_recording"),
+            E::BadName(_) => (StatusCode::UNPROCESSABLE_ENTITY, "invalid"),
+            E::File(F::Exists(_)) => (StatusCode::CONFLICT, "file_exists"),
+            E::File(_) | E::Thread(_) => (StatusCode::INTERNAL_SERVER_ERROR, "recording_failed"),
+        };
+        Self::new(status, code, e.to_string())
     }
 }
 

@@ -19,16 +19,39 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
         let bytes = Bytes::from_request(req, state)
             .await
             .map_err(|e| ApiError::new(e.status(), "bad_body", e.body_text()))?;
-        serde_json::from_slice(&bytes).map(ApiJson).map_err(|e| {
-            use serde_json::error::Category;
-            match e.classify() {
-                Category::Data => ApiError::invalid(e.to_string()),
-                Category::Syntax | Category::Eof | Category::Io => {
-                    ApiError::bad_json(format!("body is not JSON: {e}"))
-                }
-            }
-        })
+        parse_json(&bytes).map(ApiJson)
     }
+}
+
+/// A JSON body that may be left out (empty: the type's default).
+#[derive(Debug, Clone)]
+pub struct ApiJsonOrEmpty<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned + Default> FromRequest<S> for ApiJsonOrEmpty<T> {
+    type Rejection = ApiError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
+        let bytes = Bytes::from_request(req, state)
+            .await
+            .map_err(|e| ApiError::new(e.status(), "bad_body", e.body_text()))?;
+        if bytes.iter().all(u8::is_ascii_whitespace) {
+            return Ok(Self(T::default()));
+        }
+        parse_json(&bytes).map(ApiJsonOrEmpty)
+    }
+}
+
+/// Decodes a JSON body: not JSON → 400 `bad_json`, wrong shape, type or value → 422 `invalid`.
+fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, ApiError> {
+    serde_json::from_slice(bytes).map_err(|e| {
+        use serde_json::error::Category;
+        match e.classify() {
+            Category::Data => ApiError::invalid(e.to_string()),
+            Category::Syntax | Category::Eof | Category::Io => {
+                ApiError::bad_json(format!("body is not JSON: {e}"))
+            }
+        }
+    })
 }
 
 /// A query string.

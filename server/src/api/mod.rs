@@ -3,15 +3,18 @@
 //! `/`. Handlers only talk to the loop through [`RuntimeHandle`] (bounded and latest-value
 //! channels), never hold a lock across `.await`.
 
+pub mod command_log;
 pub mod commands;
 pub mod error;
 pub mod extract;
 pub mod openapi;
+pub mod recording;
 pub mod rest;
 pub mod web;
 pub mod ws;
 
 use std::path::PathBuf;
+use std::sync::atomic::AtomicU64;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -24,7 +27,10 @@ use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, put};
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::ServerMsg;
+use tokio::sync::broadcast;
 
+use crate::record::channels::CommandRecord;
+use crate::record::{self as rec, Recorder};
 use crate::runtime::RuntimeHandle;
 use crate::runtime::planner::Planner;
 use error::ApiError;
@@ -47,6 +53,14 @@ pub struct AppState {
     /// The latest state encoded once for every WebSocket client: (loop cycle, the `state`
     /// message's JSON, shared by reference count).
     pub state_cache: Arc<Mutex<(u64, Utf8Bytes)>>,
+    /// UTC of the loop's time zero, ns (log times of recordings and `/foxglove`).
+    pub utc0_ns: u64,
+    /// Every command received, for whoever records or watches them.
+    pub commands: broadcast::Sender<CommandRecord>,
+    /// MCAP recordings.
+    pub recorder: Arc<Recorder>,
+    /// Numbers WebSocket clients in the command log.
+    pub next_client: Arc<AtomicU64>,
 }
 
 impl AppState {
@@ -64,6 +78,9 @@ impl AppState {
         web_dir: Option<PathBuf>,
         start: Instant,
     ) -> Self {
+        let utc0_ns = rec::unix_ns_now().saturating_sub(start.elapsed().as_nanos() as u64);
+        let (commands, _) = broadcast::channel(rec::COMMAND_LOG);
+        let recorder = Arc::new(Recorder::new(rt.clone(), &cfg, utc0_ns, commands.clone()));
         Self {
             rt,
             planner,
@@ -72,6 +89,10 @@ impl AppState {
             web_dir,
             start,
             state_cache: Arc::new(Mutex::new((u64::MAX, Utf8Bytes::default()))),
+            utc0_ns,
+            commands,
+            recorder,
+            next_client: Arc::new(AtomicU64::new(1)),
         }
     }
 
@@ -110,9 +131,19 @@ pub fn app(state: AppState) -> Router {
         .route("/reset", post(rest::reset))
         .route("/controller", put(rest::controller))
         .route("/history", get(rest::history))
+        .route(
+            "/recording",
+            get(recording::status)
+                .post(recording::start)
+                .delete(recording::stop),
+        )
         .route("/openapi.json", get(openapi::document))
         .fallback(|req: Request| async move { ApiError::not_found(req.uri().path()) })
-        .layer(middleware::from_fn_with_state(state.clone(), require_token));
+        .layer(middleware::from_fn_with_state(state.clone(), require_token))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            command_log::record_rest,
+        ));
     let router = Router::new()
         .nest("/api", api)
         .route("/ws", get(ws::upgrade));

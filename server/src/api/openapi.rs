@@ -25,6 +25,9 @@ use utoipa::OpenApi;
         super::rest::reset,
         super::rest::controller,
         super::rest::history,
+        super::recording::status,
+        super::recording::start,
+        super::recording::stop,
     ),
     components(schemas(pneumarm::protocol::ServerMsg, pneumarm::protocol::ClientMsg))
 )]

@@ -46,8 +46,11 @@ pub async fn upgrade(
     ws: WebSocketUpgrade,
 ) -> Response {
     let authorized = commands::authorize(&state, q.token.as_deref()).is_ok();
+    let id = state
+        .next_client
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     ws.read_buffer_size(READ_BUFFER)
-        .on_upgrade(move |socket| client(socket, state, authorized))
+        .on_upgrade(move |socket| client(socket, state, authorized, id))
 }
 
 fn text(msg: &ServerMsg) -> Message {
@@ -73,7 +76,7 @@ fn period(rate_hz: f64) -> tokio::time::Interval {
     i
 }
 
-async fn client(socket: WebSocket, state: AppState, authorized: bool) {
+async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
     let (mut tx, mut rx) = socket.split();
     // Subscribe before hello so no event after hello is missed.
     let mut events = state.rt.events();
@@ -115,7 +118,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
             },
             msg = rx.next() => match msg {
                 Some(Ok(Message::Text(t))) => {
-                    let (reply, new_rate) = on_text(&state, authorized, t.as_str()).await;
+                    let (reply, new_rate) = on_text(&state, authorized, id, t.as_str()).await;
                     if let Some(r) = new_rate {
                         ticker = period(r);
                     }
@@ -141,6 +144,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
 async fn on_text(
     state: &AppState,
     authorized: bool,
+    client: u64,
     text: &str,
 ) -> (Option<ServerMsg>, Option<f64>) {
     let msg = match ClientMsg::from_json(text) {
@@ -157,6 +161,18 @@ async fn on_text(
             return (Some(err.to_ws(id)), None);
         }
     };
+    let logged = msg.clone();
+    let (reply, rate) = answer(state, authorized, msg).await;
+    super::command_log::record_ws(state, client, &logged, reply.as_ref());
+    (reply, rate)
+}
+
+/// What a well-formed message gets: a reply (if any) and a new state rate (if subscribed).
+async fn answer(
+    state: &AppState,
+    authorized: bool,
+    msg: ClientMsg,
+) -> (Option<ServerMsg>, Option<f64>) {
     let ack = |id: Option<u64>, r: Result<(), ApiError>| match r {
         Ok(()) => ServerMsg::Ack { id },
         Err(e) => e.to_ws(id),

@@ -45,6 +45,10 @@ pub struct ServeArgs {
     /// Token for commands when bound to a non-loopback address (default: generated, printed).
     #[arg(long, value_name = "T")]
     pub token: Option<String>,
+    /// Record every cycle, event and command into this new MCAP file from the start (any
+    /// path; stopped cleanly on Ctrl-C). `POST /api/recording` starts one at run time.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 /// Runs `pneumarm serve` until Ctrl-C.
@@ -72,6 +76,13 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         web_dir.clone(),
         None,
     )?;
+    if let Some(path) = &args.record {
+        state
+            .recorder
+            .start(path)
+            .map_err(|e| CliError::usage(format!("--record: {e}")))?;
+    }
+    let recorder = state.recorder.clone();
     let tokio_rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("http")
@@ -100,7 +111,9 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
             .await
             .context("http server")
     });
-    // Valves to the safe state first (the loop's last act), then the process ends.
+    // The recording's summary first (its last cycles), then the valves to the safe state (the
+    // loop's last act), then the process ends.
+    recorder.stop_if_running();
     rt.shutdown();
     tracing::info!("stopped");
     served.map_err(CliError::Failed)

@@ -25,7 +25,7 @@ use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
 use super::planner::{LimitVec, current_limits};
-use super::publish::{FaultCell, Outbox, Outgoing, StateCell, StateWriter};
+use super::publish::{FaultCell, Outbox, Outgoing, RecordTap, StateCell, StateWriter};
 use super::reference::Reference;
 use super::stats::PeriodStats;
 use super::supervisor::{Refusal, Request, Supervisor};
@@ -57,6 +57,8 @@ pub(crate) struct LoopIo {
     pub history: SharedRing,
     /// Active faults.
     pub faults: FaultCell,
+    /// Every cycle's snapshot, while a recording runs.
+    pub record: Arc<RecordTap>,
 }
 
 /// The loop's state: plant, supervisor, reference, controllers and the outgoing channels.
@@ -87,6 +89,7 @@ pub struct ControlLoop {
     outbox: Outbox,
     history: HistoryWriter,
     faults: FaultCell,
+    record: Arc<RecordTap>,
     seq: u64,
     replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
 }
@@ -132,6 +135,7 @@ impl ControlLoop {
             outbox: io.outbox,
             history: HistoryWriter::new(io.history),
             faults: io.faults,
+            record: io.record,
             seq: 0,
             replies: ArrayVec::new(),
         })
@@ -312,6 +316,7 @@ impl ControlLoop {
                     }
                 }
             }
+            CommandKind::Announce(kind) => self.emit(now_s, kind),
             CommandKind::SetController(k) => {
                 self.sup.request(Request::Controller, now_s)?;
                 if k != self.kind {
@@ -448,6 +453,7 @@ impl ControlLoop {
             }
             s.loop_stats.overruns = overruns;
         });
+        self.record.push(self.state.latest());
     }
 
     fn emit(&mut self, now_s: f64, kind: EventKind) {

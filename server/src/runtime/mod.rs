@@ -25,7 +25,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use publish::{Delivery, FaultCell, Outbox, Relay, StateCell};
+use publish::{Delivery, FaultCell, Outbox, RecordTap, Relay, StateCell};
 
 use pneumarm::config::ArmConfig;
 
@@ -48,6 +48,8 @@ pub const COMMAND_QUEUE: usize = 64;
 pub const EVENT_QUEUE: usize = 256;
 /// Seconds of history kept at loop rate.
 pub const HISTORY_S: f64 = 60.0;
+/// Seconds of cycles the recording queue holds (the recorder drains it every few ms).
+pub const RECORD_QUEUE_S: f64 = 4.0;
 /// Seconds of periods the published percentiles cover.
 pub const STATS_WINDOW_S: f64 = 10.0;
 
@@ -76,6 +78,9 @@ pub enum CommandKind {
     Reset,
     /// Switch the controller.
     SetController(ControllerKind),
+    /// Publish an event from outside the loop (recording started or stopped), in the loop's
+    /// sequence of events.
+    Announce(EventKind),
 }
 
 /// The loop's answer to a command: the mode after it, or why it was refused.
@@ -137,6 +142,7 @@ impl Snapshot {
     pub fn to_state(&self, faults: &[Fault]) -> State {
         State {
             time_s: self.time_s,
+            cycle: self.cycle,
             mode: self.mode,
             controller: self.controller,
             q_rad: self.q_rad.to_vec(),
@@ -249,9 +255,30 @@ pub struct RuntimeHandle {
     events_tx: broadcast::Sender<Event>,
     history: SharedRing,
     faults: FaultCell,
+    record: Arc<RecordTap>,
 }
 
 impl RuntimeHandle {
+    /// The loop's recording queue.
+    pub fn record_tap(&self) -> Arc<RecordTap> {
+        self.record.clone()
+    }
+
+    /// Queues an event for the loop to publish in its sequence; `false` if the command queue
+    /// is full or the loop stopped (the event is lost, and logged).
+    pub fn announce(&self, kind: EventKind) -> bool {
+        match self.cmd_tx.try_send(Command {
+            kind: CommandKind::Announce(kind),
+            reply: None,
+        }) {
+            Ok(()) => true,
+            Err(e) => {
+                tracing::warn!("event not published, the loop's queue refused it: {e}");
+                false
+            }
+        }
+    }
+
     /// Queues `kind` without waiting; the receiver gets the loop's answer.
     pub fn send(&self, kind: CommandKind) -> Result<oneshot::Receiver<Reply>, SendError> {
         let (tx, rx) = oneshot::channel();
@@ -400,12 +427,16 @@ impl Runtime {
         let capacity = (cfg.control.rate_hz * HISTORY_S).ceil() as usize;
         let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
         let faults = publish::fault_cell();
+        let record = Arc::new(RecordTap::new(
+            (cfg.control.rate_hz * RECORD_QUEUE_S).ceil() as usize,
+        ));
         let io = control_loop::LoopIo {
             cmd_rx,
             state: state.clone(),
             outbox: Outbox::inline(Delivery::new(events_tx.clone())),
             history: history.clone(),
             faults: faults.clone(),
+            record: record.clone(),
         };
         let core = ControlLoop::new(cfg, plant, io, parts)?;
         Ok((
@@ -416,6 +447,7 @@ impl Runtime {
                 events_tx,
                 history,
                 faults,
+                record,
             },
         ))
     }

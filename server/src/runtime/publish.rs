@@ -12,6 +12,9 @@
 //!   subscriber's `recv` takes too. So the loop pushes them into a lock-free bounded queue and
 //!   unparks a relay thread (a futex wake, no lock), which delivers them, in order, at normal
 //!   priority, and logs them (so the loop never writes a log line while it runs).
+//! - Recording: every cycle's snapshot, copied into a bounded lock-free queue of its own
+//!   ([`RecordTap`]) while a recording runs; the latest-value cell skips cycles, a recording may
+//!   not. A full queue drops the snapshot and counts it; the loop never waits for the writer.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -87,9 +90,72 @@ impl StateWriter {
         self.spare = Some(std::mem::replace(&mut self.current, next));
     }
 
+    /// The snapshot published last.
+    pub fn latest(&self) -> &Snapshot {
+        &self.current
+    }
+
     /// Snapshots allocated because a reader still held the spare one (steady state: none).
     pub fn allocations(&self) -> u64 {
         self.allocations
+    }
+}
+
+/// The loop's queue of snapshots for a recording: the loop pushes a copy of every cycle's
+/// snapshot while a recording is open (fixed-size: no allocation), the recorder's thread pops
+/// them. Nothing here can block the loop: a full queue loses the snapshot and counts it.
+#[derive(Debug)]
+pub struct RecordTap {
+    queue: ArrayQueue<Snapshot>,
+    open: AtomicBool,
+    dropped: AtomicU64,
+}
+
+impl RecordTap {
+    /// A closed tap holding up to `capacity` snapshots.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            queue: ArrayQueue::new(capacity.max(1)),
+            open: AtomicBool::new(false),
+            dropped: AtomicU64::new(0),
+        }
+    }
+
+    /// The loop's side: queues a copy of `snapshot` if a recording is open.
+    pub fn push(&self, snapshot: &Snapshot) {
+        if !self.open.load(Ordering::Acquire) {
+            return;
+        }
+        if self.queue.push(snapshot.clone()).is_err() {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// The recorder's side: the oldest queued snapshot.
+    pub fn pop(&self) -> Option<Snapshot> {
+        self.queue.pop()
+    }
+
+    /// Starts queueing, from an empty queue and no drops.
+    pub fn open(&self) {
+        while self.queue.pop().is_some() {}
+        self.dropped.store(0, Ordering::Relaxed);
+        self.open.store(true, Ordering::Release);
+    }
+
+    /// Stops queueing (what is queued stays for [`RecordTap::pop`]).
+    pub fn close(&self) {
+        self.open.store(false, Ordering::Release);
+    }
+
+    /// Snapshots lost to a full queue since [`RecordTap::open`].
+    pub fn dropped(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// How many snapshots it holds at most.
+    pub fn capacity(&self) -> usize {
+        self.queue.capacity()
     }
 }
 
@@ -317,6 +383,29 @@ mod tests {
         let seqs: Vec<u64> = std::iter::from_fn(|| rx.try_recv().ok().map(|e| e.seq)).collect();
         assert_eq!(seqs, (1..=10).collect::<Vec<_>>());
         assert_eq!(reply_rx.try_recv().unwrap(), Ok(Mode::Holding));
+    }
+
+    #[test]
+    fn the_record_tap_queues_only_while_open_and_counts_what_does_not_fit() {
+        let tap = RecordTap::new(3);
+        let snap = |cycle| Snapshot {
+            cycle,
+            ..Snapshot::default()
+        };
+        tap.push(&snap(1));
+        assert!(tap.pop().is_none(), "closed: nothing queued");
+        tap.open();
+        for k in 2..=6 {
+            tap.push(&snap(k));
+        }
+        assert_eq!(tap.dropped(), 2);
+        let cycles: Vec<u64> = std::iter::from_fn(|| tap.pop().map(|s| s.cycle)).collect();
+        assert_eq!(cycles, [2, 3, 4]);
+        tap.close();
+        tap.push(&snap(7));
+        assert!(tap.pop().is_none());
+        tap.open();
+        assert_eq!(tap.dropped(), 0, "a new recording starts without drops");
     }
 
     #[test]

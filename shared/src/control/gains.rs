@@ -7,6 +7,7 @@ use crate::config::ConfigError;
 
 /// Gains of the biased complementary PI (section V's comparison).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct BaselineGains {
     /// Proportional gain, Pa per rad of error.
@@ -33,6 +34,7 @@ impl Default for BaselineGains {
 /// point (`proposed::JointDesign`), so one set serves the heavy proximal and the light distal
 /// joints alike.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ProposedGains {
     /// Loop bandwidth × (mean dead time + mean lag of the valves): how far the loop is pushed
@@ -56,6 +58,7 @@ impl Default for ProposedGains {
 
 /// Both controllers' gains for one valve preset.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct GainSet {
     /// Gains of the biased complementary PI.

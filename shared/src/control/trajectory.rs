@@ -11,6 +11,7 @@ use crate::nominal::NominalModel;
 
 /// Speed limits of a trajectory, per joint alike (`[control.motion]` in the arm config).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct MotionLimits {
     /// Largest joint speed, rad/s.

@@ -32,6 +32,7 @@ const FIT_VERIFY_POINTS: usize = 2001;
 
 /// `[load_limits]`: how the pressure pairs and the load-dependent limits are chosen.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct LoadLimitsConfig {
     /// Least pressure either muscle is given (keeps its hose filled), Pa.

@@ -30,6 +30,7 @@ pub const MAX_STRETCH_ROWS: usize = 16;
 
 /// The coefficients of F_250(p, κ) = (a·p + b)·e^{c·κ} + d·p·κ + e·p + f, p in bar, κ in %, F in N.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ForceFitBarPct {
     /// a, N/bar.
@@ -48,6 +49,7 @@ pub struct ForceFitBarPct {
 
 /// One pressure row of the stretch table: forces at given stretches (κ < 0).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct StretchRow {
     /// Gauge pressure of this row, Pa.
@@ -60,6 +62,7 @@ pub struct StretchRow {
 
 /// `[muscle]`: the muscle every joint uses.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct MuscleConfig {
     /// Nominal (relaxed, unpressurised) length l_n, m.

@@ -7,6 +7,7 @@ use crate::config::ConfigError;
 
 /// Which valve set the simulated arm has.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ValvePreset {
     /// Fast proportional valves close to the muscles (≈ 10 ms lag, 15-20 ms dead time).
@@ -18,6 +19,7 @@ pub enum ValvePreset {
 
 /// Dead time and first-order lag of one valve, separately for filling and exhausting.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct ValveTiming {
     /// Transport delay when the pressure rises, s.
@@ -67,6 +69,7 @@ impl ValveTiming {
 
 /// How the simulated plant differs from the controller's nominal model (DESIGN.md §2.8).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct Mismatch {
     /// Master switch: off makes the plant equal the nominal model (no hysteresis either).
@@ -95,6 +98,7 @@ impl Default for Mismatch {
 
 /// `[sim]`: the simulated plant.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
     /// Integration sub-step, s; `step(dt)` runs as many as fit.

@@ -8,7 +8,7 @@ use axum::extract::{Request, State};
 use axum::http::{Method, StatusCode};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
-use pneumarm::protocol::{ClientMsg, ServerMsg};
+use pneumarm::protocol::{ClientMsg, ErrorCode, ServerMsg};
 
 use super::AppState;
 use super::error::{ApiError, ErrorCodeTag};
@@ -33,7 +33,7 @@ pub async fn record_rest(State(s): State<AppState>, req: Request, next: Next) ->
     let Ok(bytes) = axum::body::to_bytes(body, MAX_LOGGED_BODY).await else {
         let e = ApiError::new(
             StatusCode::PAYLOAD_TOO_LARGE,
-            "payload_too_large",
+            ErrorCode::PayloadTooLarge,
             format!("the body is larger than {MAX_LOGGED_BODY} bytes"),
         );
         log_rest(
@@ -54,7 +54,7 @@ pub async fn record_rest(State(s): State<AppState>, req: Request, next: Next) ->
     let code = resp
         .extensions()
         .get::<ErrorCodeTag>()
-        .map_or("error", |t| t.0);
+        .map_or(ErrorCode::Internal, |t| t.0);
     let outcome = if status.is_success() {
         Ok(())
     } else {
@@ -69,7 +69,7 @@ fn log_rest(
     time_s: f64,
     command: String,
     request: serde_json::Value,
-    outcome: Result<(), &str>,
+    outcome: Result<(), ErrorCode>,
     status: StatusCode,
 ) {
     let r = CommandRecord::new(
@@ -98,7 +98,7 @@ pub fn record_ws(s: &AppState, client: u64, msg: &ClientMsg, reply: Option<&Serv
         .unwrap_or("unknown")
         .to_owned();
     let outcome = match reply {
-        Some(ServerMsg::Error { code, .. }) => Err(code.as_str()),
+        Some(ServerMsg::Error { code, .. }) => Err(*code),
         _ => Ok(()),
     };
     log(

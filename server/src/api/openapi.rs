@@ -29,7 +29,12 @@ use utoipa::OpenApi;
         super::recording::start,
         super::recording::stop,
     ),
-    components(schemas(pneumarm::protocol::ServerMsg, pneumarm::protocol::ClientMsg))
+    components(schemas(
+        pneumarm::protocol::ServerMsg,
+        pneumarm::protocol::ClientMsg,
+        pneumarm::protocol::ErrorBody,
+        pneumarm::protocol::ErrorCode,
+    ))
 )]
 pub struct ApiDoc;
 

@@ -3,7 +3,7 @@
 //! drift from what is written). Recordings, replay and `/foxglove` all use these.
 
 use pneumarm::config::ArmConfig;
-use pneumarm::protocol::{EventKind, State};
+use pneumarm::protocol::{ErrorCode, EventKind, State};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -74,7 +74,7 @@ pub struct CommandRecord {
     pub accepted: bool,
     /// The error code of a refusal.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub code: Option<String>,
+    pub code: Option<ErrorCode>,
     /// The HTTP status of a REST command.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub status: Option<u16>,
@@ -90,7 +90,7 @@ impl CommandRecord {
         source: String,
         command: String,
         mut request: serde_json::Value,
-        outcome: Result<(), &str>,
+        outcome: Result<(), ErrorCode>,
         status: Option<u16>,
     ) -> Self {
         scrub(&mut request);
@@ -100,7 +100,7 @@ impl CommandRecord {
             command,
             request,
             accepted: outcome.is_ok(),
-            code: outcome.err().map(str::to_owned),
+            code: outcome.err(),
             status,
         }
     }
@@ -206,7 +206,7 @@ mod tests {
             "rest".into(),
             "POST /api/goal".into(),
             serde_json::json!({"x_m": 0.1, "Token": "t", "inner": [{"lease_id": "l", "y": 2}]}),
-            Err("unauthorized"),
+            Err(ErrorCode::Unauthorized),
             Some(401),
         );
         assert_eq!(
@@ -214,7 +214,7 @@ mod tests {
             serde_json::json!({"x_m": 0.1, "inner": [{"y": 2}]})
         );
         assert!(!r.accepted);
-        assert_eq!(r.code.as_deref(), Some("unauthorized"));
+        assert_eq!(r.code, Some(ErrorCode::Unauthorized));
     }
 
     #[test]

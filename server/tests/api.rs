@@ -305,7 +305,7 @@ async fn the_openapi_document_lists_every_route() {
         ("/api/reset", "post"),
         ("/api/controller", "put"),
         ("/api/history", "get"),
-        // POST/DELETE would start a recording in the working directory: tests/recording.rs.
+        // POST/DELETE would start a recording in the working directory: server/tests/recording.rs.
         ("/api/recording", "get"),
     ] {
         assert!(

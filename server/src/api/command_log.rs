@@ -14,8 +14,9 @@ use super::AppState;
 use super::error::{ApiError, ErrorCodeTag};
 use crate::record::channels::CommandRecord;
 
-/// Largest REST body the log reads while someone listens, bytes.
-pub const MAX_LOGGED_BODY: usize = 64 * 1024;
+/// Largest REST body the log reads while someone listens, bytes: axum's default body limit, so
+/// a body the handlers would take is never refused here.
+pub const MAX_LOGGED_BODY: usize = 2 * 1024 * 1024;
 
 /// Middleware: logs every REST command (anything but GET/HEAD) with its outcome.
 pub async fn record_rest(State(s): State<AppState>, req: Request, next: Next) -> Response {
@@ -33,7 +34,7 @@ pub async fn record_rest(State(s): State<AppState>, req: Request, next: Next) ->
     let Ok(bytes) = axum::body::to_bytes(body, MAX_LOGGED_BODY).await else {
         let e = ApiError::new(
             StatusCode::PAYLOAD_TOO_LARGE,
-            ErrorCode::PayloadTooLarge,
+            ErrorCode::BadBody,
             format!("the body is larger than {MAX_LOGGED_BODY} bytes"),
         );
         log_rest(

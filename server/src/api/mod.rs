@@ -7,6 +7,7 @@ pub mod command_log;
 pub mod commands;
 pub mod error;
 pub mod extract;
+pub mod foxglove;
 pub mod openapi;
 pub mod recording;
 pub mod rest;
@@ -146,7 +147,8 @@ pub fn app(state: AppState) -> Router {
         ));
     let router = Router::new()
         .nest("/api", api)
-        .route("/ws", get(ws::upgrade));
+        .route("/ws", get(ws::upgrade))
+        .route("/foxglove", get(foxglove::upgrade));
     web::with_console(router, state.web_dir.as_deref()).with_state(state)
 }
 

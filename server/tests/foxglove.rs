@@ -8,27 +8,13 @@
 mod common;
 
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
 use common::{http, serve};
 use serde_json::Value;
 
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("PNEUMARM_PYTHON") {
-        return p.into();
-    }
-    let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python"));
-    assert!(
-        venv.exists(),
-        "no {} (run scripts/setup.sh)",
-        venv.display()
-    );
-    venv
-}
-
 fn client() -> Command {
-    let mut c = Command::new(python());
+    let mut c = Command::new(common::venv_python());
     c.arg(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../tests/recording/foxglove_client.py"

@@ -16,26 +16,13 @@ use std::time::{Duration, Instant};
 use common::{Proc, http, pneumarm, spawn, wait_state};
 use serde_json::{Value, json};
 
-fn python() -> PathBuf {
-    if let Some(p) = std::env::var_os("PNEUMARM_PYTHON") {
-        return p.into();
-    }
-    let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python"));
-    assert!(
-        venv.exists(),
-        "no {} (run scripts/setup.sh: it installs the pinned mcap reader)",
-        venv.display()
-    );
-    venv
-}
-
 fn script(name: &str) -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/recording")).join(name)
 }
 
 /// What check_recording.py says about `file`.
 fn check(file: &Path) -> Value {
-    let out = Command::new(python())
+    let out = Command::new(common::venv_python())
         .arg(script("check_recording.py"))
         .arg(file)
         .output()

@@ -98,6 +98,22 @@ fn start(mut cmd: Command, capture: bool) -> Proc {
     }
 }
 
+/// The Python of the venv scripts/setup.sh makes (or `PNEUMARM_PYTHON`), with the pinned test
+/// peers (mcap, jsonschema, websockets); a missing venv fails the test, saying how to make it.
+pub fn venv_python() -> std::path::PathBuf {
+    if let Some(p) = std::env::var_os("PNEUMARM_PYTHON") {
+        return p.into();
+    }
+    let venv =
+        std::path::PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python"));
+    assert!(
+        venv.exists(),
+        "no {} (run scripts/setup.sh)",
+        venv.display()
+    );
+    venv
+}
+
 /// The `pneumarm` binary with `args`.
 pub fn pneumarm(args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_pneumarm"));

@@ -320,9 +320,11 @@ async fn the_openapi_document_lists_every_route() {
             "{m} {p}: {st}"
         );
     }
+    // And /api/replay (404 outside a replay: server/tests/recording.rs drives it).
+    assert!(paths["/api/replay"]["post"].is_object());
     assert_eq!(
         paths.len(),
-        12,
+        13,
         "undocumented or extra paths: {:?}",
         paths.keys()
     );

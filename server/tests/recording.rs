@@ -256,3 +256,148 @@ fn bad_recording_paths_are_refused_with_exit_2_naming_the_file() {
     }
     assert_eq!(std::fs::read(dir.join("taken.mcap")).unwrap(), b"not mine");
 }
+
+/// Records about `cycles` cycles through the REST API into `dir/recordings/NAME.mcap`.
+fn record_some(dir: &Path, name: &str, cycles: u64) -> PathBuf {
+    let (_p, addr) = serve_in(dir, &[]);
+    assert_eq!(post(addr, "/api/recording", json!({"name": name})).0, 200);
+    assert_eq!(
+        post(addr, "/api/goal", json!({"x_m": 0.1, "y_m": 0.5})).0,
+        202
+    );
+    run_cycles(addr, cycles);
+    assert_eq!(http(addr, "DELETE", "/api/recording", None).0, 200);
+    dir.join(format!("recordings/{name}.mcap"))
+}
+
+fn replay(file: &Path) -> (Proc, SocketAddr) {
+    let mut cmd = pneumarm(&["replay", "--addr", "127.0.0.1:0"]);
+    cmd.arg(file);
+    let p = spawn(cmd);
+    let first = p.lines.recv_timeout(Duration::from_secs(30)).unwrap();
+    let addr = first
+        .rsplit("http://")
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    (p, addr)
+}
+
+#[test]
+fn replay_serves_the_recorded_states_and_refuses_arm_commands() {
+    let dir = fresh_dir("replay");
+    let file = record_some(&dir, "r", 400);
+    let rec = pneumarm_server::record::read::Recording::load(&file).unwrap();
+    let (_p, addr) = replay(&file);
+    // Arm commands are refused; planning still answers.
+    let (code, b) = post(addr, "/api/goal", json!({"x_m": 0.1, "y_m": 0.5}));
+    assert_eq!((code, b["error"]["code"].clone()), (409, json!("replay")));
+    let (code, b) = post(addr, "/api/stop", json!(null));
+    assert_eq!((code, b["error"]["code"].clone()), (409, json!("replay")));
+    let (code, b) = post(addr, "/api/recording", json!({}));
+    assert_eq!((code, b["error"]["code"].clone()), (409, json!("replay")));
+    assert_eq!(http(addr, "GET", "/api/ik?x_m=0.1&y_m=0.5", None).0, 200);
+    // Paused at a recorded state's time, the server shows exactly that state.
+    let t0 = rec.states[0].1.time_s;
+    for k in [0, rec.states.len() / 2, rec.states.len() - 1] {
+        let want = &rec.states[k].1;
+        let (code, st) = post(addr, "/api/replay", json!({"action": "pause"}));
+        assert_eq!(code, 200, "{st}");
+        let (code, st) = post(
+            addr,
+            "/api/replay",
+            json!({"action": "seek", "t_s": want.time_s - t0}),
+        );
+        assert_eq!((code, st["playing"].clone()), (200, json!(false)), "{st}");
+        let (ok, got) = wait_state(addr, 10.0, |s| s["cycle"] == want.cycle);
+        assert!(ok, "replay shows cycle {} not {}", got["cycle"], want.cycle);
+        assert_eq!(got, serde_json::to_value(want).unwrap());
+    }
+    // Playing moves on through the recorded cycles.
+    let (_, st) = post(addr, "/api/replay", json!({"action": "seek", "t_s": 0.0}));
+    assert_eq!(st["t_s"], 0.0);
+    let (code, st) = post(addr, "/api/replay", json!({"action": "play", "speed": 4.0}));
+    assert_eq!((code, st["speed"].clone()), (200, json!(4.0)), "{st}");
+    let mid = rec.states[rec.states.len() / 2].1.cycle;
+    let (ok, got) = wait_state(addr, 20.0, |s| s["cycle"].as_u64() > Some(mid));
+    assert!(ok, "{got}");
+    let (code, b) = post(addr, "/api/replay", json!({"action": "seek", "t_s": 1e6}));
+    assert_eq!((code, b["error"]["code"].clone()), (422, json!("invalid")));
+}
+
+#[test]
+fn export_writes_every_state_as_a_row_and_bad_files_exit_2_naming_the_file() {
+    let dir = fresh_dir("export");
+    let file = record_some(&dir, "e", 200);
+    let csv = dir.join("e.csv");
+    let out = pneumarm(&["export"])
+        .arg(&file)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = check(&file);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "log_time_ns",
+        "cycle",
+        "q_rad.0",
+        "pressure_pa.0.1",
+        "loop.period_p99_us",
+    ] {
+        assert!(header.contains(&col), "{col} missing: {header:?}");
+    }
+    assert_eq!(
+        lines.count() as u64,
+        r["counts"]["/pneumarm/state"].as_u64().unwrap()
+    );
+
+    // Not MCAP; MCAP without our channels.
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"this is not an mcap file").unwrap();
+    let other = dir.join("other.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&other).unwrap(),
+        ))
+        .unwrap();
+        let ch = w
+            .add_channel(0, "/elsewhere", "json", &Default::default())
+            .unwrap();
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: 1,
+            log_time: 1,
+            publish_time: 1,
+        };
+        w.write_to_known_channel(&header, b"{}").unwrap();
+        w.finish().unwrap();
+    }
+    for (f, says) in [
+        (&junk, "not an MCAP file"),
+        (&other, "has no /pneumarm/state"),
+    ] {
+        for cmd in [
+            pneumarm(&["replay", "--addr", "127.0.0.1:0"]),
+            pneumarm(&["export", "--csv", "/dev/null"]),
+        ] {
+            let mut cmd = cmd;
+            let out = cmd.arg(f).output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{err}");
+            assert!(
+                err.contains(&f.display().to_string()) && err.contains(says),
+                "{err}"
+            );
+        }
+    }
+}

@@ -18,7 +18,23 @@ fn finite(name: &str, v: f64) -> Result<(), ApiError> {
     }
 }
 
+/// 409 `replay` while the server replays a recording: there is no arm to command.
+pub fn refuse_in_replay(state: &AppState) -> Result<(), ApiError> {
+    match &state.replay {
+        None => Ok(()),
+        Some(p) => Err(ApiError::new(
+            axum::http::StatusCode::CONFLICT,
+            pneumarm::protocol::ErrorCode::Replay,
+            format!(
+                "the server replays {} and takes no arm commands",
+                p.status().path
+            ),
+        )),
+    }
+}
+
 fn refuse_if_latched(state: &AppState) -> Result<(), ApiError> {
+    refuse_in_replay(state)?;
     let mode = state.rt.snapshot().mode;
     if mode.is_latched() {
         return Err(
@@ -102,6 +118,7 @@ pub async fn teleop(state: &AppState, x_m: f64, y_m: f64) -> Result<Mode, ApiErr
 
 /// Stop, e-stop, reset or controller switch.
 pub async fn simple(state: &AppState, kind: CommandKind) -> Result<Mode, ApiError> {
+    refuse_in_replay(state)?;
     if matches!(
         kind,
         CommandKind::Stop | CommandKind::Estop | CommandKind::Reset

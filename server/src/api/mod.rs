@@ -62,6 +62,8 @@ pub struct AppState {
     pub recorder: Arc<Recorder>,
     /// Numbers WebSocket clients in the command log.
     pub next_client: Arc<AtomicU64>,
+    /// The recording replayed, in replay mode (arm commands are refused with 409 `replay`).
+    pub replay: Option<Arc<rec::replay::Player>>,
 }
 
 impl AppState {
@@ -94,6 +96,7 @@ impl AppState {
             commands,
             recorder,
             next_client: Arc::new(AtomicU64::new(1)),
+            replay: None,
         }
     }
 
@@ -132,6 +135,10 @@ pub fn app(state: AppState) -> Router {
         .route("/reset", post(rest::reset))
         .route("/controller", put(rest::controller))
         .route("/history", get(rest::history))
+        .route(
+            "/replay",
+            get(recording::replay_status).post(recording::replay),
+        )
         .route(
             "/recording",
             get(recording::status)

@@ -28,6 +28,8 @@ use utoipa::OpenApi;
         super::recording::status,
         super::recording::start,
         super::recording::stop,
+        super::recording::replay_status,
+        super::recording::replay,
     ),
     components(schemas(
         pneumarm::protocol::ServerMsg,

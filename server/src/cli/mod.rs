@@ -7,8 +7,10 @@ use clap::{Parser, Subcommand};
 
 pub mod can_nodes;
 pub mod config;
+pub mod export;
 pub mod ik;
 pub mod limits;
+pub mod replay;
 pub mod serve;
 
 /// An error that ends the command.
@@ -54,6 +56,10 @@ pub enum Command {
     /// Run the arm (simulated by default) in the real-time loop behind the REST/WebSocket API
     /// and the console; Ctrl-C puts the valves into the safe state and stops.
     Serve(serve::ServeArgs),
+    /// Serve a recording through the same REST/WebSocket/Foxglove interfaces, read-only.
+    Replay(replay::ReplayArgs),
+    /// Write one channel of a recording as CSV.
+    Export(export::ExportArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
     /// Run a suite of joint steps on the simulated arm and report rise time, overshoot, settling,
@@ -89,6 +95,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Figure(args) => crate::lab::cli::figure::run(&args),
         Command::Limits(args) => limits::run(&args),
         Command::Serve(args) => serve::run(&args),
+        Command::Replay(args) => replay::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
         Command::StepTest(args) => crate::lab::cli::step_test::run(&args),
         Command::Tune(args) => crate::lab::cli::tune::run(&args),

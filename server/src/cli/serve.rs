@@ -61,12 +61,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     if let Some(periods) = args.plant.io_latency_periods() {
         cfg.control.io_latency_periods = periods;
     }
-    let token: Option<Arc<str>> = match (&args.token, args.addr.ip().is_loopback()) {
-        (Some(t), _) if t.is_empty() => return Err(CliError::usage("--token must not be empty")),
-        (Some(t), _) => Some(t.as_str().into()),
-        (None, true) => None,
-        (None, false) => Some(generate_token().into()),
-    };
+    let token = resolve_token(args.token.as_deref(), args.addr)?;
     let web_dir = args.web_dir.clone().or_else(default_web_dir);
     let Started { rt, state } = start(
         &cfg,
@@ -117,6 +112,19 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     rt.shutdown();
     tracing::info!("stopped");
     served.map_err(CliError::Failed)
+}
+
+/// The token commands need: `--token`, or generated on a non-loopback address, or none.
+pub(crate) fn resolve_token(
+    given: Option<&str>,
+    addr: SocketAddr,
+) -> Result<Option<Arc<str>>, CliError> {
+    Ok(match (given, addr.ip().is_loopback()) {
+        (Some(""), _) => return Err(CliError::usage("--token must not be empty")),
+        (Some(t), _) => Some(t.into()),
+        (None, true) => None,
+        (None, false) => Some(generate_token().into()),
+    })
 }
 
 /// A running control loop and the API state around it: what `serve` and `bench load` share.
@@ -182,7 +190,7 @@ pub(crate) async fn listen(addr: SocketAddr) -> anyhow::Result<(Listener, Socket
     Ok((listener.tap_io(nodelay), local))
 }
 
-async fn shutdown_signal() {
+pub(crate) async fn shutdown_signal() {
     let ctrl_c = async {
         if tokio::signal::ctrl_c().await.is_err() {
             std::future::pending::<()>().await;
@@ -207,7 +215,7 @@ async fn shutdown_signal() {
 }
 
 /// `web-dist/` next to the workspace, if the binary runs from a checkout; else `./web-dist`.
-fn default_web_dir() -> Option<PathBuf> {
+pub(crate) fn default_web_dir() -> Option<PathBuf> {
     let repo = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../web-dist"));
     if repo.is_dir() {
         return Some(repo);

@@ -7,6 +7,7 @@
 pub mod channels;
 pub mod file;
 pub mod read;
+pub mod replay;
 pub mod session;
 
 use std::path::{Path, PathBuf};

@@ -159,6 +159,64 @@ impl Snapshot {
     }
 }
 
+impl Snapshot {
+    /// The snapshot of a wire state (a replayed one); vectors beyond [`pneumarm::MAX_JOINTS`]
+    /// are cut.
+    pub fn from_state(s: &State) -> Self {
+        Self {
+            time_s: s.time_s,
+            cycle: s.cycle,
+            mode: s.mode,
+            controller: s.controller,
+            q_rad: s.q_rad.iter().copied().take(pneumarm::MAX_JOINTS).collect(),
+            q_ref_rad: s
+                .q_ref_rad
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            qd_rad_s: s
+                .qd_rad_s
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            q_limit_rad: s
+                .q_limit_rad
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            pressure_pa: s
+                .pressure_pa
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            pressure_ref_pa: s
+                .pressure_ref_pa
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            tool_m: s.tool_m,
+            goal_m: s.goal_m,
+            loop_stats: s.loop_stats,
+        }
+    }
+}
+
+/// The publishing side of a [`RuntimeHandle`] that no control loop feeds: a replay publishes
+/// recorded states, faults and events through it.
+pub struct Feed {
+    /// The state cell's writer.
+    pub state: publish::StateWriter,
+    /// The fault list.
+    pub faults: FaultCell,
+    /// The event channel.
+    pub events_tx: broadcast::Sender<Event>,
+}
+
 /// Why a command did not reach the loop.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SendError {
@@ -259,6 +317,32 @@ pub struct RuntimeHandle {
 }
 
 impl RuntimeHandle {
+    /// A handle no loop runs behind, and its [`Feed`]: commands find the loop stopped (503
+    /// `stopped`, if the API let them through), states come from whoever holds the feed.
+    pub fn detached(cfg: &ArmConfig) -> (Self, Feed) {
+        let (cmd_tx, _) = sync_channel(1);
+        let state = publish::state_cell();
+        let (events_tx, _) = broadcast::channel(EVENT_QUEUE);
+        let faults = publish::fault_cell();
+        let history: SharedRing = Arc::new(Mutex::new(Ring::new(
+            (cfg.control.rate_hz * HISTORY_S).ceil() as usize,
+        )));
+        let feed = Feed {
+            state: publish::StateWriter::new(state.clone()),
+            faults: faults.clone(),
+            events_tx: events_tx.clone(),
+        };
+        let handle = Self {
+            cmd_tx,
+            state,
+            events_tx,
+            history,
+            faults,
+            record: Arc::new(RecordTap::new(1)),
+        };
+        (handle, feed)
+    }
+
     /// The loop's recording queue.
     pub fn record_tap(&self) -> Arc<RecordTap> {
         self.record.clone()

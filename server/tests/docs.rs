@@ -111,22 +111,29 @@ fn api_md_documents_every_path_of_the_openapi_document() {
     );
 }
 
+/// Every endpoint docs/api.md documents exists: it is in the OpenAPI document, or it is a `GET`
+/// the router answers (the document's own URL). Only `GET`s are sent, so the check has no side
+/// effects (a documented `POST /api/recording` would start a recording).
 #[tokio::test]
-async fn every_endpoint_api_md_documents_is_served() {
+async fn every_endpoint_api_md_documents_exists() {
     let api_md = read("docs/api.md");
     let documented = documented_endpoints(&api_md);
     assert!(documented.len() >= 10, "{documented:?}");
+    let doc = openapi();
     let s = common::in_process::server(None);
     for (method, path) in documented {
-        let req = Request::builder()
-            .method(method.as_str())
-            .uri(&path)
-            .body(Body::empty())
-            .unwrap();
+        if doc["paths"][&path].get(method.to_lowercase()).is_some() {
+            continue;
+        }
+        assert_eq!(
+            method, "GET",
+            "docs/api.md documents `{method} {path}`, which the OpenAPI document lacks"
+        );
+        let req = Request::builder().uri(&path).body(Body::empty()).unwrap();
         let status = app(s.state.clone()).oneshot(req).await.unwrap().status();
         assert!(
-            status != StatusCode::NOT_FOUND && status != StatusCode::METHOD_NOT_ALLOWED,
-            "docs/api.md documents `{method} {path}`, the router answers {status}"
+            status.is_success(),
+            "docs/api.md documents `GET {path}`: not in the OpenAPI document, and the router answers {status}"
         );
     }
 }

@@ -10,7 +10,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use axum::body::Body;
-use axum::http::{Request, StatusCode};
+use axum::http::Request;
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::ErrorCode;
 use pneumarm_server::api::{app, openapi::ApiDoc};

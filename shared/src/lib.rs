@@ -16,6 +16,7 @@ pub mod nominal;
 pub mod plant;
 pub mod protocol;
 pub mod sim;
+pub mod workspace;
 
 /// Largest number of joints any chain may have; sizes every fixed-capacity vector.
 pub const MAX_JOINTS: usize = 12;

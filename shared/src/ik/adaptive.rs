@@ -68,6 +68,42 @@ impl LimitFn for ArmLimits<'_> {
     }
 }
 
+/// The arm's load-dependent limits inside fixed ones: min(ξ_i(q), cap_i) per joint, the limits
+/// goals and the reachable workspace are solved in.
+#[derive(Debug, Clone, Copy)]
+pub struct CappedArmLimits<'a> {
+    /// The load-dependent limits ξ(q).
+    pub arm: ArmLimits<'a>,
+    /// The fixed limits they never exceed, rad (`limits.qmax_deg`).
+    pub cap_rad: &'a [f64],
+}
+
+impl LimitFn for CappedArmLimits<'_> {
+    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
+        let xi = self.arm.qmax_rad(q_rad)?;
+        Some(
+            xi.iter()
+                .zip(self.cap_rad)
+                .map(|(x, c)| x.min(*c))
+                .collect(),
+        )
+    }
+
+    fn qmax_with_jacobian(&self, q_rad: &[f64]) -> Option<(JointVec, JointMatrix)> {
+        let (mut m, mut jac) = self.arm.qmax_with_jacobian(q_rad)?;
+        for (i, (v, c)) in m.iter_mut().zip(self.cap_rad).enumerate() {
+            // Where the fixed cap is the tighter one the limit does not move with the pose.
+            if *c < *v {
+                *v = *c;
+                for j in 0..q_rad.len() {
+                    jac[(i, j)] = 0.0;
+                }
+            }
+        }
+        Some((m, jac))
+    }
+}
+
 /// Settings of the continuation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AdaptiveOptions {
@@ -135,20 +171,26 @@ fn limits_at(limit_fn: &dyn LimitFn, q_rad: &[f64], n: usize) -> Result<JointVec
     }
 }
 
+/// Share of each limit the second restoration ([`super::reach::reach`]) keeps clear of: the
+/// barrier continuation must start strictly inside.
+const RESTORE_MARGIN: f64 = 1e-3;
+/// Gauss-Newton steps of the second restoration.
+const RESTORE_ITERATIONS: usize = 60;
+
 /// Share of each load-dependent limit that [`closest_feasible`] keeps clear of: the point it
 /// reports must solve as a goal of its own, and the barrier cannot reach its own boundary.
 pub const CLOSEST_MARGIN: f64 = 0.02;
 
-/// Moves `q_rad` inside (1 − [`CLOSEST_MARGIN`])·ξ(q) by clamping and re-evaluating ξ at the
-/// clamped pose until it stays put; false where the limits cannot be given or do not settle.
-fn project_inside(limit_fn: &dyn LimitFn, q_rad: &mut [f64]) -> bool {
+/// Moves `q_rad` inside (1 − `margin`)·ξ(q) by clamping and re-evaluating ξ at the clamped pose
+/// until it stays put; false where the limits cannot be given or do not settle.
+pub(crate) fn project_inside(limit_fn: &dyn LimitFn, q_rad: &mut [f64], margin: f64) -> bool {
     for _ in 0..16 {
         let Some(m) = limit_fn.qmax_rad(q_rad).filter(|m| m.len() == q_rad.len()) else {
             return false;
         };
         let mut moved: f64 = 0.0;
         for (q, m) in q_rad.iter_mut().zip(&m) {
-            let b = m * (1.0 - CLOSEST_MARGIN);
+            let b = m * (1.0 - margin);
             let c = q.clamp(-b, b);
             moved = moved.max((c - *q).abs());
             *q = c;
@@ -183,7 +225,8 @@ pub fn closest_feasible(
         if s.len() != n {
             continue;
         }
-        let (p, d, q) = super::least_squares(chain, x, s, |q| project_inside(limit_fn, q));
+        let (p, d, q) =
+            super::least_squares(chain, x, s, |q| project_inside(limit_fn, q, CLOSEST_MARGIN));
         if d.is_finite() && best.as_ref().is_none_or(|b| d < b.1) {
             best = Some((p, d, q[..n].iter().copied().collect()));
         }
@@ -256,6 +299,21 @@ pub fn solve_adaptive_attempt(
     if distance_m <= UNREACHABLE_M.max(opts.newton.tol_m) {
         let mut r =
             continue_from(chain, limit_fn, target_m, &q, [0.0; 2], opts).map_err(|_| failed)?;
+        r.from_straight = false;
+        return Ok(r);
+    }
+    // That search keeps CLOSEST_MARGIN clear of the limits; the target may lie in the thin band
+    // nearer them. Reach it from there, just inside the limits, and continue from that pose (the
+    // homotopy absorbs the last micrometre).
+    if let Some(qr) = super::reach::reach(
+        chain,
+        limit_fn,
+        &q,
+        Point2::from(target_m),
+        RESTORE_ITERATIONS,
+        RESTORE_MARGIN,
+    ) && let Ok(mut r) = continue_from(chain, limit_fn, target_m, &qr, [0.0; 2], opts)
+    {
         r.from_straight = false;
         return Ok(r);
     }

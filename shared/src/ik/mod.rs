@@ -11,6 +11,7 @@ mod linalg;
 pub mod naive;
 pub mod newton;
 pub mod path;
+pub mod reach;
 
 use nalgebra::{Point2, Vector2};
 use thiserror::Error;

@@ -239,6 +239,30 @@ pub fn check_config(cfg: &ArmConfig) -> Result<(), ConfigError> {
     Ok(())
 }
 
+/// The largest payload at the tool, kg, that [`check_config`] accepts on this arm: the heaviest
+/// load whose torques the muscles can still hold, for every pose of the design range, at some
+/// angle (to 1 g; 0 if even the bare arm fails, `max_search_kg` if that much still passes).
+pub fn max_payload_kg(cfg: &ArmConfig, max_search_kg: f64) -> f64 {
+    let passes = |kg: f64| {
+        let mut c = cfg.clone();
+        c.masses.payload_kg = kg;
+        check_config(&c).is_ok()
+    };
+    if !passes(0.0) {
+        return 0.0;
+    }
+    if passes(max_search_kg) {
+        return max_search_kg;
+    }
+    let (mut lo, mut hi) = (0.0, max_search_kg);
+    while hi - lo > 1e-3 {
+        let mid = 0.5 * (lo + hi);
+        if passes(mid) { lo = mid } else { hi = mid }
+    }
+    // Whole grams, rounded down: the bound reported is one that passes.
+    (lo * 1e3).floor() / 1e3
+}
+
 impl LoadLimits {
     /// Builds the surfaces and fits h(τ) for every distinct mechanical stop. Takes a few ms in
     /// release builds.

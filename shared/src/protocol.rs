@@ -1,4 +1,4 @@
-//! Wire types of the REST API and the `/ws` WebSocket, versioned (DESIGN.md §4).
+//! Wire types of the REST API and the `/ws` WebSocket, versioned (docs/design.md §4).
 //!
 //! Organised by direction: [`ServerMsg`] flows server → client, [`ClientMsg`] client → server.
 //! Both are tagged by `"type"`; [`PROTOCOL_VERSION`] is sent in the first message (`hello`).
@@ -7,10 +7,14 @@
 
 use serde::{Deserialize, Serialize};
 
+mod error_code;
+
+pub use error_code::ErrorCode;
+
 /// The protocol version in `hello`; bump on any incompatible change.
 pub const PROTOCOL_VERSION: u32 = 1;
 
-/// Supervisor mode (DESIGN.md §3).
+/// Supervisor mode (docs/design.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
@@ -55,8 +59,8 @@ pub enum ControllerKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Fault {
-    /// Machine-readable code, e.g. `heartbeat_lost`.
-    pub code: String,
+    /// What failed, e.g. `can_heartbeat_lost`.
+    pub code: ErrorCode,
     /// What happened, for a person.
     pub message: String,
 }
@@ -73,7 +77,7 @@ pub struct LoopStats {
     pub period_p99_us: f64,
     /// Longest period seen, µs.
     pub period_max_us: f64,
-    /// 99th-percentile of |period − nominal period|, µs (the timing target of DESIGN.md §7).
+    /// 99th-percentile of |period − nominal period|, µs (the timing target of docs/design.md §7).
     #[serde(default)]
     pub period_error_p99_us: f64,
     /// Cycles that missed their deadline.
@@ -143,6 +147,8 @@ pub enum EventKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "type", rename_all = "snake_case")]
+// `State` is most of the traffic and lives on the stack; boxing it would allocate per state sent.
+#[allow(clippy::large_enum_variant)]
 pub enum ServerMsg {
     /// First message on every connection.
     Hello {
@@ -185,8 +191,8 @@ pub enum ServerMsg {
     },
     /// A message was malformed or refused; the connection stays up.
     Error {
-        /// Machine-readable code (`bad_message`, `unreachable`, `latched`, ...).
-        code: String,
+        /// Why (`bad_message`, `unreachable`, `latched`, ...).
+        code: ErrorCode,
         /// What was wrong, for a person.
         message: String,
         /// The refused message's id, if it had one.
@@ -405,8 +411,8 @@ pub struct ErrorBody {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ErrorDetail {
-    /// Machine-readable code.
-    pub code: String,
+    /// Why.
+    pub code: ErrorCode,
     /// For a person.
     pub message: String,
     /// For `unreachable`: the closest reachable point, m.

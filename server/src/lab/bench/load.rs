@@ -34,7 +34,7 @@ use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{WakeCounts, WakeStats};
 
 /// Longest measurement per row, s: the loop's history (60 s) must still hold all of it.
-const MAX_SECONDS: f64 = 50.0;
+const MAX_SECONDS: f64 = 58.0;
 /// Warm-up before each measurement (clients connect during its first 800 ms).
 const WARM_UP: Duration = Duration::from_secs(1);
 
@@ -70,10 +70,38 @@ pub struct LoadBenchArgs {
     /// `control.cpu_latency_qos_us`), e.g. `off,0` for without and with.
     #[arg(long, value_delimiter = ',', value_name = "US|off", value_parser = parse_qos)]
     pub cpu_latency_qos_us: Vec<i64>,
+    /// Without and with an MCAP recording of every cycle, e.g. `off,on` (each row is run once
+    /// per value, interleaved; a recorded row checks its file holds every cycle).
+    #[arg(long, value_delimiter = ',', default_value = "off")]
+    pub record: Vec<RecordRow>,
+    /// Runs every row this many times, interleaved (pairs of `--record off,on`).
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
     /// Where the clients run: `process` (a child process, so the server's process holds only
     /// what `serve` holds) or `thread` (a runtime inside the bench's process).
     #[arg(long, default_value = "process")]
     pub clients_in: ClientsIn,
+}
+
+/// Whether a row records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum RecordRow {
+    /// No recording.
+    Off,
+    /// An MCAP recording from the server's start to the row's end (a temporary file).
+    On,
+}
+
+/// What a recorded row's file holds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RecordFigures {
+    /// Seconds recorded (first to last state).
+    pub seconds: f64,
+    /// Cycles between the first recorded one and the loop's last before the stop that the
+    /// file lacks.
+    pub missing: u64,
+    /// What the recorder counted as dropped.
+    pub dropped: u64,
 }
 
 /// Where the bench's WebSocket clients run.
@@ -113,6 +141,8 @@ pub struct LoadFigures {
     pub seconds: f64,
     /// What the clients measured (their CPU: of the client process only).
     pub clients_report: ClientReport,
+    /// The recording's check, for a recorded row.
+    pub record: Option<RecordFigures>,
 }
 
 /// Loop periods over one measurement, µs.
@@ -209,9 +239,13 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
                 "--spin-us / --sleep-slice-us / --cpu-latency-qos-us: {e}"
             ))
         })?;
-        for &n in &args.clients {
-            let f = measure(&row_cfg, args, n)?;
-            println!("{}", row(mode, spin, slice, qos, &f));
+        for _ in 0..args.repeat.max(1) {
+            for &rec in &args.record {
+                for &n in &args.clients {
+                    let f = measure(&row_cfg, args, n, rec == RecordRow::On)?;
+                    println!("{}", row(mode, spin, slice, qos, &f));
+                }
+            }
         }
     }
     if let (Some(a), Some(b)) = (steal0, steal_ticks()) {
@@ -251,7 +285,7 @@ fn parse_qos(s: &str) -> Result<i64, String> {
 }
 
 /// Columns of a row: name and width.
-const COLUMNS: [(&str, usize); 22] = [
+const COLUMNS: [(&str, usize); 25] = [
     ("mode", 8),
     ("spin_us", 7),
     ("slice_us", 8),
@@ -274,6 +308,9 @@ const COLUMNS: [(&str, usize); 22] = [
     ("lat50_ms", 8),
     ("lat99_ms", 8),
     ("latmax_ms", 9),
+    ("rec_s", 5),
+    ("rec_miss", 8),
+    ("rec_drop", 8),
 ];
 
 fn header() -> String {
@@ -314,6 +351,9 @@ fn row(mode: SpinMode, spin: f64, slice: f64, qos: i64, f: &LoadFigures) -> Stri
         format!("{:.2}", c.latency_p50_ms),
         format!("{:.2}", c.latency_p99_ms),
         format!("{:.2}", c.latency_max_ms),
+        f.record.map_or("-".into(), |r| format!("{:.1}", r.seconds)),
+        f.record.map_or("-".into(), |r| r.missing.to_string()),
+        f.record.map_or("-".into(), |r| r.dropped.to_string()),
     ];
     let mut cells: Vec<String> = COLUMNS
         .iter()
@@ -339,9 +379,21 @@ pub fn measure(
     cfg: &ArmConfig,
     args: &LoadBenchArgs,
     clients: usize,
+    record: bool,
 ) -> Result<LoadFigures, CliError> {
     let wake = Arc::new(WakeStats::new());
     let Started { rt, state } = start(cfg, &args.plant, 1, None, None, Some(wake.clone()))?;
+    let recorder = state.recorder.clone();
+    let record_path = std::env::temp_dir().join(format!(
+        "pneumarm-bench-{}-{}.mcap",
+        std::process::id(),
+        crate::record::unix_ns_now()
+    ));
+    if record {
+        recorder
+            .start(&record_path)
+            .map_err(|e| CliError::Failed(anyhow::anyhow!("bench recording: {e}")))?;
+    }
     let start_instant = state.start;
     let handle = rt.handle();
     let server_rt = tokio::runtime::Builder::new_multi_thread()
@@ -379,6 +431,11 @@ pub fn measure(
     let cpu_after = (thread_cpu_ns("control-loop"), thread_cpu_ns("bench-http"));
     let starts = handle.cycle_starts_s(from_s);
     let clients_report = side.finish()?;
+    let record = if record {
+        Some(check_recording(&recorder, &handle, &record_path)?)
+    } else {
+        None
+    };
 
     stop.notify_waiters();
     let _ = server_rt.block_on(server);
@@ -396,6 +453,41 @@ pub fn measure(
         http_cpu_pct: pct(cpu_before.1, cpu_after.1),
         seconds,
         clients_report,
+        record,
+    })
+}
+
+/// Stops the row's recording and checks its file: every cycle from the first recorded one to
+/// the loop's last before the stop.
+fn check_recording(
+    recorder: &crate::record::Recorder,
+    handle: &crate::runtime::RuntimeHandle,
+    path: &std::path::Path,
+) -> Result<RecordFigures, CliError> {
+    let last_run = handle.cycle();
+    let status = recorder
+        .stop()
+        .map_err(|e| CliError::Failed(anyhow::anyhow!("bench recording: {e}")))?;
+    let rec = crate::record::read::Recording::load(path)
+        .map_err(|e| CliError::Failed(anyhow::anyhow!("bench recording: {e}")))?;
+    let _ = std::fs::remove_file(path);
+    let first = rec.states.first().map_or(0, |(_, s)| s.cycle);
+    let mut seen: Vec<u64> = rec.states.iter().map(|(_, s)| s.cycle).collect();
+    seen.sort_unstable();
+    seen.dedup();
+    let wanted = (first..=last_run).count() as u64;
+    let present = seen
+        .iter()
+        .filter(|c| (first..=last_run).contains(c))
+        .count() as u64;
+    let seconds = match (rec.states.first(), rec.states.last()) {
+        (Some(a), Some(b)) => b.1.time_s - a.1.time_s,
+        _ => 0.0,
+    };
+    Ok(RecordFigures {
+        seconds,
+        missing: wanted - present,
+        dropped: status.dropped,
     })
 }
 

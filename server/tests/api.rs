@@ -305,6 +305,8 @@ async fn the_openapi_document_lists_every_route() {
         ("/api/reset", "post"),
         ("/api/controller", "put"),
         ("/api/history", "get"),
+        // POST/DELETE would start a recording in the working directory: server/tests/recording.rs.
+        ("/api/recording", "get"),
     ] {
         assert!(
             paths.get(p).and_then(|x| x.get(m)).is_some(),
@@ -318,9 +320,11 @@ async fn the_openapi_document_lists_every_route() {
             "{m} {p}: {st}"
         );
     }
+    // And /api/replay (404 outside a replay: server/tests/recording.rs drives it).
+    assert!(paths["/api/replay"]["post"].is_object());
     assert_eq!(
         paths.len(),
-        11,
+        13,
         "undocumented or extra paths: {:?}",
         paths.keys()
     );

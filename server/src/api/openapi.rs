@@ -25,6 +25,11 @@ use utoipa::OpenApi;
         super::rest::reset,
         super::rest::controller,
         super::rest::history,
+        super::recording::status,
+        super::recording::start,
+        super::recording::stop,
+        super::recording::replay_status,
+        super::recording::replay,
     ),
     components(schemas(
         pneumarm::protocol::ServerMsg,

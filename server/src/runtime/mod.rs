@@ -25,7 +25,7 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
-use publish::{Delivery, FaultCell, Outbox, Relay, StateCell};
+use publish::{Delivery, FaultCell, Outbox, RecordTap, Relay, StateCell};
 
 use pneumarm::config::ArmConfig;
 
@@ -48,6 +48,8 @@ pub const COMMAND_QUEUE: usize = 64;
 pub const EVENT_QUEUE: usize = 256;
 /// Seconds of history kept at loop rate.
 pub const HISTORY_S: f64 = 60.0;
+/// Seconds of cycles the recording queue holds (the recorder drains it every few ms).
+pub const RECORD_QUEUE_S: f64 = 4.0;
 /// Seconds of periods the published percentiles cover.
 pub const STATS_WINDOW_S: f64 = 10.0;
 
@@ -76,6 +78,9 @@ pub enum CommandKind {
     Reset,
     /// Switch the controller.
     SetController(ControllerKind),
+    /// Publish an event from outside the loop (recording started or stopped), in the loop's
+    /// sequence of events.
+    Announce(EventKind),
 }
 
 /// The loop's answer to a command: the mode after it, or why it was refused.
@@ -137,6 +142,7 @@ impl Snapshot {
     pub fn to_state(&self, faults: &[Fault]) -> State {
         State {
             time_s: self.time_s,
+            cycle: self.cycle,
             mode: self.mode,
             controller: self.controller,
             q_rad: self.q_rad.to_vec(),
@@ -151,6 +157,64 @@ impl Snapshot {
             faults: faults.to_vec(),
         }
     }
+}
+
+impl Snapshot {
+    /// The snapshot of a wire state (a replayed one); vectors beyond [`pneumarm::MAX_JOINTS`]
+    /// are cut.
+    pub fn from_state(s: &State) -> Self {
+        Self {
+            time_s: s.time_s,
+            cycle: s.cycle,
+            mode: s.mode,
+            controller: s.controller,
+            q_rad: s.q_rad.iter().copied().take(pneumarm::MAX_JOINTS).collect(),
+            q_ref_rad: s
+                .q_ref_rad
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            qd_rad_s: s
+                .qd_rad_s
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            q_limit_rad: s
+                .q_limit_rad
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            pressure_pa: s
+                .pressure_pa
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            pressure_ref_pa: s
+                .pressure_ref_pa
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            tool_m: s.tool_m,
+            goal_m: s.goal_m,
+            loop_stats: s.loop_stats,
+        }
+    }
+}
+
+/// The publishing side of a [`RuntimeHandle`] that no control loop feeds: a replay publishes
+/// recorded states, faults and events through it.
+pub struct Feed {
+    /// The state cell's writer.
+    pub state: publish::StateWriter,
+    /// The fault list.
+    pub faults: FaultCell,
+    /// The event channel.
+    pub events_tx: broadcast::Sender<Event>,
 }
 
 /// Why a command did not reach the loop.
@@ -249,9 +313,56 @@ pub struct RuntimeHandle {
     events_tx: broadcast::Sender<Event>,
     history: SharedRing,
     faults: FaultCell,
+    record: Arc<RecordTap>,
 }
 
 impl RuntimeHandle {
+    /// A handle no loop runs behind, and its [`Feed`]: commands find the loop stopped (503
+    /// `stopped`, if the API let them through), states come from whoever holds the feed.
+    pub fn detached(cfg: &ArmConfig) -> (Self, Feed) {
+        let (cmd_tx, _) = sync_channel(1);
+        let state = publish::state_cell();
+        let (events_tx, _) = broadcast::channel(EVENT_QUEUE);
+        let faults = publish::fault_cell();
+        let history: SharedRing = Arc::new(Mutex::new(Ring::new(
+            (cfg.control.rate_hz * HISTORY_S).ceil() as usize,
+        )));
+        let feed = Feed {
+            state: publish::StateWriter::new(state.clone()),
+            faults: faults.clone(),
+            events_tx: events_tx.clone(),
+        };
+        let handle = Self {
+            cmd_tx,
+            state,
+            events_tx,
+            history,
+            faults,
+            record: Arc::new(RecordTap::new(1)),
+        };
+        (handle, feed)
+    }
+
+    /// The loop's recording queue.
+    pub fn record_tap(&self) -> Arc<RecordTap> {
+        self.record.clone()
+    }
+
+    /// Queues an event for the loop to publish in its sequence; `false` if the command queue
+    /// is full or the loop stopped (the event is lost, and logged).
+    pub fn announce(&self, kind: EventKind) -> bool {
+        match self.cmd_tx.try_send(Command {
+            kind: CommandKind::Announce(kind),
+            reply: None,
+        }) {
+            Ok(()) => true,
+            Err(e) => {
+                tracing::warn!("event not published, the loop's queue refused it: {e}");
+                false
+            }
+        }
+    }
+
     /// Queues `kind` without waiting; the receiver gets the loop's answer.
     pub fn send(&self, kind: CommandKind) -> Result<oneshot::Receiver<Reply>, SendError> {
         let (tx, rx) = oneshot::channel();
@@ -400,12 +511,16 @@ impl Runtime {
         let capacity = (cfg.control.rate_hz * HISTORY_S).ceil() as usize;
         let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
         let faults = publish::fault_cell();
+        let record = Arc::new(RecordTap::new(
+            (cfg.control.rate_hz * RECORD_QUEUE_S).ceil() as usize,
+        ));
         let io = control_loop::LoopIo {
             cmd_rx,
             state: state.clone(),
             outbox: Outbox::inline(Delivery::new(events_tx.clone())),
             history: history.clone(),
             faults: faults.clone(),
+            record: record.clone(),
         };
         let core = ControlLoop::new(cfg, plant, io, parts)?;
         Ok((
@@ -416,6 +531,7 @@ impl Runtime {
                 events_tx,
                 history,
                 faults,
+                record,
             },
         ))
     }

@@ -11,6 +11,7 @@ use crate::config::ConfigError;
 
 /// `[sim.uncertainty]`: half-widths in % around 1, ranges as `[lo, hi]` factors.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct UncertaintyConfig {
     /// Segment mass (and inertia): × 1 ± mass_pct/100.

@@ -25,6 +25,7 @@ use crate::config::ConfigError;
 
 /// Muscle force model of the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum MuscleModel {
     /// The nominal model's Sárosi fit (`[muscle]`), scaled by the mismatch.
@@ -36,6 +37,7 @@ pub enum MuscleModel {
 
 /// Muscle hysteresis model of the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum HysteresisModel {
     /// The pressure play-operator stack the proposed controller inverts (`sim::hysteresis`).
@@ -47,6 +49,7 @@ pub enum HysteresisModel {
 
 /// Valve and pressure model of the plant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum PneumaticsModel {
     /// Dead time then first-order lag (`[sim.fast]`, `[sim.slow]`).
@@ -59,6 +62,7 @@ pub enum PneumaticsModel {
 /// `[sim.truth.tondu]`: F = S·P·((1 − εκ)² − β) − k_r·κ for κ ≥ 0; in stretch (s = −100κ %)
 /// F = S·P·((1 − εκ)² − β) + k_1·s + k_2·s². P gauge, Pa; κ a fraction.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TonduParams {
     /// S = A_0·a, m².
@@ -79,6 +83,7 @@ pub struct TonduParams {
 /// length; element j breaks away after `(j + 1)/ELEMENTS · breakaway_m` and slips at an equal
 /// share of the total slip force, which grows linearly with pressure.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct MaxwellParams {
     /// Total slip force (half the force band) at `reference_pressure_pa`, N.
@@ -93,6 +98,7 @@ pub struct MaxwellParams {
 
 /// One valve preset's ISO 6358 data and tubing.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct FlowValveParams {
     /// Sonic conductance supply → muscle, m³/(s·Pa) (catalogues: dm³/(s·bar) = 1e-8 m³/(s·Pa)).
@@ -107,6 +113,7 @@ pub struct FlowValveParams {
 
 /// `[sim.truth.flow]`: the regulator, the muscle's geometry for its volume, and the supply.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct FlowParams {
     /// The regulator opens fully at this pressure error (proportional band), Pa.
@@ -140,6 +147,7 @@ impl FlowParams {
 /// `[sim.truth.friction]`: Stribeck joint friction with stiction,
 /// τ = −(τ_C + (τ_S − τ_C)·e^{−(v/v_S)²})·sign(v), held (stuck) below the static torque.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct FrictionParams {
     /// Coulomb (sliding) torque τ_C, N·m.
@@ -152,6 +160,7 @@ pub struct FrictionParams {
 
 /// `[sim.truth]` (a key left out keeps its default).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct TruthConfig {
     /// Muscle force model.

@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use common::{free_port, pneumarm};
 
 use pneumarm::config::ArmConfig;
+use pneumarm::nominal::NominalModel;
 use pneumarm::protocol::{ErrorCode, Mode};
 use pneumarm_server::plant::can::CanSpec;
 use pneumarm_server::runtime::clock::MonotonicClock;
@@ -78,8 +79,7 @@ fn a_joint_goal_is_reached_over_can_and_a_dead_heartbeat_latches_fault() {
             let goal = [0.15, -0.1, 0.1, 0.0, 0.05, -0.1];
             assert!(wait_for(1.0, || h.snapshot().mode == Mode::Idle
                 && !h.snapshot().q_rad.is_empty()));
-            let plan = Planner::new(&cfg)
-                .unwrap()
+            let plan = Planner::new(NominalModel::from_config(&cfg).unwrap(), cfg.control.motion)
                 .plan_joints(&goal, Some(1.0), &h.snapshot().q_ref_rad)
                 .unwrap();
             h.send(CommandKind::Move {

@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use pneumarm::JointVec;
 use pneumarm::config::{ArmConfig, SafeState};
+use pneumarm::nominal::NominalModel;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::{EventKind, Mode};
 use pneumarm_server::plant::{IdealPlant, Plant, PlantError};
@@ -58,7 +59,10 @@ fn answer(
 /// plant's rest at q = 0), planned as the API plans it.
 fn moves(h: &RuntimeHandle, goal: &[f64]) -> CommandKind {
     static PLANNER: OnceLock<Planner> = OnceLock::new();
-    let planner = PLANNER.get_or_init(|| Planner::new(&cfg()).unwrap());
+    let planner = PLANNER.get_or_init(|| {
+        let cfg = cfg();
+        Planner::new(NominalModel::from_config(&cfg).unwrap(), cfg.control.motion)
+    });
     let mut from = h.snapshot().q_ref_rad;
     if from.is_empty() {
         from = q(&[0.0; 6]);

@@ -6,10 +6,13 @@
 //! The feed-forward pair and the limits are those of [`crate::limits::LoadLimits`] (minimal
 //! pressure with the configured pretension); the slopes are computed here from the same surface.
 
+use std::sync::Arc;
+
 use thiserror::Error;
 
 use crate::JointVec;
 use crate::config::ArmConfig;
+use crate::ik::adaptive::LimitFn;
 use crate::joint::JointModel;
 use crate::kinematics::Chain;
 use crate::limits::{LimitError, LoadLimits};
@@ -32,7 +35,8 @@ pub struct NominalModel {
     chain: Chain,
     masses: MassModel,
     joint: JointModel,
-    limits: LoadLimits,
+    // Shared: a clone (one per controller, the planner) does not copy or refit it.
+    limits: Arc<LoadLimits>,
     qmax_rad: JointVec,
 }
 
@@ -43,7 +47,7 @@ impl NominalModel {
             chain: cfg.chain()?,
             masses: MassModel::from_config(cfg)?,
             joint: JointModel::from_config(cfg)?,
-            limits: LoadLimits::from_config(cfg)?,
+            limits: Arc::new(LoadLimits::from_config(cfg)?),
             qmax_rad: cfg.qmax_rad(),
         })
     }
@@ -205,16 +209,45 @@ impl NominalModel {
         crate::sim::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros).mass
     }
 
-    /// Current load-dependent joint limits at q, `[lo, hi]` rad per joint; where the arm cannot
-    /// be held at q at all, the fixed design limits (the caller checks with
-    /// [`NominalModel::checked_limits_rad`] before it commits to a pose).
-    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitPairs {
-        self.checked_limits_rad(q_rad)
-            .unwrap_or_else(|_| self.qmax_rad.iter().map(|&m| [-m, m]).collect())
+    /// **The current limits** at q, `[lo, hi]` rad per joint: the load-dependent limits of the
+    /// torques the arm needs at q ([`LoadLimits::limits_rad`]) inside the fixed design range
+    /// ±q_max (`limits.qmax_deg`); an error where the muscles cannot hold q at all. The one
+    /// definition: the IK (through [`LimitFn`]), the planner, the trajectory checks and the
+    /// controllers' clamp all call it.
+    pub fn current_limits_rad(&self, q_rad: &[f64]) -> Result<LimitPairs, LimitError> {
+        let load = self.limits.limits_rad(&self.chain, q_rad)?;
+        Ok(load
+            .iter()
+            .zip(&self.qmax_rad)
+            .map(|([lo, hi], m)| [lo.max(-m), hi.min(*m)])
+            .collect())
     }
 
-    /// Current load-dependent joint limits at q, or why there are none.
-    pub fn checked_limits_rad(&self, q_rad: &[f64]) -> Result<LimitPairs, LimitError> {
-        self.limits.limits_rad(&self.chain, q_rad)
+    /// [`NominalModel::current_limits_rad`], or the fixed design range where the arm cannot be
+    /// held at q at all (for display and clamping; a caller that commits to a pose checks with
+    /// `current_limits_rad`).
+    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitPairs {
+        self.current_limits_rad(q_rad)
+            .unwrap_or_else(|_| self.design_limits_rad())
+    }
+
+    /// The fixed design range ±q_max per joint, rad.
+    pub fn design_limits_rad(&self) -> LimitPairs {
+        self.qmax_rad.iter().map(|&m| [-m, m]).collect()
+    }
+}
+
+/// The IK's q_max(q): the symmetric part of [`NominalModel::current_limits_rad`],
+/// min(−lo, hi) per joint; none where the arm cannot be held or a range does not contain 0.
+impl LimitFn for NominalModel {
+    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
+        let pairs = self.current_limits_rad(q_rad).ok()?;
+        pairs
+            .iter()
+            .map(|[lo, hi]| {
+                let m = (-lo).min(*hi);
+                (m > 0.0).then_some(m)
+            })
+            .collect()
     }
 }

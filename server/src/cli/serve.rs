@@ -20,6 +20,7 @@ use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{MonotonicClock, WakeStats};
 use crate::runtime::planner::Planner;
 use crate::runtime::{Runtime, RuntimeParts};
+use pneumarm::nominal::NominalModel;
 
 /// Arguments of `pneumarm serve`.
 #[derive(Debug, Args)]
@@ -126,9 +127,10 @@ pub(crate) fn start(
     web_dir: Option<PathBuf>,
     wake: Option<Arc<WakeStats>>,
 ) -> Result<Started, CliError> {
-    let planner = Planner::new(cfg).map_err(|e| CliError::usage(e.to_string()))?;
-    let parts = RuntimeParts::for_plant(cfg, plant, planner.load_limits())
-        .context("building the controllers")?;
+    // The one nominal model (its limits fitted once), shared by the planner and the controllers.
+    let model = NominalModel::from_config(cfg).map_err(|e| CliError::usage(e.to_string()))?;
+    let parts = RuntimeParts::for_plant(cfg, plant, &model);
+    let planner = Planner::new(model, cfg.control.motion);
     let opened = plant
         .open(cfg, seed)
         .map_err(|e| CliError::usage(format!("--plant {plant}: {e}")))?;

@@ -15,7 +15,8 @@ use std::time::Duration;
 use arrayvec::ArrayVec;
 use pneumarm::config::{ArmConfig, SafeState};
 use pneumarm::kinematics::Chain;
-use pneumarm::limits::LoadLimits;
+use pneumarm::limits::LimitPairs;
+use pneumarm::nominal::NominalModel;
 use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::{ControllerKind, ErrorCode, EventKind, Fault, Mode};
 use pneumarm::{JointVec, MAX_JOINTS};
@@ -24,7 +25,6 @@ use tokio::sync::oneshot;
 use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
-use super::planner::{LimitVec, current_limits};
 use super::publish::{FaultCell, Outbox, Outgoing, StateCell, StateWriter};
 use super::reference::Reference;
 use super::stats::PeriodStats;
@@ -74,9 +74,11 @@ pub struct ControlLoop {
     goal_m: Option<[f64; 2]>,
     goal_q: JointVec,
     q_ref: JointVec,
-    qmax_rad: JointVec,
-    load: Option<Arc<LoadLimits>>,
-    limits: LimitVec,
+    /// The nominal model whose current limits the references keep inside (`None`: the fixed
+    /// design range, for the stand-in controllers).
+    model: Option<NominalModel>,
+    design_limits: LimitPairs,
+    limits: LimitPairs,
     meas: Measurement,
     cmd: PressureCommand,
     started: bool,
@@ -99,13 +101,12 @@ impl ControlLoop {
         io: LoopIo,
         parts: super::RuntimeParts,
     ) -> Result<Self, StartError> {
-        let load = parts.load;
         let n = cfg.n();
-        let qmax_rad = cfg.qmax_rad();
-        let limits = qmax_rad.iter().map(|&m| [-m, m]).collect();
+        let design_limits: LimitPairs = cfg.qmax_rad().iter().map(|&m| [-m, m]).collect();
         Ok(Self {
-            qmax_rad,
-            load,
+            model: parts.model,
+            limits: design_limits.clone(),
+            design_limits,
             n,
             chain: cfg.chain()?,
             plant,
@@ -119,7 +120,6 @@ impl ControlLoop {
             goal_m: None,
             goal_q: zeros(n),
             q_ref: zeros(n),
-            limits,
             meas: Measurement::default(),
             cmd: PressureCommand {
                 pressure_pa: zero_pressures(n),
@@ -163,12 +163,10 @@ impl ControlLoop {
             self.raise_fault(now_s, ErrorCode::Plant, &e.to_string());
         }
         if self.cycles.is_multiple_of(LIMITS_EVERY) {
-            self.limits = current_limits(
-                self.load.as_deref(),
-                &self.chain,
-                &self.qmax_rad,
-                &self.meas.q_rad,
-            );
+            self.limits = match &self.model {
+                Some(m) => m.limits_rad(&self.meas.q_rad),
+                None => self.design_limits.clone(),
+            };
         }
         if !self.started {
             // Idle holds wherever the arm is found.

@@ -108,13 +108,12 @@ impl Controllers {
         }
     }
 
-    /// The model-based controllers of `pneumarm::control` (fits the arm's limits: build them
-    /// before opening a plant that needs its cycles at once).
-    pub fn for_arm(cfg: &ArmConfig) -> Result<Self, pneumarm::nominal::ModelError> {
-        Ok(Self::Model {
-            set: Box::new(ControllerSet::from_config(cfg)?),
+    /// The model-based controllers of `pneumarm::control` on the nominal model `model`.
+    pub fn for_arm(cfg: &ArmConfig, model: pneumarm::nominal::NominalModel) -> Self {
+        Self::Model {
+            set: Box::new(ControllerSet::new(model, cfg)),
             reference: Reference::default(),
-        })
+        }
     }
 
     /// One step of `kind`'s controller into `out`.

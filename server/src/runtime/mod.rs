@@ -29,7 +29,8 @@ use publish::{Delivery, FaultCell, Outbox, Relay, StateCell};
 
 use pneumarm::config::ArmConfig;
 
-use pneumarm::limits::LoadLimits;
+use pneumarm::limits::LimitPairs;
+use pneumarm::nominal::NominalModel;
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
 use pneumarm::{JointVec, PressureVec};
 use tokio::sync::{broadcast, oneshot};
@@ -38,7 +39,6 @@ use crate::plant::Plant;
 use clock::Clock;
 pub use control_loop::ControlLoop;
 use history::{Ring, SharedRing};
-use planner::LimitVec;
 pub use supervisor::Refusal;
 
 /// Commands waiting for the loop; a full queue refuses more (the API answers 503).
@@ -119,7 +119,7 @@ pub struct Snapshot {
     /// Measured rates, rad/s.
     pub qd_rad_s: JointVec,
     /// Current limits, rad.
-    pub q_limit_rad: LimitVec,
+    pub q_limit_rad: LimitPairs,
     /// Measured pressures, Pa.
     pub pressure_pa: PressureVec,
     /// Commanded pressures, Pa.
@@ -181,22 +181,20 @@ pub enum StartError {
     /// The config is unusable.
     #[error(transparent)]
     Config(#[from] pneumarm::config::ConfigError),
-    /// The controllers' arm model could not be built.
-    #[error("controller model: {0}")]
-    Model(String),
     /// The thread could not be started.
     #[error("cannot start the control thread: {0}")]
     Thread(#[from] std::io::Error),
 }
 
-/// What the loop is built with besides the plant: controllers and the limit model.
+/// What the loop is built with besides the plant: controllers and the nominal model.
 pub struct RuntimeParts {
     /// The joint controllers.
     pub controllers: controller::Controllers,
     /// Largest joint speed of the teleop tracker, rad/s (the planner's move speed limit).
     pub teleop_speed_rad_s: f64,
-    /// Load-dependent limits (`None`: the fixed ±q_max).
-    pub load: Option<Arc<LoadLimits>>,
+    /// The nominal model whose current limits the loop keeps references inside (`None`: the
+    /// fixed ±q_max).
+    pub model: Option<NominalModel>,
     /// Events each subscriber may fall behind by; one further and it is cut off (a WebSocket
     /// client is closed with 1008).
     pub event_queue: usize,
@@ -208,35 +206,36 @@ impl RuntimeParts {
         Self {
             controllers: controller::Controllers::stand_in(cfg),
             teleop_speed_rad_s: cfg.control.motion.max_velocity_rad_s,
-            load: None,
+            model: None,
             event_queue: EVENT_QUEUE,
         }
     }
 
-    /// `pneumarm::control`'s controllers and the load-dependent limits `load` (the planner's).
-    pub fn for_arm(cfg: &ArmConfig, load: Option<Arc<LoadLimits>>) -> Result<Self, StartError> {
-        Ok(Self {
-            controllers: controller::Controllers::for_arm(cfg)
-                .map_err(|e| StartError::Model(e.to_string()))?,
+    /// `pneumarm::control`'s controllers on `model` (the planner's), whose current limits the
+    /// loop also keeps.
+    pub fn for_arm(cfg: &ArmConfig, model: &NominalModel) -> Self {
+        Self {
+            controllers: controller::Controllers::for_arm(cfg, model.clone()),
             teleop_speed_rad_s: cfg.control.motion.max_velocity_rad_s,
-            load,
+            model: Some(model.clone()),
             event_queue: EVENT_QUEUE,
-        })
+        }
     }
 
-    /// The parts `plant` needs: model-based for plants with muscles, stand-ins for the ideal one.
+    /// The parts `plant` needs: model-based for plants with muscles, stand-ins for the ideal one;
+    /// the loop keeps the current limits of `model` either way.
     pub fn for_plant(
         cfg: &ArmConfig,
         plant: &crate::plant::spec::PlantSpec,
-        load: Option<Arc<LoadLimits>>,
-    ) -> Result<Self, StartError> {
+        model: &NominalModel,
+    ) -> Self {
         if plant.model_controllers() {
-            Self::for_arm(cfg, load)
+            Self::for_arm(cfg, model)
         } else {
-            Ok(Self {
-                load,
+            Self {
+                model: Some(model.clone()),
                 ..Self::stand_in(cfg)
-            })
+            }
         }
     }
 }

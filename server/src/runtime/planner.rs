@@ -5,23 +5,17 @@
 //! acceleration limits, checked against the current limits along the way). The loop receives
 //! finished plans ([`Plan`]) and only samples them.
 
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 
-use arrayvec::ArrayVec;
-use pneumarm::config::ArmConfig;
+use pneumarm::JointVec;
 use pneumarm::control::trajectory::{MotionLimits, Trajectory, TrajectoryError, joint_move};
 use pneumarm::ik::IkError;
 use pneumarm::ik::adaptive::{
-    AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, LimitFn, continue_from,
-    solve_adaptive_attempt,
+    AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, continue_from, solve_adaptive_attempt,
 };
 use pneumarm::kinematics::Chain;
-use pneumarm::limits::LoadLimits;
+use pneumarm::limits::LimitPairs;
 use pneumarm::nominal::NominalModel;
-use pneumarm::{JointVec, MAX_JOINTS};
-
-/// One `[lo, hi]` pair per joint, rad.
-pub type LimitVec = ArrayVec<[f64; 2], MAX_JOINTS>;
 
 /// Shortest move, s (a goal next to the reference still takes this long).
 pub const MIN_DURATION_S: f64 = 0.2;
@@ -37,47 +31,6 @@ pub struct IkSolution {
     pub lambda: [f64; 2],
     /// Newton steps used.
     pub iterations: u32,
-}
-
-/// Load-dependent limits at `q`, intersected with the fixed ±q_max; the fixed ones when the
-/// muscles cannot hold the pose at all or no load model is configured.
-pub fn current_limits(
-    load: Option<&LoadLimits>,
-    chain: &Chain,
-    qmax_rad: &[f64],
-    q_rad: &[f64],
-) -> LimitVec {
-    let fixed = || qmax_rad.iter().map(|&m| [-m, m]).collect::<LimitVec>();
-    let Some(load) = load else {
-        return fixed();
-    };
-    match load.limits_rad(chain, q_rad) {
-        Ok(pairs) => pairs
-            .iter()
-            .zip(qmax_rad)
-            .map(|([lo, hi], m)| [lo.max(-m), hi.min(*m)])
-            .collect(),
-        Err(_) => fixed(),
-    }
-}
-
-/// The IK's limit function: the load-dependent ξ(q) (eq. 17) inside the fixed ±q_max.
-struct GoalLimits<'a> {
-    load: &'a LoadLimits,
-    chain: &'a Chain,
-    qmax_rad: &'a [f64],
-}
-
-impl LimitFn for GoalLimits<'_> {
-    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
-        let xi = self.load.qmax_rad(self.chain, q_rad).ok()?;
-        Some(
-            xi.iter()
-                .zip(self.qmax_rad)
-                .map(|(x, m)| x.min(*m))
-                .collect(),
-        )
-    }
 }
 
 /// A finished plan for the loop.
@@ -126,9 +79,6 @@ impl From<TrajectoryError> for PlanError {
 
 /// Plans goals; shared by every API task (it is `Sync`), called on blocking threads.
 pub struct Planner {
-    chain: Chain,
-    qmax_rad: JointVec,
-    load: Arc<LoadLimits>,
     model: NominalModel,
     motion: MotionLimits,
     opts: AdaptiveOptions,
@@ -136,30 +86,20 @@ pub struct Planner {
 }
 
 impl Planner {
-    /// A planner for the arm: its load-dependent limits and motion limits (`[control.motion]`).
-    pub fn new(cfg: &ArmConfig) -> Result<Self, pneumarm::config::ConfigError> {
-        let model = NominalModel::from_config(cfg).map_err(|e| match e {
-            pneumarm::nominal::ModelError::Config(c) => c,
-        })?;
-        Ok(Self {
-            chain: cfg.chain()?,
-            qmax_rad: cfg.qmax_rad(),
-            load: Arc::new(LoadLimits::from_config(cfg)?),
+    /// A planner on the arm's nominal model (its current limits) with the motion limits of
+    /// `[control.motion]`.
+    pub fn new(model: NominalModel, motion: MotionLimits) -> Self {
+        Self {
             model,
-            motion: cfg.control.motion,
+            motion,
             opts: AdaptiveOptions::default(),
             teleop_warm: Mutex::new(None),
-        })
-    }
-
-    /// The load-dependent limit model (shared with the loop).
-    pub fn load_limits(&self) -> Option<Arc<LoadLimits>> {
-        Some(self.load.clone())
+        }
     }
 
     /// The kinematic chain.
     pub fn chain(&self) -> &Chain {
-        &self.chain
+        self.model.chain()
     }
 
     /// The speed and acceleration limits of moves (and the teleop tracker's speed).
@@ -167,17 +107,9 @@ impl Planner {
         self.motion
     }
 
-    /// Current joint limits at `q`, `[lo, hi]` rad: load-dependent, inside the fixed ±q_max.
-    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitVec {
-        current_limits(Some(&self.load), &self.chain, &self.qmax_rad, q_rad)
-    }
-
-    fn limit_fn(&self) -> GoalLimits<'_> {
-        GoalLimits {
-            load: &self.load,
-            chain: &self.chain,
-            qmax_rad: &self.qmax_rad,
-        }
+    /// The current limits at `q` ([`NominalModel::limits_rad`]), `[lo, hi]` rad.
+    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitPairs {
+        self.model.limits_rad(q_rad)
     }
 
     /// The adaptive IK solution for `target_m` (no motion): self-consistent with the limits,
@@ -193,13 +125,12 @@ impl Planner {
         target_m: [f64; 2],
         warm: Option<&IkSolution>,
     ) -> Result<IkSolution, PlanError> {
-        let lf = self.limit_fn();
-        let warm = warm.and_then(|w| {
-            continue_from(&self.chain, &lf, target_m, &w.q_rad, w.lambda, &self.opts).ok()
-        });
+        let (chain, lf) = (self.model.chain(), &self.model);
+        let warm = warm
+            .and_then(|w| continue_from(chain, lf, target_m, &w.q_rad, w.lambda, &self.opts).ok());
         let result = match warm {
             Some(r) => Ok(r),
-            None => solve_adaptive_attempt(&self.chain, &lf, target_m, &self.opts),
+            None => solve_adaptive_attempt(chain, lf, target_m, &self.opts),
         };
         result.map(solution).map_err(PlanError::from)
     }
@@ -224,7 +155,7 @@ impl Planner {
         duration_s: Option<f64>,
         q_ref_rad: &[f64],
     ) -> Result<Plan, PlanError> {
-        let n = self.chain.n();
+        let n = self.model.n();
         if q_goal_rad.len() != n {
             return Err(PlanError::Invalid(format!(
                 "q_rad has {} values; the arm has {n} joints",
@@ -303,8 +234,14 @@ fn solution(r: AdaptiveSolution) -> IkSolution {
 mod tests {
     use super::*;
 
+    use pneumarm::config::ArmConfig;
+
+    fn planner_for(cfg: &ArmConfig) -> Planner {
+        Planner::new(NominalModel::from_config(cfg).unwrap(), cfg.control.motion)
+    }
+
     fn planner() -> Planner {
-        Planner::new(&ArmConfig::builtin().unwrap()).unwrap()
+        planner_for(&ArmConfig::builtin().unwrap())
     }
 
     fn inside(p: &Planner, q: &[f64]) -> bool {
@@ -392,7 +329,7 @@ mod tests {
         let mut cfg = ArmConfig::builtin().unwrap();
         cfg.control.motion.max_velocity_rad_s *= 2.0;
         cfg.control.motion.max_acceleration_rad_s2 *= 4.0;
-        let fast = Planner::new(&cfg).unwrap();
+        let fast = planner_for(&cfg);
         let (q0, q1) = ([0.0; 6], [0.2, -0.1, 0.1, 0.0, 0.05, -0.1]);
         let d_slow = slow.plan_joints(&q1, None, &q0).unwrap().duration_s;
         let d_fast = fast.plan_joints(&q1, None, &q0).unwrap().duration_s;

@@ -7,6 +7,7 @@ use std::time::Instant;
 
 use axum::serve::Listener;
 use pneumarm::config::ArmConfig;
+use pneumarm::nominal::NominalModel;
 use pneumarm_server::api::AppState;
 use pneumarm_server::plant::IdealPlant;
 use pneumarm_server::runtime::clock::MonotonicClock;
@@ -32,14 +33,14 @@ pub fn server(token: Option<&str>) -> InProcess {
 /// [`server`] with a per-subscriber event queue of `event_queue`.
 pub fn server_with(token: Option<&str>, event_queue: usize) -> InProcess {
     let cfg = ArmConfig::builtin().unwrap();
-    let planner = Planner::new(&cfg).unwrap();
+    let model = NominalModel::from_config(&cfg).unwrap();
     let start = Instant::now();
     let rt = Runtime::start_with(
         &cfg,
         Box::new(IdealPlant::new(cfg.n())),
         Arc::new(MonotonicClock::starting_at(start)),
         RuntimeParts {
-            load: planner.load_limits(),
+            model: Some(model.clone()),
             event_queue,
             ..RuntimeParts::stand_in(&cfg)
         },
@@ -47,7 +48,7 @@ pub fn server_with(token: Option<&str>, event_queue: usize) -> InProcess {
     .unwrap();
     let state = AppState::new(
         rt.handle(),
-        Arc::new(planner),
+        Arc::new(Planner::new(model, cfg.control.motion)),
         Arc::new(cfg),
         token.map(Into::into),
         None,

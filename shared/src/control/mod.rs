@@ -150,9 +150,14 @@ pub struct ControllerSet {
 }
 
 impl ControllerSet {
-    /// Both controllers of `cfg`, the proposed one active.
+    /// Both controllers of `cfg`, the proposed one active (builds the nominal model).
     pub fn from_config(cfg: &crate::config::ArmConfig) -> Result<Self, crate::nominal::ModelError> {
-        let model = NominalModel::from_config(cfg)?;
+        Ok(Self::new(NominalModel::from_config(cfg)?, cfg))
+    }
+
+    /// Both controllers on the nominal model `model` with the gains and timing of `cfg`, the
+    /// proposed one active.
+    pub fn new(model: NominalModel, cfg: &crate::config::ArmConfig) -> Self {
         // The gains tuned for the valves the arm has.
         let gains = cfg.control.gains(cfg.sim.valves);
         let mut baseline = baseline::BaselineController::new(model.clone(), &cfg.control);
@@ -160,12 +165,12 @@ impl ControllerSet {
         let mut proposed =
             proposed::ProposedController::new(model, &cfg.control, cfg.sim.timing(cfg.sim.valves));
         proposed.set_gains(gains.proposed);
-        Ok(Self {
+        Self {
             baseline,
             proposed,
             active: ControllerKind::Proposed,
             last: PressureCommand::default(),
-        })
+        }
     }
 
     /// The controller driving now.

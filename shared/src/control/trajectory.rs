@@ -178,7 +178,7 @@ fn check_limits(
 ) -> Result<(), TrajectoryError> {
     for (at, q) in path {
         let limits = model
-            .checked_limits_rad(&q)
+            .current_limits_rad(&q)
             .map_err(|e| TrajectoryError::Unreachable {
                 at: 100.0 * at,
                 reason: e.to_string(),

@@ -194,7 +194,7 @@ pub fn refusal(model: &NominalModel, margin_rad: f64, step: &StepSpec) -> Option
     let (from, to) = Suite::poses_rad(step);
     let j = step.joint - 1;
     for (name, pose) in [("start", &from), ("target", &to)] {
-        let [lo, hi] = match model.checked_limits_rad(pose) {
+        let [lo, hi] = match model.current_limits_rad(pose) {
             Ok(l) => l[j],
             Err(e) => return Some(format!("{name} pose cannot be held: {e}")),
         };

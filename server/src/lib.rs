@@ -7,4 +7,5 @@ pub mod can;
 pub mod cli;
 pub mod lab;
 pub mod plant;
+pub mod record;
 pub mod runtime;

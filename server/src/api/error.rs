@@ -85,8 +85,13 @@ impl ApiError {
     }
 }
 
+/// The code of an error response, attached to it for the command log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ErrorCodeTag(pub ErrorCode);
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
+        let code = self.code;
         let body = ErrorBody {
             error: ErrorDetail {
                 code: self.code,
@@ -94,7 +99,27 @@ impl IntoResponse for ApiError {
                 closest_m: self.closest_m,
             },
         };
-        (self.status, axum::Json(body)).into_response()
+        let mut r = (self.status, axum::Json(body)).into_response();
+        r.extensions_mut().insert(ErrorCodeTag(code));
+        r
+    }
+}
+
+impl From<crate::record::RecordError> for ApiError {
+    fn from(e: crate::record::RecordError) -> Self {
+        use crate::record::RecordError as E;
+        use crate::record::file::FileError as F;
+        let (status, code) = match &e {
+            E::Active(_) => (StatusCode::CONFLICT, ErrorCode::RecordingActive),
+            E::NotRecording => (StatusCode::CONFLICT, ErrorCode::NotRecording),
+            E::BadName(_) => (StatusCode::UNPROCESSABLE_ENTITY, ErrorCode::Invalid),
+            E::File(F::Exists(_)) => (StatusCode::CONFLICT, ErrorCode::FileExists),
+            E::File(_) | E::Thread(_) => (
+                StatusCode::INTERNAL_SERVER_ERROR,
+                ErrorCode::RecordingFailed,
+            ),
+        };
+        Self::new(status, code, e.to_string())
     }
 }
 

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 /// A machine-readable code, on the wire as its snake_case name (`bad_json`, `unreachable`, ...).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ErrorCode {
     // Refusals of a request or message.
@@ -57,6 +58,12 @@ pub enum ErrorCode {
     Replay,
     /// 409: a recording is already running.
     RecordingActive,
+    /// 409: no recording is running (to stop).
+    NotRecording,
+    /// 409: the recording's file exists already (recordings never overwrite).
+    FileExists,
+    /// 500: the recording's file cannot be created or written.
+    RecordingFailed,
     /// 409: the arm is moving; the change applies at rest only.
     Moving,
     // Faults (in `Fault::code`).
@@ -92,7 +99,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in declaration order (for documentation checks and tests).
-    pub const ALL: [ErrorCode; 38] = [
+    pub const ALL: [ErrorCode; 41] = [
         Self::BadJson,
         Self::BadBody,
         Self::Invalid,
@@ -116,6 +123,9 @@ impl ErrorCode {
         Self::LeaseHeld,
         Self::Replay,
         Self::RecordingActive,
+        Self::NotRecording,
+        Self::FileExists,
+        Self::RecordingFailed,
         Self::Moving,
         Self::Plant,
         Self::PlantReset,
@@ -159,6 +169,9 @@ impl ErrorCode {
             Self::LeaseHeld => "lease_held",
             Self::Replay => "replay",
             Self::RecordingActive => "recording_active",
+            Self::NotRecording => "not_recording",
+            Self::FileExists => "file_exists",
+            Self::RecordingFailed => "recording_failed",
             Self::Moving => "moving",
             Self::Plant => "plant",
             Self::PlantReset => "plant_reset",

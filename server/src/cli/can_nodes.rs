@@ -10,7 +10,7 @@ use anyhow::Context;
 use clap::Args;
 use pneumarm::config::ArmConfig;
 
-use super::CliError;
+use super::error::CliError;
 use crate::can::canopen::node::NodeConfig;
 use crate::can::codec::ValveMode;
 use crate::can::nodeset::{self, NodeEvent, NodeSet, RunOptions};

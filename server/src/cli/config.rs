@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use pneumarm::config::ArmConfig;
 
-use super::CliError;
+use super::error::CliError;
 
 /// Arguments of `pneumarm config`.
 #[derive(Debug, Args)]

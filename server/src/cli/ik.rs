@@ -16,7 +16,7 @@ use pneumarm::kinematics::Chain;
 use pneumarm::limits::LoadLimits;
 use pneumarm::{MAX_JOINTS, MIN_JOINTS};
 
-use super::CliError;
+use super::error::CliError;
 
 /// A row counts as `ok` only with a tool position this close to the target, m.
 pub const OK_RESIDUAL_M: f64 = 1e-9;

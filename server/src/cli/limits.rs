@@ -10,7 +10,7 @@ use pneumarm::config::ArmConfig;
 use pneumarm::limits::{LoadLimits, margin};
 use serde::Serialize;
 
-use super::CliError;
+use super::error::CliError;
 
 /// Arguments of `pneumarm limits`.
 #[derive(Debug, Args)]

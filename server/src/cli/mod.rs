@@ -3,31 +3,16 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+
+use error::CliError;
 
 pub mod can_nodes;
 pub mod config;
+pub mod error;
 pub mod ik;
 pub mod limits;
 pub mod serve;
-
-/// An error that ends the command.
-#[derive(Debug, thiserror::Error)]
-pub enum CliError {
-    /// Bad input (files, flags, values): exit code 2.
-    #[error("{0}")]
-    Usage(String),
-    /// Failure while working: exit code 1.
-    #[error(transparent)]
-    Failed(#[from] anyhow::Error),
-}
-
-impl CliError {
-    /// Shorthand for a usage error.
-    pub fn usage(msg: impl Into<String>) -> Self {
-        Self::Usage(msg.into())
-    }
-}
 
 /// pneumarm: redundancy resolution and control of arms driven by antagonistic pneumatic muscles.
 #[derive(Debug, Parser)]
@@ -63,9 +48,38 @@ pub enum Command {
     Tune(crate::lab::cli::tune::TuneArgs),
 }
 
+/// The lab's subcommands (`crate::lab`): measurement, tuning and figures, not needed to run the
+/// arm. `--help` lists them under their own heading.
+pub const LAB_COMMANDS: [&str; 4] = ["bench", "figure", "step-test", "tune"];
+
+/// The command line with the lab's subcommands listed apart in `--help` (clap has no headings
+/// for subcommands: they are hidden from the main list and named in the help template).
+pub fn command() -> clap::Command {
+    let mut cmd = Cli::command();
+    let mut lab = String::new();
+    for name in LAB_COMMANDS {
+        if let Some(sub) = cmd.find_subcommand(name) {
+            let about = sub.get_about().map(ToString::to_string).unwrap_or_default();
+            lab.push_str(&format!("  {name:<9}  {about}\n"));
+        }
+        cmd = cmd.mut_subcommand(name, |s| s.hide(true));
+    }
+    cmd.help_template(format!(
+        "{{about-with-newline}}\n{{usage-heading}} {{usage}}\n\nCommands:\n{{subcommands}}\n\n\
+         Lab commands (measure, tune, draw):\n{lab}\nOptions:\n{{options}}{{after-help}}"
+    ))
+}
+
 /// Parses the arguments, runs the command, maps the outcome to an exit code.
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match command()
+        .try_get_matches()
+        .and_then(|m| Cli::from_arg_matches(&m))
+    {
+        Ok(cli) => cli,
+        // Usage errors exit 2, `--help` and `--version` 0, as clap decides.
+        Err(e) => e.exit(),
+    };
     init_logs();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -104,4 +118,36 @@ fn init_logs() {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn help_lists_every_subcommand_once_with_the_lab_apart() {
+        let help = command().render_help().to_string();
+        let (product, lab) = help.split_once("Lab commands").expect("a lab heading");
+        let names: Vec<String> = Cli::command()
+            .get_subcommands()
+            .filter(|s| !s.is_hide_set())
+            .map(|s| s.get_name().to_owned())
+            .collect();
+        assert!(names.len() >= 9, "{names:?}");
+        for name in &names {
+            let listed = |text: &str| {
+                text.lines()
+                    .any(|l| l.trim_start().starts_with(&format!("{name} ")))
+            };
+            let in_lab = LAB_COMMANDS.contains(&name.as_str());
+            assert_eq!(listed(lab), in_lab, "{name} in the lab list:\n{help}");
+            assert_eq!(listed(product), !in_lab, "{name} in the main list:\n{help}");
+        }
+        // Hidden from the list, still a command.
+        assert!(
+            command()
+                .try_get_matches_from(["pneumarm", "figure", "fig4", "--out", "x.svg"])
+                .is_ok()
+        );
+    }
 }

@@ -14,7 +14,7 @@ use clap::Args;
 use pneumarm::config::ArmConfig;
 use tokio::net::{TcpListener, TcpStream};
 
-use super::CliError;
+use super::error::CliError;
 use crate::api::{self, AppState};
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{MonotonicClock, WakeStats};

@@ -19,7 +19,7 @@ use pneumarm::kinematics::Chain;
 use pneumarm::limits::LoadLimits;
 
 use super::median_p99;
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 use crate::cli::ik::is_ok;
 
 /// The IPOPT peer, relative to the repository root.

@@ -12,7 +12,7 @@ use clap::Args;
 use pneumarm::limits::LoadLimits;
 
 use super::median_p99;
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 
 /// Arguments of `pneumarm bench limits`.
 #[derive(Debug, Args)]

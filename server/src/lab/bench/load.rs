@@ -28,7 +28,7 @@ use super::load_clients::{self, ClientReport, ServerClock, Switches};
 use super::machine::{machine_load, other_qos_holders, steal_ticks, thread_cpu_ns};
 use super::median_p99;
 use crate::api;
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 use crate::cli::serve::{Started, listen, start};
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{WakeCounts, WakeStats};

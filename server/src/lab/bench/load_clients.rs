@@ -25,7 +25,7 @@ use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::protocol::WebSocketConfig;
 
 use super::median_p99;
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 
 /// Arguments of the hidden `pneumarm bench load-clients`.
 #[derive(Debug, Args)]

@@ -3,7 +3,7 @@
 
 use clap::{Args, Subcommand};
 
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 
 pub mod ik;
 pub mod limits;

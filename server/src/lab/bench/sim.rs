@@ -12,7 +12,7 @@ use pneumarm::control::{Controller, Reference};
 use pneumarm::nominal::NominalModel;
 use pneumarm::sim::{SimOptions, Simulator};
 
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 
 /// Arguments of `pneumarm bench sim`.
 #[derive(Debug, Args)]

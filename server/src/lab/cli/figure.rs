@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 use crate::lab::figures;
 
 /// The figures that can be drawn.

@@ -10,7 +10,7 @@ use pneumarm::protocol::ControllerKind;
 use pneumarm::sim::params::ValvePreset;
 use serde_json::json;
 
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 use crate::lab::experiments::{
     DEFAULT_SUITE_JSON, RunOptions, StepOutcome, Suite, Summary, run_suite, summarise,
 };

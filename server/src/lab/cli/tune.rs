@@ -8,7 +8,7 @@ use clap::Args;
 use pneumarm::protocol::ControllerKind;
 
 use super::step_test::{Valves, Which, kinds, name};
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 use crate::lab::experiments::tune::{DEFAULT_BUDGET, tune};
 use crate::lab::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
 

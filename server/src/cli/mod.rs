@@ -5,13 +5,15 @@ use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
-use error::CliError;
+pub use error::CliError;
 
 pub mod can_nodes;
 pub mod config;
 pub mod error;
+pub mod export;
 pub mod ik;
 pub mod limits;
+pub mod replay;
 pub mod serve;
 
 /// pneumarm: redundancy resolution and control of arms driven by antagonistic pneumatic muscles.
@@ -39,6 +41,10 @@ pub enum Command {
     /// Run the arm (simulated by default) in the real-time loop behind the REST/WebSocket API
     /// and the console; Ctrl-C puts the valves into the safe state and stops.
     Serve(serve::ServeArgs),
+    /// Serve a recording through the same REST/WebSocket/Foxglove interfaces, read-only.
+    Replay(replay::ReplayArgs),
+    /// Write one channel of a recording as CSV.
+    Export(export::ExportArgs),
     /// Emulated CANopen segment nodes in front of the simulated arm (loopback UDP or SocketCAN).
     CanNodes(can_nodes::CanNodesArgs),
     /// Run a suite of joint steps on the simulated arm and report rise time, overshoot, settling,
@@ -103,6 +109,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Figure(args) => crate::lab::cli::figure::run(&args),
         Command::Limits(args) => limits::run(&args),
         Command::Serve(args) => serve::run(&args),
+        Command::Replay(args) => replay::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),
         Command::StepTest(args) => crate::lab::cli::step_test::run(&args),
         Command::Tune(args) => crate::lab::cli::tune::run(&args),

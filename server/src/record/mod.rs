@@ -1,4 +1,4 @@
-//! MCAP recordings of the control loop (docs/api.md, "Recording"): every cycle's state, every
+//! MCAP recordings of the control loop (docs/recording.md): every cycle's state, every
 //! event, every command received and the config, JSON-encoded with JSON Schemas generated from
 //! the serde types ([`channels`]), in zstd chunks closed every 250 ms, rotated past
 //! `[recording] max_file_mb`. The loop only copies its snapshot into a bounded queue of its own

@@ -10,7 +10,7 @@ use pneumarm::protocol::ControllerKind;
 use pneumarm::sim::params::ValvePreset;
 use serde_json::json;
 
-use crate::cli::CliError;
+use crate::cli::error::CliError;
 use crate::lab::bench::machine::{machine_load, process_cpu_s};
 use crate::lab::experiments::plants::{Batch, Distribution, run_plants};
 use crate::lab::experiments::{

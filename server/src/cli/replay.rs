@@ -17,6 +17,7 @@ use crate::record::read::Recording;
 use crate::record::replay::Player;
 use crate::runtime::RuntimeHandle;
 use crate::runtime::planner::Planner;
+use pneumarm::nominal::NominalModel;
 
 /// Arguments of `pneumarm replay`.
 #[derive(Debug, Args)]
@@ -42,7 +43,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
     let rec = Recording::load(&args.file).map_err(|e| CliError::usage(e.to_string()))?;
     let token = resolve_token(args.token.as_deref(), args.addr)?;
     let cfg = rec.config.clone();
-    let planner = Planner::new(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
+    let model = NominalModel::from_config(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
+    let planner = Planner::new(model, cfg.control.motion);
     let (handle, feed) = RuntimeHandle::detached(&cfg);
     let first_state = &rec.states[0];
     let utc0_ns = first_state

@@ -40,205 +40,199 @@ fn json_f64(line: &str, key: &str) -> Option<f64> {
 
 #[test]
 fn python_can_cantools_nodes_against_the_master() {
-    common::attempts(3, "python_can_cantools_nodes_against_the_master", || {
-        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-        let Some(py) = python() else {
-            assert!(
-                std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
-                "PNEUMARM_CAN_PEER_REQUIRED is set but there is no .venv/bin/python"
-            );
-            eprintln!(
-                "skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh) and no PNEUMARM_PYTHON"
-            );
-            return;
-        };
-        let (a, b) = (common::free_port(), common::free_port());
-        let mut plant = CanPlant::new(
-            Box::new(UdpTransport::loopback(a, b).unwrap()),
-            Arc::new(MonotonicClock::new()),
-            MasterConfig::new(6, 200.0),
-        );
-        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/can_peer/nodes.py");
-        let mut cmd = Command::new(&py);
-        cmd.args([
-            script,
-            "--udp",
-            &format!("{b}:{a}"),
-            "--duration",
-            "6",
-            "--kill-heartbeat",
-            "2@3.5",
-        ]);
-        let mut peer = common::spawn(cmd);
-
-        plant
-            .start(Duration::from_secs(15))
-            .expect("start-up against the python nodes");
-        let mut cmd = PressureCommand {
-            pressure_pa: std::iter::repeat_n([300e3, 100e3], 6).collect(),
-        };
-        cmd.pressure_pa[0] = [700e3, 100e3]; // above p_max: the master must clamp it to 600 kPa
-        let t0 = Instant::now();
-        let mut next = t0;
-        let mut settled = None;
-        let mut fault_at = None;
-        while t0.elapsed() < Duration::from_secs(5) {
-            plant.advance(0.005).unwrap();
-            plant.write(&cmd).unwrap();
-            if settled.is_none() && t0.elapsed() > Duration::from_millis(800) {
-                settled = Some(plant.read().unwrap());
-            }
-            if fault_at.is_none() && !plant.health().is_ok() {
-                fault_at = Some(t0.elapsed());
-            }
-            next += Duration::from_millis(5);
-            if let Some(d) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(d);
-            }
-        }
-        let m = settled.expect("feedback before the kill");
-        // The python arm: pressures are the set-points, angle → 0.5 rad / 300 kPa × (p1 − p2).
-        let k = 0.5 / 300e3;
-        let p0 = m.pressure_pa[0];
-        assert!((p0[0] - 600e3).abs() < 1e3, "clamped: {p0:?}");
-        assert!((m.q_rad[0] - k * 500e3).abs() < 0.01, "{:?}", m.q_rad);
-        for i in 1..6 {
-            assert!(
-                (m.pressure_pa[i][0] - 300e3).abs() < 1e3,
-                "{:?}",
-                m.pressure_pa
-            );
-            assert!((m.q_rad[i] - k * 200e3).abs() < 0.01, "{:?}", m.q_rad);
-        }
-        let faults = plant.health().faults;
-        assert_eq!(faults.len(), 1, "{faults:?}");
-        assert_eq!(faults[0].code, ErrorCode::CanHeartbeatLost);
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(py) = python() else {
         assert!(
-            faults[0].message.contains("node 2"),
-            "{}",
-            faults[0].message
+            std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
+            "PNEUMARM_CAN_PEER_REQUIRED is set but there is no .venv/bin/python"
         );
+        eprintln!(
+            "skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh) and no PNEUMARM_PYTHON"
+        );
+        return;
+    };
+    let (a, b) = (common::free_port(), common::free_port());
+    let mut plant = CanPlant::new(
+        Box::new(UdpTransport::loopback(a, b).unwrap()),
+        Arc::new(MonotonicClock::new()),
+        MasterConfig::new(6, 200.0),
+    );
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/can_peer/nodes.py");
+    let mut cmd = Command::new(&py);
+    cmd.args([
+        script,
+        "--udp",
+        &format!("{b}:{a}"),
+        "--duration",
+        "6",
+        "--kill-heartbeat",
+        "2@3.5",
+    ]);
+    let mut peer = common::spawn(cmd);
 
-        let status = peer.child.wait().unwrap();
-        // The reader ends at the peer's EOF, which disconnects the channel.
-        let mut lines = Vec::new();
-        while let Ok(l) = peer.lines.recv_timeout(Duration::from_secs(5)) {
-            lines.push(l);
+    // This thread is the master's control loop: the same real-time priority the server asks for.
+    pneumarm_server::runtime::qos::raise_priority("test master");
+    plant
+        .start(Duration::from_secs(15))
+        .expect("start-up against the python nodes");
+    let mut cmd = PressureCommand {
+        pressure_pa: std::iter::repeat_n([300e3, 100e3], 6).collect(),
+    };
+    cmd.pressure_pa[0] = [700e3, 100e3]; // above p_max: the master must clamp it to 600 kPa
+    let t0 = Instant::now();
+    let mut next = t0;
+    let mut settled = None;
+    let mut fault_at = None;
+    while t0.elapsed() < Duration::from_secs(5) {
+        plant.advance(0.005).unwrap();
+        plant.write(&cmd).unwrap();
+        if settled.is_none() && t0.elapsed() > Duration::from_millis(800) {
+            settled = Some(plant.read().unwrap());
         }
-        assert!(status.success(), "python peer failed: {lines:?}");
-        let summary = lines
-            .iter()
-            .find(|l| l.contains("\"summary\""))
-            .expect("summary line");
-        eprintln!("python peer: {summary}");
-        for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
-            assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
+        if fault_at.is_none() && !plant.health().is_ok() {
+            fault_at = Some(t0.elapsed());
         }
-        let period = json_f64(summary, "sync_period_mean_ms").unwrap();
-        assert!((period - 5.0).abs() < 0.5, "SYNC period {period} ms");
+        next += Duration::from_millis(5);
+        if let Some(d) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    let m = settled.expect("feedback before the kill");
+    // The python arm: pressures are the set-points, angle → 0.5 rad / 300 kPa × (p1 − p2).
+    let k = 0.5 / 300e3;
+    let p0 = m.pressure_pa[0];
+    assert!((p0[0] - 600e3).abs() < 1e3, "clamped: {p0:?}");
+    assert!((m.q_rad[0] - k * 500e3).abs() < 0.01, "{:?}", m.q_rad);
+    for i in 1..6 {
         assert!(
-            json_f64(summary, "master_heartbeat").unwrap() > 100.0,
-            "{summary}"
+            (m.pressure_pa[i][0] - 300e3).abs() < 1e3,
+            "{:?}",
+            m.pressure_pa
         );
-        let safe = lines
-            .iter()
-            .find(|l| l.contains("\"all_safe\""))
-            .expect("valves safe after the kill");
-        let ms = json_f64(safe, "after_kill_ms").unwrap();
-        eprintln!("python peer: all valves safe {ms:.1} ms after the heartbeat was killed");
-        assert!(ms < 85.0, "{safe}");
-    });
+        assert!((m.q_rad[i] - k * 200e3).abs() < 0.01, "{:?}", m.q_rad);
+    }
+    let faults = plant.health().faults;
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0].code, ErrorCode::CanHeartbeatLost);
+    assert!(
+        faults[0].message.contains("node 2"),
+        "{}",
+        faults[0].message
+    );
+
+    let status = peer.child.wait().unwrap();
+    // The reader ends at the peer's EOF, which disconnects the channel.
+    let mut lines = Vec::new();
+    while let Ok(l) = peer.lines.recv_timeout(Duration::from_secs(5)) {
+        lines.push(l);
+    }
+    assert!(status.success(), "python peer failed: {lines:?}");
+    let summary = lines
+        .iter()
+        .find(|l| l.contains("\"summary\""))
+        .expect("summary line");
+    eprintln!("python peer: {summary}");
+    for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
+        assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
+    }
+    let period = json_f64(summary, "sync_period_mean_ms").unwrap();
+    assert!((period - 5.0).abs() < 0.5, "SYNC period {period} ms");
+    assert!(
+        json_f64(summary, "master_heartbeat").unwrap() > 100.0,
+        "{summary}"
+    );
+    let safe = lines
+        .iter()
+        .find(|l| l.contains("\"all_safe\""))
+        .expect("valves safe after the kill");
+    let ms = json_f64(safe, "after_kill_ms").unwrap();
+    eprintln!("python peer: all valves safe {ms:.1} ms after the heartbeat was killed");
+    assert!(ms < 85.0, "{safe}");
 }
 
 #[test]
 fn python_nodes_drive_the_real_server_to_a_goal_and_into_fault() {
-    common::attempts(
-        3,
-        "python_nodes_drive_the_real_server_to_a_goal_and_into_fault",
-        || {
-            let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-            let Some(py) = python() else {
-                assert!(
-                    std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
-                    "no .venv/bin/python"
-                );
-                eprintln!("skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh)");
-                return;
-            };
-            let (a, b) = (common::free_port(), common::free_port());
-            let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/can_peer/nodes.py");
-            let mut cmd = Command::new(&py);
-            cmd.args([
-                script,
-                "--udp",
-                &format!("{b}:{a}"),
-                "--duration",
-                "14",
-                "--kill-heartbeat",
-                "6@9",
-            ]);
-            let peer = common::spawn(cmd);
-            let (srv, addr) = common::serve(&["--plant", &format!("can-udp:{a}:{b}")]);
-            let load = srv.lines.recv_timeout(Duration::from_secs(5)).unwrap();
-            assert!(load.contains("CAN bus load at 200 Hz"), "{load}");
-            let (ok, s) = common::wait_state(addr, 10.0, |s| {
-                s["mode"] == "idle" && s["q_rad"].as_array().is_some_and(|q| q.len() == 6)
-            });
-            assert!(ok, "{s}");
-            let goal = [0.2, -0.15, 0.1, 0.05, -0.1, 0.15];
-            let (code, body) = common::http(
-                addr,
-                "POST",
-                "/api/joints",
-                Some(&format!(r#"{{"q_rad":{goal:?}}}"#)),
-            );
-            assert_eq!(code, 202, "{body}");
-            std::thread::sleep(Duration::from_millis(100));
-            let max_err = |s: &serde_json::Value| {
-                s["q_rad"].as_array().map_or(f64::INFINITY, |q| {
-                    q.iter()
-                        .zip(goal)
-                        .map(|(q, g)| (q.as_f64().unwrap_or(f64::NAN) - g).abs())
-                        .fold(0.0, f64::max)
-                })
-            };
-            // The server drives the python arm through the bus: it leaves q = 0 towards the goal.
-            // (The server's model-based controller expects muscles; the python arm is a linear
-            // stand-in, so only the direction and the closed loop are checked here; the goal is
-            // reached over CAN in can_serve.rs on the simulated arm.)
-            let (ok, s) = common::wait_state(addr, 8.0, |s| max_err(s) < 0.5 * goal[0].abs());
-            assert!(ok, "{s}");
-            eprintln!(
-                "python nodes: the server moved the python arm to within {:.1} mrad of the goal",
-                1e3 * max_err(&s)
-            );
-            let (ok, s) = common::wait_state(addr, 10.0, |s| s["mode"] == "fault");
-            assert!(ok, "{s}");
-            assert!(s["faults"].to_string().contains("node 6"), "{s}");
-            let mut lines = Vec::new();
-            while let Ok(l) = peer.lines.recv_timeout(Duration::from_secs(8)) {
-                let done = l.contains("\"summary\"");
-                lines.push(l);
-                if done {
-                    break;
-                }
-            }
-            let summary = lines
-                .iter()
-                .find(|l| l.contains("\"summary\""))
-                .expect("summary");
-            eprintln!("python peer: {summary}");
-            for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
-                assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
-            }
-            // The valves held after the fault: pressures kept, not vented.
-            assert!(!summary.contains("[0.0, 0.0]"), "{summary}");
-            let safe = lines
-                .iter()
-                .find(|l| l.contains("\"all_safe\""))
-                .expect("valves safe after the kill");
-            eprintln!("python peer: {safe}");
-            assert!(json_f64(safe, "after_kill_ms").unwrap() < 85.0, "{safe}");
-        },
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(py) = python() else {
+        assert!(
+            std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
+            "no .venv/bin/python"
+        );
+        eprintln!("skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh)");
+        return;
+    };
+    let (a, b) = (common::free_port(), common::free_port());
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/can_peer/nodes.py");
+    let mut cmd = Command::new(&py);
+    cmd.args([
+        script,
+        "--udp",
+        &format!("{b}:{a}"),
+        "--duration",
+        "14",
+        "--kill-heartbeat",
+        "6@9",
+    ]);
+    let peer = common::spawn(cmd);
+    let (srv, addr) = common::serve(&["--plant", &format!("can-udp:{a}:{b}")]);
+    let load = srv.lines.recv_timeout(Duration::from_secs(5)).unwrap();
+    assert!(load.contains("CAN bus load at 200 Hz"), "{load}");
+    let (ok, s) = common::wait_state(addr, 10.0, |s| {
+        s["mode"] == "idle" && s["q_rad"].as_array().is_some_and(|q| q.len() == 6)
+    });
+    assert!(ok, "{s}");
+    let goal = [0.2, -0.15, 0.1, 0.05, -0.1, 0.15];
+    let (code, body) = common::http(
+        addr,
+        "POST",
+        "/api/joints",
+        Some(&format!(r#"{{"q_rad":{goal:?}}}"#)),
     );
+    assert_eq!(code, 202, "{body}");
+    std::thread::sleep(Duration::from_millis(100));
+    let max_err = |s: &serde_json::Value| {
+        s["q_rad"].as_array().map_or(f64::INFINITY, |q| {
+            q.iter()
+                .zip(goal)
+                .map(|(q, g)| (q.as_f64().unwrap_or(f64::NAN) - g).abs())
+                .fold(0.0, f64::max)
+        })
+    };
+    // The server drives the python arm through the bus: it leaves q = 0 towards the goal.
+    // (The server's model-based controller expects muscles; the python arm is a linear
+    // stand-in, so only the direction and the closed loop are checked here; the goal is
+    // reached over CAN in can_serve.rs on the simulated arm.)
+    let (ok, s) = common::wait_state(addr, 8.0, |s| max_err(s) < 0.5 * goal[0].abs());
+    assert!(ok, "{s}");
+    eprintln!(
+        "python nodes: the server moved the python arm to within {:.1} mrad of the goal",
+        1e3 * max_err(&s)
+    );
+    let (ok, s) = common::wait_state(addr, 10.0, |s| s["mode"] == "fault");
+    assert!(ok, "{s}");
+    assert!(s["faults"].to_string().contains("node 6"), "{s}");
+    let mut lines = Vec::new();
+    while let Ok(l) = peer.lines.recv_timeout(Duration::from_secs(8)) {
+        let done = l.contains("\"summary\"");
+        lines.push(l);
+        if done {
+            break;
+        }
+    }
+    let summary = lines
+        .iter()
+        .find(|l| l.contains("\"summary\""))
+        .expect("summary");
+    eprintln!("python peer: {summary}");
+    for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
+        assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
+    }
+    // The valves held after the fault: pressures kept, not vented.
+    assert!(!summary.contains("[0.0, 0.0]"), "{summary}");
+    let safe = lines
+        .iter()
+        .find(|l| l.contains("\"all_safe\""))
+        .expect("valves safe after the kill");
+    eprintln!("python peer: {safe}");
+    assert!(json_f64(safe, "after_kill_ms").unwrap() < 85.0, "{safe}");
 }

@@ -11,11 +11,10 @@ use common::{free_port, http, pneumarm, serve, spawn, wait_state};
 use pneumarm::config::ArmConfig;
 use serde_json::Value;
 
-/// The arm behind the nodes and in the in-process reference (`ideal` or `sim`). `ideal`: this test
-/// is about the CAN path (bus load, PDOs, heartbeat fault, safe state). The `sim` arm behind the
-/// nodes holds, but on a loaded machine it hunts by a few mm at the tool (docs/control.md, "Over
-/// CAN"), too close to this test's 2 mm; `can_lockstep.rs` measures that hold deterministically.
-const ARM: &str = "ideal";
+/// The arm behind the nodes and in the in-process reference: the simulated arm, which the server's
+/// model-based controllers are built for (the `ideal` stand-in has no muscles; in-process the
+/// server gives it its own PI, but behind CAN nodes the server cannot tell it apart).
+const ARM: &str = "sim";
 
 /// A reachable goal: the tool point of a modest joint pose.
 fn goal() -> [f64; 2] {
@@ -58,70 +57,64 @@ fn reach(addr: std::net::SocketAddr, g: [f64; 2]) -> (f64, f64) {
 
 #[test]
 fn a_goal_is_reached_over_can_as_in_process_and_a_dead_heartbeat_faults() {
-    common::attempts(
-        3,
-        "a_goal_is_reached_over_can_as_in_process_and_a_dead_heartbeat_faults",
-        || {
-            let g = goal();
-            // The same arm in-process: the reference.
-            let (_ref_srv, ref_addr) = serve(&["--plant", ARM]);
-            let (t_ref, e_ref) = reach(ref_addr, g);
+    let g = goal();
+    // The same arm in-process: the reference.
+    let (_ref_srv, ref_addr) = serve(&["--plant", ARM]);
+    let (t_ref, e_ref) = reach(ref_addr, g);
 
-            let (a, b) = (free_port(), free_port());
-            let nodes = spawn(pneumarm(&[
-                "can-nodes",
-                "--udp",
-                &format!("{b}:{a}"),
-                "--arm",
-                ARM,
-                "--duration-s",
-                "60",
-                "--kill-heartbeat",
-                "5@20",
-            ]));
-            let (srv, addr) = serve(&["--plant", &format!("can-udp:{a}:{b}")]);
-            let load = srv.lines.recv_timeout(Duration::from_secs(5)).unwrap();
-            assert!(
-                load.contains("CAN bus load at 200 Hz: 27.6 % nominal, 33.4 % worst case"),
-                "{load}"
-            );
-            let (t_can, e_can) = reach(addr, g);
-            eprintln!(
-                "goal ({:.4}, {:.4}) m: in-process {:.2} mm in {t_ref:.2} s, over CAN {:.2} mm in {t_can:.2} s",
-                g[0],
-                g[1],
-                1e3 * e_ref,
-                1e3 * e_can
-            );
-            assert!(e_ref < 2e-3 && e_can < 2e-3, "{e_ref} {e_can}");
-            let (_, s) = wait_state(addr, 1.0, |_| true);
-            assert_eq!(
-                s["loop"]["rate_hz"], 200.0,
-                "the loop runs at the bus rate: {s}"
-            );
-
-            // Node 5's heartbeat stops 20 s after can-nodes started: the server latches fault.
-            let (ok, s) = wait_state(addr, 25.0, |s| s["mode"] == "fault");
-            assert!(ok, "{s}");
-            let faults = s["faults"].to_string();
-            assert!(
-                faults.contains("can_heartbeat_lost") && faults.contains("node 5"),
-                "{faults}"
-            );
-            let (code, _) = http(
-                addr,
-                "POST",
-                "/api/goal",
-                Some(&format!(r#"{{"x_m":{},"y_m":{}}}"#, g[0], g[1])),
-            );
-            assert_eq!(code, 409, "goals refused while the fault is latched");
-            let safe = (0..50)
-                .filter_map(|_| nodes.lines.recv_timeout(Duration::from_millis(100)).ok())
-                .find(|l| l.contains("all_safe"));
-            let safe = safe.expect("can-nodes reported every valve safe");
-            eprintln!("measured: {safe}");
-        },
+    let (a, b) = (free_port(), free_port());
+    let nodes = spawn(pneumarm(&[
+        "can-nodes",
+        "--udp",
+        &format!("{b}:{a}"),
+        "--arm",
+        ARM,
+        "--duration-s",
+        "60",
+        "--kill-heartbeat",
+        "5@20",
+    ]));
+    let (srv, addr) = serve(&["--plant", &format!("can-udp:{a}:{b}")]);
+    let load = srv.lines.recv_timeout(Duration::from_secs(5)).unwrap();
+    assert!(
+        load.contains("CAN bus load at 200 Hz: 27.6 % nominal, 33.4 % worst case"),
+        "{load}"
     );
+    let (t_can, e_can) = reach(addr, g);
+    eprintln!(
+        "goal ({:.4}, {:.4}) m: in-process {:.2} mm in {t_ref:.2} s, over CAN {:.2} mm in {t_can:.2} s",
+        g[0],
+        g[1],
+        1e3 * e_ref,
+        1e3 * e_can
+    );
+    assert!(e_ref < 2e-3 && e_can < 2e-3, "{e_ref} {e_can}");
+    let (_, s) = wait_state(addr, 1.0, |_| true);
+    assert_eq!(
+        s["loop"]["rate_hz"], 200.0,
+        "the loop runs at the bus rate: {s}"
+    );
+
+    // Node 5's heartbeat stops 20 s after can-nodes started: the server latches fault.
+    let (ok, s) = wait_state(addr, 25.0, |s| s["mode"] == "fault");
+    assert!(ok, "{s}");
+    let faults = s["faults"].to_string();
+    assert!(
+        faults.contains("can_heartbeat_lost") && faults.contains("node 5"),
+        "{faults}"
+    );
+    let (code, _) = http(
+        addr,
+        "POST",
+        "/api/goal",
+        Some(&format!(r#"{{"x_m":{},"y_m":{}}}"#, g[0], g[1])),
+    );
+    assert_eq!(code, 409, "goals refused while the fault is latched");
+    let safe = (0..50)
+        .filter_map(|_| nodes.lines.recv_timeout(Duration::from_millis(100)).ok())
+        .find(|l| l.contains("all_safe"));
+    let safe = safe.expect("can-nodes reported every valve safe");
+    eprintln!("measured: {safe}");
 }
 
 #[test]

@@ -148,6 +148,13 @@ def main():
     ap.add_argument("--kill-heartbeat", default=None, help="NODE@SECONDS")
     ap.add_argument("--dbc", default=os.path.join(ROOT, "assets", "arm.dbc"))
     args = ap.parse_args()
+    # Nodes keep time on their own microcontrollers; here they share a loaded machine, so ask for
+    # the real-time priority the Rust nodes and the server's control thread ask for (needs the
+    # privilege; without it the peer runs as is).
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+    except (AttributeError, PermissionError, OSError) as e:
+        print(f"nodes.py: normal priority ({e})", file=sys.stderr)
     local, remote = (int(p) for p in args.udp.split(":"))
     db = cantools.database.load_file(args.dbc)
     nodes = [Node(db, n) for n in range(1, 7)]

@@ -189,6 +189,7 @@ pub fn run(args: &CanNodesArgs) -> Result<(), CliError> {
             safe_nodes.clear();
         }
     };
+    crate::runtime::qos::raise_priority("can-nodes");
     nodeset::run(&mut set, transport.as_mut(), &clock, &opts, report, || {
         false
     })

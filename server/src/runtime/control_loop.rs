@@ -476,7 +476,7 @@ impl ControlLoop {
 /// The fixed-rate thread body: absolute deadlines `t_k = t_0 + k·period`; an overrun starts the
 /// next cycle at once and re-bases the deadlines (no burst catch-up).
 pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &AtomicBool) {
-    raise_priority();
+    super::qos::raise_priority("control thread");
     let period_s = period.as_secs_f64();
     let mut deadline = clock.now();
     let mut last_start: Option<Duration> = None;
@@ -503,28 +503,4 @@ pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &At
         }
     }
     core.shutdown();
-}
-
-/// Asks the OS for a real-time (FIFO, mid-range) priority for this thread: on a busy machine a
-/// normal thread is preempted for milliseconds. Without the privilege the loop runs as is.
-fn raise_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        use thread_priority::unix::{
-            RealtimeThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
-            thread_native_id,
-        };
-        use thread_priority::{ThreadPriority, ThreadPriorityValue};
-        let Ok(value) = ThreadPriorityValue::try_from(50u8) else {
-            return;
-        };
-        match set_thread_priority_and_policy(
-            thread_native_id(),
-            ThreadPriority::Crossplatform(value),
-            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-        ) {
-            Ok(()) => tracing::info!("control thread runs at real-time priority (SCHED_FIFO)"),
-            Err(e) => tracing::warn!("control thread keeps normal priority: {e:?}"),
-        }
-    }
 }

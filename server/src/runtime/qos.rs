@@ -1,4 +1,7 @@
-//! CPU idle-latency quality of service (Linux PM QoS) for the life of the control loop.
+//! Scheduling quality of service for the real-time threads: a real-time priority for the thread
+//! that keeps time ([`raise_priority`]), and the CPU idle-latency request (Linux PM QoS) for the
+//! life of the control loop ([`CpuLatencyQos`]).
+//!
 //!
 //! An idle CPU that enters a halt or deeper idle state takes time to come back when the loop's
 //! timer fires; on a VM the halted vCPU must be rescheduled by the host, which measured up to
@@ -80,6 +83,34 @@ fn open_request(path: &str, value: i32) -> std::io::Result<File> {
     f.write_all(&value.to_ne_bytes())?;
     f.flush()?;
     Ok(f)
+}
+
+/// Asks the OS for a real-time (FIFO, mid-range) priority for the calling thread, named `what` in
+/// the log: on a busy machine a normal thread is preempted for milliseconds. The control loop
+/// asks for it, and so does `can-nodes`, which stands in for nodes that run on their own
+/// microcontrollers. Without the privilege the thread runs as is, with a warning.
+pub fn raise_priority(what: &str) {
+    #[cfg(target_os = "linux")]
+    {
+        use thread_priority::unix::{
+            RealtimeThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
+            thread_native_id,
+        };
+        use thread_priority::{ThreadPriority, ThreadPriorityValue};
+        let Ok(value) = ThreadPriorityValue::try_from(50u8) else {
+            return;
+        };
+        match set_thread_priority_and_policy(
+            thread_native_id(),
+            ThreadPriority::Crossplatform(value),
+            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+        ) {
+            Ok(()) => tracing::info!("{what} runs at real-time priority (SCHED_FIFO)"),
+            Err(e) => tracing::warn!("{what} keeps normal priority: {e:?}"),
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = what;
 }
 
 #[cfg(test)]

@@ -237,24 +237,3 @@ where
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
 }
-
-/// Runs a timing-bound end-to-end scenario up to `n` times and passes if one run passes. These
-/// tests run 200 Hz loops across processes on a shared 2-core machine; a run whose processes were
-/// starved (every node "lost" at once, loop periods of 100+ ms) says nothing about the code, while
-/// a real defect fails every run. Each failed attempt is printed.
-pub fn attempts(n: usize, what: &str, mut scenario: impl FnMut()) {
-    for i in 1..=n {
-        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(&mut scenario)) {
-            Ok(()) => return,
-            Err(e) if i < n => {
-                let msg = e
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| e.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_default();
-                eprintln!("{what}: attempt {i} of {n} failed, retrying: {msg}");
-            }
-            Err(e) => std::panic::resume_unwind(e),
-        }
-    }
-}

@@ -143,6 +143,12 @@ impl Console {
                             goal_m[1] * 1e3
                         )
                     }
+                    EventKind::Workspace { payload_kg } => {
+                        format!(
+                            "payload {:.0} g: the reachable region changed",
+                            payload_kg * 1e3
+                        )
+                    }
                     EventKind::RecordingStarted { path } => format!("recording {path}"),
                     EventKind::RecordingStopped { path, error: None } => {
                         format!("recording stopped: {path}")
@@ -158,7 +164,7 @@ impl Console {
                 self.events.push_back(line);
             }
             ServerMsg::Pong { id } => self.link.pong(id, now_s),
-            ServerMsg::Ack { id } => {
+            ServerMsg::Ack { id, .. } => {
                 self.link.message(now_s);
                 if let Some(what) = id.and_then(|id| self.take_pending(id)) {
                     self.note(now_s, false, format!("{what}: accepted"));
@@ -205,8 +211,18 @@ impl Console {
             Some(id)
         };
         let msg = match cmd {
-            Command::Goal([x_m, y_m]) => ClientMsg::Goal { x_m, y_m, id },
-            Command::Teleop([x_m, y_m]) => ClientMsg::TeleopGoal { x_m, y_m, id },
+            Command::Goal([x_m, y_m]) => ClientMsg::Goal {
+                x_m,
+                y_m,
+                clamp: false,
+                id,
+            },
+            Command::Teleop([x_m, y_m]) => ClientMsg::TeleopGoal {
+                x_m,
+                y_m,
+                clamp: false,
+                id,
+            },
             Command::Stop => ClientMsg::Stop { id },
             Command::Estop => ClientMsg::Estop { id },
             Command::Reset => ClientMsg::Reset { id },
@@ -456,7 +472,14 @@ mod tests {
             })
             .collect();
         assert!(ids[0].is_some() && ids[0] != ids[1], "{ids:?}");
-        c.handle(ServerMsg::Ack { id: ids[1] }, 2.1);
+        c.handle(
+            ServerMsg::Ack {
+                id: ids[1],
+                goal_m: None,
+                clamped: None,
+            },
+            2.1,
+        );
         assert_eq!(c.notice.as_ref().unwrap().text, "e-stop: accepted");
         c.handle(
             ServerMsg::Error {

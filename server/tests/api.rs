@@ -305,6 +305,9 @@ async fn the_openapi_document_lists_every_route() {
         ("/api/reset", "post"),
         ("/api/controller", "put"),
         ("/api/history", "get"),
+        ("/api/payload", "get"),
+        ("/api/payload", "put"),
+        ("/api/workspace", "get"),
         // POST/DELETE would start a recording in the working directory: server/tests/recording.rs.
         ("/api/recording", "get"),
     ] {
@@ -322,7 +325,7 @@ async fn the_openapi_document_lists_every_route() {
     }
     assert_eq!(
         paths.len(),
-        12,
+        14,
         "undocumented or extra paths: {:?}",
         paths.keys()
     );
@@ -366,4 +369,118 @@ async fn a_console_directory_is_served_at_the_root() {
     assert!(v.as_str().unwrap().contains("<title>console</title>"));
     assert_eq!(call(&s, "GET", "/api/health", None).await.0, StatusCode::OK);
     std::fs::remove_dir_all(dir).ok();
+}
+
+async fn payload_kg(s: &Server) -> f64 {
+    call(s, "GET", "/api/payload", None).await.1["mass_kg"]
+        .as_f64()
+        .unwrap()
+}
+
+#[tokio::test]
+async fn the_payload_changes_the_workspace_and_bad_values_change_nothing() {
+    let s = server(None);
+    let (st, v) = call(&s, "GET", "/api/payload", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(v["mass_kg"], 0.05);
+    let max_kg = v["max_kg"].as_f64().unwrap();
+    assert!(max_kg > 0.1, "{v}");
+    let (st, w0) = call(&s, "GET", "/api/workspace", None).await;
+    assert_eq!(st, StatusCode::OK);
+    assert_eq!(w0["payload_kg"], 0.05);
+    let area0 = w0["area_m2"].as_f64().unwrap();
+    assert!(area0 > 0.05, "{area0}");
+    assert!(w0["polygons"][0].as_array().unwrap().len() > 100);
+    let too_big = format!("{{\"mass_kg\": {}}}", max_kg + 0.01);
+    for body in [
+        "{\"mass_kg\": -0.1}",
+        "{\"mass_kg\": \"NaN\"}",
+        "{\"mass_kg\": \"abc\"}",
+        too_big.as_str(),
+        "{\"mass_kg\": 1e300}",
+        "{}",
+        "{\"mass_kg\": 0.1, \"extra\": 1}",
+        "[0.1]",
+    ] {
+        let (st, v) = call(&s, "PUT", "/api/payload", Some(body)).await;
+        assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {v}");
+        assert_error(&v, "invalid");
+        let m = v["error"]["message"].as_str().unwrap();
+        assert!(m.contains(&format!("max_kg = {max_kg}")), "{body}: {m}");
+        assert_eq!(payload_kg(&s).await, 0.05, "{body} changed the payload");
+    }
+    let (st, v) = call(&s, "PUT", "/api/payload", Some("{\"mass_kg\": 0.3}")).await;
+    assert_eq!(st, StatusCode::OK, "{v}");
+    assert_eq!(v["mass_kg"], 0.3);
+    let (_, state) = call(&s, "GET", "/api/state", None).await;
+    assert_eq!(state["payload_kg"], 0.3);
+    let (_, w1) = call(&s, "GET", "/api/workspace", None).await;
+    assert_eq!(w1["payload_kg"], 0.3);
+    // A heavier load shrinks the limits of a leaning arm, and so the region.
+    let area1 = w1["area_m2"].as_f64().unwrap();
+    assert!(area1 < 0.95 * area0, "{area1} vs {area0}");
+}
+
+#[tokio::test]
+async fn the_payload_changes_at_rest_and_only_where_the_pose_stays_inside() {
+    let s = server(None);
+    // Curled 0.5 rad at every joint: joint 1 inside its limit with the default payload only.
+    let (st, v) = call(
+        &s,
+        "POST",
+        "/api/joints",
+        Some("{\"q_rad\": [0.5, 0.5, 0.5, 0.5, 0.5, 0.5]}"),
+    )
+    .await;
+    assert_eq!(st, StatusCode::ACCEPTED, "{v}");
+    let max = call(&s, "GET", "/api/payload", None).await.1["max_kg"].clone();
+    let body = format!("{{\"mass_kg\": {max}}}");
+    let (st, v) = call(&s, "PUT", "/api/payload", Some(&body)).await;
+    assert_eq!(st, StatusCode::CONFLICT, "{v}");
+    assert_error(&v, "moving");
+    wait_mode(&s, "holding", Duration::from_secs(10)).await;
+    let (st, v) = call(&s, "PUT", "/api/payload", Some(&body)).await;
+    assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert_error(&v, "invalid");
+    assert!(
+        v["error"]["message"].as_str().unwrap().contains("joint 1"),
+        "{v}"
+    );
+    assert_eq!(payload_kg(&s).await, 0.05);
+}
+
+#[tokio::test]
+async fn an_unreachable_goal_is_clamped_to_the_closest_reachable_point_on_request() {
+    let s = server(None);
+    let goal = "{\"x_m\": 0.0, \"y_m\": 0.2}";
+    let (st, refused) = call(&s, "POST", "/api/goal", Some(goal)).await;
+    assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY);
+    assert_error(&refused, "unreachable");
+    let closest: Vec<f64> = serde_json::from_value(refused["error"]["closest_m"].clone()).unwrap();
+    let clamped = "{\"x_m\": 0.0, \"y_m\": 0.2, \"clamp\": true}";
+    let (st, v) = call(&s, "POST", "/api/goal", Some(clamped)).await;
+    assert_eq!(st, StatusCode::ACCEPTED, "{v}");
+    assert_eq!(v["clamped"], true);
+    let goal_m: Vec<f64> = serde_json::from_value(v["goal_m"].clone()).unwrap();
+    assert_eq!(
+        goal_m, closest,
+        "the refusal's closest_m is where a clamped goal goes"
+    );
+    // About the inner edge of the band: nearer than the straight arm's 0.6 m.
+    assert!(goal_m[1] > 0.4 && goal_m[1] < 0.55, "{goal_m:?}");
+    let state = wait_mode(&s, "holding", Duration::from_secs(20)).await;
+    let tool: Vec<f64> = serde_json::from_value(state["tool_m"].clone()).unwrap();
+    let d = (tool[0] - goal_m[0]).hypot(tool[1] - goal_m[1]);
+    assert!(d < 5e-3, "tool {tool:?}, goal {goal_m:?}");
+    // A reachable goal is not moved.
+    let (st, v) = call(
+        &s,
+        "POST",
+        "/api/goal",
+        Some("{\"x_m\": 0.1, \"y_m\": 0.5, \"clamp\": true}"),
+    )
+    .await;
+    assert_eq!(st, StatusCode::ACCEPTED, "{v}");
+    assert_eq!(v["clamped"], false);
+    assert_eq!(v["goal_m"], json!([0.1, 0.5]));
 }

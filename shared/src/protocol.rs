@@ -118,6 +118,9 @@ pub struct State {
     pub tool_m: [f64; 2],
     /// Active end-effector goal, m.
     pub goal_m: Option<[f64; 2]>,
+    /// Payload at the tool that the limits, the controllers and the plant carry, kg.
+    #[serde(default)]
+    pub payload_kg: f64,
     /// Loop timing.
     #[serde(rename = "loop")]
     pub loop_stats: LoopStats,
@@ -149,6 +152,11 @@ pub enum EventKind {
     GoalReached {
         /// The goal, m.
         goal_m: [f64; 2],
+    },
+    /// The reachable workspace changed (the payload did): fetch `GET /api/workspace`.
+    Workspace {
+        /// The payload it is for, kg.
+        payload_kg: f64,
     },
     /// An MCAP recording started (its first file).
     RecordingStarted {
@@ -211,6 +219,12 @@ pub enum ServerMsg {
         /// The command's id, if it had one.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         id: Option<u64>,
+        /// For a tool goal: where the tool goes, m (the closest reachable point when clamped).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        goal_m: Option<[f64; 2]>,
+        /// For a tool goal: whether it was moved to the closest reachable point.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        clamped: Option<bool>,
     },
     /// A message was malformed or refused; the connection stays up.
     Error {
@@ -244,6 +258,10 @@ pub enum ClientMsg {
         x_m: f64,
         /// Goal y, m.
         y_m: f64,
+        /// Outside the reachable region: go to its closest point (inset by 3 mm) instead of
+        /// refusing.
+        #[serde(default)]
+        clamp: bool,
         /// Optional id echoed in the answer.
         #[serde(default)]
         id: Option<u64>,
@@ -254,6 +272,10 @@ pub enum ClientMsg {
         x_m: f64,
         /// Goal y, m.
         y_m: f64,
+        /// Outside the reachable region: track its closest point instead (a drag slides along
+        /// the boundary).
+        #[serde(default)]
+        clamp: bool,
         /// Optional id echoed in the answer.
         #[serde(default)]
         id: Option<u64>,
@@ -331,6 +353,10 @@ pub struct GoalRequest {
     /// Move duration, s; planned from the velocity limits when absent.
     #[serde(default)]
     pub duration_s: Option<f64>,
+    /// Outside the reachable region: go to its closest point (inset by 3 mm) instead of
+    /// answering 422 `unreachable`.
+    #[serde(default)]
+    pub clamp: bool,
 }
 
 /// REST `POST /api/goal` answer (202).
@@ -342,6 +368,46 @@ pub struct GoalAccepted {
     pub duration_s: f64,
     /// Joint goal, rad.
     pub q_goal_rad: Vec<f64>,
+    /// Where the tool goes, m (for a joint move: where the joint goal puts it).
+    pub goal_m: [f64; 2],
+    /// Whether the tool goal was moved to the closest reachable point.
+    pub clamped: bool,
+}
+
+/// REST `PUT /api/payload` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct PayloadRequest {
+    /// Mass at the tool, kg (0 ..= `max_kg`).
+    pub mass_kg: f64,
+}
+
+/// REST `GET`/`PUT /api/payload` answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub struct PayloadAnswer {
+    /// Mass at the tool now, kg.
+    pub mass_kg: f64,
+    /// The largest payload the arm can hold (its muscles hold the torques of every pose of the
+    /// design range at some angle), kg.
+    pub max_kg: f64,
+}
+
+/// REST `GET /api/workspace` answer: where the tool can go under the current payload.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub struct WorkspaceAnswer {
+    /// The payload it is for, kg.
+    pub payload_kg: f64,
+    /// Boundary rings `[[x_m, y_m], ...]` in the base frame, each keeping the region on its left:
+    /// outer boundaries first (counter-clockwise), holes after (clockwise).
+    pub polygons: Vec<Vec<[f64; 2]>>,
+    /// Area of the region, m².
+    pub area_m2: f64,
 }
 
 /// REST `POST /api/joints` body.

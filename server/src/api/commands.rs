@@ -1,12 +1,16 @@
 //! What REST and WebSocket commands do, in one place: check values, plan off the loop thread
 //! (`spawn_blocking`), hand the plan to the loop, map refusals to [`ApiError`]s.
 
-use pneumarm::protocol::{GoalAccepted, IkAnswer, Mode};
+use std::sync::Arc;
+
+use pneumarm::protocol::{GoalAccepted, IkAnswer, Mode, PayloadAnswer};
+use pneumarm::workspace::GOAL_INSET_M;
 
 use super::AppState;
 use super::error::ApiError;
-use crate::runtime::CommandKind;
-use crate::runtime::planner::Plan;
+use crate::runtime::payload::{Payloads, Workspace};
+use crate::runtime::planner::{Plan, PlanError};
+use crate::runtime::{CommandKind, SendError};
 
 fn finite(name: &str, v: f64) -> Result<(), ApiError> {
     if v.is_finite() {
@@ -36,20 +40,65 @@ async fn blocking<T: Send + 'static>(
         .map_err(|e| ApiError::internal(format!("planner task: {e}")))
 }
 
-/// Plans and starts a move of the tool to `(x_m, y_m)`.
+/// Solves `target_m` with `solve`; where it is unreachable, the closest point of the reachable
+/// region inset by [`GOAL_INSET_M`] is the answer: tried instead when `clamp`, else reported as
+/// `closest_m`. Returns the result with the point it is for and whether that was moved.
+fn clamped<T>(
+    payloads: &Payloads,
+    payload_kg: f64,
+    target_m: [f64; 2],
+    clamp: bool,
+    solve: impl Fn([f64; 2]) -> Result<T, PlanError>,
+) -> Result<(T, [f64; 2], bool), PlanError> {
+    let closest = |e: PlanError| -> PlanError {
+        match e {
+            PlanError::Unreachable { closest_m } => PlanError::Unreachable {
+                closest_m: payloads
+                    .workspace(payload_kg)
+                    .ok()
+                    .and_then(|w: Arc<Workspace>| w.region.clamp(target_m, GOAL_INSET_M))
+                    .unwrap_or(closest_m),
+            },
+            e => e,
+        }
+    };
+    match solve(target_m) {
+        Ok(t) => Ok((t, target_m, false)),
+        Err(e @ PlanError::Unreachable { .. }) => match closest(e) {
+            PlanError::Unreachable { closest_m } if clamp => solve(closest_m)
+                .map(|t| (t, closest_m, true))
+                .map_err(closest),
+            e => Err(e),
+        },
+        Err(e) => Err(e),
+    }
+}
+
+/// Plans and starts a move of the tool to `(x_m, y_m)` (with `clamp`, to the closest reachable
+/// point when it is out of reach).
 pub async fn goal(
     state: &AppState,
     x_m: f64,
     y_m: f64,
     duration_s: Option<f64>,
+    clamp: bool,
 ) -> Result<GoalAccepted, ApiError> {
     finite("x_m", x_m)?;
     finite("y_m", y_m)?;
     refuse_if_latched(state)?;
     let planner = state.planner.clone();
-    let q_ref = state.rt.snapshot().q_ref_rad;
-    let plan = blocking(move || planner.plan_goal([x_m, y_m], duration_s, &q_ref)).await??;
-    start(state, plan, Some([x_m, y_m])).await
+    let payloads = state.payloads.clone();
+    let snap = state.rt.snapshot();
+    let (q_ref, payload_kg) = (snap.q_ref_rad, snap.payload_kg);
+    let (plan, goal_m, was_clamped) = blocking(move || {
+        clamped(&payloads, payload_kg, [x_m, y_m], clamp, |t| {
+            planner.plan_goal(t, duration_s, &q_ref)
+        })
+    })
+    .await??;
+    let mut accepted = start(state, plan, Some(goal_m)).await?;
+    accepted.clamped = was_clamped;
+    Ok(accepted)
 }
 
 /// Plans and starts a joint move.
@@ -70,9 +119,12 @@ async fn start(
     plan: Plan,
     goal_m: Option<[f64; 2]>,
 ) -> Result<GoalAccepted, ApiError> {
+    let tool = state.planner.chain().forward(&plan.q_goal_rad);
     let accepted = GoalAccepted {
         duration_s: plan.duration_s,
         q_goal_rad: plan.q_goal_rad.to_vec(),
+        goal_m: goal_m.unwrap_or([tool.x, tool.y]),
+        clamped: false,
     };
     state
         .rt
@@ -84,20 +136,114 @@ async fn start(
     Ok(accepted)
 }
 
-/// One teleop target.
-pub async fn teleop(state: &AppState, x_m: f64, y_m: f64) -> Result<Mode, ApiError> {
+/// One teleop target (with `clamp`, the closest reachable point when it is out of reach: a
+/// drag that leaves the region slides along its boundary). Answers where the tool goes and
+/// whether that was moved.
+pub async fn teleop(
+    state: &AppState,
+    x_m: f64,
+    y_m: f64,
+    clamp: bool,
+) -> Result<([f64; 2], bool), ApiError> {
     finite("x_m", x_m)?;
     finite("y_m", y_m)?;
     refuse_if_latched(state)?;
     let planner = state.planner.clone();
-    let q_goal = blocking(move || planner.plan_teleop([x_m, y_m])).await??;
-    Ok(state
+    let payloads = state.payloads.clone();
+    let payload_kg = state.rt.snapshot().payload_kg;
+    let (q_goal, goal_m, was_clamped) = blocking(move || {
+        clamped(&payloads, payload_kg, [x_m, y_m], clamp, |t| {
+            planner.plan_teleop(t)
+        })
+    })
+    .await??;
+    state
         .rt
         .request(CommandKind::Teleop {
             q_goal_rad: q_goal,
-            goal_m: [x_m, y_m],
+            goal_m,
         })
-        .await?)
+        .await?;
+    Ok((goal_m, was_clamped))
+}
+
+/// The payload now carried and the bound a new one must keep.
+pub fn payload(state: &AppState) -> PayloadAnswer {
+    PayloadAnswer {
+        mass_kg: state.rt.snapshot().payload_kg,
+        max_kg: state.payloads.max_kg(),
+    }
+}
+
+/// The `mass_kg` of a `PUT /api/payload` body: a number in 0 ..= `max_kg`, else 422 naming the
+/// bound (whatever was wrong: missing, not a number, negative, too large, unknown fields).
+pub fn payload_mass(body: &serde_json::Value, max_kg: f64) -> Result<f64, ApiError> {
+    let bound = format!("mass_kg must be a number in [0, max_kg = {max_kg}] kg");
+    let obj = body.as_object().ok_or_else(|| {
+        ApiError::invalid(format!("the body must be {{\"mass_kg\": m}}: {bound}"))
+    })?;
+    if let Some(k) = obj.keys().find(|k| *k != "mass_kg") {
+        return Err(ApiError::invalid(format!("unknown field `{k}`: {bound}")));
+    }
+    let m = obj
+        .get("mass_kg")
+        .ok_or_else(|| ApiError::invalid(format!("missing mass_kg: {bound}")))?;
+    let kg = m
+        .as_f64()
+        .ok_or_else(|| ApiError::invalid(format!("mass_kg = {m}: {bound}")))?;
+    if !(kg.is_finite() && (0.0..=max_kg).contains(&kg)) {
+        return Err(ApiError::invalid(format!("mass_kg = {kg}: {bound}")));
+    }
+    Ok(kg)
+}
+
+/// Carries `mass_kg` at the tool from now on: at rest only (409 `moving`), and only if the pose
+/// stays inside the new limits (422 naming the joint); nothing changes otherwise. The limits,
+/// controllers, plant and planner change together, the workspace is computed first, and clients
+/// hear of it through the `workspace` event.
+pub async fn set_payload(state: &AppState, mass_kg: f64) -> Result<PayloadAnswer, ApiError> {
+    let mode = state.rt.snapshot().mode;
+    if matches!(mode, Mode::Moving | Mode::Teleop) {
+        return Err(SendError::Refused(crate::runtime::Refusal::Moving(mode)).into());
+    }
+    let _one_at_a_time = state.payloads.change.lock().await;
+    let payloads = state.payloads.clone();
+    let (loaded, change) = blocking(move || payloads.build(mass_kg))
+        .await?
+        .map_err(ApiError::invalid)?;
+    state
+        .rt
+        .request(CommandKind::SetPayload(Box::new(change)))
+        .await?;
+    state.planner.set_loaded(loaded);
+    Ok(PayloadAnswer {
+        mass_kg,
+        max_kg: state.payloads.max_kg(),
+    })
+}
+
+/// The reachable workspace for the payload carried now (computed once per payload, then cached).
+pub async fn workspace(state: &AppState) -> Result<Arc<Workspace>, ApiError> {
+    let payload_kg = state.rt.snapshot().payload_kg;
+    let payloads = state.payloads.clone();
+    blocking(move || payloads.workspace(payload_kg))
+        .await?
+        .map_err(|e| ApiError::internal(e.to_string()))
+}
+
+/// Precomputes the workspace of the payload carried now on a thread of its own, so the first
+/// `GET /api/workspace` is answered from the cache.
+pub fn warm_workspace(payloads: Arc<Payloads>, payload_kg: f64) {
+    let spawned = std::thread::Builder::new()
+        .name("workspace".into())
+        .spawn(move || {
+            if let Err(e) = payloads.workspace(payload_kg) {
+                tracing::warn!("workspace for {payload_kg} kg: {e}");
+            }
+        });
+    if let Err(e) = spawned {
+        tracing::warn!("workspace thread: {e}");
+    }
 }
 
 /// Stop, e-stop, reset or controller switch.

@@ -33,6 +33,7 @@ use tokio::sync::broadcast;
 use crate::record::channels::CommandRecord;
 use crate::record::{self as rec, Recorder};
 use crate::runtime::RuntimeHandle;
+use crate::runtime::payload::Payloads;
 use crate::runtime::planner::Planner;
 use error::ApiError;
 
@@ -43,6 +44,8 @@ pub struct AppState {
     pub rt: RuntimeHandle,
     /// The planner (IK, durations), used on blocking threads.
     pub planner: Arc<Planner>,
+    /// The payload's bound and the workspaces computed so far.
+    pub payloads: Arc<Payloads>,
     /// The arm in use.
     pub cfg: Arc<ArmConfig>,
     /// Token commands need; `None` = open (loopback bind).
@@ -85,6 +88,7 @@ impl AppState {
         Self {
             rt,
             planner,
+            payloads: Arc::new(Payloads::new(&cfg, false)),
             cfg,
             token,
             web_dir,
@@ -127,6 +131,8 @@ pub fn app(state: AppState) -> Router {
         .route("/goal", post(rest::goal))
         .route("/joints", post(rest::joints))
         .route("/ik", get(rest::ik))
+        .route("/payload", get(rest::payload).put(rest::set_payload))
+        .route("/workspace", get(rest::workspace))
         .route("/stop", post(rest::stop))
         .route("/estop", post(rest::estop))
         .route("/reset", post(rest::reset))

@@ -3,11 +3,14 @@
 use axum::Json;
 use axum::extract::State;
 use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::{
     CommandAccepted, ControllerRequest, GoalAccepted, GoalRequest, Health, History, IkAnswer,
-    JointsRequest, State as ArmState,
+    JointsRequest, PayloadAnswer, State as ArmState,
 };
+#[allow(unused_imports)] // named in the OpenAPI annotations
+use pneumarm::protocol::{PayloadRequest, WorkspaceAnswer};
 use serde::Deserialize;
 use utoipa::IntoParams;
 
@@ -54,7 +57,7 @@ pub async fn goal(
     State(s): State<AppState>,
     ApiJson(req): ApiJson<GoalRequest>,
 ) -> Result<(StatusCode, Json<GoalAccepted>), ApiError> {
-    let a = commands::goal(&s, req.x_m, req.y_m, req.duration_s).await?;
+    let a = commands::goal(&s, req.x_m, req.y_m, req.duration_s, req.clamp).await?;
     Ok((StatusCode::ACCEPTED, Json(a)))
 }
 
@@ -71,6 +74,47 @@ pub async fn joints(
 ) -> Result<(StatusCode, Json<GoalAccepted>), ApiError> {
     let a = commands::joints(&s, req.q_rad, req.duration_s).await?;
     Ok((StatusCode::ACCEPTED, Json(a)))
+}
+
+/// The payload at the tool and the largest one accepted.
+#[utoipa::path(get, path = "/api/payload", tag = "status",
+    responses((status = 200, description = "Payload now and its bound", body = PayloadAnswer)))]
+pub async fn payload(State(s): State<AppState>) -> Json<PayloadAnswer> {
+    Json(commands::payload(&s))
+}
+
+/// Changes the payload at the tool: the limits, the feed-forward, the IK and the simulated arm
+/// carry it from now on; the workspace is recomputed and a WebSocket `event` of kind `workspace`
+/// announces it. At rest only.
+#[utoipa::path(put, path = "/api/payload", tag = "commands", request_body = PayloadRequest,
+    responses(
+        (status = 200, description = "Carried from now on", body = PayloadAnswer),
+        (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
+        (status = 409, description = "The arm is moving (`moving`) or latched", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "mass_kg missing, not a number, outside [0, max_kg] (the bound is named), or the pose would leave the new limits (the joint is named); nothing changes", body = pneumarm::protocol::ErrorBody),
+    ))]
+pub async fn set_payload(
+    State(s): State<AppState>,
+    ApiJson(body): ApiJson<serde_json::Value>,
+) -> Result<Json<PayloadAnswer>, ApiError> {
+    let kg = commands::payload_mass(&body, s.payloads.max_kg())?;
+    Ok(Json(commands::set_payload(&s, kg).await?))
+}
+
+/// Where the tool can go under the payload carried now: boundary polygons of the reachable
+/// workspace (outer first, holes after), computed once per payload.
+#[utoipa::path(get, path = "/api/workspace", tag = "planning",
+    responses(
+        (status = 200, description = "The region", body = WorkspaceAnswer),
+        (status = 500, description = "It could not be computed", body = pneumarm::protocol::ErrorBody),
+    ))]
+pub async fn workspace(State(s): State<AppState>) -> Result<Response, ApiError> {
+    let w = commands::workspace(&s).await?;
+    Ok((
+        [(axum::http::header::CONTENT_TYPE, "application/json")],
+        w.json.clone(),
+    )
+        .into_response())
 }
 
 /// Query of `GET /api/ik`.

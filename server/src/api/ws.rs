@@ -174,7 +174,11 @@ async fn answer(
     msg: ClientMsg,
 ) -> (Option<ServerMsg>, Option<f64>) {
     let ack = |id: Option<u64>, r: Result<(), ApiError>| match r {
-        Ok(()) => ServerMsg::Ack { id },
+        Ok(()) => ServerMsg::Ack {
+            id,
+            goal_m: None,
+            clamped: None,
+        },
         Err(e) => e.to_ws(id),
     };
     let needs_auth = |id| {
@@ -190,22 +194,33 @@ async fn answer(
             Ok(r) => (None, Some(r)),
             Err(e) => (Some(e.to_ws(None)), None),
         },
-        ClientMsg::Goal { x_m, y_m, id } => {
+        ClientMsg::Goal {
+            x_m,
+            y_m,
+            clamp,
+            id,
+        } => {
             if let Some(e) = needs_auth(id) {
                 return (Some(e), None);
             }
-            let r = commands::goal(state, x_m, y_m, None).await.map(|_| ());
-            (Some(ack(id, r)), None)
+            let r = commands::goal(state, x_m, y_m, None, clamp).await;
+            (Some(goal_ack(id, r.map(|a| (a.goal_m, a.clamped)))), None)
         }
-        ClientMsg::TeleopGoal { x_m, y_m, id } => {
+        ClientMsg::TeleopGoal {
+            x_m,
+            y_m,
+            clamp,
+            id,
+        } => {
             if let Some(e) = needs_auth(id) {
                 return (Some(e), None);
             }
-            let r = commands::teleop(state, x_m, y_m).await.map(|_| ());
-            // A teleop stream is high-rate: only failures and explicit ids get an answer.
+            let r = commands::teleop(state, x_m, y_m, clamp).await;
+            // A teleop stream is high-rate: only failures, clamped goals and explicit ids get an
+            // answer.
             match (r, id) {
-                (Ok(()), None) => (None, None),
-                (r, id) => (Some(ack(id, r)), None),
+                (Ok((_, false)), None) => (None, None),
+                (r, id) => (Some(goal_ack(id, r)), None),
             }
         }
         ClientMsg::Stop { id } | ClientMsg::Estop { id } | ClientMsg::Reset { id } => {
@@ -229,5 +244,17 @@ async fn answer(
                 .map(|_| ());
             (Some(ack(id, r)), None)
         }
+    }
+}
+
+/// The answer to a tool goal: where it goes and whether that was moved, or the error.
+fn goal_ack(id: Option<u64>, r: Result<([f64; 2], bool), ApiError>) -> ServerMsg {
+    match r {
+        Ok((goal_m, clamped)) => ServerMsg::Ack {
+            id,
+            goal_m: Some(goal_m),
+            clamped: Some(clamped),
+        },
+        Err(e) => e.to_ws(id),
     }
 }

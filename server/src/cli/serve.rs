@@ -18,6 +18,7 @@ use super::CliError;
 use crate::api::{self, AppState};
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{MonotonicClock, WakeStats};
+use crate::runtime::payload::Payloads;
 use crate::runtime::planner::Planner;
 use crate::runtime::{Runtime, RuntimeParts};
 
@@ -152,7 +153,7 @@ pub(crate) fn start(
     }
     let rt = Runtime::start_with(cfg, opened, Arc::new(clock), parts)
         .context("starting the control loop")?;
-    let state = AppState::new(
+    let mut state = AppState::new(
         rt.handle(),
         Arc::new(planner),
         Arc::new(cfg.clone()),
@@ -160,6 +161,8 @@ pub(crate) fn start(
         web_dir,
         start,
     );
+    state.payloads = Arc::new(Payloads::new(cfg, plant.model_controllers()));
+    crate::api::commands::warm_workspace(state.payloads.clone(), cfg.masses.payload_kg);
     Ok(Started { rt, state })
 }
 

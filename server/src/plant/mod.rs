@@ -73,6 +73,10 @@ pub trait Plant: Send {
     fn reset(&mut self) -> Result<(), PlantError> {
         Ok(())
     }
+
+    /// The payload at the tool changed (`PUT /api/payload`), kg: a simulated arm carries it from
+    /// now on; real hardware and the ideal stand-in carry what they carry.
+    fn set_payload_kg(&mut self, _payload_kg: f64) {}
 }
 
 /// A stand-in plant: each joint's angle is a first-order lag towards a fixed linear map of the

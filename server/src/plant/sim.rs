@@ -60,6 +60,10 @@ impl Plant for SimPlant {
     fn health(&self) -> PlantHealth {
         PlantHealth::default()
     }
+
+    fn set_payload_kg(&mut self, payload_kg: f64) {
+        self.sim.set_payload_kg(payload_kg);
+    }
 }
 
 #[cfg(test)]

@@ -78,6 +78,7 @@ pub struct ControlLoop {
     q_ref: JointVec,
     qmax_rad: JointVec,
     load: Option<Arc<LoadLimits>>,
+    payload_kg: f64,
     limits: LimitVec,
     meas: Measurement,
     cmd: PressureCommand,
@@ -109,6 +110,7 @@ impl ControlLoop {
         Ok(Self {
             qmax_rad,
             load,
+            payload_kg: cfg.masses.payload_kg,
             n,
             chain: cfg.chain()?,
             plant,
@@ -317,6 +319,7 @@ impl ControlLoop {
                 }
             }
             CommandKind::Announce(kind) => self.emit(now_s, kind),
+            CommandKind::SetPayload(change) => self.set_payload(*change, now_s)?,
             CommandKind::SetController(k) => {
                 self.sup.request(Request::Controller, now_s)?;
                 if k != self.kind {
@@ -328,6 +331,55 @@ impl ControlLoop {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Carries another payload: refused while moving, and where the measured pose would leave
+    /// the new limits (joint named); else the limits, the controllers (taking over bumplessly
+    /// from the last command) and the plant change together, the reference is clamped into the
+    /// new limits and clients are told to fetch the new workspace.
+    fn set_payload(&mut self, change: super::PayloadChange, now_s: f64) -> Result<(), Refusal> {
+        let mode = self.sup.mode();
+        if matches!(mode, Mode::Moving | Mode::Teleop) {
+            return Err(Refusal::Moving(mode));
+        }
+        let limits = current_limits(
+            Some(&change.load),
+            &self.chain,
+            &self.qmax_rad,
+            &self.meas.q_rad,
+        );
+        if let Some((i, (q, [lo, hi]))) = self
+            .meas
+            .q_rad
+            .iter()
+            .zip(&limits)
+            .enumerate()
+            .find(|(_, (q, [lo, hi]))| !(lo..=hi).contains(q))
+        {
+            return Err(Refusal::OutsideLimits {
+                joint: i + 1,
+                q_rad: *q,
+                lo_rad: *lo,
+                hi_rad: *hi,
+            });
+        }
+        // The old parts are freed here: a rare path, like a reply.
+        self.load = Some(change.load);
+        self.limits = limits;
+        self.payload_kg = change.payload_kg;
+        if let Some(mut c) = change.controllers {
+            c.restart(self.kind, &self.meas, &self.q_ref, &self.cmd);
+            self.controllers = c;
+        }
+        self.plant.set_payload_kg(change.payload_kg);
+        self.clamp_ref();
+        self.emit(
+            now_s,
+            EventKind::Workspace {
+                payload_kg: change.payload_kg,
+            },
+        );
         Ok(())
     }
 
@@ -448,6 +500,7 @@ impl ControlLoop {
             s.pressure_ref_pa.clone_from(&self.cmd.pressure_pa);
             s.tool_m = [tool.x, tool.y];
             s.goal_m = self.goal_m;
+            s.payload_kg = self.payload_kg;
             if let Some(st) = stats {
                 s.loop_stats = st;
             }

@@ -12,6 +12,7 @@ pub mod clock;
 pub mod control_loop;
 pub mod controller;
 pub mod history;
+pub mod payload;
 pub mod planner;
 pub mod publish;
 pub mod qos;
@@ -54,7 +55,7 @@ pub const RECORD_QUEUE_S: f64 = 4.0;
 pub const STATS_WINDOW_S: f64 = 10.0;
 
 /// What a command asks of the loop.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, PartialEq)]
 pub enum CommandKind {
     /// A planned move (the planner made and checked its trajectory).
     Move {
@@ -81,6 +82,33 @@ pub enum CommandKind {
     /// Publish an event from outside the loop (recording started or stopped), in the loop's
     /// sequence of events.
     Announce(EventKind),
+    /// Carry another payload (built off the loop): at rest only, and only if the pose stays
+    /// inside the new limits.
+    SetPayload(Box<PayloadChange>),
+}
+
+/// What a payload change hands the loop: everything that depends on the load, built beforehand.
+pub struct PayloadChange {
+    /// Mass at the tool, kg.
+    pub payload_kg: f64,
+    /// The load-dependent limits for it.
+    pub load: Arc<LoadLimits>,
+    /// Controllers on the nominal model carrying it (`None`: the stand-ins, which have no model).
+    pub controllers: Option<controller::Controllers>,
+}
+
+impl std::fmt::Debug for PayloadChange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PayloadChange")
+            .field("payload_kg", &self.payload_kg)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PartialEq for PayloadChange {
+    fn eq(&self, other: &Self) -> bool {
+        self.payload_kg == other.payload_kg && self.load == other.load
+    }
 }
 
 /// The loop's answer to a command: the mode after it, or why it was refused.
@@ -133,6 +161,8 @@ pub struct Snapshot {
     pub tool_m: [f64; 2],
     /// Active end-effector goal, m.
     pub goal_m: Option<[f64; 2]>,
+    /// Payload at the tool the loop carries, kg.
+    pub payload_kg: f64,
     /// Loop timing.
     pub loop_stats: LoopStats,
 }
@@ -153,6 +183,7 @@ impl Snapshot {
             pressure_ref_pa: self.pressure_ref_pa.to_vec(),
             tool_m: self.tool_m,
             goal_m: self.goal_m,
+            payload_kg: self.payload_kg,
             loop_stats: self.loop_stats,
             faults: faults.to_vec(),
         }

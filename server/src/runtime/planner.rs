@@ -7,12 +7,13 @@
 
 use std::sync::{Arc, Mutex};
 
+use arc_swap::ArcSwap;
 use arrayvec::ArrayVec;
 use pneumarm::config::ArmConfig;
 use pneumarm::control::trajectory::{MotionLimits, Trajectory, TrajectoryError, joint_move};
 use pneumarm::ik::IkError;
 use pneumarm::ik::adaptive::{
-    AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, LimitFn, continue_from,
+    AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, ArmLimits, CappedArmLimits, continue_from,
     solve_adaptive_attempt,
 };
 use pneumarm::kinematics::Chain;
@@ -61,25 +62,6 @@ pub fn current_limits(
     }
 }
 
-/// The IK's limit function: the load-dependent ξ(q) (eq. 17) inside the fixed ±q_max.
-struct GoalLimits<'a> {
-    load: &'a LoadLimits,
-    chain: &'a Chain,
-    qmax_rad: &'a [f64],
-}
-
-impl LimitFn for GoalLimits<'_> {
-    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
-        let xi = self.load.qmax_rad(self.chain, q_rad).ok()?;
-        Some(
-            xi.iter()
-                .zip(self.qmax_rad)
-                .map(|(x, m)| x.min(*m))
-                .collect(),
-        )
-    }
-}
-
 /// A finished plan for the loop.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
@@ -124,12 +106,38 @@ impl From<TrajectoryError> for PlanError {
     }
 }
 
+/// What the planner's limits and moves depend on through the payload at the tool.
+#[derive(Debug)]
+pub struct Loaded {
+    /// Mass at the tool, kg.
+    pub payload_kg: f64,
+    /// The load-dependent limits carrying it (shared with the loop).
+    pub load: Arc<LoadLimits>,
+    /// The nominal model carrying it (the trajectory checks).
+    pub model: NominalModel,
+}
+
+impl Loaded {
+    /// The parts of `cfg` with `payload_kg` at the tool (fits the limits: a few ms).
+    pub fn new(cfg: &ArmConfig, payload_kg: f64) -> Result<Self, pneumarm::config::ConfigError> {
+        let mut cfg = cfg.clone();
+        cfg.masses.payload_kg = payload_kg;
+        let model = NominalModel::from_config(&cfg).map_err(|e| match e {
+            pneumarm::nominal::ModelError::Config(c) => c,
+        })?;
+        Ok(Self {
+            payload_kg,
+            load: Arc::new(LoadLimits::from_config(&cfg)?),
+            model,
+        })
+    }
+}
+
 /// Plans goals; shared by every API task (it is `Sync`), called on blocking threads.
 pub struct Planner {
     chain: Chain,
     qmax_rad: JointVec,
-    load: Arc<LoadLimits>,
-    model: NominalModel,
+    loaded: ArcSwap<Loaded>,
     motion: MotionLimits,
     opts: AdaptiveOptions,
     teleop_warm: Mutex<Option<IkSolution>>,
@@ -138,14 +146,10 @@ pub struct Planner {
 impl Planner {
     /// A planner for the arm: its load-dependent limits and motion limits (`[control.motion]`).
     pub fn new(cfg: &ArmConfig) -> Result<Self, pneumarm::config::ConfigError> {
-        let model = NominalModel::from_config(cfg).map_err(|e| match e {
-            pneumarm::nominal::ModelError::Config(c) => c,
-        })?;
         Ok(Self {
             chain: cfg.chain()?,
             qmax_rad: cfg.qmax_rad(),
-            load: Arc::new(LoadLimits::from_config(cfg)?),
-            model,
+            loaded: ArcSwap::from_pointee(Loaded::new(cfg, cfg.masses.payload_kg)?),
             motion: cfg.control.motion,
             opts: AdaptiveOptions::default(),
             teleop_warm: Mutex::new(None),
@@ -154,7 +158,23 @@ impl Planner {
 
     /// The load-dependent limit model (shared with the loop).
     pub fn load_limits(&self) -> Option<Arc<LoadLimits>> {
-        Some(self.load.clone())
+        Some(self.loaded.load().load.clone())
+    }
+
+    /// What the payload now in use makes of the limits and the model.
+    pub fn loaded(&self) -> Arc<Loaded> {
+        self.loaded.load_full()
+    }
+
+    /// Plans with `loaded` from now on (after the loop took the same payload).
+    pub fn set_loaded(&self, loaded: Arc<Loaded>) {
+        self.loaded.store(loaded);
+        self.end_teleop();
+    }
+
+    /// The fixed limits ±q_max the load-dependent ones stay inside, rad.
+    pub fn fixed_limits_rad(&self) -> &[f64] {
+        &self.qmax_rad
     }
 
     /// The kinematic chain.
@@ -169,14 +189,22 @@ impl Planner {
 
     /// Current joint limits at `q`, `[lo, hi]` rad: load-dependent, inside the fixed ±q_max.
     pub fn limits_rad(&self, q_rad: &[f64]) -> LimitVec {
-        current_limits(Some(&self.load), &self.chain, &self.qmax_rad, q_rad)
+        current_limits(
+            Some(&self.loaded.load().load),
+            &self.chain,
+            &self.qmax_rad,
+            q_rad,
+        )
     }
 
-    fn limit_fn(&self) -> GoalLimits<'_> {
-        GoalLimits {
-            load: &self.load,
-            chain: &self.chain,
-            qmax_rad: &self.qmax_rad,
+    /// The IK's limit function: the load-dependent ξ(q) (eq. 17) inside the fixed ±q_max.
+    pub fn limit_fn<'a>(&'a self, loaded: &'a Loaded) -> CappedArmLimits<'a> {
+        CappedArmLimits {
+            arm: ArmLimits {
+                limits: &loaded.load,
+                chain: &self.chain,
+            },
+            cap_rad: &self.qmax_rad,
         }
     }
 
@@ -193,7 +221,8 @@ impl Planner {
         target_m: [f64; 2],
         warm: Option<&IkSolution>,
     ) -> Result<IkSolution, PlanError> {
-        let lf = self.limit_fn();
+        let loaded = self.loaded.load_full();
+        let lf = self.limit_fn(&loaded);
         let warm = warm.and_then(|w| {
             continue_from(&self.chain, &lf, target_m, &w.q_rad, w.lambda, &self.opts).ok()
         });
@@ -247,7 +276,8 @@ impl Planner {
             )));
         }
         // The controllers keep their own margin inside the limits; the path only has to stay in.
-        let fastest = joint_move(&self.model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
+        let loaded = self.loaded.load_full();
+        let fastest = joint_move(&loaded.model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
         let shortest_s = fastest.duration_s();
         let want_s = duration_s
             .map_or(shortest_s, |d| d.max(shortest_s))
@@ -259,7 +289,7 @@ impl Planner {
                 max_velocity_rad_s: self.motion.max_velocity_rad_s / k,
                 max_acceleration_rad_s2: self.motion.max_acceleration_rad_s2 / (k * k),
             };
-            joint_move(&self.model, q_ref_rad, q_goal_rad, slower, 0.0)?
+            joint_move(&loaded.model, q_ref_rad, q_goal_rad, slower, 0.0)?
         } else {
             fastest
         };

@@ -25,7 +25,7 @@ pub enum Request {
 }
 
 /// Why a request was refused.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum Refusal {
     /// A stop, e-stop or fault is latched; `reset` first.
     #[error("{0:?} is latched: reset first")]
@@ -33,6 +33,23 @@ pub enum Refusal {
     /// The goal does not fit the arm (wrong joint count).
     #[error("goal does not fit the arm")]
     BadGoal,
+    /// The arm is moving; the change applies at rest only.
+    #[error("the arm is {0:?}: the payload changes at rest only")]
+    Moving(Mode),
+    /// The arm's pose would lie outside the limits the change brings.
+    #[error(
+        "joint {joint} at {q_rad:.4} rad would be outside its new limits [{lo_rad:.4}, {hi_rad:.4}] rad"
+    )]
+    OutsideLimits {
+        /// Joint, 1-based.
+        joint: usize,
+        /// Its angle, rad.
+        q_rad: f64,
+        /// The new lower limit, rad.
+        lo_rad: f64,
+        /// The new upper limit, rad.
+        hi_rad: f64,
+    },
 }
 
 /// The mode state machine with the teleop watchdog.

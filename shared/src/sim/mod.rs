@@ -99,6 +99,7 @@ pub struct Simulator {
     opts: SimOptions,
     bodies: Bodies,
     force_scale: f64,
+    mass_scale: f64,
     hyst_pa: f64,
     mech_rad: JointVec,
     q: JointVec,
@@ -156,6 +157,7 @@ impl Simulator {
             cfg: cfg.sim.clone(),
             bodies,
             force_scale,
+            mass_scale,
             hyst_pa: offset,
             mech_rad: cfg.mechanical_rad(),
             q: zeros.clone(),
@@ -179,6 +181,17 @@ impl Simulator {
         };
         sim.reset_to(&zeros)?;
         Ok(sim)
+    }
+
+    /// Changes the payload the simulated arm carries at its tool, kg (with the plant's own mass
+    /// mismatch applied, as to every other mass); takes effect from the next step.
+    pub fn set_payload_kg(&mut self, payload_kg: f64) {
+        self.bodies.payload_kg = payload_kg * self.mass_scale;
+    }
+
+    /// The payload the simulated arm carries, kg (mismatch included).
+    pub fn payload_kg(&self) -> f64 {
+        self.bodies.payload_kg
     }
 
     /// Number of joints.

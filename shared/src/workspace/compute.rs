@@ -62,6 +62,9 @@ pub enum WorkspaceError {
     /// No pose of the arm lies inside its own limits (the muscles cannot hold any).
     #[error("no pose of the arm lies inside its own limits")]
     NoFeasiblePose,
+    /// The arm's config is unusable (for [`super::for_arm`]).
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
 }
 
 type Pose = [f64; MAX_JOINTS];

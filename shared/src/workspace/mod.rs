@@ -12,6 +12,32 @@ mod compute;
 
 pub use compute::{WorkspaceError, WorkspaceOptions, compute};
 
+use crate::config::ArmConfig;
+use crate::ik::adaptive::{ArmLimits, CappedArmLimits};
+use crate::limits::LoadLimits;
+
+/// The region of the arm of `cfg` carrying `payload_kg` at its tool, in the limits goals are
+/// solved in (ξ(q) inside the fixed ±q_max: [`CappedArmLimits`]).
+pub fn for_arm(
+    cfg: &ArmConfig,
+    payload_kg: f64,
+    opts: &WorkspaceOptions,
+) -> Result<Region, WorkspaceError> {
+    let mut cfg = cfg.clone();
+    cfg.masses.payload_kg = payload_kg;
+    let chain = cfg.chain()?;
+    let load = LoadLimits::from_config(&cfg)?;
+    let cap = cfg.qmax_rad();
+    let limits = CappedArmLimits {
+        arm: ArmLimits {
+            limits: &load,
+            chain: &chain,
+        },
+        cap_rad: &cap,
+    };
+    compute(&chain, &limits, opts)
+}
+
 use serde::{Deserialize, Serialize};
 
 /// How far inside the boundary clamped goals are put, m: a goal there solves with the IK (the

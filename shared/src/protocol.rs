@@ -606,11 +606,13 @@ mod tests {
             ClientMsg::Goal {
                 x_m: 0.1,
                 y_m: 0.5,
+                clamp: true,
                 id: Some(3),
             },
             ClientMsg::TeleopGoal {
                 x_m: 0.1,
                 y_m: 0.5,
+                clamp: false,
                 id: None,
             },
             ClientMsg::Estop { id: None },

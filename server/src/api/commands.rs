@@ -22,7 +22,23 @@ fn finite(name: &str, v: f64) -> Result<(), ApiError> {
     }
 }
 
+/// 409 `replay` while the server replays a recording: there is no arm to command.
+pub fn refuse_in_replay(state: &AppState) -> Result<(), ApiError> {
+    match &state.replay {
+        None => Ok(()),
+        Some(p) => Err(ApiError::new(
+            axum::http::StatusCode::CONFLICT,
+            pneumarm::protocol::ErrorCode::Replay,
+            format!(
+                "the server replays {} and takes no arm commands",
+                p.status().path
+            ),
+        )),
+    }
+}
+
 fn refuse_if_latched(state: &AppState) -> Result<(), ApiError> {
+    refuse_in_replay(state)?;
     let mode = state.rt.snapshot().mode;
     if mode.is_latched() {
         return Err(
@@ -208,14 +224,14 @@ pub async fn set_payload(state: &AppState, mass_kg: f64) -> Result<PayloadAnswer
     }
     let _one_at_a_time = state.payloads.change.lock().await;
     let payloads = state.payloads.clone();
-    let (loaded, change) = blocking(move || payloads.build(mass_kg))
+    let (model, change) = blocking(move || payloads.build(mass_kg))
         .await?
         .map_err(ApiError::invalid)?;
     state
         .rt
         .request(CommandKind::SetPayload(Box::new(change)))
         .await?;
-    state.planner.set_loaded(loaded);
+    state.planner.set_model(model);
     Ok(PayloadAnswer {
         mass_kg,
         max_kg: state.payloads.max_kg(),
@@ -248,6 +264,7 @@ pub fn warm_workspace(payloads: Arc<Payloads>, payload_kg: f64) {
 
 /// Stop, e-stop, reset or controller switch.
 pub async fn simple(state: &AppState, kind: CommandKind) -> Result<Mode, ApiError> {
+    refuse_in_replay(state)?;
     if matches!(
         kind,
         CommandKind::Stop | CommandKind::Estop | CommandKind::Reset

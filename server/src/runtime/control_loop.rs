@@ -15,7 +15,8 @@ use std::time::Duration;
 use arrayvec::ArrayVec;
 use pneumarm::config::{ArmConfig, SafeState};
 use pneumarm::kinematics::Chain;
-use pneumarm::limits::LoadLimits;
+use pneumarm::limits::LimitPairs;
+use pneumarm::nominal::NominalModel;
 use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::{ControllerKind, ErrorCode, EventKind, Fault, Mode};
 use pneumarm::{JointVec, MAX_JOINTS};
@@ -24,7 +25,6 @@ use tokio::sync::oneshot;
 use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
-use super::planner::{LimitVec, current_limits};
 use super::publish::{FaultCell, Outbox, Outgoing, RecordTap, StateCell, StateWriter};
 use super::reference::Reference;
 use super::stats::PeriodStats;
@@ -76,10 +76,12 @@ pub struct ControlLoop {
     goal_m: Option<[f64; 2]>,
     goal_q: JointVec,
     q_ref: JointVec,
-    qmax_rad: JointVec,
-    load: Option<Arc<LoadLimits>>,
+    /// The nominal model whose current limits the references keep inside (`None`: the fixed
+    /// design range, for the stand-in controllers).
+    model: Option<NominalModel>,
+    design_limits: LimitPairs,
+    limits: LimitPairs,
     payload_kg: f64,
-    limits: LimitVec,
     meas: Measurement,
     cmd: PressureCommand,
     started: bool,
@@ -103,13 +105,12 @@ impl ControlLoop {
         io: LoopIo,
         parts: super::RuntimeParts,
     ) -> Result<Self, StartError> {
-        let load = parts.load;
         let n = cfg.n();
-        let qmax_rad = cfg.qmax_rad();
-        let limits = qmax_rad.iter().map(|&m| [-m, m]).collect();
+        let design_limits: LimitPairs = cfg.qmax_rad().iter().map(|&m| [-m, m]).collect();
         Ok(Self {
-            qmax_rad,
-            load,
+            model: parts.model,
+            limits: design_limits.clone(),
+            design_limits,
             payload_kg: cfg.masses.payload_kg,
             n,
             chain: cfg.chain()?,
@@ -124,7 +125,6 @@ impl ControlLoop {
             goal_m: None,
             goal_q: zeros(n),
             q_ref: zeros(n),
-            limits,
             meas: Measurement::default(),
             cmd: PressureCommand {
                 pressure_pa: zero_pressures(n),
@@ -169,12 +169,10 @@ impl ControlLoop {
             self.raise_fault(now_s, ErrorCode::Plant, &e.to_string());
         }
         if self.cycles.is_multiple_of(LIMITS_EVERY) {
-            self.limits = current_limits(
-                self.load.as_deref(),
-                &self.chain,
-                &self.qmax_rad,
-                &self.meas.q_rad,
-            );
+            self.limits = match &self.model {
+                Some(m) => m.limits_rad(&self.meas.q_rad),
+                None => self.design_limits.clone(),
+            };
         }
         if !self.started {
             // Idle holds wherever the arm is found.
@@ -343,12 +341,7 @@ impl ControlLoop {
         if matches!(mode, Mode::Moving | Mode::Teleop) {
             return Err(Refusal::Moving(mode));
         }
-        let limits = current_limits(
-            Some(&change.load),
-            &self.chain,
-            &self.qmax_rad,
-            &self.meas.q_rad,
-        );
+        let limits = change.model.limits_rad(&self.meas.q_rad);
         if let Some((i, (q, [lo, hi]))) = self
             .meas
             .q_rad
@@ -365,7 +358,7 @@ impl ControlLoop {
             });
         }
         // The old parts are freed here: a rare path, like a reply.
-        self.load = Some(change.load);
+        self.model = Some(change.model);
         self.limits = limits;
         self.payload_kg = change.payload_kg;
         if let Some(mut c) = change.controllers {

@@ -30,7 +30,8 @@ use publish::{Delivery, FaultCell, Outbox, RecordTap, Relay, StateCell};
 
 use pneumarm::config::ArmConfig;
 
-use pneumarm::limits::LoadLimits;
+use pneumarm::limits::LimitPairs;
+use pneumarm::nominal::NominalModel;
 use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
 use pneumarm::{JointVec, PressureVec};
 use tokio::sync::{broadcast, oneshot};
@@ -39,7 +40,6 @@ use crate::plant::Plant;
 use clock::Clock;
 pub use control_loop::ControlLoop;
 use history::{Ring, SharedRing};
-use planner::LimitVec;
 pub use supervisor::Refusal;
 
 /// Commands waiting for the loop; a full queue refuses more (the API answers 503).
@@ -91,8 +91,8 @@ pub enum CommandKind {
 pub struct PayloadChange {
     /// Mass at the tool, kg.
     pub payload_kg: f64,
-    /// The load-dependent limits for it.
-    pub load: Arc<LoadLimits>,
+    /// The nominal model carrying it: its current limits.
+    pub model: pneumarm::nominal::NominalModel,
     /// Controllers on the nominal model carrying it (`None`: the stand-ins, which have no model).
     pub controllers: Option<controller::Controllers>,
 }
@@ -107,7 +107,7 @@ impl std::fmt::Debug for PayloadChange {
 
 impl PartialEq for PayloadChange {
     fn eq(&self, other: &Self) -> bool {
-        self.payload_kg == other.payload_kg && self.load == other.load
+        self.payload_kg == other.payload_kg
     }
 }
 
@@ -152,7 +152,7 @@ pub struct Snapshot {
     /// Measured rates, rad/s.
     pub qd_rad_s: JointVec,
     /// Current limits, rad.
-    pub q_limit_rad: LimitVec,
+    pub q_limit_rad: LimitPairs,
     /// Measured pressures, Pa.
     pub pressure_pa: PressureVec,
     /// Commanded pressures, Pa.
@@ -190,6 +190,65 @@ impl Snapshot {
     }
 }
 
+impl Snapshot {
+    /// The snapshot of a wire state (a replayed one); vectors beyond [`pneumarm::MAX_JOINTS`]
+    /// are cut.
+    pub fn from_state(s: &State) -> Self {
+        Self {
+            time_s: s.time_s,
+            cycle: s.cycle,
+            mode: s.mode,
+            controller: s.controller,
+            q_rad: s.q_rad.iter().copied().take(pneumarm::MAX_JOINTS).collect(),
+            q_ref_rad: s
+                .q_ref_rad
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            qd_rad_s: s
+                .qd_rad_s
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            q_limit_rad: s
+                .q_limit_rad
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            pressure_pa: s
+                .pressure_pa
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            pressure_ref_pa: s
+                .pressure_ref_pa
+                .iter()
+                .copied()
+                .take(pneumarm::MAX_JOINTS)
+                .collect(),
+            tool_m: s.tool_m,
+            goal_m: s.goal_m,
+            payload_kg: s.payload_kg,
+            loop_stats: s.loop_stats,
+        }
+    }
+}
+
+/// The publishing side of a [`RuntimeHandle`] that no control loop feeds: a replay publishes
+/// recorded states, faults and events through it.
+pub struct Feed {
+    /// The state cell's writer.
+    pub state: publish::StateWriter,
+    /// The fault list.
+    pub faults: FaultCell,
+    /// The event channel.
+    pub events_tx: broadcast::Sender<Event>,
+}
+
 /// Why a command did not reach the loop.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SendError {
@@ -218,22 +277,20 @@ pub enum StartError {
     /// The config is unusable.
     #[error(transparent)]
     Config(#[from] pneumarm::config::ConfigError),
-    /// The controllers' arm model could not be built.
-    #[error("controller model: {0}")]
-    Model(String),
     /// The thread could not be started.
     #[error("cannot start the control thread: {0}")]
     Thread(#[from] std::io::Error),
 }
 
-/// What the loop is built with besides the plant: controllers and the limit model.
+/// What the loop is built with besides the plant: controllers and the nominal model.
 pub struct RuntimeParts {
     /// The joint controllers.
     pub controllers: controller::Controllers,
     /// Largest joint speed of the teleop tracker, rad/s (the planner's move speed limit).
     pub teleop_speed_rad_s: f64,
-    /// Load-dependent limits (`None`: the fixed ±q_max).
-    pub load: Option<Arc<LoadLimits>>,
+    /// The nominal model whose current limits the loop keeps references inside (`None`: the
+    /// fixed ±q_max).
+    pub model: Option<NominalModel>,
     /// Events each subscriber may fall behind by; one further and it is cut off (a WebSocket
     /// client is closed with 1008).
     pub event_queue: usize,
@@ -245,35 +302,36 @@ impl RuntimeParts {
         Self {
             controllers: controller::Controllers::stand_in(cfg),
             teleop_speed_rad_s: cfg.control.motion.max_velocity_rad_s,
-            load: None,
+            model: None,
             event_queue: EVENT_QUEUE,
         }
     }
 
-    /// `pneumarm::control`'s controllers and the load-dependent limits `load` (the planner's).
-    pub fn for_arm(cfg: &ArmConfig, load: Option<Arc<LoadLimits>>) -> Result<Self, StartError> {
-        Ok(Self {
-            controllers: controller::Controllers::for_arm(cfg)
-                .map_err(|e| StartError::Model(e.to_string()))?,
+    /// `pneumarm::control`'s controllers on `model` (the planner's), whose current limits the
+    /// loop also keeps.
+    pub fn for_arm(cfg: &ArmConfig, model: &NominalModel) -> Self {
+        Self {
+            controllers: controller::Controllers::for_arm(cfg, model.clone()),
             teleop_speed_rad_s: cfg.control.motion.max_velocity_rad_s,
-            load,
+            model: Some(model.clone()),
             event_queue: EVENT_QUEUE,
-        })
+        }
     }
 
-    /// The parts `plant` needs: model-based for plants with muscles, stand-ins for the ideal one.
+    /// The parts `plant` needs: model-based for plants with muscles, stand-ins for the ideal one;
+    /// the loop keeps the current limits of `model` either way.
     pub fn for_plant(
         cfg: &ArmConfig,
         plant: &crate::plant::spec::PlantSpec,
-        load: Option<Arc<LoadLimits>>,
-    ) -> Result<Self, StartError> {
+        model: &NominalModel,
+    ) -> Self {
         if plant.model_controllers() {
-            Self::for_arm(cfg, load)
+            Self::for_arm(cfg, model)
         } else {
-            Ok(Self {
-                load,
+            Self {
+                model: Some(model.clone()),
                 ..Self::stand_in(cfg)
-            })
+            }
         }
     }
 }
@@ -290,6 +348,32 @@ pub struct RuntimeHandle {
 }
 
 impl RuntimeHandle {
+    /// A handle no loop runs behind, and its [`Feed`]: commands find the loop stopped (503
+    /// `stopped`, if the API let them through), states come from whoever holds the feed.
+    pub fn detached(cfg: &ArmConfig) -> (Self, Feed) {
+        let (cmd_tx, _) = sync_channel(1);
+        let state = publish::state_cell();
+        let (events_tx, _) = broadcast::channel(EVENT_QUEUE);
+        let faults = publish::fault_cell();
+        let history: SharedRing = Arc::new(Mutex::new(Ring::new(
+            (cfg.control.rate_hz * HISTORY_S).ceil() as usize,
+        )));
+        let feed = Feed {
+            state: publish::StateWriter::new(state.clone()),
+            faults: faults.clone(),
+            events_tx: events_tx.clone(),
+        };
+        let handle = Self {
+            cmd_tx,
+            state,
+            events_tx,
+            history,
+            faults,
+            record: Arc::new(RecordTap::new(1)),
+        };
+        (handle, feed)
+    }
+
     /// The loop's recording queue.
     pub fn record_tap(&self) -> Arc<RecordTap> {
         self.record.clone()

@@ -8,12 +8,12 @@ use std::sync::{Arc, Mutex};
 
 use pneumarm::config::ArmConfig;
 use pneumarm::limits::max_payload_kg;
+use pneumarm::nominal::NominalModel;
 use pneumarm::protocol::WorkspaceAnswer;
 use pneumarm::workspace::{Region, WorkspaceError, WorkspaceOptions, for_arm};
 
 use super::PayloadChange;
 use super::controller::Controllers;
-use super::planner::Loaded;
 
 /// The heaviest payload the bound is searched up to, kg.
 const SEARCH_KG: f64 = 50.0;
@@ -89,24 +89,23 @@ impl Payloads {
         Ok(w)
     }
 
-    /// Builds what carrying `payload_kg` changes: the planner's parts, the loop's (limits and, for
-    /// the model-based controllers, new controllers), and the workspace (into the cache, so it is
-    /// there when clients hear of it). Slow (fits and the workspace): off the async threads.
-    pub fn build(&self, payload_kg: f64) -> Result<(Arc<Loaded>, PayloadChange), String> {
-        let loaded = Arc::new(Loaded::new(&self.cfg, payload_kg).map_err(|e| e.to_string())?);
-        let controllers = if self.model_controllers {
-            let mut cfg = self.cfg.clone();
-            cfg.masses.payload_kg = payload_kg;
-            Some(Controllers::for_arm(&cfg).map_err(|e| e.to_string())?)
-        } else {
-            None
-        };
+    /// Builds what carrying `payload_kg` changes: the nominal model (the planner's and the
+    /// loop's current limits), for the model-based controllers new controllers on it, and the
+    /// workspace (into the cache, so it is there when clients hear of it). Slow (fits and the
+    /// workspace): off the async threads.
+    pub fn build(&self, payload_kg: f64) -> Result<(Arc<NominalModel>, PayloadChange), String> {
+        let mut cfg = self.cfg.clone();
+        cfg.masses.payload_kg = payload_kg;
+        let model = NominalModel::from_config(&cfg).map_err(|e| e.to_string())?;
+        let controllers = self
+            .model_controllers
+            .then(|| Controllers::for_arm(&cfg, model.clone()));
         self.workspace(payload_kg).map_err(|e| e.to_string())?;
         let change = PayloadChange {
             payload_kg,
-            load: loaded.load.clone(),
+            model: model.clone(),
             controllers,
         };
-        Ok((loaded, change))
+        Ok((Arc::new(model), change))
     }
 }

@@ -8,21 +8,16 @@
 use std::sync::{Arc, Mutex};
 
 use arc_swap::ArcSwap;
-use arrayvec::ArrayVec;
-use pneumarm::config::ArmConfig;
+
+use pneumarm::JointVec;
 use pneumarm::control::trajectory::{MotionLimits, Trajectory, TrajectoryError, joint_move};
 use pneumarm::ik::IkError;
 use pneumarm::ik::adaptive::{
-    AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, ArmLimits, CappedArmLimits, continue_from,
-    solve_adaptive_attempt,
+    AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, continue_from, solve_adaptive_attempt,
 };
 use pneumarm::kinematics::Chain;
-use pneumarm::limits::LoadLimits;
+use pneumarm::limits::LimitPairs;
 use pneumarm::nominal::NominalModel;
-use pneumarm::{JointVec, MAX_JOINTS};
-
-/// One `[lo, hi]` pair per joint, rad.
-pub type LimitVec = ArrayVec<[f64; 2], MAX_JOINTS>;
 
 /// Shortest move, s (a goal next to the reference still takes this long).
 pub const MIN_DURATION_S: f64 = 0.2;
@@ -38,28 +33,6 @@ pub struct IkSolution {
     pub lambda: [f64; 2],
     /// Newton steps used.
     pub iterations: u32,
-}
-
-/// Load-dependent limits at `q`, intersected with the fixed ±q_max; the fixed ones when the
-/// muscles cannot hold the pose at all or no load model is configured.
-pub fn current_limits(
-    load: Option<&LoadLimits>,
-    chain: &Chain,
-    qmax_rad: &[f64],
-    q_rad: &[f64],
-) -> LimitVec {
-    let fixed = || qmax_rad.iter().map(|&m| [-m, m]).collect::<LimitVec>();
-    let Some(load) = load else {
-        return fixed();
-    };
-    match load.limits_rad(chain, q_rad) {
-        Ok(pairs) => pairs
-            .iter()
-            .zip(qmax_rad)
-            .map(|([lo, hi], m)| [lo.max(-m), hi.min(*m)])
-            .collect(),
-        Err(_) => fixed(),
-    }
 }
 
 /// A finished plan for the loop.
@@ -106,80 +79,41 @@ impl From<TrajectoryError> for PlanError {
     }
 }
 
-/// What the planner's limits and moves depend on through the payload at the tool.
-#[derive(Debug)]
-pub struct Loaded {
-    /// Mass at the tool, kg.
-    pub payload_kg: f64,
-    /// The load-dependent limits carrying it (shared with the loop).
-    pub load: Arc<LoadLimits>,
-    /// The nominal model carrying it (the trajectory checks).
-    pub model: NominalModel,
-}
-
-impl Loaded {
-    /// The parts of `cfg` with `payload_kg` at the tool (fits the limits: a few ms).
-    pub fn new(cfg: &ArmConfig, payload_kg: f64) -> Result<Self, pneumarm::config::ConfigError> {
-        let mut cfg = cfg.clone();
-        cfg.masses.payload_kg = payload_kg;
-        let model = NominalModel::from_config(&cfg).map_err(|e| match e {
-            pneumarm::nominal::ModelError::Config(c) => c,
-        })?;
-        Ok(Self {
-            payload_kg,
-            load: Arc::new(LoadLimits::from_config(&cfg)?),
-            model,
-        })
-    }
-}
-
 /// Plans goals; shared by every API task (it is `Sync`), called on blocking threads.
 pub struct Planner {
-    chain: Chain,
-    qmax_rad: JointVec,
-    loaded: ArcSwap<Loaded>,
+    /// Swapped whole when the payload changes.
+    model: ArcSwap<NominalModel>,
     motion: MotionLimits,
     opts: AdaptiveOptions,
     teleop_warm: Mutex<Option<IkSolution>>,
 }
 
 impl Planner {
-    /// A planner for the arm: its load-dependent limits and motion limits (`[control.motion]`).
-    pub fn new(cfg: &ArmConfig) -> Result<Self, pneumarm::config::ConfigError> {
-        Ok(Self {
-            chain: cfg.chain()?,
-            qmax_rad: cfg.qmax_rad(),
-            loaded: ArcSwap::from_pointee(Loaded::new(cfg, cfg.masses.payload_kg)?),
-            motion: cfg.control.motion,
+    /// A planner on the arm's nominal model (its current limits) with the motion limits of
+    /// `[control.motion]`.
+    pub fn new(model: NominalModel, motion: MotionLimits) -> Self {
+        Self {
+            model: ArcSwap::from_pointee(model),
+            motion,
             opts: AdaptiveOptions::default(),
             teleop_warm: Mutex::new(None),
-        })
+        }
     }
 
-    /// The load-dependent limit model (shared with the loop).
-    pub fn load_limits(&self) -> Option<Arc<LoadLimits>> {
-        Some(self.loaded.load().load.clone())
+    /// The kinematic chain (the same for every payload).
+    pub fn chain(&self) -> Chain {
+        self.model.load().chain().clone()
     }
 
-    /// What the payload now in use makes of the limits and the model.
-    pub fn loaded(&self) -> Arc<Loaded> {
-        self.loaded.load_full()
+    /// The nominal model planned with now.
+    pub fn model(&self) -> Arc<NominalModel> {
+        self.model.load_full()
     }
 
-    /// Plans with `loaded` from now on (after the loop took the same payload).
-    pub fn set_loaded(&self, loaded: Arc<Loaded>) {
-        self.loaded.store(loaded);
+    /// Plans on `model` from now on (another payload, after the loop took it).
+    pub fn set_model(&self, model: Arc<NominalModel>) {
+        self.model.store(model);
         self.end_teleop();
-    }
-
-    /// The fixed limits ±q_max the load-dependent ones stay inside, rad.
-    pub fn fixed_limits_rad(&self) -> &[f64] {
-        &self.qmax_rad
-    }
-
-    /// The kinematic chain.
-    pub fn chain(&self) -> &Chain {
-        &self.chain
     }
 
     /// The speed and acceleration limits of moves (and the teleop tracker's speed).
@@ -187,25 +121,9 @@ impl Planner {
         self.motion
     }
 
-    /// Current joint limits at `q`, `[lo, hi]` rad: load-dependent, inside the fixed ±q_max.
-    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitVec {
-        current_limits(
-            Some(&self.loaded.load().load),
-            &self.chain,
-            &self.qmax_rad,
-            q_rad,
-        )
-    }
-
-    /// The IK's limit function: the load-dependent ξ(q) (eq. 17) inside the fixed ±q_max.
-    pub fn limit_fn<'a>(&'a self, loaded: &'a Loaded) -> CappedArmLimits<'a> {
-        CappedArmLimits {
-            arm: ArmLimits {
-                limits: &loaded.load,
-                chain: &self.chain,
-            },
-            cap_rad: &self.qmax_rad,
-        }
+    /// The current limits at `q` ([`NominalModel::limits_rad`]), `[lo, hi]` rad.
+    pub fn limits_rad(&self, q_rad: &[f64]) -> LimitPairs {
+        self.model.load().limits_rad(q_rad)
     }
 
     /// The adaptive IK solution for `target_m` (no motion): self-consistent with the limits,
@@ -221,14 +139,13 @@ impl Planner {
         target_m: [f64; 2],
         warm: Option<&IkSolution>,
     ) -> Result<IkSolution, PlanError> {
-        let loaded = self.loaded.load_full();
-        let lf = self.limit_fn(&loaded);
-        let warm = warm.and_then(|w| {
-            continue_from(&self.chain, &lf, target_m, &w.q_rad, w.lambda, &self.opts).ok()
-        });
+        let model = self.model.load_full();
+        let (chain, lf) = (model.chain(), &*model);
+        let warm = warm
+            .and_then(|w| continue_from(chain, lf, target_m, &w.q_rad, w.lambda, &self.opts).ok());
         let result = match warm {
             Some(r) => Ok(r),
-            None => solve_adaptive_attempt(&self.chain, &lf, target_m, &self.opts),
+            None => solve_adaptive_attempt(chain, lf, target_m, &self.opts),
         };
         result.map(solution).map_err(PlanError::from)
     }
@@ -253,7 +170,8 @@ impl Planner {
         duration_s: Option<f64>,
         q_ref_rad: &[f64],
     ) -> Result<Plan, PlanError> {
-        let n = self.chain.n();
+        let model = self.model.load_full();
+        let n = model.n();
         if q_goal_rad.len() != n {
             return Err(PlanError::Invalid(format!(
                 "q_rad has {} values; the arm has {n} joints",
@@ -276,8 +194,7 @@ impl Planner {
             )));
         }
         // The controllers keep their own margin inside the limits; the path only has to stay in.
-        let loaded = self.loaded.load_full();
-        let fastest = joint_move(&loaded.model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
+        let fastest = joint_move(&model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
         let shortest_s = fastest.duration_s();
         let want_s = duration_s
             .map_or(shortest_s, |d| d.max(shortest_s))
@@ -289,7 +206,7 @@ impl Planner {
                 max_velocity_rad_s: self.motion.max_velocity_rad_s / k,
                 max_acceleration_rad_s2: self.motion.max_acceleration_rad_s2 / (k * k),
             };
-            joint_move(&loaded.model, q_ref_rad, q_goal_rad, slower, 0.0)?
+            joint_move(&model, q_ref_rad, q_goal_rad, slower, 0.0)?
         } else {
             fastest
         };
@@ -333,8 +250,14 @@ fn solution(r: AdaptiveSolution) -> IkSolution {
 mod tests {
     use super::*;
 
+    use pneumarm::config::ArmConfig;
+
+    fn planner_for(cfg: &ArmConfig) -> Planner {
+        Planner::new(NominalModel::from_config(cfg).unwrap(), cfg.control.motion)
+    }
+
     fn planner() -> Planner {
-        Planner::new(&ArmConfig::builtin().unwrap()).unwrap()
+        planner_for(&ArmConfig::builtin().unwrap())
     }
 
     fn inside(p: &Planner, q: &[f64]) -> bool {
@@ -422,7 +345,7 @@ mod tests {
         let mut cfg = ArmConfig::builtin().unwrap();
         cfg.control.motion.max_velocity_rad_s *= 2.0;
         cfg.control.motion.max_acceleration_rad_s2 *= 4.0;
-        let fast = Planner::new(&cfg).unwrap();
+        let fast = planner_for(&cfg);
         let (q0, q1) = ([0.0; 6], [0.2, -0.1, 0.1, 0.0, 0.05, -0.1]);
         let d_slow = slow.plan_joints(&q1, None, &q0).unwrap().duration_s;
         let d_fast = fast.plan_joints(&q1, None, &q0).unwrap().duration_s;

@@ -13,11 +13,10 @@ mod compute;
 pub use compute::{WorkspaceError, WorkspaceOptions, compute};
 
 use crate::config::ArmConfig;
-use crate::ik::adaptive::{ArmLimits, CappedArmLimits};
-use crate::limits::LoadLimits;
+use crate::nominal::{ModelError, NominalModel};
 
-/// The region of the arm of `cfg` carrying `payload_kg` at its tool, in the limits goals are
-/// solved in (ξ(q) inside the fixed ±q_max: [`CappedArmLimits`]).
+/// The region of the arm of `cfg` carrying `payload_kg` at its tool, in its current limits (the
+/// IK's: [`NominalModel`] as a [`crate::ik::adaptive::LimitFn`]).
 pub fn for_arm(
     cfg: &ArmConfig,
     payload_kg: f64,
@@ -25,17 +24,10 @@ pub fn for_arm(
 ) -> Result<Region, WorkspaceError> {
     let mut cfg = cfg.clone();
     cfg.masses.payload_kg = payload_kg;
-    let chain = cfg.chain()?;
-    let load = LoadLimits::from_config(&cfg)?;
-    let cap = cfg.qmax_rad();
-    let limits = CappedArmLimits {
-        arm: ArmLimits {
-            limits: &load,
-            chain: &chain,
-        },
-        cap_rad: &cap,
-    };
-    compute(&chain, &limits, opts)
+    let model = NominalModel::from_config(&cfg).map_err(|e| match e {
+        ModelError::Config(c) => c,
+    })?;
+    compute(model.chain(), &model, opts)
 }
 
 use serde::{Deserialize, Serialize};

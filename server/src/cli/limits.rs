@@ -21,6 +21,9 @@ pub struct LimitsArgs {
     /// Joint angles in degrees, one per joint, comma-separated (e.g. 10,0,-5,0,0,0).
     #[arg(long = "q-deg", value_name = "A,B,...", allow_hyphen_values = true)]
     pub q_deg: String,
+    /// Payload at the tool, kg (0 ..= the arm's largest); default: the config's.
+    #[arg(long = "payload-kg", value_name = "M", allow_hyphen_values = true)]
+    pub payload_kg: Option<f64>,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -174,7 +177,10 @@ pub fn table(report: &LimitsReport) -> String {
 
 /// Runs `pneumarm limits`.
 pub fn run(args: &LimitsArgs) -> Result<(), CliError> {
-    let cfg = super::config::load(args.config.as_deref())?;
+    let cfg = super::workspace::with_payload(
+        super::config::load(args.config.as_deref())?,
+        args.payload_kg,
+    )?;
     let q = parse_q_deg(&args.q_deg, &cfg)?;
     let limits = LoadLimits::from_config(&cfg).map_err(|e| CliError::usage(e.to_string()))?;
     let report = report(&cfg, &limits, &q)?;

@@ -15,6 +15,7 @@ pub mod ik;
 pub mod limits;
 pub mod replay;
 pub mod serve;
+pub mod workspace;
 
 /// pneumarm: redundancy resolution and control of arms driven by antagonistic pneumatic muscles.
 #[derive(Debug, Parser)]
@@ -38,6 +39,8 @@ pub enum Command {
     Figure(crate::lab::cli::figure::FigureArgs),
     /// Load-dependent joint limits at a pose: required torques, pressure pairs, limits, margins.
     Limits(limits::LimitsArgs),
+    /// The reachable workspace under a payload: summary, JSON (as GET /api/workspace) or SVG.
+    Workspace(workspace::WorkspaceArgs),
     /// Run the arm (simulated by default) in the real-time loop behind the REST/WebSocket API
     /// and the console; Ctrl-C puts the valves into the safe state and stops.
     Serve(serve::ServeArgs),
@@ -109,6 +112,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Figure(args) => crate::lab::cli::figure::run(&args),
         Command::Limits(args) => limits::run(&args),
         Command::Serve(args) => serve::run(&args),
+        Command::Workspace(args) => workspace::run(&args),
         Command::Replay(args) => replay::run(&args),
         Command::Export(args) => export::run(&args),
         Command::CanNodes(args) => can_nodes::run(&args),

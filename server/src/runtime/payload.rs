@@ -3,8 +3,7 @@
 //! workspaces computed so far (one per payload, kept with their JSON, so `GET /api/workspace`
 //! only copies bytes).
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use pneumarm::config::ArmConfig;
 use pneumarm::limits::max_payload_kg;
@@ -17,6 +16,14 @@ use super::controller::Controllers;
 
 /// The heaviest payload the bound is searched up to, kg.
 const SEARCH_KG: f64 = 50.0;
+
+/// Workspaces kept (the most recently asked for): payloads are any number in range, so the cache
+/// is bounded.
+const CACHED_PAYLOADS: usize = 8;
+
+/// One payload's workspace, computed once: a caller that asks while it is being computed waits
+/// for that computation instead of starting another.
+type Cell = Arc<OnceLock<Result<Arc<Workspace>, WorkspaceError>>>;
 
 /// One computed workspace.
 #[derive(Debug)]
@@ -32,7 +39,8 @@ pub struct Payloads {
     cfg: ArmConfig,
     max_kg: f64,
     model_controllers: bool,
-    workspaces: Mutex<HashMap<u64, Arc<Workspace>>>,
+    /// Most recently asked for last, keyed by the payload's bits.
+    workspaces: Mutex<Vec<(u64, Cell)>>,
     /// Held while a change is built and applied: changes happen one at a time.
     pub change: tokio::sync::Mutex<()>,
 }
@@ -53,7 +61,7 @@ impl Payloads {
             max_kg: max_payload_kg(cfg, SEARCH_KG),
             cfg: cfg.clone(),
             model_controllers,
-            workspaces: Mutex::new(HashMap::new()),
+            workspaces: Mutex::new(Vec::new()),
             change: tokio::sync::Mutex::new(()),
         }
     }
@@ -64,29 +72,38 @@ impl Payloads {
     }
 
     /// The workspace for `payload_kg`, from the cache or computed now (up to a second: call it off
-    /// the async threads).
+    /// the async threads). Concurrent callers for one payload share one computation.
     pub fn workspace(&self, payload_kg: f64) -> Result<Arc<Workspace>, WorkspaceError> {
-        let key = payload_kg.to_bits();
-        if let Some(w) = self
-            .workspaces
-            .lock()
-            .ok()
-            .and_then(|m| m.get(&key).cloned())
-        {
-            return Ok(w);
-        }
-        let region = for_arm(&self.cfg, payload_kg, &WorkspaceOptions::default())?;
-        let answer = WorkspaceAnswer {
-            payload_kg,
-            polygons: region.polygons.clone(),
-            area_m2: region.area_m2,
+        let cell = self.cell(payload_kg.to_bits());
+        cell.get_or_init(|| {
+            let region = for_arm(&self.cfg, payload_kg, &WorkspaceOptions::default())?;
+            let answer = WorkspaceAnswer {
+                payload_kg,
+                polygons: region.polygons.clone(),
+                area_m2: region.area_m2,
+            };
+            let json = serde_json::to_string(&answer).unwrap_or_default();
+            Ok(Arc::new(Workspace { region, json }))
+        })
+        .clone()
+    }
+
+    /// The cache cell of `key`, made most recent (created if new; the least recent dropped past
+    /// [`CACHED_PAYLOADS`]).
+    fn cell(&self, key: u64) -> Cell {
+        let Ok(mut cells) = self.workspaces.lock() else {
+            // A poisoned cache only loses the caching.
+            return Cell::default();
         };
-        let json = serde_json::to_string(&answer).unwrap_or_default();
-        let w = Arc::new(Workspace { region, json });
-        if let Ok(mut m) = self.workspaces.lock() {
-            m.insert(key, w.clone());
+        let cell = match cells.iter().position(|(k, _)| *k == key) {
+            Some(i) => cells.remove(i).1,
+            None => Cell::default(),
+        };
+        cells.push((key, cell.clone()));
+        if cells.len() > CACHED_PAYLOADS {
+            cells.remove(0);
         }
-        Ok(w)
+        cell
     }
 
     /// Builds what carrying `payload_kg` changes: the nominal model (the planner's and the

@@ -426,16 +426,44 @@ async fn the_payload_changes_the_workspace_and_bad_values_change_nothing() {
 #[tokio::test]
 async fn the_payload_changes_at_rest_and_only_where_the_pose_stays_inside() {
     let s = server(None);
-    // Curled 0.5 rad at every joint: joint 1 inside its limit with the default payload only.
+    let max = call(&s, "GET", "/api/payload", None).await.1["max_kg"]
+        .as_f64()
+        .unwrap();
+    // A pose curled evenly at every joint that the default payload's current limits hold and
+    // the heaviest payload's do not, from the middle of that band (so the small tracking error
+    // of the held pose does not matter); the first joint the heavy limits refuse is named.
+    let cfg = pneumarm::config::ArmConfig::builtin().unwrap();
+    let model = |kg: f64| {
+        let mut c = cfg.clone();
+        c.masses.payload_kg = kg;
+        pneumarm::nominal::NominalModel::from_config(&c).unwrap()
+    };
+    let (light, heavy) = (model(cfg.masses.payload_kg), model(max));
+    let outside = |m: &pneumarm::nominal::NominalModel, q: &[f64]| match m.current_limits_rad(q) {
+        Ok(l) => q
+            .iter()
+            .zip(&l)
+            .position(|(q, [lo, hi])| !(lo..=hi).contains(&q)),
+        Err(_) => Some(0),
+    };
+    let band: Vec<(Vec<f64>, usize)> = (1..100)
+        .map(|k| vec![0.005 * f64::from(k); 6])
+        .filter_map(|q| {
+            (outside(&light, &q).is_none())
+                .then(|| outside(&heavy, &q).map(|j| (q.clone(), j + 1)))
+                .flatten()
+        })
+        .collect();
+    assert!(band.len() >= 3, "no pose the payloads tell apart");
+    let (q, joint) = band[band.len() / 2].clone();
     let (st, v) = call(
         &s,
         "POST",
         "/api/joints",
-        Some("{\"q_rad\": [0.5, 0.5, 0.5, 0.5, 0.5, 0.5]}"),
+        Some(&json!({ "q_rad": q }).to_string()),
     )
     .await;
     assert_eq!(st, StatusCode::ACCEPTED, "{v}");
-    let max = call(&s, "GET", "/api/payload", None).await.1["max_kg"].clone();
     let body = format!("{{\"mass_kg\": {max}}}");
     let (st, v) = call(&s, "PUT", "/api/payload", Some(&body)).await;
     assert_eq!(st, StatusCode::CONFLICT, "{v}");
@@ -445,8 +473,11 @@ async fn the_payload_changes_at_rest_and_only_where_the_pose_stays_inside() {
     assert_eq!(st, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
     assert_error(&v, "invalid");
     assert!(
-        v["error"]["message"].as_str().unwrap().contains("joint 1"),
-        "{v}"
+        v["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains(&format!("joint {joint}")),
+        "joint {joint} at {q:?}: {v}"
     );
     assert_eq!(payload_kg(&s).await, 0.05);
 }

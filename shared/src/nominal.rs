@@ -15,7 +15,7 @@ use crate::config::ArmConfig;
 use crate::ik::adaptive::LimitFn;
 use crate::joint::JointModel;
 use crate::kinematics::Chain;
-use crate::limits::{LimitError, LoadLimits};
+use crate::limits::{LimitError, LoadLimits, symmetric_limit_rad};
 use crate::masses::MassModel;
 use crate::sim::dynamics::Bodies;
 
@@ -209,18 +209,24 @@ impl NominalModel {
         crate::sim::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros).mass
     }
 
-    /// **The current limits** at q, `[lo, hi]` rad per joint: the load-dependent limits of the
-    /// torques the arm needs at q ([`LoadLimits::limits_rad`]) inside the fixed design range
-    /// ±q_max (`limits.qmax_deg`); an error where the muscles cannot hold q at all. The one
-    /// definition: the IK (through [`LimitFn`]), the planner, the trajectory checks and the
-    /// controllers' clamp all call it.
+    /// **The current limits** at q, `[−q_max,i, q_max,i]` rad per joint: the symmetric
+    /// load-dependent limit of the torque each joint needs at q, q_max,i = min(−θ_lo, θ_hi) of
+    /// its feasible interval (eq. 17; [`LoadLimits::limits_rad`] gives the interval), inside the
+    /// fixed design range ±q_max (`limits.qmax_deg`); an error naming the joint where the muscles
+    /// cannot hold q at all or the interval excludes 0. The one definition: the IK and the
+    /// reachable workspace (through [`LimitFn`]), the planner, the trajectory checks, the
+    /// payload check and the controllers' clamp all call it.
     pub fn current_limits_rad(&self, q_rad: &[f64]) -> Result<LimitPairs, LimitError> {
-        let load = self.limits.limits_rad(&self.chain, q_rad)?;
-        Ok(load
-            .iter()
+        let tau = self.limits.torques_nm(&self.chain, q_rad)?;
+        tau.iter()
             .zip(&self.qmax_rad)
-            .map(|([lo, hi], m)| [lo.max(-m), hi.min(*m)])
-            .collect())
+            .enumerate()
+            .map(|(i, (&torque_nm, cap))| {
+                let interval = self.limits.limit_for_torque_rad(i, torque_nm)?;
+                let m = symmetric_limit_rad(i, torque_nm, interval)?.min(*cap);
+                Ok([-m, m])
+            })
+            .collect()
     }
 
     /// [`NominalModel::current_limits_rad`], or the fixed design range where the arm cannot be
@@ -237,17 +243,14 @@ impl NominalModel {
     }
 }
 
-/// The IK's q_max(q): the symmetric part of [`NominalModel::current_limits_rad`],
-/// min(−lo, hi) per joint; none where the arm cannot be held or a range does not contain 0.
+/// The IK's q_max(q): the upper ends of [`NominalModel::current_limits_rad`] (symmetric), so the
+/// IK and the workspace honour exactly the limits motion is checked against.
 impl LimitFn for NominalModel {
     fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
         let pairs = self.current_limits_rad(q_rad).ok()?;
         pairs
             .iter()
-            .map(|[lo, hi]| {
-                let m = (-lo).min(*hi);
-                (m > 0.0).then_some(m)
-            })
+            .map(|[_, hi]| (*hi > 0.0).then_some(*hi))
             .collect()
     }
 
@@ -268,5 +271,60 @@ impl LimitFn for NominalModel {
             }
         }
         Some((m, jac))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::rngs::StdRng;
+    use rand::{RngExt, SeedableRng};
+
+    use super::*;
+
+    /// A pose the muscles hold (IK, workspace) is exactly one the limit checks (payload change,
+    /// planner, trajectories) accept, under several payloads; and the sample holds poses where
+    /// the feasible intervals alone would have said otherwise, so the agreement is not vacuous.
+    #[test]
+    fn the_limits_the_ik_honours_are_the_limits_every_check_uses() {
+        let mut rng = StdRng::seed_from_u64(15);
+        let mut only_asymmetric = 0;
+        for payload_kg in [0.0, 0.2, 0.4] {
+            let mut cfg = ArmConfig::builtin().unwrap();
+            cfg.masses.payload_kg = payload_kg;
+            let model = NominalModel::from_config(&cfg).unwrap();
+            let design = model.design_limits_rad();
+            for _ in 0..3000 {
+                let q: JointVec = design
+                    .iter()
+                    .map(|[_, m]| (2.0 * rng.random::<f64>() - 1.0) * m)
+                    .collect();
+                let checked = model
+                    .current_limits_rad(&q)
+                    .is_ok_and(|l| q.iter().zip(&l).all(|(q, [lo, hi])| (lo..=hi).contains(&q)));
+                let ik = LimitFn::qmax_rad(&model, &q)
+                    .is_some_and(|m| q.iter().zip(&m).all(|(q, m)| q.abs() <= *m));
+                assert_eq!(checked, ik, "{payload_kg} kg at {q:?}");
+                let in_intervals = model.limits.limits_rad(&model.chain, &q).is_ok_and(|l| {
+                    q.iter()
+                        .zip(&l)
+                        .zip(&design)
+                        .all(|((q, [lo, hi]), [_, m])| (lo.max(-m)..=hi.min(*m)).contains(q))
+                });
+                assert!(!checked || in_intervals, "{payload_kg} kg at {q:?}");
+                only_asymmetric += usize::from(in_intervals && !checked);
+            }
+        }
+        assert!(only_asymmetric > 0, "no pose told the definitions apart");
+    }
+
+    /// Where the arm cannot be held, the error names the joint.
+    #[test]
+    fn an_unholdable_pose_is_an_error_naming_its_joint() {
+        let mut cfg = ArmConfig::builtin().unwrap();
+        cfg.masses.payload_kg = crate::limits::max_payload_kg(&cfg, 50.0) * 4.0;
+        let model = NominalModel::from_config(&cfg).unwrap();
+        let leaning: JointVec = std::iter::repeat_n(0.5, model.n()).collect();
+        let e = model.current_limits_rad(&leaning).unwrap_err();
+        assert!(e.to_string().contains("joint "), "{e}");
     }
 }

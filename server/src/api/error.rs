@@ -160,9 +160,9 @@ impl From<SendError> for ApiError {
                 ErrorCode::Latched,
                 format!("{mode:?} is latched; POST /api/reset first").to_lowercase(),
             ),
-            SendError::Refused(Refusal::BadGoal | Refusal::OutsideLimits { .. }) => {
-                Self::invalid(e.to_string())
-            }
+            SendError::Refused(
+                Refusal::BadGoal | Refusal::OutsideLimits { .. } | Refusal::Unholdable(_),
+            ) => Self::invalid(e.to_string()),
             SendError::Refused(Refusal::Moving(_)) => {
                 Self::new(StatusCode::CONFLICT, ErrorCode::Moving, e.to_string())
             }

@@ -333,7 +333,7 @@ impl ControlLoop {
     }
 
     /// Carries another payload: refused while moving, and where the measured pose would leave
-    /// the new limits (joint named); else the limits, the controllers (taking over bumplessly
+    /// the new current limits or cannot be held with it at all (joint named); else the limits, the controllers (taking over bumplessly
     /// from the last command) and the plant change together, the reference is clamped into the
     /// new limits and clients are told to fetch the new workspace.
     fn set_payload(&mut self, change: super::PayloadChange, now_s: f64) -> Result<(), Refusal> {
@@ -341,7 +341,10 @@ impl ControlLoop {
         if matches!(mode, Mode::Moving | Mode::Teleop) {
             return Err(Refusal::Moving(mode));
         }
-        let limits = change.model.limits_rad(&self.meas.q_rad);
+        let limits = change
+            .model
+            .current_limits_rad(&self.meas.q_rad)
+            .map_err(Refusal::Unholdable)?;
         if let Some((i, (q, [lo, hi]))) = self
             .meas
             .q_rad

@@ -50,6 +50,9 @@ pub enum Refusal {
         /// The new upper limit, rad.
         hi_rad: f64,
     },
+    /// The muscles cannot hold the arm's pose with the change at all.
+    #[error("the pose cannot be held with the new payload: {0}")]
+    Unholdable(pneumarm::limits::LimitError),
 }
 
 /// The mode state machine with the teleop watchdog.

@@ -84,8 +84,11 @@ fn integrators_do_not_wind_up_while_saturated() {
         p_int,
         "proposed integrator kept growing"
     );
-    // The integrator holds only what reaching saturation took: u = P_bias.
-    let u = gains.kp_pa_per_rad * 0.8 + b_int;
+    // The integrator holds only what reaching saturation took: u = P_bias, with the error to
+    // the reference as clamped into the current limits.
+    let margin_rad = cfg.control.reference_margin_deg.to_radians();
+    let error_rad = clamp_reference(&model, margin_rad, &far.q_rad)[0] + 0.4;
+    let u = gains.kp_pa_per_rad * error_rad + b_int;
     assert!(
         (u - 0.5 * model.p_max_pa()).abs() < 0.01 * model.p_max_pa(),
         "u {u}"

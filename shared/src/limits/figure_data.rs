@@ -177,7 +177,7 @@ mod tests {
         assert!(last < surface.half_range_rad() - 0.05, "{last}");
 
         let fig = working_area(limits, 0, 2.0, 101);
-        let (lo, hi) = fig.limit_rad.clone().unwrap();
+        let (lo, hi) = fig.limit_rad.unwrap();
         // Inside the interval the span covers τ ± reserve; at θ = hi + a bit it does not.
         for (t, net) in fig.theta_rad.iter().zip(&fig.net_nm) {
             let holds = net[0] <= 2.0 - fig.reserve_nm && 2.0 + fig.reserve_nm <= net[1];

@@ -44,7 +44,7 @@ pub struct LoadLimitsConfig {
 }
 
 /// Why a limit or a pressure pair could not be given. `joint` is 1-based where known.
-#[derive(Debug, Clone, PartialEq, Error)]
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
 pub enum LimitError {
     /// The muscles cannot hold this torque at any angle.
     #[error("{}the muscles cannot hold {torque_nm:.3} N·m (± {reserve_nm:.3} N·m reserve) at any angle: they reach {min_nm:.3} .. {max_nm:.3} N·m", prefix(*joint))]
@@ -128,6 +128,25 @@ impl LimitError {
             Self::JointCount { .. } => {}
         }
         self
+    }
+}
+
+/// The symmetric limit min(−θ_lo, θ_hi) of joint `i`'s (0-based) feasible interval for
+/// `torque_nm`, `NotCentred` where the interval excludes 0.
+pub fn symmetric_limit_rad(
+    i: usize,
+    torque_nm: f64,
+    [lo, hi]: [f64; 2],
+) -> Result<f64, LimitError> {
+    if lo < 0.0 && hi > 0.0 {
+        Ok((-lo).min(hi))
+    } else {
+        Err(LimitError::NotCentred {
+            joint: Some(i + 1),
+            torque_nm,
+            lo_rad: lo,
+            hi_rad: hi,
+        })
     }
 }
 
@@ -385,17 +404,7 @@ impl LoadLimits {
         if torque_nm.abs() <= sym.domain().1 {
             return Ok(sym.eval(torque_nm.abs()));
         }
-        let [lo, hi] = self.limit_for_torque_rad(i, torque_nm)?;
-        if lo < 0.0 && hi > 0.0 {
-            Ok((-lo).min(hi))
-        } else {
-            Err(LimitError::NotCentred {
-                joint: Some(i + 1),
-                torque_nm,
-                lo_rad: lo,
-                hi_rad: hi,
-            })
-        }
+        symmetric_limit_rad(i, torque_nm, self.limit_for_torque_rad(i, torque_nm)?)
     }
 
     /// Per joint `[θ_lo, θ_hi]` for the torques the arm needs at q (rad). Cheap: one gravity

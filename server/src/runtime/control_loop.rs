@@ -81,6 +81,7 @@ pub struct ControlLoop {
     model: Option<NominalModel>,
     design_limits: LimitPairs,
     limits: LimitPairs,
+    payload_kg: f64,
     meas: Measurement,
     cmd: PressureCommand,
     started: bool,
@@ -110,6 +111,7 @@ impl ControlLoop {
             model: parts.model,
             limits: design_limits.clone(),
             design_limits,
+            payload_kg: cfg.masses.payload_kg,
             n,
             chain: cfg.chain()?,
             plant,
@@ -315,6 +317,7 @@ impl ControlLoop {
                 }
             }
             CommandKind::Announce(kind) => self.emit(now_s, kind),
+            CommandKind::SetPayload(change) => self.set_payload(*change, now_s)?,
             CommandKind::SetController(k) => {
                 self.sup.request(Request::Controller, now_s)?;
                 if k != self.kind {
@@ -326,6 +329,53 @@ impl ControlLoop {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Carries another payload: refused while moving, and where the measured pose would leave
+    /// the new current limits or cannot be held with it at all (joint named); else the limits, the controllers (taking over bumplessly
+    /// from the last command) and the plant change together, the reference is clamped into the
+    /// new limits and clients are told to fetch the new workspace.
+    fn set_payload(&mut self, change: super::PayloadChange, now_s: f64) -> Result<(), Refusal> {
+        let mode = self.sup.mode();
+        if matches!(mode, Mode::Moving | Mode::Teleop) {
+            return Err(Refusal::Moving(mode));
+        }
+        let limits = change
+            .model
+            .current_limits_rad(&self.meas.q_rad)
+            .map_err(Refusal::Unholdable)?;
+        if let Some((i, (q, [lo, hi]))) = self
+            .meas
+            .q_rad
+            .iter()
+            .zip(&limits)
+            .enumerate()
+            .find(|(_, (q, [lo, hi]))| !(lo..=hi).contains(q))
+        {
+            return Err(Refusal::OutsideLimits {
+                joint: i + 1,
+                q_rad: *q,
+                lo_rad: *lo,
+                hi_rad: *hi,
+            });
+        }
+        // The old parts are freed here: a rare path, like a reply.
+        self.model = Some(change.model);
+        self.limits = limits;
+        self.payload_kg = change.payload_kg;
+        if let Some(mut c) = change.controllers {
+            c.restart(self.kind, &self.meas, &self.q_ref, &self.cmd);
+            self.controllers = c;
+        }
+        self.plant.set_payload_kg(change.payload_kg);
+        self.clamp_ref();
+        self.emit(
+            now_s,
+            EventKind::Workspace {
+                payload_kg: change.payload_kg,
+            },
+        );
         Ok(())
     }
 
@@ -446,6 +496,7 @@ impl ControlLoop {
             s.pressure_ref_pa.clone_from(&self.cmd.pressure_pa);
             s.tool_m = [tool.x, tool.y];
             s.goal_m = self.goal_m;
+            s.payload_kg = self.payload_kg;
             if let Some(st) = stats {
                 s.loop_stats = st;
             }

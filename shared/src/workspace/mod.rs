@@ -12,6 +12,24 @@ mod compute;
 
 pub use compute::{WorkspaceError, WorkspaceOptions, compute};
 
+use crate::config::ArmConfig;
+use crate::nominal::{ModelError, NominalModel};
+
+/// The region of the arm of `cfg` carrying `payload_kg` at its tool, in its current limits (the
+/// IK's: [`NominalModel`] as a [`crate::ik::adaptive::LimitFn`]).
+pub fn for_arm(
+    cfg: &ArmConfig,
+    payload_kg: f64,
+    opts: &WorkspaceOptions,
+) -> Result<Region, WorkspaceError> {
+    let mut cfg = cfg.clone();
+    cfg.masses.payload_kg = payload_kg;
+    let model = NominalModel::from_config(&cfg).map_err(|e| match e {
+        ModelError::Config(c) => c,
+    })?;
+    compute(model.chain(), &model, opts)
+}
+
 use serde::{Deserialize, Serialize};
 
 /// How far inside the boundary clamped goals are put, m: a goal there solves with the IK (the

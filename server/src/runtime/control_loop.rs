@@ -474,8 +474,9 @@ impl ControlLoop {
             ..Sample::default()
         };
         for i in 0..self.n {
-            sample.q_rad[i] = self.meas.q_rad[i];
-            sample.q_ref_rad[i] = self.q_ref[i];
+            // A plant that failed to read may have left fewer angles (the fault is raised).
+            sample.q_rad[i] = self.meas.q_rad.get(i).copied().unwrap_or_default();
+            sample.q_ref_rad[i] = self.q_ref.get(i).copied().unwrap_or_default();
             sample.pressure_pa[i] = self.meas.pressure_pa.get(i).copied().unwrap_or_default();
             sample.pressure_ref_pa[i] = self.cmd.pressure_pa.get(i).copied().unwrap_or_default();
         }

@@ -30,6 +30,9 @@ async fn call_with(
     if let Some(t) = bearer {
         req = req.header(header::AUTHORIZATION, format!("Bearer {t}"));
     }
+    if body.is_some() {
+        req = req.header(header::CONTENT_TYPE, "application/json");
+    }
     let req = req
         .body(body.map_or_else(Body::empty, |b| Body::from(b.to_owned())))
         .unwrap();

@@ -40,7 +40,7 @@ async fn a_client_that_lets_its_event_queue_overflow_is_closed_with_1008() {
 
     // The good client: a roomy pipe, reads all the time.
     let io = connector.connect(1 << 20).await;
-    let (mut good, _) = tokio_tungstenite::client_async("ws://in-memory/ws", io)
+    let (mut good, _) = tokio_tungstenite::client_async("ws://localhost/ws", io)
         .await
         .unwrap();
     next_of(&mut good, "hello", T).await;
@@ -48,7 +48,7 @@ async fn a_client_that_lets_its_event_queue_overflow_is_closed_with_1008() {
 
     // The stalled client: a 2 KiB pipe, states at 100 Hz, and it stops reading after hello.
     let io = connector.connect(2048).await;
-    let (mut stalled, _) = tokio_tungstenite::client_async("ws://in-memory/ws", io)
+    let (mut stalled, _) = tokio_tungstenite::client_async("ws://localhost/ws", io)
         .await
         .unwrap();
     next_of(&mut stalled, "hello", T).await;

@@ -254,10 +254,18 @@ pub struct SafetyConfig {
     /// Teleop goals must arrive at least this often or the arm holds, ms.
     #[serde(default = "default_watchdog_ms")]
     pub teleop_watchdog_ms: f64,
+    /// A control loop without a finished cycle for this long is stalled: the watchdog puts the
+    /// valves in the safe state through the plant and latches `fault`, ms.
+    #[serde(default = "default_loop_watchdog_ms")]
+    pub loop_watchdog_ms: f64,
 }
 
 fn default_watchdog_ms() -> f64 {
     250.0
+}
+
+fn default_loop_watchdog_ms() -> f64 {
+    200.0
 }
 
 impl Default for SafetyConfig {
@@ -265,7 +273,107 @@ impl Default for SafetyConfig {
         Self {
             safe_state: SafeState::default(),
             teleop_watchdog_ms: default_watchdog_ms(),
+            loop_watchdog_ms: default_loop_watchdog_ms(),
         }
+    }
+}
+
+/// `[server]`: who may talk to `pneumarm serve` and how much of it one peer may take.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServerConfig {
+    /// Host names (without port) accepted in the `Host` header besides the bound address,
+    /// `localhost` and loopback addresses, e.g. the name a reverse proxy forwards.
+    #[serde(default)]
+    pub allowed_hosts: Vec<String>,
+    /// Origins (`scheme://host[:port]`) allowed to write and open `/ws` besides the server's own.
+    #[serde(default)]
+    pub allowed_origins: Vec<String>,
+    /// Open HTTP connections served normally; beyond it only stop and e-stop are answered.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+    /// Open WebSocket clients; a further upgrade is refused with 503.
+    #[serde(default = "default_max_ws_clients")]
+    pub max_ws_clients: usize,
+    /// Commands one connection may send per second (stop and e-stop are never limited).
+    #[serde(default = "default_commands_per_s")]
+    pub commands_per_s: f64,
+}
+
+fn default_max_connections() -> usize {
+    512
+}
+
+fn default_max_ws_clients() -> usize {
+    256
+}
+
+fn default_commands_per_s() -> f64 {
+    100.0
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        Self {
+            allowed_hosts: Vec::new(),
+            allowed_origins: Vec::new(),
+            max_connections: default_max_connections(),
+            max_ws_clients: default_max_ws_clients(),
+            commands_per_s: default_commands_per_s(),
+        }
+    }
+}
+
+impl ServerConfig {
+    /// Checks every field; the first problem found is returned.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(1..=65_536).contains(&self.max_connections) {
+            return Err(ConfigError::invalid(
+                "server.max_connections",
+                self.max_connections,
+                "must be in 1..=65536",
+            ));
+        }
+        if !(1..=self.max_connections).contains(&self.max_ws_clients) {
+            return Err(ConfigError::invalid(
+                "server.max_ws_clients",
+                self.max_ws_clients,
+                "must be in 1..=server.max_connections",
+            ));
+        }
+        let rate = self.commands_per_s;
+        if !(rate.is_finite() && (1.0..=10_000.0).contains(&rate)) {
+            return Err(ConfigError::invalid(
+                "server.commands_per_s",
+                rate,
+                "must be in 1..=10000",
+            ));
+        }
+        for (i, h) in self.allowed_hosts.iter().enumerate() {
+            let ok = !h.is_empty()
+                && h.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '-' | ':' | '[' | ']'));
+            if !ok {
+                return Err(ConfigError::invalid(
+                    format!("server.allowed_hosts[{}]", i + 1),
+                    h,
+                    "must be a host name or address without port, scheme or path",
+                ));
+            }
+        }
+        for (i, o) in self.allowed_origins.iter().enumerate() {
+            let rest = o
+                .strip_prefix("http://")
+                .or_else(|| o.strip_prefix("https://"));
+            if !rest.is_some_and(|r| !r.is_empty() && !r.contains('/')) {
+                return Err(ConfigError::invalid(
+                    format!("server.allowed_origins[{}]", i + 1),
+                    o,
+                    "must be scheme://host[:port] with scheme http or https and no path",
+                ));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -291,6 +399,9 @@ pub struct ArmConfig {
     /// Supervisor.
     #[serde(default)]
     pub safety: SafetyConfig,
+    /// The HTTP server's gates and limits.
+    #[serde(default)]
+    pub server: ServerConfig,
     /// Plant simulation.
     #[serde(default)]
     pub sim: crate::sim::params::SimConfig,
@@ -460,6 +571,15 @@ impl ArmConfig {
                 "must be > 0",
             ));
         }
+        let lw = self.safety.loop_watchdog_ms;
+        if !(lw.is_finite() && (10.0..=10_000.0).contains(&lw)) {
+            return Err(ConfigError::invalid(
+                "safety.loop_watchdog_ms",
+                lw,
+                "must be in 10..=10000",
+            ));
+        }
+        self.server.validate()?;
         let margin = self.control.reference_margin_deg;
         if !(margin.is_finite() && (0.0..=10.0).contains(&margin)) {
             return Err(ConfigError::invalid(

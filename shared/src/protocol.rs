@@ -387,10 +387,14 @@ pub struct CommandAccepted {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Health {
-    /// `ok`.
+    /// `ok` when the control loop runs, else `unavailable` (with HTTP 503).
     pub status: String,
     /// Server version.
     pub version: String,
+    /// The control loop: `running`, `stalled` (no cycle for longer than
+    /// `[safety] loop_watchdog_ms`) or `stopped`.
+    #[serde(rename = "loop")]
+    pub control_loop: String,
 }
 
 /// The one REST error shape: `{"error":{"code":..,"message":..}}`.

@@ -60,6 +60,35 @@ impl ApiError {
         )
     }
 
+    /// 413 `payload_too_large`: a body over [`super::limits::BODY_LIMIT_BYTES`].
+    pub fn payload_too_large() -> Self {
+        Self::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            "payload_too_large",
+            format!(
+                "request bodies are limited to {} bytes",
+                super::limits::BODY_LIMIT_BYTES
+            ),
+        )
+    }
+
+    /// 429 `rate_limited`: the connection sent more than `per_s` commands a second.
+    pub fn rate_limited(per_s: f64) -> Self {
+        Self::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "rate_limited",
+            format!(
+                "more than {per_s} commands a second on this connection ([server] commands_per_s); \
+                 stop and e-stop are never limited"
+            ),
+        )
+    }
+
+    /// 503 `overloaded`: a capacity limit is reached (connections, WebSocket clients, history).
+    pub fn overloaded(message: impl Into<String>) -> Self {
+        Self::new(StatusCode::SERVICE_UNAVAILABLE, "overloaded", message)
+    }
+
     /// 500 `internal`.
     pub fn internal(message: impl Into<String>) -> Self {
         Self::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", message)

@@ -6,24 +6,28 @@
 pub mod commands;
 pub mod error;
 pub mod extract;
+pub mod gates;
+pub mod limits;
 pub mod openapi;
 pub mod rest;
+pub mod server;
 pub mod web;
 pub mod ws;
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::atomic::AtomicUsize;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use axum::Router;
+use axum::extract::Request;
 use axum::extract::ws::Utf8Bytes;
-use axum::extract::{Request, State};
-use axum::http::Method;
-use axum::middleware::{self, Next};
-use axum::response::{IntoResponse, Response};
+use axum::middleware;
 use axum::routing::{get, post, put};
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::ServerMsg;
+use tokio::sync::{Semaphore, watch};
 
 use crate::runtime::RuntimeHandle;
 use crate::runtime::planner::Planner;
@@ -47,6 +51,14 @@ pub struct AppState {
     /// The latest state encoded once for every WebSocket client: (loop cycle, the `state`
     /// message's JSON, shared by reference count).
     pub state_cache: Arc<Mutex<(u64, Utf8Bytes)>>,
+    /// The `Host` and `Origin` rules ([`gates`]).
+    pub policy: Arc<gates::Policy>,
+    /// WebSocket clients open now (`[server] max_ws_clients`).
+    pub ws_clients: Arc<AtomicUsize>,
+    /// `GET /api/history` answers that may be built at once.
+    pub history_slots: Arc<Semaphore>,
+    /// Set to `true` on shutdown: WebSocket clients close with 1001.
+    pub shutdown: Arc<watch::Sender<bool>>,
 }
 
 impl AppState {
@@ -67,12 +79,22 @@ impl AppState {
         Self {
             rt,
             planner,
-            cfg,
             token,
             web_dir,
             start,
             state_cache: Arc::new(Mutex::new((u64::MAX, Utf8Bytes::default()))),
+            policy: Arc::new(gates::Policy::new(&cfg.server, None)),
+            ws_clients: Arc::new(AtomicUsize::new(0)),
+            history_slots: Arc::new(Semaphore::new(limits::HISTORY_CONCURRENT)),
+            shutdown: Arc::new(watch::Sender::new(false)),
+            cfg,
         }
+    }
+
+    /// The same state for a server listening on `bound` (its `Host` rule admits that address).
+    pub fn bound_to(mut self, bound: SocketAddr) -> Self {
+        self.policy = Arc::new(gates::Policy::new(&self.cfg.server, Some(bound)));
+        self
     }
 
     /// The latest state as a WebSocket `state` message, encoded at most once per loop cycle
@@ -96,7 +118,8 @@ impl AppState {
     }
 }
 
-/// The whole HTTP application.
+/// The whole HTTP application: the routes behind the gates ([`gates`], in their documented
+/// order), the REST request timeout and the panic guard (a handler that panics answers 500).
 pub fn app(state: AppState) -> Router {
     let api = Router::new()
         .route("/health", get(rest::health))
@@ -111,26 +134,20 @@ pub fn app(state: AppState) -> Router {
         .route("/controller", put(rest::controller))
         .route("/history", get(rest::history))
         .route("/openapi.json", get(openapi::document))
-        .fallback(|req: Request| async move { ApiError::not_found(req.uri().path()) })
-        .layer(middleware::from_fn_with_state(state.clone(), require_token));
+        .fallback(|req: Request| async move { ApiError::not_found(req.uri().path()) });
     let router = Router::new()
         .nest("/api", api)
         .route("/ws", get(ws::upgrade));
-    web::with_console(router, state.web_dir.as_deref()).with_state(state)
+    guarded(web::with_console(router, state.web_dir.as_deref()), &state).with_state(state)
 }
 
-/// Writes (anything but GET/HEAD) need the token when one is set; watching stays open.
-async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    if matches!(*req.method(), Method::GET | Method::HEAD) {
-        return next.run(req).await;
-    }
-    let given = req
-        .headers()
-        .get(axum::http::header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "));
-    match commands::authorize(&state, given) {
-        Ok(()) => next.run(req).await,
-        Err(e) => e.into_response(),
-    }
+/// `routes` behind the gates, the request timeout and the panic guard (the layers [`app`] puts
+/// around its routes; tests put them around routes of their own).
+pub fn guarded(routes: Router<AppState>, state: &AppState) -> Router<AppState> {
+    routes
+        .layer(middleware::from_fn_with_state(state.clone(), gates::gates))
+        .layer(middleware::from_fn(gates::request_timeout))
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(
+            gates::panicked,
+        ))
 }

@@ -15,16 +15,30 @@ use super::AppState;
 use super::commands;
 use super::error::ApiError;
 use super::extract::{ApiJson, ApiQuery};
+use super::limits::{HISTORY_ANSWER_BYTES, HISTORY_CONCURRENT};
 use crate::runtime::CommandKind;
+use crate::runtime::watchdog::Liveness;
 
-/// Liveness and version.
+/// Liveness of the control loop, and the version.
 #[utoipa::path(get, path = "/api/health", tag = "status",
-    responses((status = 200, description = "The server is up", body = Health)))]
-pub async fn health() -> Json<Health> {
-    Json(Health {
-        status: "ok".into(),
+    responses(
+        (status = 200, description = "The control loop runs", body = Health),
+        (status = 503, description = "The control loop is stalled or stopped", body = Health),
+    ))]
+pub async fn health(State(s): State<AppState>) -> (StatusCode, Json<Health>) {
+    let live = s.rt.liveness();
+    let running = live == Liveness::Running;
+    let status = if running {
+        StatusCode::OK
+    } else {
+        StatusCode::SERVICE_UNAVAILABLE
+    };
+    let body = Health {
+        status: if running { "ok" } else { "unavailable" }.into(),
         version: env!("CARGO_PKG_VERSION").into(),
-    })
+        control_loop: live.as_str().into(),
+    };
+    (status, Json(body))
 }
 
 /// The arm config in use (the TOML of `--config`, as JSON).
@@ -146,11 +160,13 @@ pub struct HistoryQuery {
     pub rate_hz: Option<f64>,
 }
 
-/// Recorded loop samples, decimated.
+/// Recorded loop samples, decimated. An answer is at most 4 MiB (a query for more samples is
+/// refused with 422) and at most 4 are built at a time (503 beyond).
 #[utoipa::path(get, path = "/api/history", tag = "status", params(HistoryQuery),
     responses(
         (status = 200, description = "Samples, oldest first", body = History),
-        (status = 422, description = "Out-of-range query", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "Out-of-range query, or an answer over 4 MiB", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "4 history answers are being built", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn history(
     State(s): State<AppState>,
@@ -169,9 +185,39 @@ pub async fn history(
             "rate_hz = {rate_hz} must be in (0, {loop_hz}] (the loop rate)"
         )));
     }
+    let samples = (seconds * rate_hz).ceil();
+    let max_samples = history_samples_within(HISTORY_ANSWER_BYTES, s.cfg.n());
+    if samples > max_samples as f64 {
+        return Err(ApiError::invalid(format!(
+            "seconds × rate_hz = {samples} samples; an answer holds at most {max_samples} \
+             ({HISTORY_ANSWER_BYTES} bytes): ask for fewer seconds or a lower rate"
+        )));
+    }
+    let Ok(_slot) = s.history_slots.clone().try_acquire_owned() else {
+        return Err(ApiError::overloaded(format!(
+            "{HISTORY_CONCURRENT} history answers are being built; try again"
+        )));
+    };
     let rt = s.rt.clone();
     let samples = tokio::task::spawn_blocking(move || rt.history(seconds, rate_hz))
         .await
         .map_err(|e| ApiError::internal(format!("history task: {e}")))?;
     Ok(Json(History { rate_hz, samples }))
+}
+
+/// How many samples of an `n`-joint arm fit in `bytes` of JSON, counting every number at its
+/// longest form (the encoded size of a sample whose every value is the longest `f64`).
+pub fn history_samples_within(bytes: usize, n: usize) -> usize {
+    let long = -2.2250738585072014e-308_f64;
+    let sample = pneumarm::protocol::HistorySample {
+        time_s: long,
+        mode: pneumarm::protocol::Mode::Estop,
+        tool_m: [long; 2],
+        q_rad: vec![long; n],
+        q_ref_rad: vec![long; n],
+        pressure_pa: vec![[long; 2]; n],
+        pressure_ref_pa: vec![[long; 2]; n],
+    };
+    let per = serde_json::to_vec(&sample).map_or(4096, |v| v.len() + 1);
+    bytes / per
 }

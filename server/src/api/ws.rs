@@ -4,12 +4,20 @@
 //! and pings. A send that stalls longer than [`SEND_TIMEOUT`] drops the client: it can never
 //! hold up the loop or the other clients, which only share the loop's lock-free state cell and a
 //! `broadcast` channel of events.
+//!
+//! Limits: at most `[server] max_ws_clients` clients (503 before the upgrade), messages and
+//! frames of at most [`WS_MESSAGE_LIMIT_BYTES`] (close 1009, refused from the frame header,
+//! before the payload is read), `[server] commands_per_s` commands a second (an `error`
+//! `rate_limited`; stop and e-stop are never limited). On shutdown every client is closed with
+//! 1001.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
 use pneumarm::protocol::{ClientMsg, PROTOCOL_VERSION, ServerMsg};
 use serde::Deserialize;
@@ -19,6 +27,7 @@ use tokio::time::{MissedTickBehavior, interval};
 use super::AppState;
 use super::commands;
 use super::error::ApiError;
+use super::limits::{RateLimit, WS_MESSAGE_LIMIT_BYTES};
 use crate::runtime::{CommandKind, Event};
 
 /// Default state rate, Hz.
@@ -27,6 +36,10 @@ pub const DEFAULT_RATE_HZ: f64 = 30.0;
 pub const SEND_TIMEOUT: Duration = Duration::from_secs(2);
 /// Close code for a client that let its event queue overflow (policy violation).
 pub const CLOSE_OVERFLOW: u16 = 1008;
+/// Close code for a message over [`WS_MESSAGE_LIMIT_BYTES`] (message too big).
+pub const CLOSE_TOO_BIG: u16 = 1009;
+/// Close code on server shutdown (going away).
+pub const CLOSE_GOING_AWAY: u16 = 1001;
 /// Read buffer per connection, bytes. Clients send small messages; the library's default
 /// (128 KiB) is zero-filled on every read attempt, which with 200 clients at 50 Hz cost more CPU
 /// than everything else the server does (measured with `perf` under `bench load`).
@@ -45,9 +58,63 @@ pub async fn upgrade(
     Query(q): Query<WsQuery>,
     ws: WebSocketUpgrade,
 ) -> Response {
+    let Some(slot) = WsSlot::take(&state.ws_clients, state.cfg.server.max_ws_clients) else {
+        return ApiError::overloaded(format!(
+            "{} WebSocket clients are connected ([server] max_ws_clients)",
+            state.cfg.server.max_ws_clients
+        ))
+        .into_response();
+    };
     let authorized = commands::authorize(&state, q.token.as_deref()).is_ok();
     ws.read_buffer_size(READ_BUFFER)
-        .on_upgrade(move |socket| client(socket, state, authorized))
+        .max_message_size(WS_MESSAGE_LIMIT_BYTES)
+        .max_frame_size(WS_MESSAGE_LIMIT_BYTES)
+        .on_upgrade(move |socket| async move {
+            client(socket, state, authorized).await;
+            drop(slot);
+        })
+}
+
+/// One of the `[server] max_ws_clients` places, held for the client's life.
+struct WsSlot(Arc<AtomicUsize>);
+
+impl WsSlot {
+    fn take(count: &Arc<AtomicUsize>, max: usize) -> Option<Self> {
+        count
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < max).then_some(n + 1)
+            })
+            .ok()
+            .map(|_| Self(count.clone()))
+    }
+}
+
+impl Drop for WsSlot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+/// Resolves once the server shuts down (never if it cannot tell).
+async fn shutting_down(rx: &mut tokio::sync::watch::Receiver<bool>) {
+    if rx.wait_for(|down| *down).await.is_err() {
+        std::future::pending::<()>().await;
+    }
+}
+
+/// Whether a receive error is a message or frame over the size limit.
+fn is_too_big(e: &axum::Error) -> bool {
+    use std::error::Error as _;
+    let mut source = e.source();
+    while let Some(err) = source {
+        if let Some(tokio_tungstenite::tungstenite::Error::Capacity(_)) =
+            err.downcast_ref::<tokio_tungstenite::tungstenite::Error>()
+        {
+            return true;
+        }
+        source = err.source();
+    }
+    false
 }
 
 fn text(msg: &ServerMsg) -> Message {
@@ -95,8 +162,24 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
     }
     send!(text(&hello));
     let mut ticker = period(DEFAULT_RATE_HZ);
+    let mut rate = RateLimit::new(state.cfg.server.commands_per_s);
+    let mut shutdown = state.shutdown.subscribe();
+    let close = |code: u16, reason: &'static str| {
+        Message::Close(Some(CloseFrame {
+            code,
+            reason: reason.into(),
+        }))
+    };
     loop {
         tokio::select! {
+            () = shutting_down(&mut shutdown) => {
+                let _ = tokio::time::timeout(
+                    SEND_TIMEOUT,
+                    tx.send(close(CLOSE_GOING_AWAY, "server shutting down")),
+                )
+                .await;
+                return;
+            }
             _ = ticker.tick() => {
                 send!(Message::Text(state.state_json()));
             }
@@ -115,7 +198,8 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
             },
             msg = rx.next() => match msg {
                 Some(Ok(Message::Text(t))) => {
-                    let (reply, new_rate) = on_text(&state, authorized, t.as_str()).await;
+                    let (reply, new_rate) =
+                        on_text(&state, authorized, &mut rate, t.as_str()).await;
                     if let Some(r) = new_rate {
                         ticker = period(r);
                     }
@@ -131,6 +215,15 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
                     ).to_ws(None)));
                 }
                 Some(Ok(Message::Ping(_) | Message::Pong(_))) => {}
+                Some(Err(e)) if is_too_big(&e) => {
+                    tracing::warn!("websocket client sent a message over {WS_MESSAGE_LIMIT_BYTES} bytes: closing");
+                    let _ = tokio::time::timeout(
+                        SEND_TIMEOUT,
+                        tx.send(close(CLOSE_TOO_BIG, "message over 65536 bytes")),
+                    )
+                    .await;
+                    return;
+                }
                 Some(Ok(Message::Close(_))) | Some(Err(_)) | None => return,
             },
         }
@@ -141,6 +234,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
 async fn on_text(
     state: &AppState,
     authorized: bool,
+    rate: &mut RateLimit,
     text: &str,
 ) -> (Option<ServerMsg>, Option<f64>) {
     let msg = match ClientMsg::from_json(text) {
@@ -168,6 +262,20 @@ async fn on_text(
             Some(ApiError::unauthorized().to_ws(id))
         }
     };
+    // Commands count against the rate; stop, e-stop, pings and subscriptions never do.
+    let command_id = match &msg {
+        ClientMsg::Goal { id, .. }
+        | ClientMsg::TeleopGoal { id, .. }
+        | ClientMsg::Reset { id }
+        | ClientMsg::SetController { id, .. } => Some(*id),
+        _ => None,
+    };
+    if let Some(id) = command_id
+        && !rate.try_take(state.now_s())
+    {
+        let e = ApiError::rate_limited(state.cfg.server.commands_per_s);
+        return (Some(e.to_ws(id)), None);
+    }
     match msg {
         ClientMsg::Ping { id } => (Some(ServerMsg::Pong { id }), None),
         ClientMsg::Subscribe { rate_hz } => match commands::check_subscribe_rate(rate_hz) {

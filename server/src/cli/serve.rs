@@ -1,6 +1,7 @@
 //! `pneumarm serve`: the control loop on a plant (simulated by default) behind the REST and
 //! WebSocket API and the console. Binds loopback by default; on any other address commands need
-//! a token. Ctrl-C puts the valves into the safe state first, then stops.
+//! a token. SIGINT, SIGTERM and SIGHUP put the valves into the safe state first, then drain the
+//! connections for at most 2 s, then the process exits.
 
 use std::hash::{BuildHasher, Hasher};
 use std::net::SocketAddr;
@@ -12,6 +13,7 @@ use anyhow::Context;
 use axum::serve::{ListenerExt, TapIo};
 use clap::Args;
 use pneumarm::config::ArmConfig;
+use std::time::Duration;
 use tokio::net::{TcpListener, TcpStream};
 
 use super::CliError;
@@ -79,7 +81,11 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         .build()
         .context("starting the async runtime")?;
     let served = tokio_rt.block_on(async {
+        // Before the address goes out: a signal right after it is handled.
+        let signals = Signals::new().context("installing the signal handlers")?;
         let (listener, local) = listen(args.addr).await?;
+        check_descriptor_limit(&cfg.server);
+        let state = state.bound_to(local);
         // The first line on stdout is the address: tests and scripts read it.
         println!("pneumarm listening on http://{local}");
         if let Some(load) = args.plant.bus_load(cfg.n()) {
@@ -95,15 +101,68 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
             web_dir = ?web_dir,
             "serving"
         );
-        axum::serve(listener, api::app(state))
-            .with_graceful_shutdown(shutdown_signal())
-            .await
-            .context("http server")
+        let ws_down = state.shutdown.clone();
+        let rt = &rt;
+        let shutdown = async move {
+            let name = signals.recv().await;
+            tracing::info!("{name}: valves to the safe state");
+            let safe = tokio::task::block_in_place(|| rt.stop_loop(SAFE_STATE_WAIT));
+            if safe {
+                tracing::info!("{name}: valves in the safe state; the control loop has stopped");
+            } else {
+                tracing::error!("{name}: the safe state could not be confirmed");
+            }
+            tracing::info!(
+                "{name}: draining connections (at most {} s)",
+                api::limits::DRAIN_DEADLINE.as_secs_f64()
+            );
+            let _ = ws_down.send(true);
+        };
+        let left = serve_until(listener, state, shutdown).await;
+        if left == 0 {
+            tracing::info!("all connections drained");
+        } else {
+            tracing::warn!("{left} connections still open at the drain deadline: closed");
+        }
+        anyhow::Ok(())
     });
-    // Valves to the safe state first (the loop's last act), then the process ends.
     rt.shutdown();
     tracing::info!("stopped");
     served.map_err(CliError::Failed)
+}
+
+/// How long a shutdown waits for the loop to apply the safe state itself before it applies it
+/// through the plant.
+const SAFE_STATE_WAIT: Duration = Duration::from_millis(30);
+
+/// Serves the API on `listener` with the connection limits of `state.cfg.server` until
+/// `shutdown`, then drains; returns the connections left open at the drain deadline.
+pub(crate) async fn serve_until(
+    listener: Listener,
+    state: AppState,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> usize {
+    let opts = api::server::ServeOptions::new(&state.cfg.server);
+    let counts = std::sync::Arc::default();
+    api::server::serve(listener, api::app(state), opts, counts, shutdown).await
+}
+
+/// Warns when the process may open fewer files than the connection caps need (each connection
+/// is a descriptor; a full table would refuse even the e-stop's connection).
+fn check_descriptor_limit(server: &pneumarm::config::ServerConfig) {
+    #[cfg(target_os = "linux")]
+    {
+        let need = server.max_connections + api::limits::HEADROOM_CONNECTIONS + 64;
+        let soft = rustix::process::getrlimit(rustix::process::Resource::Nofile).current;
+        if let Some(soft) = soft
+            && soft < need as u64
+        {
+            tracing::warn!(
+                "the descriptor limit ({soft}) is below [server] max_connections + headroom + \
+                 64 = {need}: raise it (ulimit -n, LimitNOFILE=) or lower max_connections"
+            );
+        }
+    }
 }
 
 /// A running control loop and the API state around it: what `serve` and `bench load` share.
@@ -169,28 +228,46 @@ pub(crate) async fn listen(addr: SocketAddr) -> anyhow::Result<(Listener, Socket
     Ok((listener.tap_io(nodelay), local))
 }
 
-async fn shutdown_signal() {
-    let ctrl_c = async {
-        if tokio::signal::ctrl_c().await.is_err() {
-            std::future::pending::<()>().await;
-        }
-    };
+/// SIGINT, SIGTERM and SIGHUP, installed at once (elsewhere: Ctrl-C).
+struct Signals {
     #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
+    handlers: [(tokio::signal::unix::Signal, &'static str); 3],
+}
+
+impl Signals {
+    fn new() -> std::io::Result<Self> {
+        #[cfg(unix)]
+        {
+            use tokio::signal::unix::{SignalKind, signal};
+            Ok(Self {
+                handlers: [
+                    (signal(SignalKind::interrupt())?, "SIGINT"),
+                    (signal(SignalKind::terminate())?, "SIGTERM"),
+                    (signal(SignalKind::hangup())?, "SIGHUP"),
+                ],
+            })
         }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {},
-        _ = term => {},
+        #[cfg(not(unix))]
+        Ok(Self {})
     }
-    tracing::info!("shutting down: valves to the safe state");
+
+    /// The name of the first signal to arrive.
+    async fn recv(mut self) -> &'static str {
+        #[cfg(unix)]
+        {
+            let [(a, na), (b, nb), (c, nc)] = &mut self.handlers;
+            tokio::select! {
+                _ = a.recv() => na,
+                _ = b.recv() => nb,
+                _ = c.recv() => nc,
+            }
+        }
+        #[cfg(not(unix))]
+        {
+            let _ = tokio::signal::ctrl_c().await;
+            "Ctrl-C"
+        }
+    }
 }
 
 /// `web-dist/` next to the workspace, if the binary runs from a checkout; else `./web-dist`.

@@ -57,6 +57,8 @@ pub(crate) struct LoopIo {
     pub history: SharedRing,
     /// Active faults.
     pub faults: FaultCell,
+    /// The watchdog's and the relay's alarms.
+    pub alarms: Arc<super::watchdog::Alarms>,
 }
 
 /// The loop's state: plant, supervisor, reference, controllers and the outgoing channels.
@@ -87,6 +89,7 @@ pub struct ControlLoop {
     outbox: Outbox,
     history: HistoryWriter,
     faults: FaultCell,
+    alarms: Arc<super::watchdog::Alarms>,
     seq: u64,
     replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
 }
@@ -132,6 +135,7 @@ impl ControlLoop {
             outbox: io.outbox,
             history: HistoryWriter::new(io.history),
             faults: io.faults,
+            alarms: io.alarms,
             seq: 0,
             replies: ArrayVec::new(),
         })
@@ -159,6 +163,9 @@ impl ControlLoop {
 
     /// One cycle at `now_s`, `dt_s` after the previous one.
     pub fn cycle(&mut self, now_s: f64, dt_s: f64) {
+        if let Some((code, message)) = self.alarms.take() {
+            self.raise_fault(now_s, code, message);
+        }
         if let Err(e) = self.sense(dt_s) {
             self.raise_fault(now_s, "plant", &e.to_string());
         }
@@ -459,6 +466,19 @@ impl ControlLoop {
         }));
     }
 
+    /// After a panic in a cycle: latch `fault` (valves to the safe state) and publish it. The
+    /// loop's own state may be inconsistent; only the supervisor, the plant and the cells are
+    /// touched.
+    pub fn fail(&mut self, now_s: f64, code: &str, message: &str) {
+        self.raise_fault(now_s, code, message);
+        self.outbox.flush();
+        let mode = self.sup.mode();
+        self.state.publish(|s| {
+            s.mode = mode;
+            s.time_s = now_s;
+        });
+    }
+
     /// Final act: valves to the safe state (graceful shutdown).
     pub fn shutdown(&mut self) {
         if let Err(e) = self.plant.safe_state(self.safe_state) {
@@ -488,7 +508,28 @@ pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &At
             None => period_s,
         };
         last_start = Some(start);
-        core.cycle(start.as_secs_f64(), dt_s);
+        let now_s = start.as_secs_f64();
+        let cycled =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| core.cycle(now_s, dt_s)));
+        if cycled.is_err() {
+            // The panic message went to stderr through the panic hook. The thread ends here;
+            // the watchdog sees it end and applies the safe state through the plant as well.
+            let failed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                core.fail(
+                    now_s,
+                    "loop_panic",
+                    "the control loop panicked; restart the server",
+                )
+            }));
+            if failed.is_err() {
+                tracing::error!("the control loop panicked, and again while latching the fault");
+            } else {
+                tracing::error!(
+                    "the control loop panicked: valves in the safe state, fault latched"
+                );
+            }
+            return;
+        }
         deadline += period;
         let now = clock.now();
         if now > deadline {

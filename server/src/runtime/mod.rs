@@ -19,11 +19,13 @@ pub mod reference;
 pub mod spin;
 pub mod stats;
 pub mod supervisor;
+pub mod watchdog;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
+use std::time::Duration;
 
 use publish::{Delivery, FaultCell, Outbox, Relay, StateCell};
 
@@ -40,6 +42,7 @@ pub use control_loop::ControlLoop;
 use history::{Ring, SharedRing};
 use planner::LimitVec;
 pub use supervisor::Refusal;
+use watchdog::{Alarms, Liveness, SharedPlant};
 
 /// Commands waiting for the loop; a full queue refuses more (the API answers 503).
 pub const COMMAND_QUEUE: usize = 64;
@@ -249,9 +252,15 @@ pub struct RuntimeHandle {
     events_tx: broadcast::Sender<Event>,
     history: SharedRing,
     faults: FaultCell,
+    alarms: Arc<Alarms>,
 }
 
 impl RuntimeHandle {
+    /// Whether the control loop is running (the watchdog's view).
+    pub fn liveness(&self) -> Liveness {
+        self.alarms.liveness()
+    }
+
     /// Queues `kind` without waiting; the receiver gets the loop's answer.
     pub fn send(&self, kind: CommandKind) -> Result<oneshot::Receiver<Reply>, SendError> {
         let (tx, rx) = oneshot::channel();
@@ -321,7 +330,10 @@ pub struct Runtime {
     handle: RuntimeHandle,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
+    watchdog: Option<JoinHandle<()>>,
     relay: Relay,
+    plant: SharedPlant,
+    safe_state: pneumarm::config::SafeState,
 }
 
 impl Runtime {
@@ -343,16 +355,24 @@ impl Runtime {
         parts: RuntimeParts,
     ) -> Result<Self, StartError> {
         let (cmd_tx, cmd_rx) = sync_channel(COMMAND_QUEUE);
-        let (mut core, handle) = Self::build_with(cfg, plant, cmd_tx, cmd_rx, parts)?;
-        let (relay, outbox) = Relay::start(Delivery::new(handle.events_tx.clone()))?;
+        let plant = SharedPlant::new(plant);
+        let (mut core, handle) =
+            Self::build_with(cfg, Box::new(plant.clone()), cmd_tx, cmd_rx, parts)?;
+        let alarms = handle.alarms.clone();
+        let relay_alarms = alarms.clone();
+        let (relay, outbox) = Relay::start(Delivery::new(handle.events_tx.clone()), move || {
+            relay_alarms.relay_panicked.store(true, Ordering::Release);
+        })?;
         core.set_outbox(outbox);
         let stop = Arc::new(AtomicBool::new(false));
         let stop_flag = stop.clone();
         let period = std::time::Duration::from_nanos((1e9 / cfg.control.rate_hz).round() as u64);
         let qos_us = cfg.control.cpu_latency_qos();
+        let running = watchdog::RunningGuard(alarms.clone());
         let thread = std::thread::Builder::new()
             .name("control-loop".into())
             .spawn(move || {
+                let _running = running;
                 // Held exactly as long as the loop runs; released when it ends.
                 let _qos = qos::CpuLatencyQos::hold(qos_us);
                 control_loop::run(core, clock.as_ref(), period, &stop_flag);
@@ -362,11 +382,25 @@ impl Runtime {
         while handle.cycle() == 0 && t0.elapsed() < std::time::Duration::from_secs(2) {
             std::thread::sleep(std::time::Duration::from_micros(200));
         }
+        let limit = Duration::try_from_secs_f64(cfg.safety.loop_watchdog_ms / 1000.0)
+            .unwrap_or(Duration::from_millis(200));
+        let watchdog = watchdog::start(watchdog::Watched {
+            alarms,
+            state: handle.state.clone(),
+            faults: handle.faults.clone(),
+            plant: plant.clone(),
+            safe_state: cfg.safety.safe_state,
+            limit,
+            stop: stop.clone(),
+        })?;
         Ok(Self {
             handle,
             stop,
             thread: Some(thread),
+            watchdog: Some(watchdog),
             relay,
+            plant,
+            safe_state: cfg.safety.safe_state,
         })
     }
 
@@ -400,12 +434,14 @@ impl Runtime {
         let capacity = (cfg.control.rate_hz * HISTORY_S).ceil() as usize;
         let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
         let faults = publish::fault_cell();
+        let alarms = Arc::new(Alarms::default());
         let io = control_loop::LoopIo {
             cmd_rx,
             state: state.clone(),
             outbox: Outbox::inline(Delivery::new(events_tx.clone())),
             history: history.clone(),
             faults: faults.clone(),
+            alarms: alarms.clone(),
         };
         let core = ControlLoop::new(cfg, plant, io, parts)?;
         Ok((
@@ -416,6 +452,7 @@ impl Runtime {
                 events_tx,
                 history,
                 faults,
+                alarms,
             },
         ))
     }
@@ -430,12 +467,42 @@ impl Runtime {
         self.stop_and_join();
     }
 
+    /// Asks the loop to stop and waits at most `wait` for it to leave (its last act puts the
+    /// valves in the safe state); a loop that does not leave in time gets the safe state
+    /// through the plant directly. Returns whether the valves are known to be in the safe state.
+    /// The thread is joined later by [`Runtime::shutdown`].
+    pub fn stop_loop(&self, wait: Duration) -> bool {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(t) = &self.thread {
+            t.thread().unpark();
+        }
+        let t0 = std::time::Instant::now();
+        while self.handle.alarms.running.load(Ordering::Acquire) && t0.elapsed() < wait {
+            std::thread::sleep(Duration::from_micros(500));
+        }
+        if !self.handle.alarms.running.load(Ordering::Acquire) {
+            return true;
+        }
+        match self.plant.try_safe_state(self.safe_state) {
+            Ok(done) => done,
+            Err(e) => {
+                tracing::error!("safe state: {e}");
+                false
+            }
+        }
+    }
+
     fn stop_and_join(&mut self) {
         self.stop.store(true, Ordering::SeqCst);
         if let Some(t) = self.thread.take()
             && t.join().is_err()
         {
             tracing::error!("the control thread panicked");
+        }
+        if let Some(t) = self.watchdog.take()
+            && t.join().is_err()
+        {
+            tracing::error!("the watchdog thread panicked");
         }
         // After the loop: its last events and replies still go out.
         self.relay.shutdown();

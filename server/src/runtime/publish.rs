@@ -199,8 +199,13 @@ pub struct Relay {
 }
 
 impl Relay {
-    /// Starts the relay thread and returns it with the loop's outbox into it.
-    pub fn start(delivery: Delivery) -> std::io::Result<(Self, Outbox)> {
+    /// Starts the relay thread and returns it with the loop's outbox into it. A panic while
+    /// delivering an item calls `on_panic` (the runtime has the loop latch `fault`) and the relay
+    /// goes on with the next item.
+    pub fn start(
+        delivery: Delivery,
+        on_panic: impl Fn() + Send + 'static,
+    ) -> std::io::Result<(Self, Outbox)> {
         let queue = Arc::new(ArrayQueue::new(RELAY_QUEUE));
         let stop = Arc::new(AtomicBool::new(false));
         let lost = Arc::new(AtomicU64::new(0));
@@ -214,7 +219,13 @@ impl Relay {
                     // (pushed before it set the flag) are delivered.
                     let stopping = s.load(Ordering::Acquire);
                     while let Some(item) = q.pop() {
-                        delivery.deliver(item);
+                        let delivered =
+                            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                                delivery.deliver(item)
+                            }));
+                        if delivered.is_err() {
+                            on_panic();
+                        }
                     }
                     let lost_now = l.load(Ordering::Relaxed);
                     if lost_now > lost_seen {
@@ -306,7 +317,7 @@ mod tests {
     #[test]
     fn the_relay_delivers_in_order_and_drains_on_shutdown() {
         let (tx, mut rx) = broadcast::channel(64);
-        let (mut relay, mut outbox) = Relay::start(Delivery::new(tx)).unwrap();
+        let (mut relay, mut outbox) = Relay::start(Delivery::new(tx), || {}).unwrap();
         let (reply_tx, mut reply_rx) = oneshot::channel();
         for seq in 1..=10 {
             outbox.push(event(seq));

@@ -27,7 +27,6 @@ use pneumarm::config::ArmConfig;
 use super::load_clients::{self, ClientReport, ServerClock, Switches};
 use super::machine::{machine_load, other_qos_holders, steal_ticks, thread_cpu_ns};
 use super::median_p99;
-use crate::api;
 use crate::cli::CliError;
 use crate::cli::serve::{Started, listen, start};
 use crate::plant::spec::PlantSpec;
@@ -356,9 +355,10 @@ pub fn measure(
     let stop = Arc::new(tokio::sync::Notify::new());
     let stop_server = stop.clone();
     let server = server_rt.spawn(async move {
-        let _ = axum::serve(listener, api::app(state))
-            .with_graceful_shutdown(async move { stop_server.notified().await })
-            .await;
+        let _ = super::super::serve::serve_until(listener, state.bound_to(addr), async move {
+            stop_server.notified().await
+        })
+        .await;
     });
 
     let url = format!("ws://{addr}/ws");

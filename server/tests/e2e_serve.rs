@@ -42,7 +42,13 @@ async fn get(c: &reqwest::Client, url: &str) -> (u16, Value) {
 }
 
 async fn post(c: &reqwest::Client, url: &str, body: &str) -> (u16, Value) {
-    let r = c.post(url).body(body.to_owned()).send().await.unwrap();
+    let r = c
+        .post(url)
+        .header("content-type", "application/json")
+        .body(body.to_owned())
+        .send()
+        .await
+        .unwrap();
     let s = r.status().as_u16();
     (s, r.json().await.unwrap_or(Value::Null))
 }

@@ -222,7 +222,12 @@ fn emitted_codes() -> BTreeSet<String> {
                 codes.extend(literal_after(args, at + 1));
             }
         }
-        for pat in ["raise_fault(now_s,", "push_fault(now_s,"] {
+        for pat in [
+            "raise_fault(now_s,",
+            "push_fault(now_s,",
+            "fail(now_s,",
+            "code: ",
+        ] {
             for (i, _) in text.match_indices(pat) {
                 codes.extend(literal_after(&text, i + pat.len()));
             }

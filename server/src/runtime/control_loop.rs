@@ -163,8 +163,13 @@ impl ControlLoop {
 
     /// One cycle at `now_s`, `dt_s` after the previous one.
     pub fn cycle(&mut self, now_s: f64, dt_s: f64) {
-        if let Some((code, message)) = self.alarms.take() {
-            self.raise_fault(now_s, code, message);
+        if self.alarms.take_stall() {
+            let message = "the control loop stalled; the watchdog put the valves in the safe state";
+            self.raise_fault(now_s, "loop_stalled", message);
+        }
+        if self.alarms.take_relay_panic() {
+            let message = "the loop's relay thread panicked; events or replies may have been lost";
+            self.raise_fault(now_s, "relay_panic", message);
         }
         if let Err(e) = self.sense(dt_s) {
             self.raise_fault(now_s, "plant", &e.to_string());
@@ -514,12 +519,9 @@ pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &At
         if cycled.is_err() {
             // The panic message went to stderr through the panic hook. The thread ends here;
             // the watchdog sees it end and applies the safe state through the plant as well.
+            let message = "the control loop panicked; restart the server";
             let failed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                core.fail(
-                    now_s,
-                    "loop_panic",
-                    "the control loop panicked; restart the server",
-                )
+                core.fail(now_s, "loop_panic", message)
             }));
             if failed.is_err() {
                 tracing::error!("the control loop panicked, and again while latching the fault");

@@ -141,24 +141,15 @@ impl Alarms {
         Liveness::from_u8(self.liveness.load(Ordering::Acquire))
     }
 
-    /// The fault the loop must latch now, if any: `(code, message)`. Two atomic loads when all is
-    /// well.
-    pub(crate) fn take(&self) -> Option<(&'static str, &'static str)> {
-        if self.stalled.load(Ordering::Relaxed) && self.stalled.swap(false, Ordering::AcqRel) {
-            return Some((
-                "loop_stalled",
-                "the control loop stalled; the watchdog put the valves in the safe state",
-            ));
-        }
-        if self.relay_panicked.load(Ordering::Relaxed)
+    /// Whether the watchdog handled a stall since the last call (one atomic load when not).
+    pub(crate) fn take_stall(&self) -> bool {
+        self.stalled.load(Ordering::Relaxed) && self.stalled.swap(false, Ordering::AcqRel)
+    }
+
+    /// Whether the relay caught a panic since the last call (one atomic load when not).
+    pub(crate) fn take_relay_panic(&self) -> bool {
+        self.relay_panicked.load(Ordering::Relaxed)
             && self.relay_panicked.swap(false, Ordering::AcqRel)
-        {
-            return Some((
-                "relay_panic",
-                "the loop's relay thread panicked; events or replies may have been lost",
-            ));
-        }
-        None
     }
 }
 
@@ -220,10 +211,10 @@ fn watch(w: &Watched) {
         if (running && !stalled) || !armed {
             continue;
         }
-        let (code, what) = if running {
-            ("loop_stalled", "stalled")
+        let what = if running {
+            "stalled"
         } else {
-            ("loop_dead", "ended unexpectedly")
+            "ended unexpectedly"
         };
         match w.plant.try_safe_state(w.safe_state) {
             Ok(true) => {
@@ -248,17 +239,17 @@ fn watch(w: &Watched) {
             // The loop latches `fault` itself when it runs again.
             w.alarms.stalled.store(true, Ordering::Release);
         } else {
-            latch_for_dead_loop(w, code);
+            latch_for_dead_loop(w);
         }
     }
 }
 
 /// Nobody runs the supervisor any more: the watchdog publishes the fault and the mode itself.
-fn latch_for_dead_loop(w: &Watched, code: &str) {
+fn latch_for_dead_loop(w: &Watched) {
     let mut faults = Vec::clone(&w.faults.load());
-    if !faults.iter().any(|f| f.code == code) {
+    if !faults.iter().any(|f| f.code == "loop_dead") {
         faults.push(Fault {
-            code: code.into(),
+            code: "loop_dead".into(),
             message: "the control loop ended unexpectedly; the watchdog put the valves in the \
                       safe state; restart the server"
                 .into(),

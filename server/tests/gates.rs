@@ -8,7 +8,7 @@ mod common;
 
 use axum::Router;
 use axum::body::Body;
-use axum::http::{Request, StatusCode, header};
+use axum::http::{Request, StatusCode};
 use axum::routing::get;
 use common::in_process::{InProcess, server};
 use http_body_util::BodyExt;
@@ -114,6 +114,9 @@ async fn the_gates_answer_in_their_documented_order_and_change_nothing() {
     );
 }
 
+/// A request: method, path, headers, body.
+type Case<'a> = (&'a str, &'a str, &'a [(&'a str, &'a str)], &'a str);
+
 async fn call(
     s: &InProcess,
     method: &str,
@@ -133,7 +136,7 @@ async fn call(
 async fn what_each_gate_admits() {
     let s = server(None);
     let json = ("content-type", "application/json");
-    let admitted: [(&str, &str, &[(&str, &str)], &str); 4] = [
+    let admitted: [Case; 4] = [
         // Reads from a foreign origin are answered (the browser keeps the answer from the page).
         (
             "GET",

@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use pneumarm::config::ArmConfig;
+use pneumarm::protocol::ErrorCode;
 use pneumarm_server::api::{app, openapi::ApiDoc};
 use serde_json::Value;
 use tower::ServiceExt;
@@ -169,9 +170,9 @@ fn api_md_documents_every_websocket_message_event_and_mode() {
     }
 }
 
-/// The codes the server emits, read from its source: the string after `StatusCode::X,` and the
-/// second argument of `ApiError::new` (REST and WebSocket errors), the code of `raise_fault` / `push_fault` (loop faults) and every `"can_…"`
-/// literal (the CAN master's faults).
+/// The codes the server emits, read from its source: every `ErrorCode::Variant` named in
+/// `server/src` (REST and WebSocket errors, loop and CAN faults), as its wire name. Codes the
+/// enum holds but the server does not use yet are not emitted.
 fn emitted_codes() -> BTreeSet<String> {
     let mut files = Vec::new();
     let mut dirs = vec![repo().join("server/src")];
@@ -185,55 +186,21 @@ fn emitted_codes() -> BTreeSet<String> {
             }
         }
     }
-    let literal_after = |text: &str, at: usize| -> Option<String> {
-        let rest = text[at..].trim_start();
-        let rest = rest.strip_prefix('"')?;
-        let end = rest.find('"')?;
-        let code = &rest[..end];
-        (!code.is_empty() && code.bytes().all(|b| b.is_ascii_lowercase() || b == b'_'))
-            .then(|| code.to_owned())
-    };
+    let wire: std::collections::BTreeMap<String, &str> = ErrorCode::ALL
+        .iter()
+        .map(|c| (format!("{c:?}"), c.as_str()))
+        .collect();
     let mut codes = BTreeSet::new();
     for f in files {
         let text = std::fs::read_to_string(&f).unwrap();
-        for (i, _) in text.match_indices("StatusCode::") {
-            let i = i + "StatusCode::".len();
-            let after = &text[i..];
-            let name_end = after
-                .find(|c: char| !(c.is_ascii_uppercase() || c == '_'))
+        for (i, _) in text.match_indices("ErrorCode::") {
+            let after = &text[i + "ErrorCode::".len()..];
+            let end = after
+                .find(|c: char| !c.is_ascii_alphanumeric())
                 .unwrap_or(after.len());
-            if after[name_end..].starts_with(',') {
-                codes.extend(literal_after(&text, i + name_end + 1));
+            if let Some(code) = wire.get(&after[..end]) {
+                codes.insert((*code).to_owned());
             }
-        }
-        // `ApiError::new(status_expr, "code", ..)` with a computed status.
-        for (i, _) in text.match_indices("ApiError::new(") {
-            let args = &text[i + "ApiError::new(".len()..];
-            let mut depth = 0;
-            let comma = args.char_indices().find(|&(_, c)| {
-                match c {
-                    '(' => depth += 1,
-                    ')' => depth -= 1,
-                    _ => {}
-                }
-                c == ',' && depth == 0
-            });
-            if let Some((at, _)) = comma {
-                codes.extend(literal_after(args, at + 1));
-            }
-        }
-        for pat in [
-            "raise_fault(now_s,",
-            "push_fault(now_s,",
-            "fail(now_s,",
-            "code: ",
-        ] {
-            for (i, _) in text.match_indices(pat) {
-                codes.extend(literal_after(&text, i + pat.len()));
-            }
-        }
-        for (i, _) in text.match_indices("\"can_") {
-            codes.extend(literal_after(&text, i));
         }
     }
     codes
@@ -344,5 +311,78 @@ fn config_md_documents_every_key_of_the_built_in_arm_with_its_value() {
         problems.is_empty(),
         "docs/config.md:\n{}",
         problems.join("\n")
+    );
+}
+
+/// Text files of the repository that may name other files (sources, docs, configs, scripts).
+fn text_files() -> Vec<PathBuf> {
+    let skip = ["target", "node_modules", "web-dist"];
+    let mut files = Vec::new();
+    let mut dirs = vec![repo()];
+    while let Some(d) = dirs.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            if name.starts_with('.') || skip.contains(&name.as_str()) {
+                continue;
+            }
+            if p.is_dir() {
+                dirs.push(p);
+            } else if ["rs", "md", "toml", "js", "py", "sh", "html", "json"]
+                .iter()
+                .any(|x| p.extension().is_some_and(|e| e == *x))
+                && name != "package-lock.json"
+            {
+                files.push(p);
+            }
+        }
+    }
+    files
+}
+
+#[test]
+fn every_repository_path_the_code_and_docs_name_exists() {
+    let tops = [
+        "shared/",
+        "server/",
+        "frontend/",
+        "tests/",
+        "assets/",
+        "docs/",
+        "scripts/",
+        "xtask/",
+    ];
+    let path_char = |c: char| c.is_ascii_alphanumeric() || "_.-/".contains(c);
+    let files = text_files();
+    assert!(files.len() > 100, "{}", files.len());
+    let mut dead = Vec::new();
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap_or_default();
+        for top in tops {
+            for (i, _) in text.match_indices(top) {
+                if text[..i].chars().next_back().is_some_and(path_char) {
+                    continue; // part of a longer path (`../shared/`, `src/tests/`)
+                }
+                let rest = &text[i..];
+                let len = rest.find(|c: char| !path_char(c)).unwrap_or(rest.len());
+                let path = rest[..len].trim_end_matches(['.', '-']);
+                // `shared/src/{a,b}.rs` and generated folders are not single paths.
+                let generated = ["node_modules", "target/", "web-dist"];
+                if rest[len..].starts_with('{') || generated.iter().any(|g| path.contains(g)) {
+                    continue;
+                }
+                if !repo().join(path).exists() {
+                    let rel = f.strip_prefix(repo()).unwrap_or(f).display().to_string();
+                    dead.push(format!("{rel}: {path}"));
+                }
+            }
+        }
+    }
+    dead.sort();
+    dead.dedup();
+    assert!(
+        dead.is_empty(),
+        "names of files that do not exist:\n{}",
+        dead.join("\n")
     );
 }

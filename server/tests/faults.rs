@@ -83,7 +83,7 @@ fn wait_until(what: &str, within: Duration, cond: impl Fn() -> bool) {
 }
 
 fn has_fault(h: &RuntimeHandle, code: &str) -> bool {
-    h.faults().iter().any(|f| f.code == code)
+    h.faults().iter().any(|f| f.code.as_str() == code)
 }
 
 #[test]

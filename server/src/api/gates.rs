@@ -1,6 +1,6 @@
 //! The gates every request passes before its handler, in one order (docs/api.md, "Gates"):
 //!
-//! 1. 503 `overloaded`: a connection beyond `[server] max_connections` (the headroom) asks for
+//! 1. 503 `too_many_connections`: a connection beyond `[server] max_connections` (the headroom) asks for
 //!    anything but `POST /api/stop` or `POST /api/estop`;
 //! 2. 413 `payload_too_large`: a body over [`BODY_LIMIT_BYTES`], declared or read;
 //! 3. 415 `unsupported_media_type`: a non-empty body without `Content-Type: application/json`;
@@ -22,6 +22,7 @@ use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use http_body_util::{BodyExt, Limited};
 use pneumarm::config::ServerConfig;
+use pneumarm::protocol::ErrorCode;
 
 use super::AppState;
 use super::commands;
@@ -180,7 +181,7 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
 
     // 1. The headroom answers only stop and e-stop.
     if conn.as_ref().is_some_and(|c| c.headroom) && !is_stop(&parts.method, &path) {
-        return Err(ApiError::overloaded(
+        return Err(ApiError::too_many_connections(
             "the server is at [server] max_connections; only POST /api/stop and /api/estop are \
              answered on further connections",
         ));
@@ -207,7 +208,7 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
                 } else {
                     ApiError::new(
                         StatusCode::BAD_REQUEST,
-                        "bad_body",
+                        ErrorCode::BadBody,
                         format!("cannot read the body: {e}"),
                     )
                 }
@@ -217,7 +218,7 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
     if !bytes.is_empty() && !is_json(&parts.headers) {
         return Err(ApiError::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            "unsupported_media_type",
+            ErrorCode::UnsupportedMediaType,
             "a request body must be JSON with Content-Type: application/json (curl --json)",
         ));
     }
@@ -236,7 +237,7 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
     {
         return Err(ApiError::new(
             StatusCode::MISDIRECTED_REQUEST,
-            "forbidden_host",
+            ErrorCode::ForbiddenHost,
             format!(
                 "Host `{h}` is not this server; add the name to [server] allowed_hosts to \
                  serve it"
@@ -254,7 +255,7 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
         if !state.policy.origin_allowed(origin, host.as_deref()) {
             return Err(ApiError::new(
                 StatusCode::FORBIDDEN,
-                "forbidden_origin",
+                ErrorCode::ForbiddenOrigin,
                 format!(
                     "Origin `{origin}` may not command this server; add it to [server] \
                      allowed_origins to allow it"
@@ -298,7 +299,7 @@ pub async fn request_timeout(req: Request, next: Next) -> Response {
         Ok(r) => r,
         Err(_) => ApiError::new(
             StatusCode::REQUEST_TIMEOUT,
-            "timeout",
+            ErrorCode::RequestTimeout,
             format!(
                 "the request was not answered within {} s",
                 REQUEST_TIMEOUT.as_secs()

@@ -5,8 +5,8 @@ use axum::extract::State;
 use axum::http::StatusCode;
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::{
-    CommandAccepted, ControllerRequest, GoalAccepted, GoalRequest, Health, History, IkAnswer,
-    JointsRequest, State as ArmState,
+    CommandAccepted, ControllerRequest, ErrorCode, GoalAccepted, GoalRequest, Health, History,
+    IkAnswer, JointsRequest, State as ArmState,
 };
 use serde::Deserialize;
 use utoipa::IntoParams;
@@ -194,9 +194,11 @@ pub async fn history(
         )));
     }
     let Ok(_slot) = s.history_slots.clone().try_acquire_owned() else {
-        return Err(ApiError::overloaded(format!(
-            "{HISTORY_CONCURRENT} history answers are being built; try again"
-        )));
+        return Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            ErrorCode::HistoryBusy,
+            format!("{HISTORY_CONCURRENT} history answers are being built; try again"),
+        ));
     };
     let rt = s.rt.clone();
     let samples = tokio::task::spawn_blocking(move || rt.history(seconds, rate_hz))

@@ -19,7 +19,7 @@ use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
 use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
-use pneumarm::protocol::{ClientMsg, PROTOCOL_VERSION, ServerMsg};
+use pneumarm::protocol::{ClientMsg, ErrorCode, PROTOCOL_VERSION, ServerMsg};
 use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 use tokio::time::{MissedTickBehavior, interval};
@@ -59,7 +59,7 @@ pub async fn upgrade(
     ws: WebSocketUpgrade,
 ) -> Response {
     let Some(slot) = WsSlot::take(&state.ws_clients, state.cfg.server.max_ws_clients) else {
-        return ApiError::overloaded(format!(
+        return ApiError::too_many_connections(format!(
             "{} WebSocket clients are connected ([server] max_ws_clients)",
             state.cfg.server.max_ws_clients
         ))
@@ -210,7 +210,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
                 Some(Ok(Message::Binary(_))) => {
                     send!(text(&ApiError::new(
                         axum::http::StatusCode::UNPROCESSABLE_ENTITY,
-                        "bad_message",
+                        ErrorCode::BadMessage,
                         "binary messages are not understood; send JSON text",
                     ).to_ws(None)));
                 }
@@ -245,7 +245,7 @@ async fn on_text(
                 .and_then(|v| v.get("id").and_then(serde_json::Value::as_u64));
             let err = ApiError::new(
                 axum::http::StatusCode::UNPROCESSABLE_ENTITY,
-                "bad_message",
+                ErrorCode::BadMessage,
                 format!("not a client message: {e}"),
             );
             return (Some(err.to_ws(id)), None);

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use pneumarm::config::SafeState;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
-use pneumarm::protocol::{Fault, Mode};
+use pneumarm::protocol::{ErrorCode, Fault, Mode};
 
 use super::Snapshot;
 use super::publish::{FaultCell, StateCell};
@@ -247,9 +247,9 @@ fn watch(w: &Watched) {
 /// Nobody runs the supervisor any more: the watchdog publishes the fault and the mode itself.
 fn latch_for_dead_loop(w: &Watched) {
     let mut faults = Vec::clone(&w.faults.load());
-    if !faults.iter().any(|f| f.code == "loop_dead") {
+    if !faults.iter().any(|f| f.code == ErrorCode::LoopDead) {
         faults.push(Fault {
-            code: "loop_dead".into(),
+            code: ErrorCode::LoopDead,
             message: "the control loop ended unexpectedly; the watchdog put the valves in the \
                       safe state; restart the server"
                 .into(),

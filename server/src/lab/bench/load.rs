@@ -355,7 +355,7 @@ pub fn measure(
     let stop = Arc::new(tokio::sync::Notify::new());
     let stop_server = stop.clone();
     let server = server_rt.spawn(async move {
-        let _ = super::super::serve::serve_until(listener, state.bound_to(addr), async move {
+        let _ = crate::cli::serve::serve_until(listener, state.bound_to(addr), async move {
             stop_server.notified().await
         })
         .await;

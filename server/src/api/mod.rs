@@ -3,12 +3,14 @@
 //! `/`. Handlers only talk to the loop through [`RuntimeHandle`] (bounded and latest-value
 //! channels), never hold a lock across `.await`.
 
+pub mod command_log;
 pub mod commands;
 pub mod error;
 pub mod extract;
 pub mod gates;
 pub mod limits;
 pub mod openapi;
+pub mod recording;
 pub mod rest;
 pub mod server;
 pub mod web;
@@ -16,6 +18,7 @@ pub mod ws;
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
+use std::sync::atomic::AtomicU64;
 use std::sync::atomic::AtomicUsize;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -27,8 +30,11 @@ use axum::middleware;
 use axum::routing::{get, post, put};
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::ServerMsg;
+use tokio::sync::broadcast;
 use tokio::sync::{Semaphore, watch};
 
+use crate::record::channels::CommandRecord;
+use crate::record::{self as rec, Recorder};
 use crate::runtime::RuntimeHandle;
 use crate::runtime::planner::Planner;
 use error::ApiError;
@@ -59,6 +65,14 @@ pub struct AppState {
     pub history_slots: Arc<Semaphore>,
     /// Set to `true` on shutdown: WebSocket clients close with 1001.
     pub shutdown: Arc<watch::Sender<bool>>,
+    /// UTC of the loop's time zero, ns (log times of recordings and `/foxglove`).
+    pub utc0_ns: u64,
+    /// Every command received, for whoever records or watches them.
+    pub commands: broadcast::Sender<CommandRecord>,
+    /// MCAP recordings.
+    pub recorder: Arc<Recorder>,
+    /// Numbers WebSocket clients in the command log.
+    pub next_client: Arc<AtomicU64>,
 }
 
 impl AppState {
@@ -76,6 +90,9 @@ impl AppState {
         web_dir: Option<PathBuf>,
         start: Instant,
     ) -> Self {
+        let utc0_ns = rec::unix_ns_now().saturating_sub(start.elapsed().as_nanos() as u64);
+        let (commands, _) = broadcast::channel(rec::COMMAND_LOG);
+        let recorder = Arc::new(Recorder::new(rt.clone(), &cfg, utc0_ns, commands.clone()));
         Self {
             rt,
             planner,
@@ -87,6 +104,10 @@ impl AppState {
             ws_clients: Arc::new(AtomicUsize::new(0)),
             history_slots: Arc::new(Semaphore::new(limits::HISTORY_CONCURRENT)),
             shutdown: Arc::new(watch::Sender::new(false)),
+            utc0_ns,
+            commands,
+            recorder,
+            next_client: Arc::new(AtomicU64::new(1)),
             cfg,
         }
     }
@@ -133,8 +154,18 @@ pub fn app(state: AppState) -> Router {
         .route("/reset", post(rest::reset))
         .route("/controller", put(rest::controller))
         .route("/history", get(rest::history))
+        .route(
+            "/recording",
+            get(recording::status)
+                .post(recording::start)
+                .delete(recording::stop),
+        )
         .route("/openapi.json", get(openapi::document))
-        .fallback(|req: Request| async move { ApiError::not_found(req.uri().path()) });
+        .fallback(|req: Request| async move { ApiError::not_found(req.uri().path()) })
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            command_log::record_rest,
+        ));
     let router = Router::new()
         .nest("/api", api)
         .route("/ws", get(ws::upgrade));

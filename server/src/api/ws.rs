@@ -66,11 +66,14 @@ pub async fn upgrade(
         .into_response();
     };
     let authorized = commands::authorize(&state, q.token.as_deref()).is_ok();
+    let id = state
+        .next_client
+        .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     ws.read_buffer_size(READ_BUFFER)
         .max_message_size(WS_MESSAGE_LIMIT_BYTES)
         .max_frame_size(WS_MESSAGE_LIMIT_BYTES)
         .on_upgrade(move |socket| async move {
-            client(socket, state, authorized).await;
+            client(socket, state, authorized, id).await;
             drop(slot);
         })
 }
@@ -140,7 +143,7 @@ fn period(rate_hz: f64) -> tokio::time::Interval {
     i
 }
 
-async fn client(socket: WebSocket, state: AppState, authorized: bool) {
+async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
     let (mut tx, mut rx) = socket.split();
     // Subscribe before hello so no event after hello is missed.
     let mut events = state.rt.events();
@@ -199,7 +202,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
             msg = rx.next() => match msg {
                 Some(Ok(Message::Text(t))) => {
                     let (reply, new_rate) =
-                        on_text(&state, authorized, &mut rate, t.as_str()).await;
+                        on_text(&state, authorized, id, &mut rate, t.as_str()).await;
                     if let Some(r) = new_rate {
                         ticker = period(r);
                     }
@@ -234,6 +237,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool) {
 async fn on_text(
     state: &AppState,
     authorized: bool,
+    client: u64,
     rate: &mut RateLimit,
     text: &str,
 ) -> (Option<ServerMsg>, Option<f64>) {
@@ -251,6 +255,19 @@ async fn on_text(
             return (Some(err.to_ws(id)), None);
         }
     };
+    let logged = msg.clone();
+    let (reply, new_rate) = answer(state, authorized, rate, msg).await;
+    super::command_log::record_ws(state, client, &logged, reply.as_ref());
+    (reply, new_rate)
+}
+
+/// What a well-formed message gets: a reply (if any) and a new state rate (if subscribed).
+async fn answer(
+    state: &AppState,
+    authorized: bool,
+    rate: &mut RateLimit,
+    msg: ClientMsg,
+) -> (Option<ServerMsg>, Option<f64>) {
     let ack = |id: Option<u64>, r: Result<(), ApiError>| match r {
         Ok(()) => ServerMsg::Ack { id },
         Err(e) => e.to_ws(id),

@@ -47,6 +47,10 @@ pub struct ServeArgs {
     /// Token for commands when bound to a non-loopback address (default: generated, printed).
     #[arg(long, value_name = "T")]
     pub token: Option<String>,
+    /// Record every cycle, event and command into this new MCAP file from the start (any
+    /// path; stopped cleanly on Ctrl-C). `POST /api/recording` starts one at run time.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 /// Runs `pneumarm serve` until Ctrl-C.
@@ -74,6 +78,13 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         web_dir.clone(),
         None,
     )?;
+    if let Some(path) = &args.record {
+        state
+            .recorder
+            .start(path)
+            .map_err(|e| CliError::usage(format!("--record: {e}")))?;
+    }
+    let recorder = state.recorder.clone();
     let tokio_rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .thread_name("http")
@@ -126,6 +137,9 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
         }
         anyhow::Ok(())
     });
+    // After the drain: the recording's summary (its last cycles, the loop stopped at the
+    // signal with the valves safe), then the loop thread is joined and the process ends.
+    recorder.stop_if_running();
     rt.shutdown();
     tracing::info!("stopped");
     served.map_err(CliError::Failed)

@@ -25,7 +25,7 @@ use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
 use super::planner::{LimitVec, current_limits};
-use super::publish::{FaultCell, Outbox, Outgoing, StateCell, StateWriter};
+use super::publish::{FaultCell, Outbox, Outgoing, RecordTap, StateCell, StateWriter};
 use super::reference::Reference;
 use super::stats::PeriodStats;
 use super::supervisor::{Refusal, Request, Supervisor};
@@ -59,6 +59,8 @@ pub(crate) struct LoopIo {
     pub faults: FaultCell,
     /// The watchdog's and the relay's alarms.
     pub alarms: Arc<super::watchdog::Alarms>,
+    /// Every cycle's snapshot, while a recording runs.
+    pub record: Arc<RecordTap>,
 }
 
 /// The loop's state: plant, supervisor, reference, controllers and the outgoing channels.
@@ -90,6 +92,7 @@ pub struct ControlLoop {
     history: HistoryWriter,
     faults: FaultCell,
     alarms: Arc<super::watchdog::Alarms>,
+    record: Arc<RecordTap>,
     seq: u64,
     replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
 }
@@ -136,6 +139,7 @@ impl ControlLoop {
             history: HistoryWriter::new(io.history),
             faults: io.faults,
             alarms: io.alarms,
+            record: io.record,
             seq: 0,
             replies: ArrayVec::new(),
         })
@@ -324,6 +328,7 @@ impl ControlLoop {
                     }
                 }
             }
+            CommandKind::Announce(kind) => self.emit(now_s, kind),
             CommandKind::SetController(k) => {
                 self.sup.request(Request::Controller, now_s)?;
                 if k != self.kind {
@@ -460,6 +465,7 @@ impl ControlLoop {
             }
             s.loop_stats.overruns = overruns;
         });
+        self.record.push(self.state.latest());
     }
 
     fn emit(&mut self, now_s: f64, kind: EventKind) {

@@ -27,7 +27,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use publish::{Delivery, FaultCell, Outbox, Relay, StateCell};
+use publish::{Delivery, FaultCell, Outbox, RecordTap, Relay, StateCell};
 
 use pneumarm::config::ArmConfig;
 
@@ -51,6 +51,8 @@ pub const COMMAND_QUEUE: usize = 64;
 pub const EVENT_QUEUE: usize = 256;
 /// Seconds of history kept at loop rate.
 pub const HISTORY_S: f64 = 60.0;
+/// Seconds of cycles the recording queue holds (the recorder drains it every few ms).
+pub const RECORD_QUEUE_S: f64 = 4.0;
 /// Seconds of periods the published percentiles cover.
 pub const STATS_WINDOW_S: f64 = 10.0;
 
@@ -79,6 +81,9 @@ pub enum CommandKind {
     Reset,
     /// Switch the controller.
     SetController(ControllerKind),
+    /// Publish an event from outside the loop (recording started or stopped), in the loop's
+    /// sequence of events.
+    Announce(EventKind),
 }
 
 /// The loop's answer to a command: the mode after it, or why it was refused.
@@ -140,6 +145,7 @@ impl Snapshot {
     pub fn to_state(&self, faults: &[Fault]) -> State {
         State {
             time_s: self.time_s,
+            cycle: self.cycle,
             mode: self.mode,
             controller: self.controller,
             q_rad: self.q_rad.to_vec(),
@@ -253,12 +259,33 @@ pub struct RuntimeHandle {
     history: SharedRing,
     faults: FaultCell,
     alarms: Arc<Alarms>,
+    record: Arc<RecordTap>,
 }
 
 impl RuntimeHandle {
     /// Whether the control loop is running (the watchdog's view).
     pub fn liveness(&self) -> Liveness {
         self.alarms.liveness()
+    }
+
+    /// The loop's recording queue.
+    pub fn record_tap(&self) -> Arc<RecordTap> {
+        self.record.clone()
+    }
+
+    /// Queues an event for the loop to publish in its sequence; `false` if the command queue
+    /// is full or the loop stopped (the event is lost, and logged).
+    pub fn announce(&self, kind: EventKind) -> bool {
+        match self.cmd_tx.try_send(Command {
+            kind: CommandKind::Announce(kind),
+            reply: None,
+        }) {
+            Ok(()) => true,
+            Err(e) => {
+                tracing::warn!("event not published, the loop's queue refused it: {e}");
+                false
+            }
+        }
     }
 
     /// Queues `kind` without waiting; the receiver gets the loop's answer.
@@ -435,6 +462,9 @@ impl Runtime {
         let history: SharedRing = Arc::new(Mutex::new(Ring::new(capacity)));
         let faults = publish::fault_cell();
         let alarms = Arc::new(Alarms::default());
+        let record = Arc::new(RecordTap::new(
+            (cfg.control.rate_hz * RECORD_QUEUE_S).ceil() as usize,
+        ));
         let io = control_loop::LoopIo {
             cmd_rx,
             state: state.clone(),
@@ -442,6 +472,7 @@ impl Runtime {
             history: history.clone(),
             faults: faults.clone(),
             alarms: alarms.clone(),
+            record: record.clone(),
         };
         let core = ControlLoop::new(cfg, plant, io, parts)?;
         Ok((
@@ -453,6 +484,7 @@ impl Runtime {
                 history,
                 faults,
                 alarms,
+                record,
             },
         ))
     }

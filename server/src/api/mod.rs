@@ -7,6 +7,7 @@ pub mod command_log;
 pub mod commands;
 pub mod error;
 pub mod extract;
+pub mod foxglove;
 pub mod gates;
 pub mod limits;
 pub mod openapi;
@@ -73,6 +74,8 @@ pub struct AppState {
     pub recorder: Arc<Recorder>,
     /// Numbers WebSocket clients in the command log.
     pub next_client: Arc<AtomicU64>,
+    /// The recording replayed, in replay mode (arm commands are refused with 409 `replay`).
+    pub replay: Option<Arc<rec::replay::Player>>,
 }
 
 impl AppState {
@@ -109,6 +112,7 @@ impl AppState {
             recorder,
             next_client: Arc::new(AtomicU64::new(1)),
             cfg,
+            replay: None,
         }
     }
 
@@ -155,6 +159,10 @@ pub fn app(state: AppState) -> Router {
         .route("/controller", put(rest::controller))
         .route("/history", get(rest::history))
         .route(
+            "/replay",
+            get(recording::replay_status).post(recording::replay),
+        )
+        .route(
             "/recording",
             get(recording::status)
                 .post(recording::start)
@@ -168,7 +176,8 @@ pub fn app(state: AppState) -> Router {
         ));
     let router = Router::new()
         .nest("/api", api)
-        .route("/ws", get(ws::upgrade));
+        .route("/ws", get(ws::upgrade))
+        .route("/foxglove", get(foxglove::upgrade));
     guarded(web::with_console(router, state.web_dir.as_deref()), &state).with_state(state)
 }
 

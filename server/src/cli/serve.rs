@@ -63,12 +63,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
     if let Some(periods) = args.plant.io_latency_periods() {
         cfg.control.io_latency_periods = periods;
     }
-    let token: Option<Arc<str>> = match (&args.token, args.addr.ip().is_loopback()) {
-        (Some(t), _) if t.is_empty() => return Err(CliError::usage("--token must not be empty")),
-        (Some(t), _) => Some(t.as_str().into()),
-        (None, true) => None,
-        (None, false) => Some(generate_token().into()),
-    };
+    let token = resolve_token(args.token.as_deref(), args.addr)?;
     let web_dir = args.web_dir.clone().or_else(default_web_dir);
     let Started { rt, state } = start(
         &cfg,
@@ -179,6 +174,19 @@ fn check_descriptor_limit(server: &pneumarm::config::ServerConfig) {
     }
 }
 
+/// The token commands need: `--token`, or generated on a non-loopback address, or none.
+pub(crate) fn resolve_token(
+    given: Option<&str>,
+    addr: SocketAddr,
+) -> Result<Option<Arc<str>>, CliError> {
+    Ok(match (given, addr.ip().is_loopback()) {
+        (Some(""), _) => return Err(CliError::usage("--token must not be empty")),
+        (Some(t), _) => Some(t.into()),
+        (None, true) => None,
+        (None, false) => Some(generate_token().into()),
+    })
+}
+
 /// A running control loop and the API state around it: what `serve` and `bench load` share.
 pub(crate) struct Started {
     /// The control thread.
@@ -284,8 +292,20 @@ impl Signals {
     }
 }
 
+/// Resolves at the first of SIGINT, SIGTERM and SIGHUP, logged (never if they cannot be
+/// installed): for servers without a control loop to make safe first (`replay`).
+pub(crate) async fn shutdown_signal() {
+    match Signals::new() {
+        Ok(s) => {
+            let name = s.recv().await;
+            tracing::info!("{name}: shutting down");
+        }
+        Err(_) => std::future::pending::<()>().await,
+    }
+}
+
 /// `web-dist/` next to the workspace, if the binary runs from a checkout; else `./web-dist`.
-fn default_web_dir() -> Option<PathBuf> {
+pub(crate) fn default_web_dir() -> Option<PathBuf> {
     let repo = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../web-dist"));
     if repo.is_dir() {
         return Some(repo);

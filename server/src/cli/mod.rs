@@ -11,6 +11,7 @@ pub mod can_nodes;
 pub mod config;
 pub mod error;
 pub mod export;
+pub mod http;
 pub mod ik;
 pub mod limits;
 pub mod replay;

@@ -7,12 +7,12 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::Context;
 use clap::Args;
 
 use super::CliError;
-use super::serve::{default_web_dir, listen, resolve_token, shutdown_signal};
-use crate::api::{self, AppState};
+use super::http;
+use super::serve::{default_web_dir, resolve_token};
+use crate::api::AppState;
 use crate::record::read::Recording;
 use crate::record::replay::Player;
 use crate::runtime::RuntimeHandle;
@@ -65,19 +65,12 @@ pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::usage(format!("--speed: {e}")))?;
     let player = Arc::new(player);
     state.replay = Some(player.clone());
-    let tokio_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("http")
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
-    let served = tokio_rt.block_on(async {
-        let (listener, local) = listen(args.addr).await?;
+    let file = args.file.display();
+    let duration_s = player.status().duration_s;
+    let announce = |local: SocketAddr| {
         println!("pneumarm listening on http://{local}");
         println!(
-            "replaying {} ({states} states, {:.1} s{})",
-            args.file.display(),
-            player.status().duration_s,
+            "replaying {file} ({states} states, {duration_s:.1} s{})",
             if truncated {
                 ", cut short: read to its last whole chunk"
             } else {
@@ -87,10 +80,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), CliError> {
         if let Some(t) = &token {
             println!("POST /api/replay needs the token: {t}");
         }
-        axum::serve(listener, api::app(state))
-            .with_graceful_shutdown(shutdown_signal())
-            .await
-            .context("http server")
-    });
-    served.map_err(CliError::Failed)
+    };
+    // No control loop, so nothing to make safe: the signal only stops the replay.
+    let make_safe = |name: &'static str| tracing::info!("{name}: shutting down");
+    http::serve_blocking(args.addr, state, announce, make_safe).map_err(CliError::Failed)
 }

@@ -10,14 +10,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
-use axum::serve::{ListenerExt, TapIo};
 use clap::Args;
 use pneumarm::config::ArmConfig;
 use std::time::Duration;
-use tokio::net::{TcpListener, TcpStream};
 
 use super::error::CliError;
-use crate::api::{self, AppState};
+use super::http;
+use crate::api::AppState;
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{MonotonicClock, WakeStats};
 use crate::runtime::planner::Planner;
@@ -81,19 +80,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
             .map_err(|e| CliError::usage(format!("--record: {e}")))?;
     }
     let recorder = state.recorder.clone();
-    let tokio_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("http")
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
-    let served = tokio_rt.block_on(async {
-        // Before the address goes out: a signal right after it is handled.
-        let signals = Signals::new().context("installing the signal handlers")?;
-        let (listener, local) = listen(args.addr).await?;
-        check_descriptor_limit(&cfg.server);
-        let state = state.bound_to(local);
-        // The first line on stdout is the address: tests and scripts read it.
+    let announce = |local: SocketAddr| {
         println!("pneumarm listening on http://{local}");
         if let Some(load) = args.plant.bus_load(cfg.n()) {
             println!("{load}");
@@ -108,31 +95,16 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
             web_dir = ?web_dir,
             "serving"
         );
-        let ws_down = state.shutdown.clone();
-        let rt = &rt;
-        let shutdown = async move {
-            let name = signals.recv().await;
-            tracing::info!("{name}: valves to the safe state");
-            let safe = tokio::task::block_in_place(|| rt.stop_loop(SAFE_STATE_WAIT));
-            if safe {
-                tracing::info!("{name}: valves in the safe state; the control loop has stopped");
-            } else {
-                tracing::error!("{name}: the safe state could not be confirmed");
-            }
-            tracing::info!(
-                "{name}: draining connections (at most {} s)",
-                api::limits::DRAIN_DEADLINE.as_secs_f64()
-            );
-            let _ = ws_down.send(true);
-        };
-        let left = serve_until(listener, state, shutdown).await;
-        if left == 0 {
-            tracing::info!("all connections drained");
+    };
+    let make_safe = |name: &'static str| {
+        tracing::info!("{name}: valves to the safe state");
+        if rt.stop_loop(SAFE_STATE_WAIT) {
+            tracing::info!("{name}: valves in the safe state; the control loop has stopped");
         } else {
-            tracing::warn!("{left} connections still open at the drain deadline: closed");
+            tracing::error!("{name}: the safe state could not be confirmed");
         }
-        anyhow::Ok(())
-    });
+    };
+    let served = http::serve_blocking(args.addr, state, announce, make_safe);
     // After the drain: the recording's summary (its last cycles, the loop stopped at the
     // signal with the valves safe), then the loop thread is joined and the process ends.
     recorder.stop_if_running();
@@ -144,36 +116,6 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
 /// How long a shutdown waits for the loop to apply the safe state itself before it applies it
 /// through the plant.
 const SAFE_STATE_WAIT: Duration = Duration::from_millis(30);
-
-/// Serves the API on `listener` with the connection limits of `state.cfg.server` until
-/// `shutdown`, then drains; returns the connections left open at the drain deadline.
-pub(crate) async fn serve_until(
-    listener: Listener,
-    state: AppState,
-    shutdown: impl std::future::Future<Output = ()>,
-) -> usize {
-    let opts = api::server::ServeOptions::new(&state.cfg.server);
-    let counts = std::sync::Arc::default();
-    api::server::serve(listener, api::app(state), opts, counts, shutdown).await
-}
-
-/// Warns when the process may open fewer files than the connection caps need (each connection
-/// is a descriptor; a full table would refuse even the e-stop's connection).
-fn check_descriptor_limit(server: &pneumarm::config::ServerConfig) {
-    #[cfg(target_os = "linux")]
-    {
-        let need = server.max_connections + api::limits::HEADROOM_CONNECTIONS + 64;
-        let soft = rustix::process::getrlimit(rustix::process::Resource::Nofile).current;
-        if let Some(soft) = soft
-            && soft < need as u64
-        {
-            tracing::warn!(
-                "the descriptor limit ({soft}) is below [server] max_connections + headroom + \
-                 64 = {need}: raise it (ulimit -n, LimitNOFILE=) or lower max_connections"
-            );
-        }
-    }
-}
 
 /// The token commands need: `--token`, or generated on a non-loopback address, or none.
 pub(crate) fn resolve_token(
@@ -231,79 +173,6 @@ pub(crate) fn start(
         start,
     );
     Ok(Started { rt, state })
-}
-
-/// The listener type [`listen`] gives.
-pub(crate) type Listener = TapIo<TcpListener, fn(&mut TcpStream)>;
-
-/// Listens on `addr` with `TCP_NODELAY` on every accepted connection: the server writes small
-/// WebSocket frames and a browser rarely answers, so with Nagle on a frame can wait for the
-/// delayed ACK of the previous one (tens of ms). Returns the listener and its real address.
-pub(crate) async fn listen(addr: SocketAddr) -> anyhow::Result<(Listener, SocketAddr)> {
-    let listener = TcpListener::bind(addr)
-        .await
-        .with_context(|| format!("cannot listen on {addr}"))?;
-    let local = listener.local_addr()?;
-    let nodelay: fn(&mut TcpStream) = |tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::warn!("cannot set TCP_NODELAY on a connection: {e}");
-        }
-    };
-    Ok((listener.tap_io(nodelay), local))
-}
-
-/// SIGINT, SIGTERM and SIGHUP, installed at once (elsewhere: Ctrl-C).
-struct Signals {
-    #[cfg(unix)]
-    handlers: [(tokio::signal::unix::Signal, &'static str); 3],
-}
-
-impl Signals {
-    fn new() -> std::io::Result<Self> {
-        #[cfg(unix)]
-        {
-            use tokio::signal::unix::{SignalKind, signal};
-            Ok(Self {
-                handlers: [
-                    (signal(SignalKind::interrupt())?, "SIGINT"),
-                    (signal(SignalKind::terminate())?, "SIGTERM"),
-                    (signal(SignalKind::hangup())?, "SIGHUP"),
-                ],
-            })
-        }
-        #[cfg(not(unix))]
-        Ok(Self {})
-    }
-
-    /// The name of the first signal to arrive.
-    async fn recv(mut self) -> &'static str {
-        #[cfg(unix)]
-        {
-            let [(a, na), (b, nb), (c, nc)] = &mut self.handlers;
-            tokio::select! {
-                _ = a.recv() => na,
-                _ = b.recv() => nb,
-                _ = c.recv() => nc,
-            }
-        }
-        #[cfg(not(unix))]
-        {
-            let _ = tokio::signal::ctrl_c().await;
-            "Ctrl-C"
-        }
-    }
-}
-
-/// Resolves at the first of SIGINT, SIGTERM and SIGHUP, logged (never if they cannot be
-/// installed): for servers without a control loop to make safe first (`replay`).
-pub(crate) async fn shutdown_signal() {
-    match Signals::new() {
-        Ok(s) => {
-            let name = s.recv().await;
-            tracing::info!("{name}: shutting down");
-        }
-        Err(_) => std::future::pending::<()>().await,
-    }
 }
 
 /// `web-dist/` next to the workspace, if the binary runs from a checkout; else `./web-dist`.

@@ -28,7 +28,8 @@ use super::load_clients::{self, ClientReport, ServerClock, Switches};
 use super::machine::{machine_load, other_qos_holders, steal_ticks, thread_cpu_ns};
 use super::median_p99;
 use crate::cli::error::CliError;
-use crate::cli::serve::{Started, listen, start};
+use crate::cli::http::{listen, serve_until};
+use crate::cli::serve::{Started, start};
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{WakeCounts, WakeStats};
 
@@ -407,7 +408,7 @@ pub fn measure(
     let stop = Arc::new(tokio::sync::Notify::new());
     let stop_server = stop.clone();
     let server = server_rt.spawn(async move {
-        let _ = crate::cli::serve::serve_until(listener, state.bound_to(addr), async move {
+        let _ = serve_until(listener, state.bound_to(addr), async move {
             stop_server.notified().await
         })
         .await;

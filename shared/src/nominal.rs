@@ -250,4 +250,23 @@ impl LimitFn for NominalModel {
             })
             .collect()
     }
+
+    /// The values exactly as [`LimitFn::qmax_rad`]; the Jacobian from the fit of the symmetric
+    /// limit in |τ| ([`LoadLimits::qmax_with_jacobian`], the same quantity up to the fit error),
+    /// 0 in the rows where the fixed ±q_max is the tighter limit.
+    fn qmax_with_jacobian(
+        &self,
+        q_rad: &[f64],
+    ) -> Option<(JointVec, crate::kinematics::JointMatrix)> {
+        let m = self.qmax_rad(q_rad)?;
+        let (xi, mut jac) = self.limits.qmax_with_jacobian(&self.chain, q_rad).ok()?;
+        for (i, (x, cap)) in xi.iter().zip(&self.qmax_rad).enumerate() {
+            if cap < x {
+                for j in 0..q_rad.len() {
+                    jac[(i, j)] = 0.0;
+                }
+            }
+        }
+        Some((m, jac))
+    }
 }

@@ -6,55 +6,34 @@
 //! ≥ 99 %.
 #![allow(clippy::unwrap_used)] // test helpers panic on purpose
 
-use pneumarm::JointVec;
 use pneumarm::config::ArmConfig;
-use pneumarm::ik::adaptive::{
-    AdaptiveOptions, ArmLimits, CappedArmLimits, LimitFn, solve_adaptive_attempt,
-};
-use pneumarm::kinematics::Chain;
-use pneumarm::limits::{LoadLimits, max_payload_kg};
+use pneumarm::ik::adaptive::{AdaptiveOptions, LimitFn, solve_adaptive_attempt};
+use pneumarm::limits::max_payload_kg;
+use pneumarm::nominal::NominalModel;
 use pneumarm::workspace::{Region, WorkspaceOptions, compute};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 const OFFSET_M: f64 = 3e-3;
 
-/// The arm of `cfg` with its limits, and its region.
+/// The arm of `cfg` (its current limits: the nominal model) and its region.
 struct Arm {
-    chain: Chain,
-    load: LoadLimits,
-    cap_rad: JointVec,
+    model: NominalModel,
     region: Region,
 }
 
 impl Arm {
     fn new(cfg: &ArmConfig) -> Self {
-        let mut arm = Self {
-            chain: cfg.chain().unwrap(),
-            load: LoadLimits::from_config(cfg).unwrap(),
-            cap_rad: cfg.qmax_rad(),
-            region: Region::default(),
-        };
-        arm.region = compute(&arm.chain, &arm.limits(), &WorkspaceOptions::default()).unwrap();
-        arm
-    }
-
-    /// The limits goals are solved in: ξ(q) inside the fixed ±q_max.
-    fn limits(&self) -> CappedArmLimits<'_> {
-        CappedArmLimits {
-            arm: ArmLimits {
-                limits: &self.load,
-                chain: &self.chain,
-            },
-            cap_rad: &self.cap_rad,
-        }
+        let model = NominalModel::from_config(cfg).unwrap();
+        let region = compute(model.chain(), &model, &WorkspaceOptions::default()).unwrap();
+        Self { model, region }
     }
 }
 
 /// (inner solved, inner tried, outer refused, outer tried).
 fn against_ik(cfg: &ArmConfig) -> (usize, usize, usize, usize) {
     let arm = Arm::new(cfg);
-    let (region, chain, lf) = (&arm.region, &arm.chain, arm.limits());
+    let (region, chain, lf) = (&arm.region, arm.model.chain(), &arm.model);
     assert!(region.area_m2 > 0.0);
     let opts = AdaptiveOptions::default();
     let mut counts = (0, 0, 0, 0);
@@ -68,11 +47,11 @@ fn against_ik(cfg: &ArmConfig) -> (usize, usize, usize, usize) {
         let clear = |x: [f64; 2]| region.boundary_distance_m(x) > 0.97 * OFFSET_M;
         if clear(inner) && region.contains(inner) {
             counts.1 += 1;
-            counts.0 += usize::from(solve_adaptive_attempt(chain, &lf, inner, &opts).is_ok());
+            counts.0 += usize::from(solve_adaptive_attempt(chain, lf, inner, &opts).is_ok());
         }
         if clear(outer) && !region.contains(outer) {
             counts.3 += 1;
-            counts.2 += usize::from(solve_adaptive_attempt(chain, &lf, outer, &opts).is_err());
+            counts.2 += usize::from(solve_adaptive_attempt(chain, lf, outer, &opts).is_err());
         }
     }
     counts
@@ -121,7 +100,8 @@ fn another_arm_agrees_with_the_ik() {
 fn random_poses_inside_their_limits_land_in_the_region() {
     let cfg = ArmConfig::builtin().unwrap();
     let arm = Arm::new(&cfg);
-    let (region, chain, lf, cap) = (&arm.region, &arm.chain, arm.limits(), &arm.cap_rad);
+    let (region, chain, lf) = (&arm.region, arm.model.chain(), &arm.model);
+    let cap = cfg.qmax_rad();
     let mut rng = StdRng::seed_from_u64(15);
     let mut unit = || ((rng.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64;
     let (mut poses, mut near, mut drawn) = (0usize, 0usize, 0usize);

@@ -5,7 +5,9 @@
 //! acceleration limits, checked against the current limits along the way). The loop receives
 //! finished plans ([`Plan`]) and only samples them.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
+
+use arc_swap::ArcSwap;
 
 use pneumarm::JointVec;
 use pneumarm::control::trajectory::{MotionLimits, Trajectory, TrajectoryError, joint_move};
@@ -79,7 +81,8 @@ impl From<TrajectoryError> for PlanError {
 
 /// Plans goals; shared by every API task (it is `Sync`), called on blocking threads.
 pub struct Planner {
-    model: NominalModel,
+    /// Swapped whole when the payload changes.
+    model: ArcSwap<NominalModel>,
     motion: MotionLimits,
     opts: AdaptiveOptions,
     teleop_warm: Mutex<Option<IkSolution>>,
@@ -90,16 +93,27 @@ impl Planner {
     /// `[control.motion]`.
     pub fn new(model: NominalModel, motion: MotionLimits) -> Self {
         Self {
-            model,
+            model: ArcSwap::from_pointee(model),
             motion,
             opts: AdaptiveOptions::default(),
             teleop_warm: Mutex::new(None),
         }
     }
 
-    /// The kinematic chain.
-    pub fn chain(&self) -> &Chain {
-        self.model.chain()
+    /// The kinematic chain (the same for every payload).
+    pub fn chain(&self) -> Chain {
+        self.model.load().chain().clone()
+    }
+
+    /// The nominal model planned with now.
+    pub fn model(&self) -> Arc<NominalModel> {
+        self.model.load_full()
+    }
+
+    /// Plans on `model` from now on (another payload, after the loop took it).
+    pub fn set_model(&self, model: Arc<NominalModel>) {
+        self.model.store(model);
+        self.end_teleop();
     }
 
     /// The speed and acceleration limits of moves (and the teleop tracker's speed).
@@ -109,7 +123,7 @@ impl Planner {
 
     /// The current limits at `q` ([`NominalModel::limits_rad`]), `[lo, hi]` rad.
     pub fn limits_rad(&self, q_rad: &[f64]) -> LimitPairs {
-        self.model.limits_rad(q_rad)
+        self.model.load().limits_rad(q_rad)
     }
 
     /// The adaptive IK solution for `target_m` (no motion): self-consistent with the limits,
@@ -125,7 +139,8 @@ impl Planner {
         target_m: [f64; 2],
         warm: Option<&IkSolution>,
     ) -> Result<IkSolution, PlanError> {
-        let (chain, lf) = (self.model.chain(), &self.model);
+        let model = self.model.load_full();
+        let (chain, lf) = (model.chain(), &*model);
         let warm = warm
             .and_then(|w| continue_from(chain, lf, target_m, &w.q_rad, w.lambda, &self.opts).ok());
         let result = match warm {
@@ -155,7 +170,8 @@ impl Planner {
         duration_s: Option<f64>,
         q_ref_rad: &[f64],
     ) -> Result<Plan, PlanError> {
-        let n = self.model.n();
+        let model = self.model.load_full();
+        let n = model.n();
         if q_goal_rad.len() != n {
             return Err(PlanError::Invalid(format!(
                 "q_rad has {} values; the arm has {n} joints",
@@ -178,7 +194,7 @@ impl Planner {
             )));
         }
         // The controllers keep their own margin inside the limits; the path only has to stay in.
-        let fastest = joint_move(&self.model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
+        let fastest = joint_move(&model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
         let shortest_s = fastest.duration_s();
         let want_s = duration_s
             .map_or(shortest_s, |d| d.max(shortest_s))
@@ -190,7 +206,7 @@ impl Planner {
                 max_velocity_rad_s: self.motion.max_velocity_rad_s / k,
                 max_acceleration_rad_s2: self.motion.max_acceleration_rad_s2 / (k * k),
             };
-            joint_move(&self.model, q_ref_rad, q_goal_rad, slower, 0.0)?
+            joint_move(&model, q_ref_rad, q_goal_rad, slower, 0.0)?
         } else {
             fastest
         };

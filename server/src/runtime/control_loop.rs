@@ -345,7 +345,7 @@ impl ControlLoop {
     }
 
     /// Carries another payload: refused while moving, and where the measured pose would leave
-    /// the new limits (joint named); else the limits, the controllers (taking over bumplessly
+    /// the new current limits or cannot be held with it at all (joint named); else the limits, the controllers (taking over bumplessly
     /// from the last command) and the plant change together, the reference is clamped into the
     /// new limits and clients are told to fetch the new workspace.
     fn set_payload(&mut self, change: super::PayloadChange, now_s: f64) -> Result<(), Refusal> {
@@ -353,7 +353,10 @@ impl ControlLoop {
         if matches!(mode, Mode::Moving | Mode::Teleop) {
             return Err(Refusal::Moving(mode));
         }
-        let limits = change.model.limits_rad(&self.meas.q_rad);
+        let limits = change
+            .model
+            .current_limits_rad(&self.meas.q_rad)
+            .map_err(Refusal::Unholdable)?;
         if let Some((i, (q, [lo, hi]))) = self
             .meas
             .q_rad
@@ -549,7 +552,7 @@ impl ControlLoop {
 /// The fixed-rate thread body: absolute deadlines `t_k = t_0 + k·period`; an overrun starts the
 /// next cycle at once and re-bases the deadlines (no burst catch-up).
 pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &AtomicBool) {
-    raise_priority();
+    super::qos::raise_priority("control thread");
     let period_s = period.as_secs_f64();
     let mut deadline = clock.now();
     let mut last_start: Option<Duration> = None;
@@ -594,28 +597,4 @@ pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &At
         }
     }
     core.shutdown();
-}
-
-/// Asks the OS for a real-time (FIFO, mid-range) priority for this thread: on a busy machine a
-/// normal thread is preempted for milliseconds. Without the privilege the loop runs as is.
-fn raise_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        use thread_priority::unix::{
-            RealtimeThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
-            thread_native_id,
-        };
-        use thread_priority::{ThreadPriority, ThreadPriorityValue};
-        let Ok(value) = ThreadPriorityValue::try_from(50u8) else {
-            return;
-        };
-        match set_thread_priority_and_policy(
-            thread_native_id(),
-            ThreadPriority::Crossplatform(value),
-            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-        ) {
-            Ok(()) => tracing::info!("control thread runs at real-time priority (SCHED_FIFO)"),
-            Err(e) => tracing::warn!("control thread keeps normal priority: {e:?}"),
-        }
-    }
 }

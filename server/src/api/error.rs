@@ -65,6 +65,39 @@ impl ApiError {
         )
     }
 
+    /// 413 `payload_too_large`: a body over [`super::limits::BODY_LIMIT_BYTES`].
+    pub fn payload_too_large() -> Self {
+        Self::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            ErrorCode::PayloadTooLarge,
+            format!(
+                "request bodies are limited to {} bytes",
+                super::limits::BODY_LIMIT_BYTES
+            ),
+        )
+    }
+
+    /// 429 `rate_limited`: the connection sent more than `per_s` commands a second.
+    pub fn rate_limited(per_s: f64) -> Self {
+        Self::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            ErrorCode::RateLimited,
+            format!(
+                "more than {per_s} commands a second on this connection ([server] commands_per_s); \
+                 stop and e-stop are never limited"
+            ),
+        )
+    }
+
+    /// 503 `too_many_connections`: the connection or WebSocket client cap is reached.
+    pub fn too_many_connections(message: impl Into<String>) -> Self {
+        Self::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            ErrorCode::TooManyConnections,
+            message,
+        )
+    }
+
     /// 500 `internal`.
     pub fn internal(message: impl Into<String>) -> Self {
         Self::new(

@@ -1,6 +1,7 @@
 //! `pneumarm serve`: the control loop on a plant (simulated by default) behind the REST and
 //! WebSocket API and the console. Binds loopback by default; on any other address commands need
-//! a token. Ctrl-C puts the valves into the safe state first, then stops.
+//! a token. SIGINT, SIGTERM and SIGHUP put the valves into the safe state first, then drain the
+//! connections for at most 2 s, then the process exits.
 
 use std::hash::{BuildHasher, Hasher};
 use std::net::SocketAddr;
@@ -9,13 +10,13 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::Context;
-use axum::serve::{ListenerExt, TapIo};
 use clap::Args;
 use pneumarm::config::ArmConfig;
-use tokio::net::{TcpListener, TcpStream};
+use std::time::Duration;
 
 use super::error::CliError;
-use crate::api::{self, AppState};
+use super::http;
+use crate::api::AppState;
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{MonotonicClock, WakeStats};
 use crate::runtime::payload::Payloads;
@@ -80,15 +81,7 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
             .map_err(|e| CliError::usage(format!("--record: {e}")))?;
     }
     let recorder = state.recorder.clone();
-    let tokio_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("http")
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
-    let served = tokio_rt.block_on(async {
-        let (listener, local) = listen(args.addr).await?;
-        // The first line on stdout is the address: tests and scripts read it.
+    let announce = |local: SocketAddr| {
         println!("pneumarm listening on http://{local}");
         if let Some(load) = args.plant.bus_load(cfg.n()) {
             println!("{load}");
@@ -103,18 +96,27 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
             web_dir = ?web_dir,
             "serving"
         );
-        axum::serve(listener, api::app(state))
-            .with_graceful_shutdown(shutdown_signal())
-            .await
-            .context("http server")
-    });
-    // The recording's summary first (its last cycles), then the valves to the safe state (the
-    // loop's last act), then the process ends.
+    };
+    let make_safe = |name: &'static str| {
+        tracing::info!("{name}: valves to the safe state");
+        if rt.stop_loop(SAFE_STATE_WAIT) {
+            tracing::info!("{name}: valves in the safe state; the control loop has stopped");
+        } else {
+            tracing::error!("{name}: the safe state could not be confirmed");
+        }
+    };
+    let served = http::serve_blocking(args.addr, state, announce, make_safe);
+    // After the drain: the recording's summary (its last cycles, the loop stopped at the
+    // signal with the valves safe), then the loop thread is joined and the process ends.
     recorder.stop_if_running();
     rt.shutdown();
     tracing::info!("stopped");
     served.map_err(CliError::Failed)
 }
+
+/// How long a shutdown waits for the loop to apply the safe state itself before it applies it
+/// through the plant.
+const SAFE_STATE_WAIT: Duration = Duration::from_millis(30);
 
 /// The token commands need: `--token`, or generated on a non-loopback address, or none.
 pub(crate) fn resolve_token(
@@ -174,49 +176,6 @@ pub(crate) fn start(
     state.payloads = Arc::new(Payloads::new(cfg, plant.model_controllers()));
     crate::api::commands::warm_workspace(state.payloads.clone(), cfg.masses.payload_kg);
     Ok(Started { rt, state })
-}
-
-/// The listener type [`listen`] gives.
-pub(crate) type Listener = TapIo<TcpListener, fn(&mut TcpStream)>;
-
-/// Listens on `addr` with `TCP_NODELAY` on every accepted connection: the server writes small
-/// WebSocket frames and a browser rarely answers, so with Nagle on a frame can wait for the
-/// delayed ACK of the previous one (tens of ms). Returns the listener and its real address.
-pub(crate) async fn listen(addr: SocketAddr) -> anyhow::Result<(Listener, SocketAddr)> {
-    let listener = TcpListener::bind(addr)
-        .await
-        .with_context(|| format!("cannot listen on {addr}"))?;
-    let local = listener.local_addr()?;
-    let nodelay: fn(&mut TcpStream) = |tcp| {
-        if let Err(e) = tcp.set_nodelay(true) {
-            tracing::warn!("cannot set TCP_NODELAY on a connection: {e}");
-        }
-    };
-    Ok((listener.tap_io(nodelay), local))
-}
-
-pub(crate) async fn shutdown_signal() {
-    let ctrl_c = async {
-        if tokio::signal::ctrl_c().await.is_err() {
-            std::future::pending::<()>().await;
-        }
-    };
-    #[cfg(unix)]
-    let term = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(_) => std::future::pending::<()>().await,
-        }
-    };
-    #[cfg(not(unix))]
-    let term = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => {},
-        _ = term => {},
-    }
-    tracing::info!("shutting down: valves to the safe state");
 }
 
 /// `web-dist/` next to the workspace, if the binary runs from a checkout; else `./web-dist`.

@@ -57,6 +57,8 @@ pub(crate) struct LoopIo {
     pub history: SharedRing,
     /// Active faults.
     pub faults: FaultCell,
+    /// The watchdog's and the relay's alarms.
+    pub alarms: Arc<super::watchdog::Alarms>,
     /// Every cycle's snapshot, while a recording runs.
     pub record: Arc<RecordTap>,
 }
@@ -92,6 +94,7 @@ pub struct ControlLoop {
     outbox: Outbox,
     history: HistoryWriter,
     faults: FaultCell,
+    alarms: Arc<super::watchdog::Alarms>,
     record: Arc<RecordTap>,
     seq: u64,
     replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
@@ -137,6 +140,7 @@ impl ControlLoop {
             outbox: io.outbox,
             history: HistoryWriter::new(io.history),
             faults: io.faults,
+            alarms: io.alarms,
             record: io.record,
             seq: 0,
             replies: ArrayVec::new(),
@@ -165,6 +169,14 @@ impl ControlLoop {
 
     /// One cycle at `now_s`, `dt_s` after the previous one.
     pub fn cycle(&mut self, now_s: f64, dt_s: f64) {
+        if self.alarms.take_stall() {
+            let message = "the control loop stalled; the watchdog put the valves in the safe state";
+            self.raise_fault(now_s, ErrorCode::LoopStalled, message);
+        }
+        if self.alarms.take_relay_panic() {
+            let message = "the loop's relay thread panicked; events or replies may have been lost";
+            self.raise_fault(now_s, ErrorCode::RelayPanic, message);
+        }
         if let Err(e) = self.sense(dt_s) {
             self.raise_fault(now_s, ErrorCode::Plant, &e.to_string());
         }
@@ -515,6 +527,19 @@ impl ControlLoop {
         }));
     }
 
+    /// After a panic in a cycle: latch `fault` (valves to the safe state) and publish it. The
+    /// loop's own state may be inconsistent; only the supervisor, the plant and the cells are
+    /// touched.
+    pub fn fail(&mut self, now_s: f64, code: ErrorCode, message: &str) {
+        self.raise_fault(now_s, code, message);
+        self.outbox.flush();
+        let mode = self.sup.mode();
+        self.state.publish(|s| {
+            s.mode = mode;
+            s.time_s = now_s;
+        });
+    }
+
     /// Final act: valves to the safe state (graceful shutdown).
     pub fn shutdown(&mut self) {
         if let Err(e) = self.plant.safe_state(self.safe_state) {
@@ -544,7 +569,25 @@ pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &At
             None => period_s,
         };
         last_start = Some(start);
-        core.cycle(start.as_secs_f64(), dt_s);
+        let now_s = start.as_secs_f64();
+        let cycled =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| core.cycle(now_s, dt_s)));
+        if cycled.is_err() {
+            // The panic message went to stderr through the panic hook. The thread ends here;
+            // the watchdog sees it end and applies the safe state through the plant as well.
+            let message = "the control loop panicked; restart the server";
+            let failed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                core.fail(now_s, ErrorCode::LoopPanic, message)
+            }));
+            if failed.is_err() {
+                tracing::error!("the control loop panicked, and again while latching the fault");
+            } else {
+                tracing::error!(
+                    "the control loop panicked: valves in the safe state, fault latched"
+                );
+            }
+            return;
+        }
         deadline += period;
         let now = clock.now();
         if now > deadline {

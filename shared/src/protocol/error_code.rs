@@ -46,8 +46,10 @@ pub enum ErrorCode {
     PayloadTooLarge,
     /// 408: the request took longer than the server waits.
     RequestTimeout,
-    /// 503: the server's connection cap is reached.
+    /// 503: the server's connection or WebSocket client cap is reached.
     TooManyConnections,
+    /// 503: as many `GET /api/history` answers as allowed are being built.
+    HistoryBusy,
     /// 429: the connection sends commands faster than its rate limit.
     RateLimited,
     /// 409: the command needs the operator lease.
@@ -73,6 +75,14 @@ pub enum ErrorCode {
     PlantReset,
     /// The plant failed to apply the safe state.
     SafeState,
+    /// The control loop panicked; the valves are in the safe state and the loop has ended.
+    LoopPanic,
+    /// The control loop stalled; the watchdog put the valves in the safe state.
+    LoopStalled,
+    /// The control thread ended unexpectedly; the watchdog put the valves in the safe state.
+    LoopDead,
+    /// The loop's relay thread panicked delivering an event or a reply.
+    RelayPanic,
     /// CAN: a node's heartbeat stopped.
     CanHeartbeatLost,
     /// CAN: a node left the operational state (reset, stop, reboot).
@@ -99,7 +109,7 @@ pub enum ErrorCode {
 
 impl ErrorCode {
     /// Every code, in declaration order (for documentation checks and tests).
-    pub const ALL: [ErrorCode; 41] = [
+    pub const ALL: [ErrorCode; 46] = [
         Self::BadJson,
         Self::BadBody,
         Self::Invalid,
@@ -118,6 +128,7 @@ impl ErrorCode {
         Self::PayloadTooLarge,
         Self::RequestTimeout,
         Self::TooManyConnections,
+        Self::HistoryBusy,
         Self::RateLimited,
         Self::LeaseRequired,
         Self::LeaseHeld,
@@ -130,6 +141,10 @@ impl ErrorCode {
         Self::Plant,
         Self::PlantReset,
         Self::SafeState,
+        Self::LoopPanic,
+        Self::LoopStalled,
+        Self::LoopDead,
+        Self::RelayPanic,
         Self::CanHeartbeatLost,
         Self::CanNodeState,
         Self::CanStartupTimeout,
@@ -164,6 +179,7 @@ impl ErrorCode {
             Self::PayloadTooLarge => "payload_too_large",
             Self::RequestTimeout => "request_timeout",
             Self::TooManyConnections => "too_many_connections",
+            Self::HistoryBusy => "history_busy",
             Self::RateLimited => "rate_limited",
             Self::LeaseRequired => "lease_required",
             Self::LeaseHeld => "lease_held",
@@ -176,6 +192,10 @@ impl ErrorCode {
             Self::Plant => "plant",
             Self::PlantReset => "plant_reset",
             Self::SafeState => "safe_state",
+            Self::LoopPanic => "loop_panic",
+            Self::LoopStalled => "loop_stalled",
+            Self::LoopDead => "loop_dead",
+            Self::RelayPanic => "relay_panic",
             Self::CanHeartbeatLost => "can_heartbeat_lost",
             Self::CanNodeState => "can_node_state",
             Self::CanStartupTimeout => "can_startup_timeout",

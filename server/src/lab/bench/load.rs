@@ -27,9 +27,9 @@ use pneumarm::config::ArmConfig;
 use super::load_clients::{self, ClientReport, ServerClock, Switches};
 use super::machine::{machine_load, other_qos_holders, steal_ticks, thread_cpu_ns};
 use super::median_p99;
-use crate::api;
 use crate::cli::error::CliError;
-use crate::cli::serve::{Started, listen, start};
+use crate::cli::http::{listen, serve_until};
+use crate::cli::serve::{Started, start};
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{WakeCounts, WakeStats};
 
@@ -408,9 +408,10 @@ pub fn measure(
     let stop = Arc::new(tokio::sync::Notify::new());
     let stop_server = stop.clone();
     let server = server_rt.spawn(async move {
-        let _ = axum::serve(listener, api::app(state))
-            .with_graceful_shutdown(async move { stop_server.notified().await })
-            .await;
+        let _ = serve_until(listener, state.bound_to(addr), async move {
+            stop_server.notified().await
+        })
+        .await;
     });
 
     let url = format!("ws://{addr}/ws");

@@ -59,8 +59,11 @@ fn reach(addr: std::net::SocketAddr, g: [f64; 2]) -> (f64, f64) {
 fn a_goal_is_reached_over_can_as_in_process_and_a_dead_heartbeat_faults() {
     let g = goal();
     // The same arm in-process: the reference.
-    let (_ref_srv, ref_addr) = serve(&["--plant", ARM]);
+    let (ref_srv, ref_addr) = serve(&["--plant", ARM]);
     let (t_ref, e_ref) = reach(ref_addr, g);
+    // Stopped before the CAN pair starts: each loop spins at real-time priority before its
+    // deadlines, and three such threads on a 2-core machine starve one another.
+    drop(ref_srv);
 
     let (a, b) = (free_port(), free_port());
     let nodes = spawn(pneumarm(&[

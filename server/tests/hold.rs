@@ -47,8 +47,8 @@ const TARGET_MEAN_M: f64 = 0.5e-3;
 const TARGET_MAX_M: f64 = 2.0e-3;
 /// Regression bounds per path (in-process, over CAN): the worst goal's mean and max true tool
 /// error, m, about 20 % above the figures measured on the default truth plant.
-const BOUND_MEAN_M: [f64; 2] = [7.5e-3, 7.0e-3];
-const BOUND_MAX_M: [f64; 2] = [12.0e-3, 20.0e-3];
+const BOUND_MEAN_M: [f64; 2] = [3.3e-3, 5.3e-3];
+const BOUND_MAX_M: [f64; 2] = [11.5e-3, 13.5e-3];
 
 type Truth = Arc<Mutex<JointVec>>;
 

@@ -161,14 +161,14 @@ fn stop_holds_the_measured_position_latched() {
     let cfg = cfg();
     let (mut core, h) = build(&cfg);
     let mut t = 0.0;
-    mid_move(&mut core, &h, &mut t, 0.4);
+    mid_move(&mut core, &h, &mut t, 0.35);
     assert_eq!(
         answer(&mut core, &h, &mut t, CommandKind::Stop),
         Ok(Mode::Stopped)
     );
     let s = h.snapshot();
     assert!(
-        s.q_rad[0] > 0.01 && s.q_rad[0] < 0.39,
+        s.q_rad[0] > 0.01 && s.q_rad[0] < 0.34,
         "stopped mid-move: {}",
         s.q_rad[0]
     );

@@ -138,7 +138,9 @@ pub struct ControlConfig {
     /// Loop rate in Hz.
     #[serde(default = "default_rate_hz")]
     pub rate_hz: f64,
-    /// References are kept this far inside the current joint limits, degrees.
+    /// The current joint limits (`NominalModel::current_limits_rad`) keep this far inside the
+    /// load-dependent ones, degrees: every goal, path and reference, so the muscles keep some
+    /// torque in hand.
     #[serde(default = "default_reference_margin_deg")]
     pub reference_margin_deg: f64,
     /// The loop sleeps until this long before each deadline and busy-waits the rest, µs (the

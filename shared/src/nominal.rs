@@ -38,6 +38,7 @@ pub struct NominalModel {
     // Shared: a clone (one per controller, the planner) does not copy or refit it.
     limits: Arc<LoadLimits>,
     qmax_rad: JointVec,
+    margin_rad: f64,
 }
 
 impl NominalModel {
@@ -49,6 +50,7 @@ impl NominalModel {
             joint: JointModel::from_config(cfg)?,
             limits: Arc::new(LoadLimits::from_config(cfg)?),
             qmax_rad: cfg.qmax_rad(),
+            margin_rad: cfg.control.reference_margin_deg.to_radians(),
         })
     }
 
@@ -212,10 +214,12 @@ impl NominalModel {
     /// **The current limits** at q, `[−q_max,i, q_max,i]` rad per joint: the symmetric
     /// load-dependent limit of the torque each joint needs at q, q_max,i = min(−θ_lo, θ_hi) of
     /// its feasible interval (eq. 17; [`LoadLimits::limits_rad`] gives the interval), inside the
-    /// fixed design range ±q_max (`limits.qmax_deg`); an error naming the joint where the muscles
-    /// cannot hold q at all or the interval excludes 0. The one definition: the IK and the
-    /// reachable workspace (through [`LimitFn`]), the planner, the trajectory checks, the
-    /// payload check and the controllers' clamp all call it.
+    /// fixed design range ±q_max (`limits.qmax_deg`), less `control.reference_margin_deg` (never
+    /// below 0): the margin keeps some torque in hand at every pose a motion may reach. An error
+    /// names the joint where the muscles cannot hold q at all or the interval excludes 0. The one
+    /// definition: the IK and the reachable workspace (through [`LimitFn`]), the planner, the
+    /// trajectory checks, the payload check and the controllers' clamp all call it, so a goal
+    /// the IK accepts is one the controllers track.
     pub fn current_limits_rad(&self, q_rad: &[f64]) -> Result<LimitPairs, LimitError> {
         let tau = self.limits.torques_nm(&self.chain, q_rad)?;
         tau.iter()
@@ -224,6 +228,7 @@ impl NominalModel {
             .map(|(i, (&torque_nm, cap))| {
                 let interval = self.limits.limit_for_torque_rad(i, torque_nm)?;
                 let m = symmetric_limit_rad(i, torque_nm, interval)?.min(*cap);
+                let m = (m - self.margin_rad).max(0.0);
                 Ok([-m, m])
             })
             .collect()

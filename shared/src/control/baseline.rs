@@ -13,7 +13,6 @@ use crate::{JointVec, PressureVec};
 pub struct BaselineController {
     model: NominalModel,
     gains: BaselineGains,
-    margin_rad: f64,
     bias_pa: f64,
     integral_pa: JointVec,
     fade: FadingOffset,
@@ -26,7 +25,6 @@ impl BaselineController {
         let n = model.n();
         Self {
             bias_pa: 0.5 * model.p_max_pa(),
-            margin_rad: cfg.reference_margin_deg.to_radians(),
             gains: cfg.baseline,
             integral_pa: std::iter::repeat_n(0.0, n).collect(),
             fade: FadingOffset::default(),
@@ -53,7 +51,7 @@ impl BaselineController {
 
 impl Controller for BaselineController {
     fn step(&mut self, dt_s: f64, meas: &Measurement, reference: &Reference) -> PressureCommand {
-        let q_ref = clamp_reference(&self.model, self.margin_rad, &reference.q_rad);
+        let q_ref = clamp_reference(&self.model, &reference.q_rad);
         let p_max = self.model.p_max_pa();
         let mut out = PressureVec::new();
         let rate: crate::JointVec = self
@@ -83,7 +81,7 @@ impl Controller for BaselineController {
     }
 
     fn take_over(&mut self, meas: &Measurement, reference: &Reference, last: &PressureCommand) {
-        let q_ref = clamp_reference(&self.model, self.margin_rad, &reference.q_rad);
+        let q_ref = clamp_reference(&self.model, &reference.q_rad);
         let mut offsets = PressureVec::new();
         self.rate.reset(&meas.q_rad, &meas.qd_rad_s);
         let rate = &meas.qd_rad_s;

@@ -91,20 +91,14 @@ impl RateFilter {
 /// Time constant of the fading offset that makes a switch bumpless, s.
 pub const BUMPLESS_FADE_S: f64 = 0.2;
 
-/// Clamps each reference angle inside the limits at the reference, less `margin_rad`.
-pub fn clamp_reference(model: &NominalModel, margin_rad: f64, q_ref: &[f64]) -> JointVec {
+/// Clamps each reference angle inside the current limits at the reference
+/// ([`NominalModel::limits_rad`], which already keep the reference margin).
+pub fn clamp_reference(model: &NominalModel, q_ref: &[f64]) -> JointVec {
     let limits = model.limits_rad(q_ref);
     q_ref
         .iter()
         .zip(&limits)
-        .map(|(&q, &[lo, hi])| {
-            let (lo, hi) = (lo + margin_rad, hi - margin_rad);
-            if lo <= hi {
-                q.clamp(lo, hi)
-            } else {
-                0.5 * (lo + hi)
-            }
-        })
+        .map(|(&q, &[lo, hi])| q.clamp(lo, hi))
         .collect()
 }
 

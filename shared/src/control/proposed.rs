@@ -296,7 +296,6 @@ pub struct ProposedController {
     model: NominalModel,
     gains: ProposedGains,
     features: Features,
-    margin_rad: f64,
     timing: ValveTiming,
     /// Slopes, net stiffness of the unloaded arm at q = 0, and its mass matrix (schedule off).
     fixed: arrayvec::ArrayVec<([f64; 2], f64), { crate::MAX_JOINTS }>,
@@ -346,7 +345,6 @@ impl ProposedController {
         Self {
             gains: cfg.proposed,
             features: Features::default(),
-            margin_rad: cfg.reference_margin_deg.to_radians(),
             timing: valves,
             design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, &[], None, t),
             fixed,
@@ -585,7 +583,7 @@ impl ProposedController {
 
 impl Controller for ProposedController {
     fn step(&mut self, dt_s: f64, meas: &Measurement, reference: &Reference) -> PressureCommand {
-        let q_ref = clamp_reference(&self.model, self.margin_rad, &reference.q_rad);
+        let q_ref = clamp_reference(&self.model, &reference.q_rad);
         self.refresh(&q_ref);
         let n = self.model.n();
         let alpha = 1.0 - (-dt_s / self.timing.mean_lag_s().max(1e-4)).exp();
@@ -651,7 +649,7 @@ impl Controller for ProposedController {
     }
 
     fn take_over(&mut self, meas: &Measurement, reference: &Reference, last: &PressureCommand) {
-        let q_ref = clamp_reference(&self.model, self.margin_rad, &reference.q_rad);
+        let q_ref = clamp_reference(&self.model, &reference.q_rad);
         self.cached_ref.clear();
         self.refresh(&q_ref);
         let n = self.model.n();

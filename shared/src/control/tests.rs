@@ -86,8 +86,7 @@ fn integrators_do_not_wind_up_while_saturated() {
     );
     // The integrator holds only what reaching saturation took: u = P_bias, with the error to
     // the reference as clamped into the current limits.
-    let margin_rad = cfg.control.reference_margin_deg.to_radians();
-    let error_rad = clamp_reference(&model, margin_rad, &far.q_rad)[0] + 0.4;
+    let error_rad = clamp_reference(&model, &far.q_rad)[0] + 0.4;
     let u = gains.kp_pa_per_rad * error_rad + b_int;
     assert!(
         (u - 0.5 * model.p_max_pa()).abs() < 0.01 * model.p_max_pa(),
@@ -140,15 +139,14 @@ fn schedule_and_gains_move_the_right_muscle() {
 
 #[test]
 fn references_are_clamped_inside_the_limits() {
-    let (cfg, model) = setup();
-    let margin = cfg.control.reference_margin_deg.to_radians();
+    let (_, model) = setup();
     let wanted = [1.5, -1.5, 0.0, 0.1, 0.0, 0.0];
-    let clamped = clamp_reference(&model, margin, &wanted);
+    let clamped = clamp_reference(&model, &wanted);
     // The limits in force are those at the wanted pose (the fixed ones where it cannot be held).
     let lim = model.limits_rad(&wanted);
     assert!(lim[0][1] < 1.0 && lim[1][0] > -1.0);
-    assert!((clamped[0] - (lim[0][1] - margin)).abs() < 1e-12);
-    assert!((clamped[1] - (lim[1][0] + margin)).abs() < 1e-12);
+    assert!((clamped[0] - lim[0][1]).abs() < 1e-12);
+    assert!((clamped[1] - lim[1][0]).abs() < 1e-12);
     assert_eq!(clamped[3], 0.1);
 }
 

@@ -194,9 +194,9 @@ fn build_controller(
     })
 }
 
-/// Why a step cannot be run: its start or target lies outside the current limits (less the
-/// reference margin), or no pressure pair holds it.
-pub fn refusal(model: &NominalModel, margin_rad: f64, step: &StepSpec) -> Option<String> {
+/// Why a step cannot be run: its start or target lies outside the current limits (which keep
+/// the reference margin), or no pressure pair holds it.
+pub fn refusal(model: &NominalModel, step: &StepSpec) -> Option<String> {
     let (from, to) = Suite::poses_rad(step);
     let j = step.joint - 1;
     for (name, pose) in [("start", &from), ("target", &to)] {
@@ -205,14 +205,13 @@ pub fn refusal(model: &NominalModel, margin_rad: f64, step: &StepSpec) -> Option
             Err(e) => return Some(format!("{name} pose cannot be held: {e}")),
         };
         let q = pose[j];
-        if q < lo + margin_rad || q > hi - margin_rad {
+        if q < lo || q > hi {
             return Some(format!(
-                "{name} {:.2}° of joint {} lies outside its current limits [{:.2}°, {:.2}°] less the {:.2}° margin",
+                "{name} {:.2}° of joint {} lies outside its current limits [{:.2}°, {:.2}°]",
                 q.to_degrees(),
                 step.joint,
                 lo.to_degrees(),
                 hi.to_degrees(),
-                margin_rad.to_degrees()
             ));
         }
     }
@@ -229,8 +228,7 @@ pub fn run_step(
     seed: u64,
     opts: &RunOptions,
 ) -> Result<StepOutcome, ExperimentError> {
-    let margin = cfg.control.reference_margin_deg.to_radians();
-    if let Some(reason) = refusal(model, margin, step) {
+    if let Some(reason) = refusal(model, step) {
         return Ok(StepOutcome::Refused { reason });
     }
     let sim_opts = SimOptions {

@@ -50,6 +50,46 @@ fn clients_in_a_child_process_and_in_a_thread_all_get_states() {
 }
 
 #[test]
+fn foxglove_subscribers_receive_states_and_the_summary_compares_values() {
+    let out = bench(&["--clients", "0", "--foxglove", "0,2"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!stdout.contains("failed"), "{stdout}");
+    let rows: Vec<Vec<&str>> = stdout
+        .lines()
+        .skip_while(|l| !l.trim_start().starts_with("mode"))
+        .skip(1)
+        .take(2)
+        .map(|l| l.split_whitespace().collect())
+        .collect();
+    let header: Vec<&str> = stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("mode"))
+        .unwrap()
+        .split_whitespace()
+        .collect();
+    let col =
+        |row: &[&str], name: &str| row[header.iter().position(|h| *h == name).unwrap()].to_string();
+    assert_eq!(
+        (col(&rows[0], "fox"), col(&rows[0], "fox_hz")),
+        ("0".into(), "-".into())
+    );
+    assert_eq!(col(&rows[1], "fox"), "2");
+    // Decimated to [server] foxglove_rate_hz (60): flowing, and not above it.
+    let hz: f64 = col(&rows[1], "fox_hz").parse().unwrap();
+    assert!((10.0..=70.0).contains(&hz), "{hz} state frames/s\n{stdout}");
+    assert!(
+        stdout.contains("median err_p99_us, 0 clients: record off, foxglove 0:")
+            && stdout.contains("record off, foxglove 2:"),
+        "{stdout}"
+    );
+}
+
+#[test]
 fn the_qos_setting_is_a_column_and_bad_values_are_usage_errors() {
     let out = bench(&["--clients", "0", "--cpu-latency-qos-us", "off"]);
     assert!(out.status.success());

@@ -10,6 +10,13 @@
 //!   that produced it), both on the loop's clock. It includes the state's age in the latest-value
 //!   channel when the client's timer fired (0 to 1 loop period) and the transport.
 //!
+//! - with `--foxglove N`, what N `/foxglove` subscribers of every channel received: state
+//!   frames per subscriber and second, their latency p99;
+//! - with `--record on`, what the recording holds: seconds, cycles missing, cycles dropped.
+//!
+//! Rows repeated (`--repeat`) with `--record off,on` or `--foxglove 0,N` are interleaved, and a
+//! summary compares the medians of their p99 period errors, value against value.
+//!
 //! Clients connect spread over the warm-up second, so their send timers have independent phases,
 //! as browsers that connect at different times do. Loopback only, bounded in time.
 
@@ -34,7 +41,7 @@ use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{WakeCounts, WakeStats};
 
 /// Longest measurement per row, s: the loop's history (60 s) must still hold all of it.
-const MAX_SECONDS: f64 = 58.0;
+const MAX_SECONDS: f64 = 59.0;
 /// Warm-up before each measurement (clients connect during its first 800 ms).
 const WARM_UP: Duration = Duration::from_secs(1);
 
@@ -47,7 +54,7 @@ pub struct LoadBenchArgs {
     /// State rate each client subscribes to, Hz.
     #[arg(long, default_value_t = 50.0)]
     pub client_rate_hz: f64,
-    /// Measured seconds per row (after 1 s of warm-up), at most 50.
+    /// Measured seconds per row (after 1 s of warm-up), at most 59.
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
     /// Plant backend.
@@ -74,6 +81,10 @@ pub struct LoadBenchArgs {
     /// per value, interleaved; a recorded row checks its file holds every cycle).
     #[arg(long, value_delimiter = ',', default_value = "off")]
     pub record: Vec<RecordRow>,
+    /// Foxglove subscriber counts (each subscribes to every `/foxglove` channel), e.g. `0,20`
+    /// (each row is run once per value, interleaved).
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    pub foxglove: Vec<usize>,
     /// Runs every row this many times, interleaved (pairs of `--record off,on`).
     #[arg(long, default_value_t = 1)]
     pub repeat: usize,
@@ -127,6 +138,8 @@ pub enum SpinMode {
 pub struct LoadFigures {
     /// Clients connected.
     pub clients: usize,
+    /// Foxglove subscribers connected.
+    pub foxglove: usize,
     /// Period percentiles over the measurement.
     pub period: PeriodFigures,
     /// Overruns during the measurement.
@@ -221,6 +234,7 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         );
     }
     println!("{}", header());
+    let mut summary = Vec::new();
     let steal0 = steal_ticks();
     let t0 = Instant::now();
     let rows = modes
@@ -241,12 +255,25 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
         })?;
         for _ in 0..args.repeat.max(1) {
             for &rec in &args.record {
-                for &n in &args.clients {
-                    let f = measure(&row_cfg, args, n, rec == RecordRow::On)?;
-                    println!("{}", row(mode, spin, slice, qos, &f));
+                for &fox in &args.foxglove {
+                    for &n in &args.clients {
+                        let f = measure(&row_cfg, args, n, fox, rec == RecordRow::On)?;
+                        println!("{}", row(mode, spin, slice, qos, &f));
+                        let key = RowKey {
+                            mode,
+                            spin_us: spin,
+                            slice_us: slice,
+                            qos_us: qos,
+                            clients: n,
+                        };
+                        summary.push((key, rec, fox, f.period.error_p99_us));
+                    }
                 }
             }
         }
+    }
+    for line in compare(&summary) {
+        println!("{line}");
     }
     if let (Some(a), Some(b)) = (steal0, steal_ticks()) {
         // /proc/stat counts in USER_HZ (100 on Linux) ticks, summed over the CPUs.
@@ -274,6 +301,63 @@ pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// The settings of a row other than `--record` and `--foxglove`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RowKey {
+    mode: SpinMode,
+    spin_us: f64,
+    slice_us: f64,
+    qos_us: i64,
+    clients: usize,
+}
+
+/// For each row setting measured with more than one `--record` or `--foxglove` value: the
+/// median of the p99 period errors per value and how many rows each median is of.
+fn compare(rows: &[(RowKey, RecordRow, usize, f64)]) -> Vec<String> {
+    let mut keys: Vec<RowKey> = Vec::new();
+    for (k, ..) in rows {
+        if !keys.contains(k) {
+            keys.push(*k);
+        }
+    }
+    let mut out = Vec::new();
+    for key in keys {
+        let of_key: Vec<_> = rows.iter().filter(|r| r.0 == key).collect();
+        let mut values: Vec<(RecordRow, usize)> = Vec::new();
+        for r in &of_key {
+            if !values.contains(&(r.1, r.2)) {
+                values.push((r.1, r.2));
+            }
+        }
+        if values.len() < 2 {
+            continue;
+        }
+        let cells: Vec<String> = values
+            .iter()
+            .map(|&(rec, fox)| {
+                let mut errors: Vec<f64> = of_key
+                    .iter()
+                    .filter(|r| (r.1, r.2) == (rec, fox))
+                    .map(|r| r.3)
+                    .collect();
+                let n = errors.len();
+                let (median, _) = median_p99(&mut errors);
+                let rec = match rec {
+                    RecordRow::Off => "off",
+                    RecordRow::On => "on",
+                };
+                format!("record {rec}, foxglove {fox}: {median:.0} µs (of {n})")
+            })
+            .collect();
+        out.push(format!(
+            "median err_p99_us, {} clients: {}",
+            key.clients,
+            cells.join("; ")
+        ));
+    }
+    out
+}
+
 /// `off` or a non-negative µs count (`off` is the config's negative value).
 fn parse_qos(s: &str) -> Result<i64, String> {
     if s.eq_ignore_ascii_case("off") {
@@ -285,7 +369,7 @@ fn parse_qos(s: &str) -> Result<i64, String> {
 }
 
 /// Columns of a row: name and width.
-const COLUMNS: [(&str, usize); 25] = [
+const COLUMNS: [(&str, usize); 28] = [
     ("mode", 8),
     ("spin_us", 7),
     ("slice_us", 8),
@@ -308,6 +392,9 @@ const COLUMNS: [(&str, usize); 25] = [
     ("lat50_ms", 8),
     ("lat99_ms", 8),
     ("latmax_ms", 9),
+    ("fox", 3),
+    ("fox_hz", 6),
+    ("fox_lat99", 9),
     ("rec_s", 5),
     ("rec_miss", 8),
     ("rec_drop", 8),
@@ -351,6 +438,21 @@ fn row(mode: SpinMode, spin: f64, slice: f64, qos: i64, f: &LoadFigures) -> Stri
         format!("{:.2}", c.latency_p50_ms),
         format!("{:.2}", c.latency_p99_ms),
         format!("{:.2}", c.latency_max_ms),
+        f.foxglove.to_string(),
+        if f.foxglove == 0 {
+            "-".into()
+        } else {
+            // State frames per subscriber and second.
+            format!(
+                "{:.1}",
+                c.foxglove.states as f64 / f.foxglove as f64 / f.seconds
+            )
+        },
+        if f.foxglove == 0 {
+            "-".into()
+        } else {
+            format!("{:.2}", c.foxglove.latency_p99_ms)
+        },
         f.record.map_or("-".into(), |r| format!("{:.1}", r.seconds)),
         f.record.map_or("-".into(), |r| r.missing.to_string()),
         f.record.map_or("-".into(), |r| r.dropped.to_string()),
@@ -362,6 +464,12 @@ fn row(mode: SpinMode, spin: f64, slice: f64, qos: i64, f: &LoadFigures) -> Stri
         .collect();
     if c.failed > 0 {
         cells.push(format!(" ({} clients failed)", c.failed));
+    }
+    if c.foxglove.failed > 0 {
+        cells.push(format!(
+            " ({} foxglove subscribers failed)",
+            c.foxglove.failed
+        ));
     }
     cells.join(" ")
 }
@@ -379,6 +487,7 @@ pub fn measure(
     cfg: &ArmConfig,
     args: &LoadBenchArgs,
     clients: usize,
+    foxglove: usize,
     record: bool,
 ) -> Result<LoadFigures, CliError> {
     let wake = Arc::new(WakeStats::new());
@@ -413,8 +522,7 @@ pub fn measure(
             .await;
     });
 
-    let url = format!("ws://{addr}/ws");
-    let mut side = ClientSide::start(args, clients, &url, start_instant)?;
+    let mut side = ClientSide::start(args, clients, foxglove, addr, start_instant)?;
 
     std::thread::sleep(WARM_UP);
     let stats_before = handle.snapshot().loop_stats;
@@ -446,6 +554,7 @@ pub fn measure(
     };
     Ok(LoadFigures {
         clients,
+        foxglove,
         period: PeriodFigures::from_starts(&starts, 1e6 / cfg.control.rate_hz),
         overruns: stats_after.overruns.saturating_sub(stats_before.overruns),
         wake: wake_during,
@@ -499,6 +608,7 @@ enum ClientSide {
     Thread {
         rt: tokio::runtime::Runtime,
         tasks: Vec<tokio::task::JoinHandle<Option<Vec<f64>>>>,
+        foxglove: Vec<tokio::task::JoinHandle<Option<load_clients::FoxgloveReceived>>>,
         switches: Switches,
     },
     /// In a child process, driven over its stdin.
@@ -510,23 +620,38 @@ enum ClientSide {
 }
 
 impl ClientSide {
-    /// Starts `n` clients of `url` as `args.clients_in` says; they connect during the warm-up.
-    fn start(args: &LoadBenchArgs, n: usize, url: &str, start: Instant) -> anyhow::Result<Self> {
+    /// Starts `n` `/ws` clients and `fox` `/foxglove` subscribers of the server at `addr` as
+    /// `args.clients_in` says; they connect during the warm-up.
+    fn start(
+        args: &LoadBenchArgs,
+        n: usize,
+        fox: usize,
+        addr: std::net::SocketAddr,
+        start: Instant,
+    ) -> anyhow::Result<Self> {
         let spread = WARM_UP.mul_f64(0.8);
-        if n == 0 {
+        if n == 0 && fox == 0 {
             return Ok(Self::None);
         }
+        let url = format!("ws://{addr}/ws");
+        let fox_url = format!("ws://{addr}/foxglove");
         match args.clients_in {
             ClientsIn::Thread => {
                 let rt = load_clients::client_runtime()?;
                 let switches = Switches::default();
                 let clock = ServerClock::Local(start);
                 let list =
-                    load_clients::clients(url, n, args.client_rate_hz, spread, clock, &switches);
+                    load_clients::clients(&url, n, args.client_rate_hz, spread, clock, &switches);
                 let tasks = list.into_iter().map(|c| rt.spawn(c.run())).collect();
+                let foxglove =
+                    load_clients::foxglove_clients(&fox_url, fox, spread, clock, &switches)
+                        .into_iter()
+                        .map(|c| rt.spawn(c.run()))
+                        .collect();
                 Ok(Self::Thread {
                     rt,
                     tasks,
+                    foxglove,
                     switches,
                 })
             }
@@ -534,8 +659,10 @@ impl ClientSide {
                 let exe = std::env::current_exe().context("the bench's own binary")?;
                 let timeout_s = args.seconds + 60.0;
                 let mut child = Command::new(exe)
-                    .args(["bench", "load-clients", "--url", url])
+                    .args(["bench", "load-clients", "--url", &url])
                     .args(["--clients", &n.to_string()])
+                    .args(["--foxglove-url", &fox_url])
+                    .args(["--foxglove", &fox.to_string()])
                     .args(["--rate-hz", &args.client_rate_hz.to_string()])
                     .args(["--spread-ms", &spread.as_millis().to_string()])
                     .args([
@@ -581,11 +708,14 @@ impl ClientSide {
             Self::Thread {
                 rt,
                 tasks,
+                foxglove,
                 switches,
             } => {
                 switches.done.store(true, Ordering::SeqCst);
                 let (mut l, failed) = load_clients::collect(&rt, tasks);
-                Ok(ClientReport::from_latencies(&mut l, failed, f64::NAN))
+                let mut report = ClientReport::from_latencies(&mut l, failed, f64::NAN);
+                report.foxglove = load_clients::collect_foxglove(&rt, foxglove);
+                Ok(report)
             }
             Self::Process {
                 mut child,
@@ -622,5 +752,33 @@ mod tests {
         // 2 of 100 periods are off by 300 µs: the p99 error sees them.
         assert!((f.error_p99_us - 300.0).abs() < 1e-6, "{f:?}");
         assert_eq!(PeriodFigures::from_starts(&[1.0], 2000.0).count, 0);
+    }
+
+    #[test]
+    fn the_summary_compares_medians_per_setting_value_against_value() {
+        let key = |clients| RowKey {
+            mode: SpinMode::Adaptive,
+            spin_us: 1500.0,
+            slice_us: 500.0,
+            qos_us: 0,
+            clients,
+        };
+        let (off, on) = (RecordRow::Off, RecordRow::On);
+        let rows = [
+            (key(200), off, 0, 10.0),
+            (key(200), on, 0, 40.0),
+            (key(200), off, 0, 30.0),
+            (key(200), on, 0, 20.0),
+            (key(200), off, 0, 20.0),
+            (key(200), on, 0, 90.0),
+            // One value only: nothing to compare.
+            (key(0), off, 0, 5.0),
+        ];
+        assert_eq!(
+            compare(&rows),
+            [
+                "median err_p99_us, 200 clients: record off, foxglove 0: 20 µs (of 3); record on, foxglove 0: 40 µs (of 3)"
+            ]
+        );
     }
 }

@@ -7,6 +7,11 @@
 //! process that clock is rebuilt from `CLOCK_MONOTONIC` (what `Instant` reads on Linux) and the
 //! monotonic time of the server's zero, passed on the command line.
 //!
+//! Foxglove subscribers ([`FoxgloveClient`]) connect to `/foxglove` with the `foxglove.sdk.v1`
+//! subprotocol, subscribe to every advertised channel and decode every message-data frame, as
+//! Foxglove or Lichtblick with a plot of every channel would; their state latency is measured the
+//! same way, from the `time_s` in the frame's JSON.
+//!
 //! The child is driven over its stdin, one word a line: `measure` starts recording, `stop` (or end
 //! of input) ends it; it then prints one JSON line ([`ClientReport`]) and exits. It gives up by
 //! itself after `--timeout-s`.
@@ -36,6 +41,12 @@ pub struct LoadClientsArgs {
     /// Clients to connect.
     #[arg(long)]
     pub clients: usize,
+    /// The server's `/foxglove` URL (loopback only), for `--foxglove` subscribers.
+    #[arg(long)]
+    pub foxglove_url: Option<String>,
+    /// Foxglove subscribers to connect (every channel each).
+    #[arg(long, default_value_t = 0)]
+    pub foxglove: usize,
     /// State rate each client subscribes to, Hz.
     #[arg(long)]
     pub rate_hz: f64,
@@ -69,6 +80,46 @@ pub struct ClientReport {
     /// CPU the clients used while measuring, % of one core (NaN where unknown).
     #[serde(deserialize_with = "null_as_nan")]
     pub cpu_pct: f64,
+    /// What the Foxglove subscribers received while measuring.
+    #[serde(default)]
+    pub foxglove: FoxgloveReport,
+}
+
+/// What the Foxglove subscribers received while measuring.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FoxgloveReport {
+    /// Subscribers that stayed connected.
+    pub subscribers: usize,
+    /// State frames received, all subscribers.
+    pub states: usize,
+    /// Frames of the other channels (limits, events, commands, config) received.
+    pub other_frames: usize,
+    /// State latency p99, ms.
+    #[serde(default, deserialize_with = "null_as_nan")]
+    pub latency_p99_ms: f64,
+    /// Subscribers that failed to connect or subscribe, or were dropped.
+    pub failed: usize,
+}
+
+impl FoxgloveReport {
+    /// The report of what `results` (one per subscriber; `None`: it failed) received.
+    pub fn of(results: Vec<Option<FoxgloveReceived>>) -> Self {
+        let mut latencies = Vec::new();
+        let mut r = Self::default();
+        for got in results {
+            match got {
+                Some(mut g) => {
+                    r.subscribers += 1;
+                    r.states += g.state_latencies_ms.len();
+                    r.other_frames += g.other_frames;
+                    latencies.append(&mut g.state_latencies_ms);
+                }
+                None => r.failed += 1,
+            }
+        }
+        r.latency_p99_ms = median_p99(&mut latencies).1;
+        r
+    }
 }
 
 /// serde_json writes NaN as `null`; read it back as NaN.
@@ -87,6 +138,7 @@ impl ClientReport {
             latency_max_ms: latencies_ms.last().copied().unwrap_or(f64::NAN),
             failed,
             cpu_pct,
+            foxglove: FoxgloveReport::default(),
         }
     }
 }
@@ -193,6 +245,133 @@ impl Client {
     }
 }
 
+/// What one Foxglove subscriber received while measuring.
+#[derive(Debug, Clone, Default)]
+pub struct FoxgloveReceived {
+    /// Latency of every state frame, ms.
+    pub state_latencies_ms: Vec<f64>,
+    /// Frames of the other channels.
+    pub other_frames: usize,
+}
+
+/// The part of the `advertise` message a subscriber reads.
+#[derive(Deserialize)]
+struct Advertise {
+    op: String,
+    #[serde(default)]
+    channels: Vec<Advertised>,
+}
+
+#[derive(Deserialize)]
+struct Advertised {
+    id: u32,
+    topic: String,
+}
+
+/// The field of a recorded state a subscriber reads (the rest is parsed and skipped).
+#[derive(Deserialize)]
+struct StateTime {
+    time_s: f64,
+}
+
+/// One Foxglove subscriber of the bench.
+#[derive(Debug, Clone)]
+pub struct FoxgloveClient {
+    /// The server's `/foxglove` URL.
+    pub url: String,
+    /// Wait before connecting.
+    pub delay: Duration,
+    /// The server's clock.
+    pub clock: ServerClock,
+    /// Shared switches.
+    pub switches: Switches,
+}
+
+impl FoxgloveClient {
+    /// Connects after `delay` with `foxglove.sdk.v1`, subscribes to every advertised channel
+    /// (subscription id = channel id), decodes every message-data frame and, while measuring,
+    /// records each state's latency; `None` if it failed or was dropped.
+    pub async fn run(self) -> Option<FoxgloveReceived> {
+        use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+        use tokio_tungstenite::tungstenite::http::{HeaderValue, header};
+        tokio::time::sleep(self.delay).await;
+        let mut req = self.url.as_str().into_client_request().ok()?;
+        req.headers_mut().insert(
+            header::SEC_WEBSOCKET_PROTOCOL,
+            HeaderValue::from_static("foxglove.sdk.v1"),
+        );
+        let config = WebSocketConfig::default().read_buffer_size(16 * 1024);
+        let (mut ws, _) = tokio_tungstenite::connect_async_with_config(req, Some(config), true)
+            .await
+            .ok()?;
+        // serverInfo comes first, then advertise.
+        let channels = loop {
+            let next = tokio::time::timeout(Duration::from_secs(10), ws.next()).await;
+            let Ok(Some(Ok(msg))) = next else { return None };
+            if let Message::Text(t) = msg
+                && let Ok(a) = serde_json::from_str::<Advertise>(t.as_str())
+                && a.op == "advertise"
+            {
+                break a.channels;
+            }
+        };
+        let state_id = channels.iter().find(|c| c.topic == "/pneumarm/state")?.id;
+        let subscriptions: Vec<_> = channels
+            .iter()
+            .map(|c| serde_json::json!({"id": c.id, "channelId": c.id}))
+            .collect();
+        let sub = serde_json::json!({"op": "subscribe", "subscriptions": subscriptions});
+        ws.send(Message::Text(sub.to_string().into())).await.ok()?;
+        let mut got = FoxgloveReceived::default();
+        while !self.switches.done.load(Ordering::Relaxed) {
+            let next = tokio::time::timeout(Duration::from_millis(200), ws.next()).await;
+            let frame = match next {
+                Ok(Some(Ok(Message::Binary(b)))) => b,
+                Ok(Some(Ok(_))) | Err(_) => continue,
+                Ok(Some(Err(_)) | None) => return None,
+            };
+            let now_s = self.clock.now_s();
+            // Opcode 1, subscription id u32 LE, log time u64 LE, then the JSON payload.
+            let (Some(&1), Some(id), Some(payload)) =
+                (frame.first(), frame.get(1..5), frame.get(13..))
+            else {
+                return None;
+            };
+            let id = u32::from_le_bytes(id.try_into().ok()?);
+            if !self.switches.measuring.load(Ordering::Relaxed) {
+                continue;
+            }
+            if id == state_id {
+                let s: StateTime = serde_json::from_slice(payload).ok()?;
+                got.state_latencies_ms.push((now_s - s.time_s) * 1e3);
+            } else {
+                serde_json::from_slice::<serde::de::IgnoredAny>(payload).ok()?;
+                got.other_frames += 1;
+            }
+        }
+        let _ = ws.close(None).await;
+        Some(got)
+    }
+}
+
+/// `n` Foxglove subscribers of `url` whose connections are spread over `spread`.
+pub fn foxglove_clients(
+    url: &str,
+    n: usize,
+    spread: Duration,
+    clock: ServerClock,
+    switches: &Switches,
+) -> Vec<FoxgloveClient> {
+    (0..n)
+        .map(|i| FoxgloveClient {
+            url: url.to_string(),
+            delay: spread.mul_f64(i as f64 / n.max(1) as f64),
+            clock,
+            switches: switches.clone(),
+        })
+        .collect()
+}
+
 /// `n` clients of `url` whose connections are spread over `spread`.
 pub fn clients(
     url: &str,
@@ -239,6 +418,24 @@ pub fn collect(
     (all, failed)
 }
 
+/// Waits for all Foxglove subscribers and sums up what they received.
+pub fn collect_foxglove(
+    rt: &tokio::runtime::Runtime,
+    tasks: Vec<tokio::task::JoinHandle<Option<FoxgloveReceived>>>,
+) -> FoxgloveReport {
+    FoxgloveReport::of(
+        tasks
+            .into_iter()
+            .map(|t| rt.block_on(t).ok().flatten())
+            .collect(),
+    )
+}
+
+/// Whether `url` is a loopback WebSocket URL.
+fn is_loopback(url: &str) -> bool {
+    url.starts_with("ws://127.0.0.1:") || url.starts_with("ws://[::1]:")
+}
+
 /// This process's CPU time so far, s (`/proc/self/stat` utime + stime).
 pub fn process_cpu_s() -> Option<f64> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
@@ -252,12 +449,16 @@ pub fn process_cpu_s() -> Option<f64> {
 
 /// Runs the hidden `pneumarm bench load-clients` (the child side).
 pub fn run(args: &LoadClientsArgs) -> Result<(), CliError> {
-    let loopback = args.url.starts_with("ws://127.0.0.1:") || args.url.starts_with("ws://[::1]:");
-    if !loopback {
+    if !is_loopback(&args.url) || !args.foxglove_url.as_deref().is_none_or(is_loopback) {
         return Err(CliError::usage(
-            "--url must be ws://127.0.0.1:PORT/... or ws://[::1]:PORT/...",
+            "--url and --foxglove-url must be ws://127.0.0.1:PORT/... or ws://[::1]:PORT/...",
         ));
     }
+    let foxglove_url = match (&args.foxglove_url, args.foxglove) {
+        (_, 0) => None,
+        (Some(u), _) => Some(u.as_str()),
+        (None, _) => return Err(CliError::usage("--foxglove needs --foxglove-url")),
+    };
     if !(1.0..=100.0).contains(&args.rate_hz) {
         return Err(CliError::usage("--rate-hz must be in 1..=100"));
     }
@@ -274,6 +475,20 @@ pub fn run(args: &LoadClientsArgs) -> Result<(), CliError> {
     .into_iter()
     .map(|c| rt.spawn(c.run()))
     .collect();
+    let fox_tasks: Vec<_> = foxglove_url
+        .map(|url| {
+            foxglove_clients(
+                url,
+                args.foxglove,
+                Duration::from_millis(args.spread_ms),
+                ServerClock::Monotonic(args.epoch_ns),
+                &switches,
+            )
+        })
+        .unwrap_or_default()
+        .into_iter()
+        .map(|c| rt.spawn(c.run()))
+        .collect();
     // The parent's words come on stdin; a thread waits for them so the timeout can still act.
     let (tx, rx) = std::sync::mpsc::sync_channel::<String>(4);
     std::thread::Builder::new()
@@ -323,7 +538,8 @@ pub fn run(args: &LoadClientsArgs) -> Result<(), CliError> {
     };
     switches.done.store(true, Ordering::SeqCst);
     let (mut latencies, failed) = collect(&rt, tasks);
-    let report = ClientReport::from_latencies(&mut latencies, failed, cpu_pct);
+    let mut report = ClientReport::from_latencies(&mut latencies, failed, cpu_pct);
+    report.foxglove = collect_foxglove(&rt, fox_tasks);
     let line = serde_json::to_string(&report).context("report")?;
     let mut out = std::io::stdout().lock();
     writeln!(out, "{line}").context("stdout")?;

@@ -14,12 +14,7 @@ use common::{http, serve};
 use serde_json::Value;
 
 fn client() -> Command {
-    let mut c = Command::new(common::venv_python());
-    c.arg(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../tests/recording/foxglove_client.py"
-    ));
-    c
+    common::recording_peer("foxglove_client.py")
 }
 
 #[test]

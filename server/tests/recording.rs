@@ -13,26 +13,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{Proc, http, pneumarm, spawn, wait_state};
+use common::{Proc, http, listening, pneumarm, recording_peer, run_ok, spawn, wait_state};
 use serde_json::{Value, json};
-
-fn script(name: &str) -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/recording")).join(name)
-}
 
 /// What check_recording.py says about `file`.
 fn check(file: &Path) -> Value {
-    let out = Command::new(common::venv_python())
-        .arg(script("check_recording.py"))
-        .arg(file)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "check_recording.py {}: {}",
-        file.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = run_ok(recording_peer("check_recording.py").arg(file));
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -44,23 +30,17 @@ fn fresh_dir(name: &str) -> PathBuf {
     d
 }
 
+/// `pneumarm serve` on a free loopback port and the ideal plant.
+const SERVE_IDEAL: [&str; 5] = ["serve", "--addr", "127.0.0.1:0", "--plant", "ideal"];
+
 /// `pneumarm serve --plant ideal` with `args`, its working directory `dir` (so the default
 /// `[recording] dir`, `recordings`, lies inside it).
 fn serve_in(dir: &Path, args: &[&str]) -> (Proc, SocketAddr) {
-    let mut all = vec!["serve", "--addr", "127.0.0.1:0", "--plant", "ideal"];
+    let mut all = SERVE_IDEAL.to_vec();
     all.extend_from_slice(args);
     let mut cmd = pneumarm(&all);
     cmd.current_dir(dir);
-    let p = spawn(cmd);
-    let first = p.lines.recv_timeout(Duration::from_secs(20)).unwrap();
-    let addr = first
-        .rsplit("http://")
-        .next()
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
-    (p, addr)
+    listening(spawn(cmd))
 }
 
 fn json_of(body: &str) -> Value {
@@ -235,17 +215,11 @@ fn bad_recording_paths_are_refused_with_exit_2_naming_the_file() {
         (dir.join("taken.mcap"), "exists"),
     ] {
         let t0 = Instant::now();
-        let out = pneumarm(&[
-            "serve",
-            "--addr",
-            "127.0.0.1:0",
-            "--plant",
-            "ideal",
-            "--record",
-        ])
-        .arg(&path)
-        .output()
-        .unwrap();
+        let out = pneumarm(&SERVE_IDEAL)
+            .arg("--record")
+            .arg(&path)
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
         assert!(
@@ -273,16 +247,7 @@ fn record_some(dir: &Path, name: &str, cycles: u64) -> PathBuf {
 fn replay(file: &Path) -> (Proc, SocketAddr) {
     let mut cmd = pneumarm(&["replay", "--addr", "127.0.0.1:0"]);
     cmd.arg(file);
-    let p = spawn(cmd);
-    let first = p.lines.recv_timeout(Duration::from_secs(30)).unwrap();
-    let addr = first
-        .rsplit("http://")
-        .next()
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
-    (p, addr)
+    listening(spawn(cmd))
 }
 
 #[test]
@@ -332,17 +297,7 @@ fn export_writes_every_state_as_a_row_and_bad_files_exit_2_naming_the_file() {
     let dir = fresh_dir("export");
     let file = record_some(&dir, "e", 200);
     let csv = dir.join("e.csv");
-    let out = pneumarm(&["export"])
-        .arg(&file)
-        .arg("--csv")
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(pneumarm(&["export"]).arg(&file).arg("--csv").arg(&csv));
     let r = check(&file);
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
@@ -400,4 +355,182 @@ fn export_writes_every_state_as_a_row_and_bad_files_exit_2_naming_the_file() {
             );
         }
     }
+}
+
+/// A copy of the built-in config, written into `dir`, whose recordings rotate soon: chunks
+/// uncompressed (about 0.75 MB a second) and `max_file_mb = 1`.
+fn rotating_config(dir: &Path) -> PathBuf {
+    let arm = include_str!("../../assets/arm.toml");
+    let start = arm.find("[recording]").unwrap();
+    let end = start + arm[start..].find("\n\n").unwrap();
+    let section = "[recording]\ndir = \"recordings\"\ncompression = \"none\"\nmax_file_mb = 1";
+    let path = dir.join("arm.toml");
+    std::fs::write(&path, format!("{}{section}{}", &arm[..start], &arm[end..])).unwrap();
+    path
+}
+
+/// The next `recording_stopped` event on `/ws` of `addr`, within 60 s, while `meanwhile` runs.
+fn recording_stopped_event(addr: SocketAddr, meanwhile: impl FnOnce()) -> Value {
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let mut ws = rt.block_on(common::ws::connect(&format!("ws://{addr}/ws")));
+    meanwhile();
+    rt.block_on(async {
+        loop {
+            let ev = common::ws::next_of(&mut ws, "event", Duration::from_secs(60)).await;
+            if ev["kind"] == "recording_stopped" {
+                return ev;
+            }
+        }
+    })
+}
+
+/// Waits, while `meanwhile` runs, for the recording of `addr` to stop with an error that names
+/// `file` and says `says`, in the event and in `GET /api/recording`; then checks the arm runs on.
+fn stopped_by_error(addr: SocketAddr, meanwhile: impl FnOnce(), file: &Path, says: &str) {
+    let ev = recording_stopped_event(addr, meanwhile);
+    let error = ev["error"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no error: {ev}"));
+    assert!(
+        error.contains(&file.display().to_string()) && error.contains(says),
+        "{ev}"
+    );
+    let (_, b) = http(addr, "GET", "/api/recording", None);
+    let status = json_of(&b);
+    assert_eq!(status["active"], false, "{status}");
+    assert_eq!(status["error"].as_str(), Some(error), "{status}");
+    arm_keeps_running(addr);
+}
+
+/// After a recording ended on its own: the arm still runs (cycles go on, a goal is planned and
+/// accepted) and no fault was raised.
+fn arm_keeps_running(addr: SocketAddr) {
+    run_cycles(addr, 500);
+    let (code, b) = post(addr, "/api/goal", json!({"x_m": 0.1, "y_m": 0.5}));
+    assert_eq!(code, 202, "{b}");
+    let (_, b) = http(addr, "GET", "/api/state", None);
+    let st = json_of(&b);
+    assert_eq!(st["faults"], json!([]), "{st}");
+    run_cycles(addr, 100);
+}
+
+#[test]
+fn a_recording_past_max_file_mb_continues_in_numbered_files_without_a_gap() {
+    let dir = fresh_dir("rotate");
+    let config = rotating_config(&dir);
+    let (_p, addr) = serve_in(&dir, &["--config", config.to_str().unwrap()]);
+    assert_eq!(post(addr, "/api/recording", json!({"name": "rot"})).0, 200);
+    // About 0.75 MB a second uncompressed: wait for the third file, then a while more.
+    let third = dir.join("recordings/rot.2.mcap");
+    let (ok, st) = wait_state(addr, 60.0, |_| third.exists());
+    assert!(ok, "no {} after 60 s: {st}", third.display());
+    run_cycles(addr, 100);
+    let (code, b) = http(addr, "DELETE", "/api/recording", None);
+    let done = json_of(&b);
+    assert_eq!((code, done["dropped"].clone()), (200, json!(0)), "{done}");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir.join("recordings"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort_by_key(|p| {
+        // rot.mcap, rot.1.mcap, rot.2.mcap, ...: by the number, the first has none.
+        let name = p.file_name().unwrap().to_string_lossy().into_owned();
+        name.split('.')
+            .nth(1)
+            .and_then(|n| n.parse::<u32>().ok())
+            .unwrap_or(0)
+    });
+    assert!(files.len() >= 3, "{files:?}");
+    assert!(
+        done["path"]
+            .as_str()
+            .unwrap()
+            .ends_with(&*files.last().unwrap().file_name().unwrap().to_string_lossy()),
+        "the status names the last file: {done}"
+    );
+    let mut next_cycle = None;
+    let mut bytes = 0;
+    for f in &files {
+        let size = std::fs::metadata(f).unwrap().len();
+        bytes += size;
+        let r = check(f);
+        // Each file whole and on its own: summary, config first, valid messages.
+        assert_eq!(
+            (r["footer"].clone(), r["truncated"].clone()),
+            (json!(true), json!(false)),
+            "{}: {r}",
+            f.display()
+        );
+        assert_eq!(r["counts"]["/pneumarm/config"], 1, "{}: {r}", f.display());
+        assert_eq!(r["schema_error_count"], 0, "{}: {r}", f.display());
+        assert_eq!(r["cycle_gaps"], 0, "{}: {r}", f.display());
+        // Rotated past 1 MB: at most one more flush (250 ms, ~0.2 MB) over it.
+        if f != files.last().unwrap() {
+            assert!(
+                (1_000_000..1_500_000).contains(&size),
+                "{}: {size} bytes",
+                f.display()
+            );
+        }
+        // The next file starts at the cycle after the last one of the one before.
+        let first = r["first_cycle"].as_u64().unwrap();
+        if let Some(want) = next_cycle {
+            assert_eq!(first, want, "{}: {r}", f.display());
+        }
+        next_cycle = Some(r["last_cycle"].as_u64().unwrap() + 1);
+    }
+    assert_eq!(done["bytes"].as_u64(), Some(bytes), "{done}");
+}
+
+#[test]
+fn a_full_disk_stops_the_recording_with_an_event_and_the_arm_keeps_running() {
+    // A real ENOSPC: the server runs in a user and mount namespace of its own (no root needed)
+    // over a 128 KiB tmpfs, which a recording fills in seconds.
+    let dir = fresh_dir("full");
+    let file = dir.join("full.mcap");
+    let mut cmd = Command::new("unshare");
+    cmd.args(["--user", "--map-root-user", "--mount", "sh", "-c"])
+        .arg(r#"mount -t tmpfs -o size=128k pneumarm-full "$0" && exec "$@""#)
+        .arg(&dir)
+        .arg(env!("CARGO_BIN_EXE_pneumarm"))
+        .args(SERVE_IDEAL)
+        .arg("--record")
+        .arg(&file);
+    let (p, addr) = listening(spawn(cmd));
+    stopped_by_error(addr, || {}, &file, "No space left on device");
+    // What reached the disk reads back up to its last whole chunk (the file, seen through the
+    // server's own mount namespace).
+    let inside =
+        PathBuf::from(format!("/proc/{}/root", p.child.id())).join(file.strip_prefix("/").unwrap());
+    let r = check(&inside);
+    assert_eq!(r["cycle_gaps"], 0, "{r}");
+    assert_eq!(r["schema_error_count"], 0, "{r}");
+    assert!(r["counts"]["/pneumarm/state"].as_u64() > Some(100), "{r}");
+}
+
+#[test]
+fn a_vanished_directory_stops_the_recording_at_the_next_file_and_the_arm_keeps_running() {
+    let dir = fresh_dir("vanished");
+    let config = rotating_config(&dir);
+    let sub = dir.join("sub");
+    std::fs::create_dir_all(&sub).unwrap();
+    let file = sub.join("v.mcap");
+    let (_p, addr) = serve_in(
+        &dir,
+        &[
+            "--config",
+            config.to_str().unwrap(),
+            "--record",
+            file.to_str().unwrap(),
+        ],
+    );
+    run_cycles(addr, 10);
+    // The open file stays writable; the next one (past 1 MB) cannot be created.
+    let next = sub.join("v.1.mcap");
+    stopped_by_error(
+        addr,
+        || std::fs::remove_dir_all(&sub).unwrap(),
+        &next,
+        "does not exist",
+    );
 }

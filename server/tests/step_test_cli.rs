@@ -4,10 +4,12 @@
 // Helpers outside #[test] functions unwrap too: a failing set-up should fail the test.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::process::Command;
 
 fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    common::pneumarm(&[])
 }
 
 fn temp(name: &str, text: &str) -> std::path::PathBuf {
@@ -27,17 +29,12 @@ fn json_report_and_refusal() {
             {"joint":1,"from_deg":0,"to_deg":89,"pose_deg":[0,0,0,0,0,0],"hold_s":0.5}]}"#,
     );
     let csv = suite.with_file_name("trace.csv");
-    let out = bin()
-        .args(["step-test", "--json", "--suite"])
-        .arg(&suite)
-        .arg("--out")
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let out = common::run_ok(
+        bin()
+            .args(["step-test", "--json", "--suite"])
+            .arg(&suite)
+            .arg("--out")
+            .arg(&csv),
     );
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let ctrls = doc["controllers"].as_array().unwrap();

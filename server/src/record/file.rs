@@ -52,7 +52,7 @@ pub enum FileError {
         /// What failed.
         source: std::io::Error,
     },
-    /// The MCAP writer failed (it wraps I/O errors too).
+    /// The MCAP writer failed other than in I/O.
     #[error("cannot write the recording {path}: {source}")]
     Mcap {
         /// The file.
@@ -145,10 +145,7 @@ impl McapFile {
             // complete records.
             .disable_seeking(true)
             .library(concat!("pneumarm ", env!("CARGO_PKG_VERSION")));
-        let mcap_err = |source| FileError::Mcap {
-            path: path.into(),
-            source,
-        };
+        let mcap_err = |source| mcap_error(path, source);
         let mut writer = options.create(NoSeek::new(out)).map_err(mcap_err)?;
         let mut ids = [0u16; 4];
         for (
@@ -190,10 +187,7 @@ impl McapFile {
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> FileError {
-        FileError::Mcap {
-            path: self.path.clone(),
-            source,
-        }
+        mcap_error(&self.path, source)
     }
 
     /// Adds one message to the open chunk.
@@ -231,6 +225,21 @@ impl McapFile {
             .map_err(|e| self.mcap_err(e))?;
         self.writer.finish().map_err(|e| self.mcap_err(e))?;
         Ok(())
+    }
+}
+
+/// The error of `source` writing `path`: an I/O error as itself (its message says what the OS
+/// said, "No space left on device"; the MCAP writer's own message for it does not).
+fn mcap_error(path: &Path, source: mcap::McapError) -> FileError {
+    match source {
+        mcap::McapError::Io(source) => FileError::Io {
+            path: path.into(),
+            source,
+        },
+        source => FileError::Mcap {
+            path: path.into(),
+            source,
+        },
     }
 }
 

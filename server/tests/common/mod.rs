@@ -114,6 +114,16 @@ pub fn venv_python() -> std::path::PathBuf {
     venv
 }
 
+/// The venv's Python ([`venv_python`]) running the peer `tests/recording/NAME` (the MCAP reader
+/// and the Foxglove client).
+pub fn recording_peer(name: &str) -> Command {
+    let mut c = Command::new(venv_python());
+    c.arg(
+        std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/recording")).join(name),
+    );
+    c
+}
+
 /// The `pneumarm` binary with `args`.
 pub fn pneumarm(args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_pneumarm"));
@@ -137,17 +147,33 @@ pub fn serve_capturing(args: &[&str]) -> (Proc, SocketAddr) {
 fn serve_cmd(args: &[&str], spawn: impl FnOnce(Command) -> Proc) -> (Proc, SocketAddr) {
     let mut all = vec!["serve", "--addr", "127.0.0.1:0"];
     all.extend_from_slice(args);
-    let p = spawn(pneumarm(&all));
+    listening(spawn(pneumarm(&all)))
+}
+
+/// A server just started (`serve` or `replay`), with the address of its first stdout line
+/// (`pneumarm listening on http://ADDR`).
+pub fn listening(p: Proc) -> (Proc, SocketAddr) {
     let first = p
         .lines
-        .recv_timeout(Duration::from_secs(20))
-        .expect("serve printed its address");
+        .recv_timeout(Duration::from_secs(30))
+        .expect("the server printed its address");
     let addr = first
         .rsplit("http://")
         .next()
         .and_then(|a| a.trim().parse().ok())
         .unwrap_or_else(|| panic!("no address in `{first}`"));
     (p, addr)
+}
+
+/// Runs `cmd` to its end and returns its output; fails the test, with its stderr, if it failed.
+pub fn run_ok(cmd: &mut Command) -> std::process::Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
 }
 
 /// One HTTP/1.1 request; returns the status and the body.

@@ -1,0 +1,139 @@
+// End-to-end test of the console's replay time bar: the real `pneumarm serve` records a few
+// seconds of a moving arm, `pneumarm replay` serves that file, and the console it serves, in
+// headless Chromium, shows the time bar; clicks on it pause, seek (a click and a drag on the bar)
+// and play the replay, which the server's `GET /api/replay` and `GET /api/state` confirm and the
+// page's drawn state follows.
+//
+// Needs what console.test.js needs (server.js: PNEUMARM_BIN, PNEUMARM_WEB_DIR).
+"use strict";
+const { test, before, after } = require("node:test");
+const assert = require("node:assert/strict");
+const fs = require("node:fs");
+const os = require("node:os");
+const path = require("node:path");
+const { launch, pageState, waitForState } = require("./browser.js");
+const { startServer, until } = require("./server.js");
+
+const OUT_DIR = path.join(__dirname, "out");
+
+let dir, replay, closeBrowser, page;
+const logs = [];
+
+// Records about 4 s (2000 cycles at 500 Hz) of the arm moving to a goal into `file`.
+async function record(file) {
+  const live = await startServer({ command: ["serve", "--plant", "ideal", "--record", file] });
+  try {
+    const from = (await live.api("GET", "/api/state")).json.cycle;
+    const goal = await live.api("POST", "/api/goal", { x_m: 0.1, y_m: 0.5 });
+    assert.equal(goal.status, 202, goal.text);
+    await until("2000 cycles recorded", async () => {
+      const st = (await live.api("GET", "/api/state")).json;
+      return { ok: st.cycle >= from + 2000, cycle: st.cycle };
+    }, 60000);
+    const stopped = await live.api("DELETE", "/api/recording");
+    assert.equal(stopped.status, 200, stopped.text);
+  } finally {
+    await live.stop();
+    logs.push(live.log);
+  }
+}
+
+before(async () => {
+  fs.mkdirSync(OUT_DIR, { recursive: true });
+  dir = fs.mkdtempSync(path.join(os.tmpdir(), "pneumarm-replay-e2e-"));
+  const file = path.join(dir, "run.mcap");
+  await record(file);
+  replay = await startServer({ command: ["replay", file] });
+  const b = await launch();
+  closeBrowser = b.close;
+  page = await b.context.newPage();
+  page.on("pageerror", (e) => console.log(`page error: ${e}`));
+  await page.goto(replay.base + "/");
+  await waitForState(page, (s) => s.arm_drawn && s.link === "open" && s.replay && s.replay.bar_px,
+    "the arm and the replay's time bar", 90000);
+});
+
+after(async () => {
+  if (closeBrowser) await closeBrowser().catch(() => {});
+  if (replay) {
+    await replay.stop();
+    logs.push(replay.log);
+  }
+  fs.writeFileSync(path.join(OUT_DIR, "replay-server.log"), logs.join("\n---- replay ----\n"));
+  if (dir) fs.rmSync(dir, { recursive: true, force: true });
+});
+
+const server = async () => (await replay.api("GET", "/api/replay")).json;
+
+// The point of the bar at fraction `f` of its length.
+const onBar = (s, f) => [s.replay.bar_px[0] + f * (s.replay.bar_px[1] - s.replay.bar_px[0]), s.replay.bar_px[2]];
+
+// The bar's resolution: one pixel of it, s (a click lands within a pixel or two).
+const pixelS = (s) => s.replay.duration_s / (s.replay.bar_px[1] - s.replay.bar_px[0]);
+
+async function pause() {
+  const s = await pageState(page);
+  if (!s.replay.playing) return s;
+  await page.mouse.click(...s.replay.button_px);
+  await until("the server paused", async () => ({ ok: !(await server()).playing }), 20000);
+  return waitForState(page, (p) => !p.replay.playing, "the bar to show the pause", 20000);
+}
+
+// After a seek while paused: the server stands near `want_s`, the page shows that position, and
+// the state the page draws is the one the server serves there.
+async function expectAt(want_s, tolerance_s) {
+  const st = await until(`the server at ${want_s.toFixed(2)} s`, async () => {
+    const r = await server();
+    return { ok: Math.abs(r.t_s - want_s) <= tolerance_s && !r.playing, r };
+  }, 20000);
+  const served = (await replay.api("GET", "/api/state")).json;
+  const shown = await waitForState(page,
+    (p) => p.time_s === served.time_s && Math.abs(p.replay.t_s - st.r.t_s) < 1e-6,
+    `the page to show the state at ${st.r.t_s} s (server time ${served.time_s})`, 20000);
+  return { server: st.r, served, shown };
+}
+
+test("the console shows a time bar for a replay: pause, seek by click and by drag, play", async () => {
+  const s0 = await pageState(page);
+  const info = await server();
+  assert.ok(info.duration_s > 3, `recorded ${info.duration_s} s`);
+  assert.ok(Math.abs(s0.replay.duration_s - info.duration_s) < 1e-9);
+
+  // Pause: the server stands still (two reads agree exactly) and the page says so.
+  await pause();
+  const [a, b] = [await server(), await server()];
+  assert.equal(a.playing, false);
+  assert.equal(a.t_s, b.t_s, "paused: the position does not move");
+
+  // Seek with a click at a quarter of the bar.
+  let s = await pageState(page);
+  await page.mouse.click(...onBar(s, 0.25));
+  const quarter = await expectAt(0.25 * info.duration_s, 3 * pixelS(s));
+  console.log(`# replay: click at 25 % → server t_s ${quarter.server.t_s.toFixed(3)} of ${info.duration_s.toFixed(3)} s`);
+
+  // Seek with a drag from a quarter to three quarters.
+  s = await pageState(page);
+  const [from, to] = [onBar(s, 0.25), onBar(s, 0.75)];
+  await page.mouse.move(...from);
+  await page.mouse.down();
+  for (let k = 1; k <= 10; k++) {
+    await page.mouse.move(from[0] + (k / 10) * (to[0] - from[0]), from[1]);
+  }
+  await page.mouse.up();
+  const three = await expectAt(0.75 * info.duration_s, 3 * pixelS(s));
+  assert.ok(three.served.time_s > quarter.served.time_s, "a later position shows a later state");
+
+  // Play: the server and the bar move on from there.
+  s = await pageState(page);
+  await page.mouse.click(...s.replay.button_px);
+  await until("the server plays on", async () => {
+    const r = await server();
+    return { ok: r.playing && r.t_s > three.server.t_s + 0.2, r };
+  }, 20000);
+  await waitForState(page, (p) => p.replay.playing && p.time_s > three.served.time_s,
+    "the page to play on", 20000);
+
+  // Arm commands stay refused in a replay.
+  const goal = await replay.api("POST", "/api/goal", { x_m: 0.1, y_m: 0.5 });
+  assert.equal(goal.status, 409);
+});

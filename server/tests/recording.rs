@@ -67,7 +67,14 @@ fn run_cycles(addr: SocketAddr, n: u64) {
 #[test]
 fn a_scripted_run_is_recorded_whole_and_reads_back_valid() {
     let dir = fresh_dir("scripted");
+    let utc_ns = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64
+    };
     let (_p, addr) = serve_in(&dir, &[]);
+    let recording_from_ns = utc_ns();
     let (code, st) = post(addr, "/api/recording", json!({"name": "run"}));
     assert_eq!(code, 200, "{st}");
     assert_eq!(st["active"], true);
@@ -108,6 +115,7 @@ fn a_scripted_run_is_recorded_whole_and_reads_back_valid() {
     run_cycles(addr, 200);
 
     let (code, b) = http(addr, "DELETE", "/api/recording", None);
+    let recording_to_ns = utc_ns();
     let done = json_of(&b);
     assert_eq!(code, 200, "{done}");
     assert_eq!(done["active"], false);
@@ -138,6 +146,15 @@ fn a_scripted_run_is_recorded_whole_and_reads_back_valid() {
     assert_eq!(r["event_gaps"], 0, "{r}");
     assert_eq!(r["schema_error_count"], 0, "{r}");
     assert_eq!(r["counts"]["/pneumarm/config"], 1, "{r}");
+    // Log times are UTC ns: within the wall-clock time the recording ran.
+    let (first_ns, last_ns) = (
+        r["log_time_ns"][0].as_u64().unwrap(),
+        r["log_time_ns"][1].as_u64().unwrap(),
+    );
+    assert!(
+        recording_from_ns <= first_ns && last_ns <= recording_to_ns,
+        "log times {first_ns}..{last_ns} outside {recording_from_ns}..{recording_to_ns}"
+    );
     assert_eq!(
         (r["footer"].clone(), r["truncated"].clone()),
         (json!(true), json!(false))

@@ -1,5 +1,6 @@
 """Reads a pneumarm MCAP recording with the mcap library's stream reader, independently of the
-server's code, and prints one JSON line the Rust test asserts on: messages per channel, the cycle
+server's code, and prints one JSON line the Rust test asserts on: messages per channel, the range
+of their log times (ns), the cycle
 numbers' range and gaps, the events' seq gaps, messages that fail their channel's JSON Schema,
 the commands recorded, and whether the file ends early (cut by a kill) or has its summary.
 
@@ -18,6 +19,7 @@ def main(path):
     schemas, channels, validators = {}, {}, {}
     counts, cycles, seqs, commands, schema_errors = {}, [], [], [], []
     metadata, footer, truncated, error = {}, False, False, None
+    log_times = []
     with open(path, "rb") as f:
         records = StreamReader(f).records
         while True:
@@ -38,6 +40,7 @@ def main(path):
             elif isinstance(record, Message):
                 topic = channels[record.channel_id].topic
                 counts[topic] = counts.get(topic, 0) + 1
+                log_times.append(record.log_time)
                 data = json.loads(record.data)
                 for err in validators[record.channel_id].iter_errors(data):
                     schema_errors.append(f"{topic}: {err.message}")
@@ -57,6 +60,7 @@ def main(path):
         json.dumps(
             {
                 "counts": counts,
+                "log_time_ns": [min(log_times), max(log_times)] if log_times else None,
                 "first_cycle": cycles[0] if cycles else None,
                 "last_cycle": cycles[-1] if cycles else None,
                 "cycle_gaps": gaps(cycles),

@@ -65,6 +65,39 @@ impl ApiError {
         )
     }
 
+    /// 413 `payload_too_large`: a body over [`super::limits::BODY_LIMIT_BYTES`].
+    pub fn payload_too_large() -> Self {
+        Self::new(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            ErrorCode::PayloadTooLarge,
+            format!(
+                "request bodies are limited to {} bytes",
+                super::limits::BODY_LIMIT_BYTES
+            ),
+        )
+    }
+
+    /// 429 `rate_limited`: the connection sent more than `per_s` commands a second.
+    pub fn rate_limited(per_s: f64) -> Self {
+        Self::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            ErrorCode::RateLimited,
+            format!(
+                "more than {per_s} commands a second on this connection ([server] commands_per_s); \
+                 stop and e-stop are never limited"
+            ),
+        )
+    }
+
+    /// 503 `too_many_connections`: the connection or WebSocket client cap is reached.
+    pub fn too_many_connections(message: impl Into<String>) -> Self {
+        Self::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            ErrorCode::TooManyConnections,
+            message,
+        )
+    }
+
     /// 500 `internal`.
     pub fn internal(message: impl Into<String>) -> Self {
         Self::new(
@@ -160,7 +193,12 @@ impl From<SendError> for ApiError {
                 ErrorCode::Latched,
                 format!("{mode:?} is latched; POST /api/reset first").to_lowercase(),
             ),
-            SendError::Refused(Refusal::BadGoal) => Self::invalid(e.to_string()),
+            SendError::Refused(
+                Refusal::BadGoal | Refusal::OutsideLimits { .. } | Refusal::Unholdable(_),
+            ) => Self::invalid(e.to_string()),
+            SendError::Refused(Refusal::Moving(_)) => {
+                Self::new(StatusCode::CONFLICT, ErrorCode::Moving, e.to_string())
+            }
         }
     }
 }

@@ -8,31 +8,36 @@ pub mod commands;
 pub mod error;
 pub mod extract;
 pub mod foxglove;
+pub mod gates;
+pub mod limits;
 pub mod openapi;
 pub mod recording;
 pub mod rest;
+pub mod server;
 pub mod web;
 pub mod ws;
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicU64;
+use std::sync::atomic::AtomicUsize;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use axum::Router;
+use axum::extract::Request;
 use axum::extract::ws::Utf8Bytes;
-use axum::extract::{Request, State};
-use axum::http::Method;
-use axum::middleware::{self, Next};
-use axum::response::{IntoResponse, Response};
+use axum::middleware;
 use axum::routing::{get, post, put};
 use pneumarm::config::ArmConfig;
 use pneumarm::protocol::ServerMsg;
 use tokio::sync::broadcast;
+use tokio::sync::{Semaphore, watch};
 
 use crate::record::channels::CommandRecord;
 use crate::record::{self as rec, Recorder};
 use crate::runtime::RuntimeHandle;
+use crate::runtime::payload::Payloads;
 use crate::runtime::planner::Planner;
 use error::ApiError;
 
@@ -43,6 +48,8 @@ pub struct AppState {
     pub rt: RuntimeHandle,
     /// The planner (IK, durations), used on blocking threads.
     pub planner: Arc<Planner>,
+    /// The payload's bound and the workspaces computed so far.
+    pub payloads: Arc<Payloads>,
     /// The arm in use.
     pub cfg: Arc<ArmConfig>,
     /// Token commands need; `None` = open (loopback bind).
@@ -54,6 +61,14 @@ pub struct AppState {
     /// The latest state encoded once for every WebSocket client: (loop cycle, the `state`
     /// message's JSON, shared by reference count).
     pub state_cache: Arc<Mutex<(u64, Utf8Bytes)>>,
+    /// The `Host` and `Origin` rules ([`gates`]).
+    pub policy: Arc<gates::Policy>,
+    /// WebSocket clients open now (`[server] max_ws_clients`).
+    pub ws_clients: Arc<AtomicUsize>,
+    /// `GET /api/history` answers that may be built at once.
+    pub history_slots: Arc<Semaphore>,
+    /// Set to `true` on shutdown: WebSocket clients close with 1001.
+    pub shutdown: Arc<watch::Sender<bool>>,
     /// UTC of the loop's time zero, ns (log times of recordings and `/foxglove`).
     pub utc0_ns: u64,
     /// Every command received, for whoever records or watches them.
@@ -87,17 +102,28 @@ impl AppState {
         Self {
             rt,
             planner,
-            cfg,
+            payloads: Arc::new(Payloads::new(&cfg, false)),
             token,
             web_dir,
             start,
             state_cache: Arc::new(Mutex::new((u64::MAX, Utf8Bytes::default()))),
+            policy: Arc::new(gates::Policy::new(&cfg.server, None)),
+            ws_clients: Arc::new(AtomicUsize::new(0)),
+            history_slots: Arc::new(Semaphore::new(limits::HISTORY_CONCURRENT)),
+            shutdown: Arc::new(watch::Sender::new(false)),
             utc0_ns,
             commands,
             recorder,
             next_client: Arc::new(AtomicU64::new(1)),
+            cfg,
             replay: None,
         }
+    }
+
+    /// The same state for a server listening on `bound` (its `Host` rule admits that address).
+    pub fn bound_to(mut self, bound: SocketAddr) -> Self {
+        self.policy = Arc::new(gates::Policy::new(&self.cfg.server, Some(bound)));
+        self
     }
 
     /// The latest state as a WebSocket `state` message, encoded at most once per loop cycle
@@ -121,7 +147,8 @@ impl AppState {
     }
 }
 
-/// The whole HTTP application.
+/// The whole HTTP application: the routes behind the gates ([`gates`], in their documented
+/// order), the REST request timeout and the panic guard (a handler that panics answers 500).
 pub fn app(state: AppState) -> Router {
     let api = Router::new()
         .route("/health", get(rest::health))
@@ -130,6 +157,8 @@ pub fn app(state: AppState) -> Router {
         .route("/goal", post(rest::goal))
         .route("/joints", post(rest::joints))
         .route("/ik", get(rest::ik))
+        .route("/payload", get(rest::payload).put(rest::set_payload))
+        .route("/workspace", get(rest::workspace))
         .route("/stop", post(rest::stop))
         .route("/estop", post(rest::estop))
         .route("/reset", post(rest::reset))
@@ -147,7 +176,6 @@ pub fn app(state: AppState) -> Router {
         )
         .route("/openapi.json", get(openapi::document))
         .fallback(|req: Request| async move { ApiError::not_found(req.uri().path()) })
-        .layer(middleware::from_fn_with_state(state.clone(), require_token))
         .layer(middleware::from_fn_with_state(
             state.clone(),
             command_log::record_rest,
@@ -156,21 +184,16 @@ pub fn app(state: AppState) -> Router {
         .nest("/api", api)
         .route("/ws", get(ws::upgrade))
         .route("/foxglove", get(foxglove::upgrade));
-    web::with_console(router, state.web_dir.as_deref()).with_state(state)
+    guarded(web::with_console(router, state.web_dir.as_deref()), &state).with_state(state)
 }
 
-/// Writes (anything but GET/HEAD) need the token when one is set; watching stays open.
-async fn require_token(State(state): State<AppState>, req: Request, next: Next) -> Response {
-    if matches!(*req.method(), Method::GET | Method::HEAD) {
-        return next.run(req).await;
-    }
-    let given = req
-        .headers()
-        .get(axum::http::header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.strip_prefix("Bearer "));
-    match commands::authorize(&state, given) {
-        Ok(()) => next.run(req).await,
-        Err(e) => e.into_response(),
-    }
+/// `routes` behind the gates, the request timeout and the panic guard (the layers [`app`] puts
+/// around its routes; tests put them around routes of their own).
+pub fn guarded(routes: Router<AppState>, state: &AppState) -> Router<AppState> {
+    routes
+        .layer(middleware::from_fn_with_state(state.clone(), gates::gates))
+        .layer(middleware::from_fn(gates::request_timeout))
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(
+            gates::panicked,
+        ))
 }

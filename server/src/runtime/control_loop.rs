@@ -57,6 +57,8 @@ pub(crate) struct LoopIo {
     pub history: SharedRing,
     /// Active faults.
     pub faults: FaultCell,
+    /// The watchdog's and the relay's alarms.
+    pub alarms: Arc<super::watchdog::Alarms>,
     /// Every cycle's snapshot, while a recording runs.
     pub record: Arc<RecordTap>,
 }
@@ -81,6 +83,7 @@ pub struct ControlLoop {
     model: Option<NominalModel>,
     design_limits: LimitPairs,
     limits: LimitPairs,
+    payload_kg: f64,
     meas: Measurement,
     cmd: PressureCommand,
     started: bool,
@@ -91,6 +94,7 @@ pub struct ControlLoop {
     outbox: Outbox,
     history: HistoryWriter,
     faults: FaultCell,
+    alarms: Arc<super::watchdog::Alarms>,
     record: Arc<RecordTap>,
     seq: u64,
     replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
@@ -110,6 +114,7 @@ impl ControlLoop {
             model: parts.model,
             limits: design_limits.clone(),
             design_limits,
+            payload_kg: cfg.masses.payload_kg,
             n,
             chain: cfg.chain()?,
             plant,
@@ -135,6 +140,7 @@ impl ControlLoop {
             outbox: io.outbox,
             history: HistoryWriter::new(io.history),
             faults: io.faults,
+            alarms: io.alarms,
             record: io.record,
             seq: 0,
             replies: ArrayVec::new(),
@@ -163,6 +169,14 @@ impl ControlLoop {
 
     /// One cycle at `now_s`, `dt_s` after the previous one.
     pub fn cycle(&mut self, now_s: f64, dt_s: f64) {
+        if self.alarms.take_stall() {
+            let message = "the control loop stalled; the watchdog put the valves in the safe state";
+            self.raise_fault(now_s, ErrorCode::LoopStalled, message);
+        }
+        if self.alarms.take_relay_panic() {
+            let message = "the loop's relay thread panicked; events or replies may have been lost";
+            self.raise_fault(now_s, ErrorCode::RelayPanic, message);
+        }
         if let Err(e) = self.sense(dt_s) {
             self.raise_fault(now_s, ErrorCode::Plant, &e.to_string());
         }
@@ -315,6 +329,7 @@ impl ControlLoop {
                 }
             }
             CommandKind::Announce(kind) => self.emit(now_s, kind),
+            CommandKind::SetPayload(change) => self.set_payload(*change, now_s)?,
             CommandKind::SetController(k) => {
                 self.sup.request(Request::Controller, now_s)?;
                 if k != self.kind {
@@ -326,6 +341,53 @@ impl ControlLoop {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Carries another payload: refused while moving, and where the measured pose would leave
+    /// the new current limits or cannot be held with it at all (joint named); else the limits, the controllers (taking over bumplessly
+    /// from the last command) and the plant change together, the reference is clamped into the
+    /// new limits and clients are told to fetch the new workspace.
+    fn set_payload(&mut self, change: super::PayloadChange, now_s: f64) -> Result<(), Refusal> {
+        let mode = self.sup.mode();
+        if matches!(mode, Mode::Moving | Mode::Teleop) {
+            return Err(Refusal::Moving(mode));
+        }
+        let limits = change
+            .model
+            .current_limits_rad(&self.meas.q_rad)
+            .map_err(Refusal::Unholdable)?;
+        if let Some((i, (q, [lo, hi]))) = self
+            .meas
+            .q_rad
+            .iter()
+            .zip(&limits)
+            .enumerate()
+            .find(|(_, (q, [lo, hi]))| !(lo..=hi).contains(q))
+        {
+            return Err(Refusal::OutsideLimits {
+                joint: i + 1,
+                q_rad: *q,
+                lo_rad: *lo,
+                hi_rad: *hi,
+            });
+        }
+        // The old parts are freed here: a rare path, like a reply.
+        self.model = Some(change.model);
+        self.limits = limits;
+        self.payload_kg = change.payload_kg;
+        if let Some(mut c) = change.controllers {
+            c.restart(self.kind, &self.meas, &self.q_ref, &self.cmd);
+            self.controllers = c;
+        }
+        self.plant.set_payload_kg(change.payload_kg);
+        self.clamp_ref();
+        self.emit(
+            now_s,
+            EventKind::Workspace {
+                payload_kg: change.payload_kg,
+            },
+        );
         Ok(())
     }
 
@@ -446,6 +508,7 @@ impl ControlLoop {
             s.pressure_ref_pa.clone_from(&self.cmd.pressure_pa);
             s.tool_m = [tool.x, tool.y];
             s.goal_m = self.goal_m;
+            s.payload_kg = self.payload_kg;
             if let Some(st) = stats {
                 s.loop_stats = st;
             }
@@ -463,6 +526,19 @@ impl ControlLoop {
         }));
     }
 
+    /// After a panic in a cycle: latch `fault` (valves to the safe state) and publish it. The
+    /// loop's own state may be inconsistent; only the supervisor, the plant and the cells are
+    /// touched.
+    pub fn fail(&mut self, now_s: f64, code: ErrorCode, message: &str) {
+        self.raise_fault(now_s, code, message);
+        self.outbox.flush();
+        let mode = self.sup.mode();
+        self.state.publish(|s| {
+            s.mode = mode;
+            s.time_s = now_s;
+        });
+    }
+
     /// Final act: valves to the safe state (graceful shutdown).
     pub fn shutdown(&mut self) {
         if let Err(e) = self.plant.safe_state(self.safe_state) {
@@ -476,7 +552,7 @@ impl ControlLoop {
 /// The fixed-rate thread body: absolute deadlines `t_k = t_0 + k·period`; an overrun starts the
 /// next cycle at once and re-bases the deadlines (no burst catch-up).
 pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &AtomicBool) {
-    raise_priority();
+    super::qos::raise_priority("control thread");
     let period_s = period.as_secs_f64();
     let mut deadline = clock.now();
     let mut last_start: Option<Duration> = None;
@@ -492,7 +568,25 @@ pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &At
             None => period_s,
         };
         last_start = Some(start);
-        core.cycle(start.as_secs_f64(), dt_s);
+        let now_s = start.as_secs_f64();
+        let cycled =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| core.cycle(now_s, dt_s)));
+        if cycled.is_err() {
+            // The panic message went to stderr through the panic hook. The thread ends here;
+            // the watchdog sees it end and applies the safe state through the plant as well.
+            let message = "the control loop panicked; restart the server";
+            let failed = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                core.fail(now_s, ErrorCode::LoopPanic, message)
+            }));
+            if failed.is_err() {
+                tracing::error!("the control loop panicked, and again while latching the fault");
+            } else {
+                tracing::error!(
+                    "the control loop panicked: valves in the safe state, fault latched"
+                );
+            }
+            return;
+        }
         deadline += period;
         let now = clock.now();
         if now > deadline {
@@ -503,28 +597,4 @@ pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &At
         }
     }
     core.shutdown();
-}
-
-/// Asks the OS for a real-time (FIFO, mid-range) priority for this thread: on a busy machine a
-/// normal thread is preempted for milliseconds. Without the privilege the loop runs as is.
-fn raise_priority() {
-    #[cfg(target_os = "linux")]
-    {
-        use thread_priority::unix::{
-            RealtimeThreadSchedulePolicy, ThreadSchedulePolicy, set_thread_priority_and_policy,
-            thread_native_id,
-        };
-        use thread_priority::{ThreadPriority, ThreadPriorityValue};
-        let Ok(value) = ThreadPriorityValue::try_from(50u8) else {
-            return;
-        };
-        match set_thread_priority_and_policy(
-            thread_native_id(),
-            ThreadPriority::Crossplatform(value),
-            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-        ) {
-            Ok(()) => tracing::info!("control thread runs at real-time priority (SCHED_FIFO)"),
-            Err(e) => tracing::warn!("control thread keeps normal priority: {e:?}"),
-        }
-    }
 }

@@ -68,42 +68,6 @@ impl LimitFn for ArmLimits<'_> {
     }
 }
 
-/// The arm's load-dependent limits inside fixed ones: min(ξ_i(q), cap_i) per joint, the limits
-/// goals and the reachable workspace are solved in.
-#[derive(Debug, Clone, Copy)]
-pub struct CappedArmLimits<'a> {
-    /// The load-dependent limits ξ(q).
-    pub arm: ArmLimits<'a>,
-    /// The fixed limits they never exceed, rad (`limits.qmax_deg`).
-    pub cap_rad: &'a [f64],
-}
-
-impl LimitFn for CappedArmLimits<'_> {
-    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
-        let xi = self.arm.qmax_rad(q_rad)?;
-        Some(
-            xi.iter()
-                .zip(self.cap_rad)
-                .map(|(x, c)| x.min(*c))
-                .collect(),
-        )
-    }
-
-    fn qmax_with_jacobian(&self, q_rad: &[f64]) -> Option<(JointVec, JointMatrix)> {
-        let (mut m, mut jac) = self.arm.qmax_with_jacobian(q_rad)?;
-        for (i, (v, c)) in m.iter_mut().zip(self.cap_rad).enumerate() {
-            // Where the fixed cap is the tighter one the limit does not move with the pose.
-            if *c < *v {
-                *v = *c;
-                for j in 0..q_rad.len() {
-                    jac[(i, j)] = 0.0;
-                }
-            }
-        }
-        Some((m, jac))
-    }
-}
-
 /// Settings of the continuation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AdaptiveOptions {

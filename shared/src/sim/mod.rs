@@ -147,6 +147,8 @@ pub struct Simulator {
     cfg: SimConfig,
     opts: SimOptions,
     bodies: Bodies,
+    /// The plant's mass factor on a payload (mismatch and draw of the last segment).
+    payload_scale: f64,
     truth: TruthConfig,
     draw: PlantDraw,
     tondu: TonduMuscle,
@@ -297,6 +299,7 @@ impl Simulator {
         let mut sim = Self {
             cfg: cfg.sim.clone(),
             bodies,
+            payload_scale: mass_scale * draw.mass_scale[n - 1],
             truth,
             tondu: TonduMuscle::new(truth.tondu),
             force_scale: (0..n).map(|i| force_scale * draw.force_scale[i]).collect(),
@@ -332,6 +335,17 @@ impl Simulator {
         };
         sim.reset_to(&zeros)?;
         Ok(sim)
+    }
+
+    /// Changes the payload the simulated arm carries at its tool, kg (with the plant's own mass
+    /// mismatch applied, as to every other mass); takes effect from the next step.
+    pub fn set_payload_kg(&mut self, payload_kg: f64) {
+        self.bodies.payload_kg = payload_kg * self.payload_scale;
+    }
+
+    /// The payload the simulated arm carries, kg (mismatch included).
+    pub fn payload_kg(&self) -> f64 {
+        self.bodies.payload_kg
     }
 
     /// The per-joint factors this plant was drawn with.

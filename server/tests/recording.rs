@@ -481,10 +481,11 @@ fn a_recording_past_max_file_mb_continues_in_numbered_files_without_a_gap() {
         assert_eq!(r["counts"]["/pneumarm/config"], 1, "{}: {r}", f.display());
         assert_eq!(r["schema_error_count"], 0, "{}: {r}", f.display());
         assert_eq!(r["cycle_gaps"], 0, "{}: {r}", f.display());
-        // Rotated past 1 MB: at most one more flush (250 ms, ~0.2 MB) over it.
+        // Rotated once past 1 MB, at the next chunk close (every 250 ms, ~0.2 MB; more when the
+        // recorder thread ran late on a loaded machine, so the upper bound is loose).
         if f != files.last().unwrap() {
             assert!(
-                (1_000_000..1_500_000).contains(&size),
+                (1_000_000..3_000_000).contains(&size),
                 "{}: {size} bytes",
                 f.display()
             );

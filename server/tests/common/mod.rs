@@ -114,7 +114,7 @@ pub fn venv_python() -> std::path::PathBuf {
     venv
 }
 
-/// The venv's Python ([`venv_python`]) running the peer `tests/recording/NAME` (the MCAP reader
+/// The venv's Python ([`venv_python`]) running the peer `name` in tests/recording/ (the MCAP reader
 /// and the Foxglove client).
 pub fn recording_peer(name: &str) -> Command {
     let mut c = Command::new(venv_python());

@@ -177,9 +177,16 @@ impl ConsoleApp {
             if bar.dragged() {
                 self.seek_drag = bar.interact_pointer_pos().map(at);
             }
-            if (bar.clicked() || bar.drag_stopped())
-                && let Some(p) = bar.interact_pointer_pos()
-                && let Some(req) = self.replay.seek(at(p))
+            // A release may come without a pointer position: the drag's last one stands for it.
+            let released = if bar.drag_stopped() {
+                bar.interact_pointer_pos().map(at).or(self.seek_drag)
+            } else if bar.clicked() {
+                bar.interact_pointer_pos().map(at)
+            } else {
+                None
+            };
+            if let Some(f) = released
+                && let Some(req) = self.replay.seek(f)
             {
                 self.seek_drag = None;
                 self.replay_post(&ctx, &req, "seek");

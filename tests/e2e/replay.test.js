@@ -71,12 +71,24 @@ const onBar = (s, f) => [s.replay.bar_px[0] + f * (s.replay.bar_px[1] - s.replay
 // The bar's resolution: one pixel of it, s (a click lands within a pixel or two).
 const pixelS = (s) => s.replay.duration_s / (s.replay.bar_px[1] - s.replay.bar_px[0]);
 
-async function pause() {
+// egui acts on a press where the pointer already hovers: move there, let a frame or two draw,
+// then click.
+async function clickAt(px) {
+  const { frames } = await pageState(page);
+  await page.mouse.move(px[0], px[1]);
+  await waitForState(page, (p) => p.frames >= frames + 2, "frames after the pointer moved", 20000);
+  await page.mouse.click(px[0], px[1]);
+}
+
+// Clicks Play/Pause and waits until the server and the page agree it plays (`playing`) or not.
+async function playPause(playing) {
   const s = await pageState(page);
-  if (!s.replay.playing) return s;
-  await page.mouse.click(...s.replay.button_px);
-  await until("the server paused", async () => ({ ok: !(await server()).playing }), 20000);
-  return waitForState(page, (p) => !p.replay.playing, "the bar to show the pause", 20000);
+  await clickAt(s.replay.button_px);
+  await until(`the server ${playing ? "playing" : "paused"}`, async () => {
+    const r = await server();
+    return { ok: r.playing === playing, r };
+  }, 20000);
+  return waitForState(page, (p) => p.replay.playing === playing, "the bar to show it", 20000);
 }
 
 // After a seek while paused: the server stands near `want_s`, the page shows that position, and
@@ -93,45 +105,49 @@ async function expectAt(want_s, tolerance_s) {
   return { server: st.r, served, shown };
 }
 
-test("the console shows a time bar for a replay: pause, seek by click and by drag, play", async () => {
+test("the console shows a time bar for a replay: seek by drag and by click, play, pause", async () => {
   const s0 = await pageState(page);
   const info = await server();
   assert.ok(info.duration_s > 3, `recorded ${info.duration_s} s`);
   assert.ok(Math.abs(s0.replay.duration_s - info.duration_s) < 1e-9);
+  // The replay plays from its start; it may have reached its end while the page loaded.
+  if (s0.replay.playing) await playPause(false);
 
-  // Pause: the server stands still (two reads agree exactly) and the page says so.
-  await pause();
-  const [a, b] = [await server(), await server()];
-  assert.equal(a.playing, false);
-  assert.equal(a.t_s, b.t_s, "paused: the position does not move");
-
-  // Seek with a click at a quarter of the bar.
+  // Seek with a drag along the bar to three quarters.
   let s = await pageState(page);
-  await page.mouse.click(...onBar(s, 0.25));
-  const quarter = await expectAt(0.25 * info.duration_s, 3 * pixelS(s));
-  console.log(`# replay: click at 25 % → server t_s ${quarter.server.t_s.toFixed(3)} of ${info.duration_s.toFixed(3)} s`);
-
-  // Seek with a drag from a quarter to three quarters.
-  s = await pageState(page);
-  const [from, to] = [onBar(s, 0.25), onBar(s, 0.75)];
+  const [from, to] = [onBar(s, 0.3), onBar(s, 0.75)];
   await page.mouse.move(...from);
+  await waitForState(page, (p) => p.frames >= s.frames + 2, "frames after the pointer moved", 20000);
   await page.mouse.down();
   for (let k = 1; k <= 10; k++) {
     await page.mouse.move(from[0] + (k / 10) * (to[0] - from[0]), from[1]);
   }
   await page.mouse.up();
+  await new Promise((r) => setTimeout(r, 1500)); console.log("# debug " + JSON.stringify(await pageState(page)));
   const three = await expectAt(0.75 * info.duration_s, 3 * pixelS(s));
-  assert.ok(three.served.time_s > quarter.served.time_s, "a later position shows a later state");
+  console.log(`# replay: drag to 75 % → server t_s ${three.server.t_s.toFixed(3)} of ${info.duration_s.toFixed(3)} s`);
 
-  // Play: the server and the bar move on from there.
+  // Seek with a click at a tenth: an earlier position shows an earlier state.
   s = await pageState(page);
-  await page.mouse.click(...s.replay.button_px);
+  await clickAt(onBar(s, 0.1));
+  const tenth = await expectAt(0.1 * info.duration_s, 3 * pixelS(s));
+  assert.ok(tenth.served.time_s < three.served.time_s, "an earlier position shows an earlier state");
+
+  // Play: the server and the page move on from there.
+  await playPause(true);
   await until("the server plays on", async () => {
     const r = await server();
-    return { ok: r.playing && r.t_s > three.server.t_s + 0.2, r };
+    return { ok: r.t_s > tenth.server.t_s + 0.3, r };
   }, 20000);
-  await waitForState(page, (p) => p.replay.playing && p.time_s > three.served.time_s,
-    "the page to play on", 20000);
+  await waitForState(page, (p) => p.time_s > tenth.served.time_s, "the page to play on", 20000);
+
+  // Pause before the end: the position stands (two reads agree exactly) and the page shows the
+  // state the server serves there.
+  await playPause(false);
+  const [a, b] = [await server(), await server()];
+  assert.equal(a.t_s, b.t_s, "paused: the position does not move");
+  assert.ok(a.t_s < info.duration_s, `paused at ${a.t_s} s, before the end`);
+  await expectAt(a.t_s, 1e-9);
 
   // Arm commands stay refused in a replay.
   const goal = await replay.api("POST", "/api/goal", { x_m: 0.1, y_m: 0.5 });

@@ -12,8 +12,7 @@ use crate::command::{Command, Sent};
 use crate::draw;
 use crate::link::Action;
 use crate::model::Console;
-use crate::page::{self, PageState, ReplayPage};
-use crate::replay::{self, ReplayBar};
+use crate::page::{self, PageState};
 use crate::status;
 use crate::throttle::{PreviewThrottle, TeleopThrottle};
 use crate::view::ArmTransform;
@@ -25,10 +24,6 @@ pub enum HttpTag {
     Ik([f64; 2]),
     /// The REST fallback of a command that could not go over the socket.
     Rest(&'static str),
-    /// `GET /api/replay`: whether the server replays, and where.
-    ReplayStatus,
-    /// `POST /api/replay` from the time bar, named for the notice.
-    ReplayControl(&'static str),
 }
 
 /// The operator console.
@@ -45,11 +40,6 @@ pub struct ConsoleApp {
     estop_px: Option<[f32; 2]>,
     teleop_sent: u64,
     title: &'static str,
-    replay: ReplayBar,
-    /// Where a drag on the time bar stands, 0..1, until it is let go.
-    seek_drag: Option<f64>,
-    replay_button_px: Option<[f32; 2]>,
-    replay_bar_px: Option<[f32; 3]>,
 }
 
 impl ConsoleApp {
@@ -69,10 +59,6 @@ impl ConsoleApp {
             estop_px: None,
             teleop_sent: 0,
             title: "",
-            replay: ReplayBar::default(),
-            seek_drag: None,
-            replay_button_px: None,
-            replay_bar_px: None,
         }
     }
 
@@ -82,7 +68,6 @@ impl ConsoleApp {
             for ev in socket.drain() {
                 match ev {
                     SocketEvent::Open => {
-                        self.replay.link_opened();
                         for m in self.console.link.opened(now_s) {
                             self.console.queue(m);
                         }
@@ -114,9 +99,6 @@ impl ConsoleApp {
         if let Some(ping) = self.console.link.ping(now_s) {
             self.console.queue(ping);
         }
-        if self.console.link.is_open() && self.replay.poll(now_s) {
-            web::http("GET", replay::URL, HttpTag::ReplayStatus, &self.http, ctx);
-        }
         let done: Vec<_> = self.http.borrow_mut().drain(..).collect();
         for d in done {
             match d.tag {
@@ -133,96 +115,7 @@ impl ConsoleApp {
                     };
                     self.console.note(now_s, !ok, text);
                 }
-                HttpTag::ReplayStatus => self.replay.answer(now_s, d.status, &d.body),
-                HttpTag::ReplayControl(what) => {
-                    self.replay.control_answer(now_s, d.status, &d.body);
-                    if d.status != 200 {
-                        let text = format!("replay {what} refused ({}): {}", d.status, d.body);
-                        self.console.note(now_s, true, text);
-                    }
-                }
             }
-        }
-    }
-
-    /// The time bar of a replay: play/pause, the position (click or drag to seek), the time.
-    fn replay_bar(&mut self, ui: &mut egui::Ui, now_s: f64) {
-        let ctx = ui.ctx().clone();
-        let Some(status) = self.replay.status().cloned() else {
-            return;
-        };
-        let position_s = self.replay.position_s(now_s).unwrap_or(0.0);
-        ui.horizontal(|ui| {
-            ui.label(
-                RichText::new(" REPLAY ")
-                    .strong()
-                    .color(Color32::BLACK)
-                    .background_color(Color32::from_rgb(110, 170, 240)),
-            );
-            let label = if status.playing { "Pause" } else { "Play" };
-            let button = ui.add(egui::Button::new(label).min_size(egui::vec2(70.0, 26.0)));
-            let c = button.rect.center();
-            self.replay_button_px = Some([c.x, c.y]);
-            if button.clicked()
-                && let Some(req) = self.replay.toggle()
-            {
-                let what = if status.playing { "pause" } else { "play" };
-                self.replay_post(&ctx, &req, what);
-            }
-            let width = (ui.available_width() - 260.0).max(120.0);
-            let (rect, bar) =
-                ui.allocate_exact_size(egui::vec2(width, 20.0), egui::Sense::click_and_drag());
-            self.replay_bar_px = Some([rect.min.x, rect.max.x, rect.center().y]);
-            let at = |p: egui::Pos2| f64::from((p.x - rect.min.x) / rect.width()).clamp(0.0, 1.0);
-            if bar.dragged() {
-                self.seek_drag = bar.interact_pointer_pos().map(at);
-            }
-            // A release may come without a pointer position: the drag's last one stands for it.
-            let released = if bar.drag_stopped() {
-                bar.interact_pointer_pos().map(at).or(self.seek_drag)
-            } else if bar.clicked() {
-                bar.interact_pointer_pos().map(at)
-            } else {
-                None
-            };
-            if let Some(f) = released
-                && let Some(req) = self.replay.seek(f)
-            {
-                self.seek_drag = None;
-                self.replay_post(&ctx, &req, "seek");
-            }
-            let shown = self.seek_drag.unwrap_or(if status.duration_s > 0.0 {
-                position_s / status.duration_s
-            } else {
-                0.0
-            });
-            draw::time_bar(ui.painter(), rect, shown as f32);
-            ui.label(replay::time_text(
-                self.seek_drag.map_or(position_s, |f| f * status.duration_s),
-                status.duration_s,
-            ));
-            ui.label(format!("× {}", status.speed));
-        });
-        if status.playing {
-            // The bar moves between states too (a paused replay sends the same state again).
-            ctx.request_repaint_after(std::time::Duration::from_millis(100));
-        }
-    }
-
-    fn replay_post(
-        &self,
-        ctx: &egui::Context,
-        req: &pneumarm::protocol::ReplayRequest,
-        what: &'static str,
-    ) {
-        if let Ok(body) = serde_json::to_string(req) {
-            web::post_json(
-                replay::URL,
-                &body,
-                HttpTag::ReplayControl(what),
-                &self.http,
-                ctx,
-            );
         }
     }
 
@@ -447,13 +340,6 @@ impl ConsoleApp {
             time_s: self.console.state.as_ref().map(|s| s.time_s),
             dragging: self.teleop.active(),
             teleop_sent: self.teleop_sent,
-            replay: self.replay.status().map(|s| ReplayPage {
-                playing: s.playing,
-                t_s: self.replay.position_s(now_s).unwrap_or(s.t_s),
-                duration_s: s.duration_s,
-                button_px: self.replay_button_px,
-                bar_px: self.replay_bar_px,
-            }),
         }
     }
 }
@@ -484,12 +370,6 @@ impl eframe::App for ConsoleApp {
             .frame(frame)
             .exact_size(64.0)
             .show(ui, |ui| self.top_bar(ui, now_s));
-        if self.replay.status().is_some() {
-            egui::Panel::top("replay")
-                .frame(frame)
-                .exact_size(34.0)
-                .show(ui, |ui| self.replay_bar(ui, now_s));
-        }
         egui::Panel::bottom("plots")
             .frame(frame)
             .resizable(false)

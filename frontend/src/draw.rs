@@ -269,19 +269,6 @@ fn bar(
     }
 }
 
-/// A replay's time bar in `rect`: the track, the part played (`at`, 0..1) and a knob there.
-pub fn time_bar(painter: &egui::Painter, rect: Rect, at: f32) {
-    let track = Rect::from_min_max(
-        egui::pos2(rect.min.x, rect.center().y - 3.0),
-        egui::pos2(rect.max.x, rect.center().y + 3.0),
-    );
-    painter.rect_filled(track, 3.0, Color32::from_gray(70));
-    let x = rect.min.x + rect.width() * at.clamp(0.0, 1.0);
-    let played = Rect::from_min_max(track.min, egui::pos2(x, track.max.y));
-    painter.rect_filled(played, 3.0, Color32::from_rgb(110, 170, 240));
-    painter.circle_filled(egui::pos2(x, rect.center().y), 7.0, Color32::WHITE);
-}
-
 /// Margins, pressures and events; `stale` greys the bars (they show the last state known).
 pub fn side_panel(ui: &mut egui::Ui, console: &Console, stale: bool) {
     let Some(s) = &console.state else {

@@ -4,9 +4,8 @@
 //! the host: [`view`] (arm-to-screen transform, margins, colours, bar scaling), [`history`] (plot
 //! buffers), [`link`] (connection state, reconnect back-off, staleness, latency), [`throttle`]
 //! (teleop and preview rate limits), [`model`] (the console's state fed by server messages) with
-//! [`command`] (what the operator asks for) and [`preview`] (IK previews), [`replay`] (the time
-//! bar of a replayed recording), [`status`] (the words shown for mode, link and banner) and
-//! [`page`] (URLs, and the page state exposed for tests).
+//! [`command`] (what the operator asks for) and [`preview`] (IK previews), [`status`] (the words
+//! shown for mode, link and banner) and [`page`] (URLs, and the page state exposed for tests).
 //! The eframe app (`app`) and its browser glue (`web`) build only for wasm32, so `cargo test` on
 //! the host needs no window system.
 
@@ -16,7 +15,6 @@ pub mod link;
 pub mod model;
 pub mod page;
 pub mod preview;
-pub mod replay;
 pub mod status;
 pub mod throttle;
 pub mod view;

@@ -217,61 +217,24 @@ pub fn http<T: 'static>(
         ctx.clone(),
     );
     wasm_bindgen_futures::spawn_local(async move {
-        let init = RequestInit::new();
-        init.set_method(&method);
-        fetch(
-            Request::new_with_str_and_init(&url, &init),
-            tag,
-            &done,
-            &ctx,
-        )
+        let answer = async {
+            let window = web_sys::window().ok_or_else(|| JsValue::from_str("no window"))?;
+            let init = RequestInit::new();
+            init.set_method(&method);
+            let request = Request::new_with_str_and_init(&url, &init)?;
+            let response: Response = JsFuture::from(window.fetch_with_request(&request))
+                .await?
+                .dyn_into()?;
+            let status = response.status();
+            let body = JsFuture::from(response.text()?)
+                .await?
+                .as_string()
+                .unwrap_or_default();
+            Ok::<_, JsValue>((status, body))
+        }
         .await;
+        let (status, body) = answer.unwrap_or_else(|e| (0, format!("request failed: {e:?}")));
+        done.borrow_mut().push_back(HttpDone { tag, status, body });
+        ctx.request_repaint();
     });
-}
-
-/// Sends `POST url` with the JSON `body`; the answer is pushed to `done` and `ctx` repainted.
-pub fn post_json<T: 'static>(
-    url: &str,
-    body: &str,
-    tag: T,
-    done: &Queue<HttpDone<T>>,
-    ctx: &egui::Context,
-) {
-    let (url, body, done, ctx) = (url.to_string(), body.to_string(), done.clone(), ctx.clone());
-    wasm_bindgen_futures::spawn_local(async move {
-        let init = RequestInit::new();
-        init.set_method("POST");
-        init.set_body(&JsValue::from_str(&body));
-        let request = Request::new_with_str_and_init(&url, &init).and_then(|r| {
-            r.headers().set("Content-Type", "application/json")?;
-            Ok(r)
-        });
-        fetch(request, tag, &done, &ctx).await;
-    });
-}
-
-/// Sends `request` and pushes the answer (or the failure) to `done`.
-async fn fetch<T>(
-    request: Result<Request, JsValue>,
-    tag: T,
-    done: &Queue<HttpDone<T>>,
-    ctx: &egui::Context,
-) {
-    let answer = async {
-        let window = web_sys::window().ok_or_else(|| JsValue::from_str("no window"))?;
-        let request = request?;
-        let response: Response = JsFuture::from(window.fetch_with_request(&request))
-            .await?
-            .dyn_into()?;
-        let status = response.status();
-        let body = JsFuture::from(response.text()?)
-            .await?
-            .as_string()
-            .unwrap_or_default();
-        Ok::<_, JsValue>((status, body))
-    }
-    .await;
-    let (status, body) = answer.unwrap_or_else(|e| (0, format!("request failed: {e:?}")));
-    done.borrow_mut().push_back(HttpDone { tag, status, body });
-    ctx.request_repaint();
 }

@@ -10,14 +10,15 @@ if ! rustup target list --installed --toolchain "$toolchain" 2>/dev/null | grep 
   rustup target add wasm32-unknown-unknown --toolchain "$toolchain"
 fi
 
-# The python CAN peer (tests/can_peer: python-can, cantools) and the recording and Foxglove
-# readers (tests/recording: mcap, jsonschema, websockets), pinned, in .venv (gitignored).
+# The python CAN peer (tests/can_peer: python-can, cantools), the recording and Foxglove
+# readers (tests/recording: mcap, jsonschema, websockets) and the API fuzzer (tests/openapi:
+# schemathesis), pinned, in .venv (gitignored).
 if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv for the python CAN peer"
   python3 -m venv .venv
 fi
 .venv/bin/python -m pip install --quiet --disable-pip-version-check -r tests/can_peer/requirements.txt \
-  -r tests/recording/requirements.txt
+  -r tests/recording/requirements.txt -r tests/openapi/requirements.txt
 
 # The console's browser test (tests/e2e): Debian's Chromium (a test tool never downloads a
 # browser) and playwright-core, pinned by tests/e2e/package-lock.json.

@@ -231,6 +231,39 @@ fn api_md_lists_exactly_the_error_codes_the_server_emits() {
     );
 }
 
+/// Every refusal of the gates the OpenAPI document lists is named in docs/api.md as
+/// "STATUS `code`", and the document lists it on the routes the gates' rules say.
+#[test]
+fn api_md_names_every_gate_refusal_the_openapi_document_lists() {
+    use axum::http::Method;
+    let api_md = read("docs/api.md");
+    let doc = openapi();
+    let mut seen = BTreeSet::new();
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for (method, op) in item.as_object().unwrap() {
+            let m = Method::from_bytes(method.to_uppercase().as_bytes()).unwrap();
+            for r in pneumarm_server::api::gates::refusals(&m, path) {
+                let status = r.status.as_str();
+                let described = op["responses"][status]["description"]
+                    .as_str()
+                    .unwrap_or_default();
+                assert!(
+                    described.contains(&format!("`{}`", r.code.as_str())),
+                    "{method} {path}: the OpenAPI {status} does not name `{}`",
+                    r.code.as_str()
+                );
+                seen.insert(format!("{status} `{}`", r.code.as_str()));
+            }
+        }
+    }
+    assert!(seen.len() >= 10, "{seen:?}");
+    let missing: Vec<_> = seen
+        .iter()
+        .filter(|s| !api_md.contains(s.as_str()))
+        .collect();
+    assert!(missing.is_empty(), "docs/api.md never says {missing:?}");
+}
+
 /// Every key of a config as `section.key` paths, with its value; keys inside arrays of tables
 /// (`[[muscle.stretch]]`) have no single value.
 fn config_keys(prefix: &str, v: &Value, in_array: bool, out: &mut Vec<(String, Option<Value>)>) {

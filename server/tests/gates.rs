@@ -281,3 +281,71 @@ async fn history_answers_are_bounded() {
     assert_eq!(st, StatusCode::OK, "{v}");
     assert!(serde_json::to_vec(&v).unwrap().len() <= 4 << 20);
 }
+
+/// A request that trips one gate: what it is, its headers, its body, the status it gets.
+type Trip<'a> = (&'a str, Vec<(&'a str, &'a str)>, &'a str, StatusCode);
+
+/// Every gate refusal a route really answers is listed for that route in the OpenAPI document,
+/// with the error body: each operation of the document is sent requests that trip one gate each
+/// (a rebound Host, a foreign Origin on a write, an oversized body, a text body, a write without
+/// the token), and the status it gets must be among the operation's responses.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_openapi_document_lists_every_gate_refusal_of_every_route() {
+    use utoipa::OpenApi;
+    let s = server(Some(TOKEN));
+    let doc = serde_json::to_value(pneumarm_server::api::openapi::ApiDoc::openapi()).unwrap();
+    let paths = doc["paths"].as_object().unwrap();
+    assert!(paths.len() >= 15, "{}", paths.len());
+    let big = "x".repeat(70 * 1024);
+    let mut checked = 0;
+    for (path, item) in paths {
+        for (method, op) in item.as_object().unwrap() {
+            let method = method.to_uppercase();
+            let write = method != "GET";
+            let host = ("host", "127.0.0.1:8080");
+            let json = ("content-type", "application/json");
+            let bearer = format!("Bearer {TOKEN}");
+            let auth = ("authorization", bearer.as_str());
+            let mut trips: Vec<Trip> = vec![
+                (
+                    "rebound Host",
+                    vec![("host", "rebound.example")],
+                    "",
+                    StatusCode::MISDIRECTED_REQUEST,
+                ),
+                (
+                    "oversized body",
+                    vec![host, json, auth],
+                    &big,
+                    StatusCode::PAYLOAD_TOO_LARGE,
+                ),
+                (
+                    "text body",
+                    vec![host, ("content-type", "text/plain"), auth],
+                    "{}",
+                    StatusCode::UNSUPPORTED_MEDIA_TYPE,
+                ),
+            ];
+            if write {
+                trips.push((
+                    "foreign Origin",
+                    vec![host, ("origin", "http://evil.example"), auth],
+                    "",
+                    StatusCode::FORBIDDEN,
+                ));
+                trips.push(("no token", vec![host], "", StatusCode::UNAUTHORIZED));
+            }
+            for (what, headers, body, want) in trips {
+                let (st, v) = call(&s, &method, path, &headers, body).await;
+                assert_eq!(st, want, "{method} {path} with a {what}: {v}");
+                let listed = &op["responses"][st.as_str()];
+                assert!(
+                    listed["content"]["application/json"]["schema"].is_object(),
+                    "{method} {path}: the OpenAPI document lacks its {st} ({what}) with a JSON body"
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 70, "{checked}");
+}

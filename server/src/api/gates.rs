@@ -289,6 +289,87 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
     Ok(Request::from_parts(parts, Body::from(bytes)))
 }
 
+/// A refusal that the gates or the layers around every handler can answer on a route, as the
+/// OpenAPI document lists it for that route ([`super::openapi`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Refusal {
+    /// The HTTP status.
+    pub status: StatusCode,
+    /// The error code of the body.
+    pub code: ErrorCode,
+    /// When it is answered.
+    pub when: &'static str,
+}
+
+/// The refusals of the gates (in their order), the request timeout and the panic guard that a
+/// request `method path` can get: the rules of [`check`], route by route.
+pub fn refusals(method: &Method, path: &str) -> Vec<Refusal> {
+    let write = is_write(method);
+    let stop = is_stop(method, path);
+    let r = |status, code, when| Refusal { status, code, when };
+    let mut out = Vec::new();
+    if !stop {
+        out.push(r(
+            StatusCode::SERVICE_UNAVAILABLE,
+            ErrorCode::TooManyConnections,
+            "the connection is beyond [server] max_connections (only stop and e-stop are answered there)",
+        ));
+    }
+    out.push(r(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        ErrorCode::PayloadTooLarge,
+        "the body is over 64 KiB",
+    ));
+    out.push(r(
+        StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        ErrorCode::UnsupportedMediaType,
+        "a non-empty body without Content-Type: application/json",
+    ));
+    out.push(r(
+        StatusCode::MISDIRECTED_REQUEST,
+        ErrorCode::ForbiddenHost,
+        "the Host is not this server (DNS rebinding)",
+    ));
+    if write {
+        out.push(r(
+            StatusCode::FORBIDDEN,
+            ErrorCode::ForbiddenOrigin,
+            "a foreign Origin (null included)",
+        ));
+    }
+    if write && !stop {
+        out.push(r(
+            StatusCode::TOO_MANY_REQUESTS,
+            ErrorCode::RateLimited,
+            "more than [server] commands_per_s commands on this connection",
+        ));
+    }
+    if write && path.starts_with("/api/") {
+        out.push(r(
+            StatusCode::UNAUTHORIZED,
+            ErrorCode::Unauthorized,
+            "no or a wrong token (a server bound beyond loopback, or started with --token)",
+        ));
+    }
+    // 409 `lease_required` (motion and mode commands) goes here, after the token.
+    out.push(r(
+        StatusCode::BAD_REQUEST,
+        ErrorCode::BadBody,
+        "the body could not be read (cut off)",
+    ));
+    out.push(r(
+        StatusCode::REQUEST_TIMEOUT,
+        ErrorCode::RequestTimeout,
+        "the answer took longer than 10 s",
+    ));
+    out.push(r(
+        StatusCode::INTERNAL_SERVER_ERROR,
+        ErrorCode::Internal,
+        "the server failed (a handler that panics; nothing changes)",
+    ));
+    out
+}
+
 /// The REST request timeout: 408 `timeout` when the answer (body read included) takes longer
 /// than [`REQUEST_TIMEOUT`]. The `/ws` upgrade answers at once and is not limited.
 pub async fn request_timeout(req: Request, next: Next) -> Response {

@@ -64,8 +64,9 @@ pub async fn state(State(s): State<AppState>) -> Json<ArmState> {
     responses(
         (status = 202, description = "Planned and started", body = GoalAccepted),
         (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
-        (status = 409, description = "A stop, e-stop or fault is latched", body = pneumarm::protocol::ErrorBody),
+        (status = 409, description = "A stop, e-stop or fault is latched (`latched`), or the server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
         (status = 422, description = "Unreachable (with closest_m), wrong types or values, or a move that would leave the current limits on the way", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn goal(
     State(s): State<AppState>,
@@ -79,8 +80,10 @@ pub async fn goal(
 #[utoipa::path(post, path = "/api/joints", tag = "commands", request_body = JointsRequest,
     responses(
         (status = 202, description = "Planned and started", body = GoalAccepted),
-        (status = 409, description = "Latched", body = pneumarm::protocol::ErrorBody),
+        (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
+        (status = 409, description = "A stop, e-stop or fault is latched (`latched`), or the server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
         (status = 422, description = "Outside the limits, of the wrong length, or a move that would leave the current limits on the way", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn joints(
     State(s): State<AppState>,
@@ -106,6 +109,7 @@ pub async fn payload(State(s): State<AppState>) -> Json<PayloadAnswer> {
         (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
         (status = 409, description = "The arm is moving (`moving`) or latched", body = pneumarm::protocol::ErrorBody),
         (status = 422, description = "mass_kg missing, not a number, outside [0, max_kg] (the bound is named), or the pose would leave the new limits (the joint is named); nothing changes", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn set_payload(
     State(s): State<AppState>,
@@ -162,21 +166,33 @@ async fn simple(s: &AppState, kind: CommandKind) -> Result<Json<CommandAccepted>
 
 /// Protective stop: holds the measured position, latched until reset.
 #[utoipa::path(post, path = "/api/stop", tag = "commands",
-    responses((status = 200, description = "Mode after the stop", body = CommandAccepted)))]
+    responses(
+        (status = 200, description = "Mode after the stop", body = CommandAccepted),
+        (status = 409, description = "The server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
+    ))]
 pub async fn stop(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
     simple(&s, CommandKind::Stop).await
 }
 
 /// Emergency stop: valves to the configured safe state, latched until reset.
 #[utoipa::path(post, path = "/api/estop", tag = "commands",
-    responses((status = 200, description = "Mode after the e-stop", body = CommandAccepted)))]
+    responses(
+        (status = 200, description = "Mode after the e-stop", body = CommandAccepted),
+        (status = 409, description = "The server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
+    ))]
 pub async fn estop(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
     simple(&s, CommandKind::Estop).await
 }
 
 /// Clears a latched stop, e-stop or fault; holds where the arm is, never starts motion.
 #[utoipa::path(post, path = "/api/reset", tag = "commands",
-    responses((status = 200, description = "Mode after the reset", body = CommandAccepted)))]
+    responses(
+        (status = 200, description = "Mode after the reset", body = CommandAccepted),
+        (status = 409, description = "The server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
+    ))]
 pub async fn reset(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
     simple(&s, CommandKind::Reset).await
 }
@@ -185,7 +201,10 @@ pub async fn reset(State(s): State<AppState>) -> Result<Json<CommandAccepted>, A
 #[utoipa::path(put, path = "/api/controller", tag = "commands", request_body = ControllerRequest,
     responses(
         (status = 200, description = "Switched", body = CommandAccepted),
+        (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
+        (status = 409, description = "The server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
         (status = 422, description = "Unknown kind", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn controller(
     State(s): State<AppState>,
@@ -199,8 +218,10 @@ pub async fn controller(
 #[into_params(parameter_in = Query)]
 pub struct HistoryQuery {
     /// How far back, s (0-60, default 10).
+    #[param(exclusive_minimum = 0, maximum = 60)]
     pub seconds: Option<f64>,
     /// Sample rate of the answer, Hz (up to the loop rate, default 50).
+    #[param(exclusive_minimum = 0)]
     pub rate_hz: Option<f64>,
 }
 

@@ -1,0 +1,107 @@
+//! Schemathesis (pinned in tests/openapi/requirements.txt, in the venv of scripts/setup.sh)
+//! against the real binary: `pneumarm serve` on loopback, its own `/api/openapi.json`, every
+//! operation, with the checks that hold for this API: no 5xx, every status, content type and
+//! body as the document says. Bounded: a fixed seed and example count, a few minutes at most.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
+
+mod common;
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::{http, pneumarm, spawn_capturing};
+
+/// Examples per operation: enough that every operation gets its coverage cases and a few
+/// random ones; the whole run takes well under a minute on an idle machine.
+const MAX_EXAMPLES: &str = "25";
+/// The run is killed (and the test fails) past this.
+const DEADLINE: Duration = Duration::from_secs(300);
+
+#[test]
+fn schemathesis_finds_the_api_as_its_openapi_document_says() {
+    // Its own working directory: POST /api/recording writes there.
+    let dir = std::env::temp_dir().join(format!("pneumarm-schemathesis-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cmd = pneumarm(&["serve", "--addr", "127.0.0.1:0"]);
+    cmd.current_dir(&dir);
+    let srv = spawn_capturing(cmd);
+    let first = srv.lines.recv_timeout(Duration::from_secs(20)).unwrap();
+    let addr: std::net::SocketAddr = first
+        .rsplit("http://")
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+
+    let mut cmd = Command::new(common::venv_python());
+    cmd.args([
+        "-c",
+        "import sys; from schemathesis.cli import schemathesis; \
+             sys.argv[0] = 'schemathesis'; sys.exit(schemathesis())",
+        "run",
+        &format!("http://{addr}/api/openapi.json"),
+        "--checks",
+        "not_a_server_error,status_code_conformance,content_type_conformance,\
+             response_schema_conformance",
+        "--max-examples",
+        MAX_EXAMPLES,
+        "--seed",
+        "1",
+        "--workers",
+        "1",
+        "--generation-database",
+        "none",
+        "--request-timeout",
+        "15",
+        "--no-color",
+    ])
+    .current_dir(&dir);
+    let mut st = spawn_capturing(cmd);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(status) = st.child.try_wait().unwrap() {
+            break Some(status);
+        }
+        if t0.elapsed() > DEADLINE {
+            st.child.kill().unwrap();
+            st.child.wait().unwrap();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // Its stdout to the end (the reader stops at the closed pipe), then its stderr.
+    let out: Vec<String> = st.lines.iter().collect();
+    let err = st.stderr.as_ref().unwrap().lock().unwrap().clone();
+    let out = out.join("\n");
+    let report = format!("{out}\n{err}");
+    assert!(
+        status.is_some(),
+        "schemathesis ran past {DEADLINE:?}:\n{report}"
+    );
+    assert!(status.unwrap().success(), "schemathesis failed:\n{report}");
+    // It tested every operation of the document and generated cases for them.
+    let operations = report
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("Tested:"))
+        .map(str::trim)
+        .unwrap_or_default()
+        .to_owned();
+    let ops: usize = operations.parse().unwrap_or(0);
+    assert!(
+        ops >= 15,
+        "schemathesis tested {operations:?} operations:\n{report}"
+    );
+    assert!(report.contains(" passed"), "{report}");
+
+    // The server took all of it and still serves and stops the arm.
+    let (code, body) = http(addr, "GET", "/api/health", None);
+    assert_eq!(code, 200, "{body}");
+    let (code, body) = http(addr, "POST", "/api/estop", None);
+    assert_eq!(code, 200, "{body}");
+    let log = srv.stderr.as_ref().unwrap().lock().unwrap().clone();
+    assert!(!log.contains("panicked"), "{log}");
+    drop(srv);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -52,14 +52,7 @@ fn serve_in(dir: &Path, args: &[&str]) -> (Proc, SocketAddr) {
     let mut cmd = pneumarm(&all);
     cmd.current_dir(dir);
     let p = spawn(cmd);
-    let first = p.lines.recv_timeout(Duration::from_secs(20)).unwrap();
-    let addr = first
-        .rsplit("http://")
-        .next()
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
+    let addr = common::listening_addr(&p);
     (p, addr)
 }
 

@@ -26,14 +26,7 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
     let mut cmd = pneumarm(&["serve", "--addr", "127.0.0.1:0"]);
     cmd.current_dir(&dir);
     let srv = spawn_capturing(cmd);
-    let first = srv.lines.recv_timeout(Duration::from_secs(20)).unwrap();
-    let addr: std::net::SocketAddr = first
-        .rsplit("http://")
-        .next()
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
+    let addr = common::listening_addr(&srv);
 
     let mut cmd = Command::new(common::venv_python());
     cmd.args([

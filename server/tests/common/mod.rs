@@ -138,16 +138,21 @@ fn serve_cmd(args: &[&str], spawn: impl FnOnce(Command) -> Proc) -> (Proc, Socke
     let mut all = vec!["serve", "--addr", "127.0.0.1:0"];
     all.extend_from_slice(args);
     let p = spawn(pneumarm(&all));
+    let addr = listening_addr(&p);
+    (p, addr)
+}
+
+/// The address a server prints on its first stdout line (`pneumarm listening on http://ADDR`).
+pub fn listening_addr(p: &Proc) -> SocketAddr {
     let first = p
         .lines
         .recv_timeout(Duration::from_secs(20))
-        .expect("serve printed its address");
-    let addr = first
+        .expect("the server printed its address");
+    first
         .rsplit("http://")
         .next()
         .and_then(|a| a.trim().parse().ok())
-        .unwrap_or_else(|| panic!("no address in `{first}`"));
-    (p, addr)
+        .unwrap_or_else(|| panic!("no address in `{first}`"))
 }
 
 /// One HTTP/1.1 request; returns the status and the body.

@@ -298,17 +298,7 @@ fn ctrl_c_puts_the_valves_in_the_safe_state_and_exits_cleanly() {
             .unwrap()
             .success()
     );
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(st) = s.proc.child.try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(5),
-            "still running after SIGINT"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = common::wait_exit(&mut s.proc, Duration::from_secs(5));
     assert!(status.success(), "{status}");
     std::thread::sleep(Duration::from_millis(100));
     let log = s.proc.stderr.as_ref().unwrap().lock().unwrap().clone();

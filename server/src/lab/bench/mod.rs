@@ -11,6 +11,7 @@ pub mod load;
 pub mod load_clients;
 pub mod machine;
 pub mod sim;
+pub mod soak;
 
 /// Arguments of `pneumarm bench`.
 #[derive(Debug, Args)]
@@ -34,6 +35,8 @@ pub enum BenchWhat {
     LoadClients(load_clients::LoadClientsArgs),
     /// Plant simulation speed (× real time), alone and in closed loop; controller step cost.
     Sim(sim::SimBenchArgs),
+    /// The server under a mixed load for N seconds: memory, loop timing, every answer by kind.
+    Soak(soak::SoakBenchArgs),
 }
 
 /// Runs `pneumarm bench`.
@@ -44,6 +47,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         BenchWhat::Load(a) => load::run(a),
         BenchWhat::LoadClients(a) => load_clients::run(a),
         BenchWhat::Sim(a) => sim::run(a),
+        BenchWhat::Soak(a) => soak::run(a),
     }
 }
 

@@ -63,7 +63,8 @@ fn rss_kib() -> u64 {
         .unwrap_or(0)
 }
 
-/// One REST request on its own connection; the status and the error code, if any.
+/// One REST request on its own connection; the status and the error code, if any (with the
+/// message, for an answer the load does not expect).
 fn rest(addr: SocketAddr, method: &str, path: &str, body: &str) -> (u16, String) {
     let Ok(mut s) = TcpStream::connect_timeout(&addr, Duration::from_secs(5)) else {
         return (0, "connect".into());
@@ -83,12 +84,26 @@ fn rest(addr: SocketAddr, method: &str, path: &str, body: &str) -> (u16, String)
         .nth(1)
         .and_then(|c| c.parse().ok())
         .unwrap_or(0);
-    let code = resp
+    let error = resp
         .split_once("\r\n\r\n")
         .and_then(|(_, b)| serde_json::from_str::<serde_json::Value>(b).ok())
-        .and_then(|v| v["error"]["code"].as_str().map(String::from))
+        .map(|v| v["error"].clone())
         .unwrap_or_default();
-    (status, code)
+    let code = error["code"].as_str().unwrap_or_default();
+    if expected(status, code) {
+        (status, code.to_owned())
+    } else {
+        // An error is counted with what the server said, its numbers masked so that one kind
+        // of error is one line.
+        let message: String = error["message"]
+            .as_str()
+            .unwrap_or_default()
+            .chars()
+            .map(|c| if c.is_ascii_digit() { '#' } else { c })
+            .take(100)
+            .collect();
+        (status, format!("{code}: {message}"))
+    }
 }
 
 /// Whether an answer is one the load expects (success, or a refusal the protocol promises).

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{Proc, http, listening, pneumarm, recording_peer, run_ok, spawn, wait_state};
+use common::{Proc, http, listening_addr, pneumarm, recording_peer, run_ok, spawn, wait_state};
 use serde_json::{Value, json};
 
 /// What check_recording.py says about `file`.
@@ -40,7 +40,14 @@ fn serve_in(dir: &Path, args: &[&str]) -> (Proc, SocketAddr) {
     all.extend_from_slice(args);
     let mut cmd = pneumarm(&all);
     cmd.current_dir(dir);
-    listening(spawn(cmd))
+    started(cmd)
+}
+
+/// `cmd` (a server) started, with the address it listens on.
+fn started(cmd: Command) -> (Proc, SocketAddr) {
+    let p = spawn(cmd);
+    let addr = listening_addr(&p);
+    (p, addr)
 }
 
 fn json_of(body: &str) -> Value {
@@ -264,7 +271,7 @@ fn record_some(dir: &Path, name: &str, cycles: u64) -> PathBuf {
 fn replay(file: &Path) -> (Proc, SocketAddr) {
     let mut cmd = pneumarm(&["replay", "--addr", "127.0.0.1:0"]);
     cmd.arg(file);
-    listening(spawn(cmd))
+    started(cmd)
 }
 
 #[test]
@@ -514,7 +521,7 @@ fn a_full_disk_stops_the_recording_with_an_event_and_the_arm_keeps_running() {
         .args(SERVE_IDEAL)
         .arg("--record")
         .arg(&file);
-    let (p, addr) = listening(spawn(cmd));
+    let (p, addr) = started(cmd);
     stopped_by_error(addr, || {}, &file, "No space left on device");
     // What reached the disk reads back up to its last whole chunk (the file, seen through the
     // server's own mount namespace).

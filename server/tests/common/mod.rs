@@ -114,6 +114,16 @@ pub fn venv_python() -> std::path::PathBuf {
     venv
 }
 
+/// The venv's Python ([`venv_python`]) running the peer `name` in tests/recording/ (the MCAP reader
+/// and the Foxglove client).
+pub fn recording_peer(name: &str) -> Command {
+    let mut c = Command::new(venv_python());
+    c.arg(
+        std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/recording")).join(name),
+    );
+    c
+}
+
 /// The `pneumarm` binary with `args`.
 pub fn pneumarm(args: &[&str]) -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_pneumarm"));
@@ -138,28 +148,50 @@ fn serve_cmd(args: &[&str], spawn: impl FnOnce(Command) -> Proc) -> (Proc, Socke
     let mut all = vec!["serve", "--addr", "127.0.0.1:0"];
     all.extend_from_slice(args);
     let p = spawn(pneumarm(&all));
+    let addr = listening_addr(&p);
+    (p, addr)
+}
+
+/// The address a server prints on its first stdout line (`pneumarm listening on http://ADDR`).
+pub fn listening_addr(p: &Proc) -> SocketAddr {
     let first = p
         .lines
         .recv_timeout(Duration::from_secs(20))
-        .expect("serve printed its address");
-    let addr = first
+        .expect("the server printed its address");
+    first
         .rsplit("http://")
         .next()
         .and_then(|a| a.trim().parse().ok())
-        .unwrap_or_else(|| panic!("no address in `{first}`"));
-    (p, addr)
+        .unwrap_or_else(|| panic!("no address in `{first}`"))
+}
+
+/// Runs `cmd` to its end and returns its output; fails the test, with its stderr, if it failed.
+pub fn run_ok(cmd: &mut Command) -> std::process::Output {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
 }
 
 /// One HTTP/1.1 request; returns the status and the body.
 pub fn http(addr: SocketAddr, method: &str, path: &str, body: Option<&str>) -> (u16, String) {
-    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
     let body = body.unwrap_or("");
     let req = format!(
         "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
     );
-    s.write_all(req.as_bytes()).unwrap();
+    raw_http(addr, &req)
+}
+
+/// Sends `request` as it is on a new connection and reads the answer to the end (the request
+/// should say `Connection: close`); returns the status (0 if none) and the body.
+pub fn raw_http(addr: SocketAddr, request: &str) -> (u16, String) {
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    s.write_all(request.as_bytes()).unwrap();
     let mut resp = String::new();
     s.read_to_string(&mut resp).unwrap();
     let status = resp
@@ -172,6 +204,18 @@ pub fn http(addr: SocketAddr, method: &str, path: &str, body: Option<&str>) -> (
         .map(|(_, b)| b.to_string())
         .unwrap_or_default();
     (status, dechunk(&body))
+}
+
+/// Waits for `p` to exit; panics if it runs longer than `within`.
+pub fn wait_exit(p: &mut Proc, within: Duration) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(st) = p.child.try_wait().unwrap() {
+            return st;
+        }
+        assert!(t0.elapsed() < within, "still running after {within:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 fn dechunk(body: &str) -> String {

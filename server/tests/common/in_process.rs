@@ -2,7 +2,7 @@
 //! tests that drive the router with `oneshot` or serve it over in-memory connections whose
 //! buffers the test sizes ([`DuplexListener`]).
 
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use axum::serve::Listener;
@@ -11,6 +11,7 @@ use pneumarm::nominal::NominalModel;
 use pneumarm_server::api::AppState;
 use pneumarm_server::plant::IdealPlant;
 use pneumarm_server::runtime::clock::MonotonicClock;
+use pneumarm_server::runtime::payload::Payloads;
 use pneumarm_server::runtime::planner::Planner;
 use pneumarm_server::runtime::{EVENT_QUEUE, Runtime, RuntimeParts};
 use tokio::io::DuplexStream;
@@ -46,7 +47,7 @@ pub fn server_with(token: Option<&str>, event_queue: usize) -> InProcess {
         },
     )
     .unwrap();
-    let state = AppState::new(
+    let mut state = AppState::new(
         rt.handle(),
         Arc::new(Planner::new(model, cfg.control.motion)),
         Arc::new(cfg),
@@ -54,6 +55,13 @@ pub fn server_with(token: Option<&str>, event_queue: usize) -> InProcess {
         None,
         start,
     );
+    // One payload cache for every server of the test binary, as a process has one: the largest
+    // payload and each payload's workspace are computed once, not once per test at the same
+    // time (a dozen concurrent computations on two cores outlast the request timeout).
+    static PAYLOADS: OnceLock<Arc<Payloads>> = OnceLock::new();
+    state.payloads = PAYLOADS
+        .get_or_init(|| Arc::new(Payloads::new(&state.cfg, false)))
+        .clone();
     InProcess { state, rt }
 }
 

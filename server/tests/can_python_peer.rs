@@ -24,12 +24,25 @@ use std::sync::Arc;
 /// 2-core machine two at once starve each other into stale-feedback faults.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// The peer's python: `PNEUMARM_PYTHON`, else the project venv. Without one the test is
+/// skipped with a note, unless `PNEUMARM_CAN_PEER_REQUIRED` is set (as `scripts/test.sh` sets
+/// it): then it fails.
 fn python() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("PNEUMARM_PYTHON") {
         return Some(p.into());
     }
     let venv = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../.venv/bin/python"));
-    venv.exists().then_some(venv)
+    if venv.exists() {
+        return Some(venv);
+    }
+    assert!(
+        std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
+        "PNEUMARM_CAN_PEER_REQUIRED is set but there is no .venv/bin/python"
+    );
+    eprintln!(
+        "skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh) and no PNEUMARM_PYTHON"
+    );
+    None
 }
 
 fn json_f64(line: &str, key: &str) -> Option<f64> {
@@ -42,13 +55,6 @@ fn json_f64(line: &str, key: &str) -> Option<f64> {
 fn python_can_cantools_nodes_against_the_master() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let Some(py) = python() else {
-        assert!(
-            std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
-            "PNEUMARM_CAN_PEER_REQUIRED is set but there is no .venv/bin/python"
-        );
-        eprintln!(
-            "skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh) and no PNEUMARM_PYTHON"
-        );
         return;
     };
     let (a, b) = (common::free_port(), common::free_port());
@@ -154,11 +160,6 @@ fn python_can_cantools_nodes_against_the_master() {
 fn python_nodes_drive_the_real_server_to_a_goal_and_into_fault() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let Some(py) = python() else {
-        assert!(
-            std::env::var_os("PNEUMARM_CAN_PEER_REQUIRED").is_none(),
-            "no .venv/bin/python"
-        );
-        eprintln!("skipped: python CAN peer: no .venv/bin/python (run scripts/setup.sh)");
         return;
     };
     let (a, b) = (common::free_port(), common::free_port());

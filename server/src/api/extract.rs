@@ -8,6 +8,17 @@ use serde::de::DeserializeOwned;
 
 use super::error::ApiError;
 
+/// The whole body, or the reason it could not be read (too large, cut off) as `bad_body`.
+async fn body_bytes<S: Send + Sync>(req: Request, state: &S) -> Result<Bytes, ApiError> {
+    Bytes::from_request(req, state).await.map_err(|e| {
+        ApiError::new(
+            e.status(),
+            pneumarm::protocol::ErrorCode::BadBody,
+            e.body_text(),
+        )
+    })
+}
+
 /// A JSON request body.
 #[derive(Debug, Clone)]
 pub struct ApiJson<T>(pub T);
@@ -16,14 +27,7 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
-            ApiError::new(
-                e.status(),
-                pneumarm::protocol::ErrorCode::BadBody,
-                e.body_text(),
-            )
-        })?;
-        parse_json(&bytes).map(ApiJson)
+        parse_json(&body_bytes(req, state).await?).map(ApiJson)
     }
 }
 
@@ -35,13 +39,7 @@ impl<S: Send + Sync, T: DeserializeOwned + Default> FromRequest<S> for ApiJsonOr
     type Rejection = ApiError;
 
     async fn from_request(req: Request, state: &S) -> Result<Self, Self::Rejection> {
-        let bytes = Bytes::from_request(req, state).await.map_err(|e| {
-            ApiError::new(
-                e.status(),
-                pneumarm::protocol::ErrorCode::BadBody,
-                e.body_text(),
-            )
-        })?;
+        let bytes = body_bytes(req, state).await?;
         if bytes.iter().all(u8::is_ascii_whitespace) {
             return Ok(Self(T::default()));
         }

@@ -1,4 +1,4 @@
-//! Serving the API from a subcommand (`serve`, `replay`, `bench load`): the async runtime, the
+//! Serving the API from a subcommand (`serve`, `replay`, the benches): the async runtime, the
 //! listener, the connection layer ([`crate::api::server`]) and the signals that stop it. SIGINT,
 //! SIGTERM and SIGHUP run the subcommand's own safe-state step first, then the connections drain
 //! for at most [`api::limits::DRAIN_DEADLINE`].
@@ -65,6 +65,55 @@ pub(crate) async fn serve_until(
     let opts = api::server::ServeOptions::new(&state.cfg.server);
     let counts = std::sync::Arc::default();
     api::server::serve(listener, api::app(state), opts, counts, shutdown).await
+}
+
+/// The API served on a loopback port in the background of a bench: its own async runtime
+/// (threads named `thread_name`, so a bench can read their CPU time), the connection layer of
+/// `state.cfg.server`, until [`Background::stop`].
+pub(crate) struct Background {
+    rt: tokio::runtime::Runtime,
+    addr: SocketAddr,
+    stop: std::sync::Arc<tokio::sync::Notify>,
+    task: tokio::task::JoinHandle<usize>,
+}
+
+impl Background {
+    /// Listens on a free loopback port and serves `state` there.
+    pub(crate) fn start(state: AppState, thread_name: &str) -> anyhow::Result<Self> {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .thread_name(thread_name)
+            .enable_all()
+            .build()
+            .context("server runtime")?;
+        let (listener, addr) =
+            rt.block_on(listen("127.0.0.1:0".parse().context("loopback address")?))?;
+        let stop = std::sync::Arc::new(tokio::sync::Notify::new());
+        let stopped = stop.clone();
+        let task = rt.spawn(async move {
+            serve_until(listener, state.bound_to(addr), async move {
+                stopped.notified().await;
+            })
+            .await
+        });
+        Ok(Self {
+            rt,
+            addr,
+            stop,
+            task,
+        })
+    }
+
+    /// The address it serves on.
+    pub(crate) fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Stops serving and waits for the connections to drain.
+    pub(crate) fn stop(self) {
+        self.stop.notify_waiters();
+        let _ = self.rt.block_on(self.task);
+    }
 }
 
 /// The listener type [`listen`] gives.

@@ -35,7 +35,7 @@ use super::load_clients::{self, ClientReport, ServerClock, Switches};
 use super::machine::{machine_load, other_qos_holders, steal_ticks, thread_cpu_ns};
 use super::median_p99;
 use crate::cli::error::CliError;
-use crate::cli::http::{listen, serve_until};
+use crate::cli::http::Background;
 use crate::cli::serve::{Started, start};
 use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{WakeCounts, WakeStats};
@@ -505,23 +505,8 @@ pub fn measure(
     }
     let start_instant = state.start;
     let handle = rt.handle();
-    let server_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("bench-http")
-        .enable_all()
-        .build()
-        .context("server runtime")?;
-    let (listener, addr) = server_rt
-        .block_on(listen("127.0.0.1:0".parse().context("loopback address")?))
-        .map_err(CliError::Failed)?;
-    let stop = Arc::new(tokio::sync::Notify::new());
-    let stop_server = stop.clone();
-    let server = server_rt.spawn(async move {
-        let _ = serve_until(listener, state.bound_to(addr), async move {
-            stop_server.notified().await
-        })
-        .await;
-    });
+    let server = Background::start(state, "bench-http").map_err(CliError::Failed)?;
+    let addr = server.addr();
 
     let mut side = ClientSide::start(args, clients, foxglove, addr, start_instant)?;
 
@@ -546,8 +531,7 @@ pub fn measure(
         None
     };
 
-    stop.notify_waiters();
-    let _ = server_rt.block_on(server);
+    server.stop();
     rt.shutdown();
     let pct = |a: Option<u64>, b: Option<u64>| match (a, b) {
         (Some(a), Some(b)) => 100.0 * b.saturating_sub(a) as f64 * 1e-9 / seconds,

@@ -20,7 +20,7 @@ use tokio_tungstenite::tungstenite::Message;
 
 use super::machine::machine_load;
 use crate::cli::error::CliError;
-use crate::cli::http::{listen, serve_until};
+use crate::cli::http::Background;
 use crate::cli::serve::{Started, start};
 use crate::plant::spec::PlantSpec;
 
@@ -124,23 +124,8 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), CliError> {
     let cfg = pneumarm::config::ArmConfig::builtin().map_err(|e| CliError::usage(e.to_string()))?;
     let Started { rt, state } = start(&cfg, &args.plant, 1, None, None, None)?;
     let handle = rt.handle();
-    let server_rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .thread_name("http")
-        .enable_all()
-        .build()
-        .context("server runtime")?;
-    let (listener, addr) = server_rt
-        .block_on(listen("127.0.0.1:0".parse().context("loopback address")?))
-        .map_err(CliError::Failed)?;
-    let stop_server = Arc::new(tokio::sync::Notify::new());
-    let stopped = stop_server.clone();
-    let server = server_rt.spawn(async move {
-        serve_until(listener, state.bound_to(addr), async move {
-            stopped.notified().await;
-        })
-        .await
-    });
+    let server = Background::start(state, "http").map_err(CliError::Failed)?;
+    let addr = server.addr();
     println!(
         "bench soak: {:.0} s after {:.0} s of warm-up, plant {}, {}",
         args.seconds,
@@ -291,8 +276,7 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), CliError> {
         let _ = t.join();
     }
     clients_rt.shutdown_timeout(Duration::from_secs(2));
-    stop_server.notify_waiters();
-    let _ = server_rt.block_on(server);
+    server.stop();
     rt.shutdown();
 
     let growth_pct = 100.0 * (rss1 as f64 - rss0 as f64) / rss0.max(1) as f64;

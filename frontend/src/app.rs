@@ -12,7 +12,8 @@ use crate::command::{Command, Sent};
 use crate::draw;
 use crate::link::Action;
 use crate::model::Console;
-use crate::page::{self, PageState};
+use crate::page::{self, PageState, ReplayPage};
+use crate::replay::{self, ReplayBar};
 use crate::status;
 use crate::throttle::{PreviewThrottle, TeleopThrottle};
 use crate::view::ArmTransform;
@@ -24,6 +25,14 @@ pub enum HttpTag {
     Ik([f64; 2]),
     /// The REST fallback of a command that could not go over the socket.
     Rest(&'static str),
+    /// The reachable workspace.
+    Workspace,
+    /// The payload (`GET`, or the answer to a change).
+    Payload,
+    /// `GET /api/replay`: whether the server replays, and where.
+    ReplayStatus,
+    /// `POST /api/replay` from the time bar, named for the notice.
+    ReplayControl(&'static str),
 }
 
 /// The operator console.
@@ -40,6 +49,13 @@ pub struct ConsoleApp {
     estop_px: Option<[f32; 2]>,
     teleop_sent: u64,
     title: &'static str,
+    /// The payload being entered, g (applied with the button).
+    payload_edit_g: f64,
+    replay: ReplayBar,
+    /// Where a drag on the time bar stands, 0..1, until it is let go.
+    seek_drag: Option<f64>,
+    replay_button_px: Option<[f32; 2]>,
+    replay_bar_px: Option<[f32; 3]>,
 }
 
 impl ConsoleApp {
@@ -59,6 +75,11 @@ impl ConsoleApp {
             estop_px: None,
             teleop_sent: 0,
             title: "",
+            payload_edit_g: 0.0,
+            replay: ReplayBar::default(),
+            seek_drag: None,
+            replay_button_px: None,
+            replay_bar_px: None,
         }
     }
 
@@ -68,6 +89,7 @@ impl ConsoleApp {
             for ev in socket.drain() {
                 match ev {
                     SocketEvent::Open => {
+                        self.replay.link_opened();
                         for m in self.console.link.opened(now_s) {
                             self.console.queue(m);
                         }
@@ -99,12 +121,37 @@ impl ConsoleApp {
         if let Some(ping) = self.console.link.ping(now_s) {
             self.console.queue(ping);
         }
+        if self.console.workspace_request(now_s) {
+            let http = &self.http;
+            web::http("GET", "/api/workspace", None, HttpTag::Workspace, http, ctx);
+            web::http("GET", "/api/payload", None, HttpTag::Payload, http, ctx);
+        }
+        if self.console.link.is_open() && self.replay.poll(now_s) {
+            web::http(
+                "GET",
+                replay::URL,
+                None,
+                HttpTag::ReplayStatus,
+                &self.http,
+                ctx,
+            );
+        }
         let done: Vec<_> = self.http.borrow_mut().drain(..).collect();
         for d in done {
             match d.tag {
                 HttpTag::Ik(target) => {
                     self.preview.done();
                     self.console.ik_answer(target, d.status, &d.body);
+                }
+                HttpTag::Workspace => self.console.workspace_answer(d.status, &d.body, now_s),
+                HttpTag::Payload => {
+                    let before = self.console.payload.as_ref().map(|p| p.mass_kg);
+                    self.console.payload_answer(d.status, &d.body, now_s);
+                    if let Some(p) = &self.console.payload
+                        && before != Some(p.mass_kg)
+                    {
+                        self.payload_edit_g = p.mass_kg * 1e3;
+                    }
                 }
                 HttpTag::Rest(what) => {
                     let ok = (200..300).contains(&d.status);
@@ -115,7 +162,97 @@ impl ConsoleApp {
                     };
                     self.console.note(now_s, !ok, text);
                 }
+                HttpTag::ReplayStatus => self.replay.answer(now_s, d.status, &d.body),
+                HttpTag::ReplayControl(what) => {
+                    self.replay.control_answer(now_s, d.status, &d.body);
+                    if d.status != 200 {
+                        let text = format!("replay {what} refused ({}): {}", d.status, d.body);
+                        self.console.note(now_s, true, text);
+                    }
+                }
             }
+        }
+    }
+
+    /// The time bar of a replay: play/pause, the position (click or drag to seek), the time.
+    fn replay_bar(&mut self, ui: &mut egui::Ui, now_s: f64) {
+        let ctx = ui.ctx().clone();
+        let Some(status) = self.replay.status().cloned() else {
+            return;
+        };
+        let position_s = self.replay.position_s(now_s).unwrap_or(0.0);
+        ui.horizontal(|ui| {
+            ui.label(
+                RichText::new(" REPLAY ")
+                    .strong()
+                    .color(Color32::BLACK)
+                    .background_color(Color32::from_rgb(110, 170, 240)),
+            );
+            let label = if status.playing { "Pause" } else { "Play" };
+            let button = ui.add(egui::Button::new(label).min_size(egui::vec2(70.0, 26.0)));
+            let c = button.rect.center();
+            self.replay_button_px = Some([c.x, c.y]);
+            if button.clicked()
+                && let Some(req) = self.replay.toggle()
+            {
+                let what = if status.playing { "pause" } else { "play" };
+                self.replay_post(&ctx, &req, what);
+            }
+            let width = (ui.available_width() - 260.0).max(120.0);
+            let (rect, bar) =
+                ui.allocate_exact_size(egui::vec2(width, 20.0), egui::Sense::click_and_drag());
+            self.replay_bar_px = Some([rect.min.x, rect.max.x, rect.center().y]);
+            let at = |p: egui::Pos2| f64::from((p.x - rect.min.x) / rect.width()).clamp(0.0, 1.0);
+            if bar.dragged() {
+                self.seek_drag = bar.interact_pointer_pos().map(at);
+            }
+            // A release may come without a pointer position: the drag's last one stands for it.
+            let released = if bar.drag_stopped() {
+                bar.interact_pointer_pos().map(at).or(self.seek_drag)
+            } else if bar.clicked() {
+                bar.interact_pointer_pos().map(at)
+            } else {
+                None
+            };
+            if let Some(f) = released
+                && let Some(req) = self.replay.seek(f)
+            {
+                self.seek_drag = None;
+                self.replay_post(&ctx, &req, "seek");
+            }
+            let shown = self.seek_drag.unwrap_or(if status.duration_s > 0.0 {
+                position_s / status.duration_s
+            } else {
+                0.0
+            });
+            draw::time_bar(ui.painter(), rect, shown as f32);
+            ui.label(replay::time_text(
+                self.seek_drag.map_or(position_s, |f| f * status.duration_s),
+                status.duration_s,
+            ));
+            ui.label(format!("× {}", status.speed));
+        });
+        if status.playing {
+            // The bar moves between states too (a paused replay sends the same state again).
+            ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
+    }
+
+    fn replay_post(
+        &self,
+        ctx: &egui::Context,
+        req: &pneumarm::protocol::ReplayRequest,
+        what: &'static str,
+    ) {
+        if let Ok(body) = serde_json::to_string(req) {
+            web::http(
+                "POST",
+                replay::URL,
+                Some(body),
+                HttpTag::ReplayControl(what),
+                &self.http,
+                ctx,
+            );
         }
     }
 
@@ -142,6 +279,7 @@ impl ConsoleApp {
             web::http(
                 "POST",
                 "/api/estop",
+                None,
                 HttpTag::Rest("e-stop"),
                 &self.http,
                 ctx,
@@ -199,7 +337,7 @@ impl ConsoleApp {
             egui::ComboBox::from_id_salt("controller")
                 .selected_text(status::controller_name(choice))
                 .show_ui(ui, |ui| {
-                    for k in [ControllerKind::Proposed, ControllerKind::Baseline] {
+                    for k in ControllerKind::ALL {
                         ui.selectable_value(&mut choice, k, status::controller_name(k));
                     }
                 });
@@ -308,12 +446,45 @@ impl ConsoleApp {
                 web::http(
                     "GET",
                     &page::ik_url(target),
+                    None,
                     HttpTag::Ik(target),
                     &self.http,
                     &ctx,
                 );
             }
         }
+    }
+
+    /// The payload at the tool, and a control to change it (`PUT /api/payload`, at rest only:
+    /// the server's refusal shows in the notice line).
+    fn payload_row(&mut self, ui: &mut egui::Ui) {
+        let ctx = ui.ctx().clone();
+        let Some(p) = self.console.payload.clone() else {
+            return;
+        };
+        ui.heading("payload at the tool");
+        ui.horizontal(|ui| {
+            ui.label(format!("{:.0} g now;", p.mass_kg * 1e3));
+            ui.add(
+                egui::DragValue::new(&mut self.payload_edit_g)
+                    .range(0.0..=p.max_kg * 1e3)
+                    .speed(5.0)
+                    .suffix(" g"),
+            );
+            ui.label(format!("of {:.0} g", p.max_kg * 1e3));
+            if ui.button("carry").clicked() {
+                let body = format!(r#"{{"mass_kg": {}}}"#, self.payload_edit_g / 1e3);
+                web::http(
+                    "PUT",
+                    "/api/payload",
+                    Some(body),
+                    HttpTag::Payload,
+                    &self.http,
+                    &ctx,
+                );
+            }
+        });
+        ui.separator();
     }
 
     fn page_state(&self, now_s: f64) -> PageState {
@@ -340,6 +511,18 @@ impl ConsoleApp {
             time_s: self.console.state.as_ref().map(|s| s.time_s),
             dragging: self.teleop.active(),
             teleop_sent: self.teleop_sent,
+            workspace_payload_kg: self.console.workspace.as_ref().map(|w| w.payload_kg),
+            preview_closest_m: match &self.console.preview {
+                Some(crate::preview::Preview::Unreachable { closest_m, .. }) => *closest_m,
+                _ => None,
+            },
+            replay: self.replay.status().map(|s| ReplayPage {
+                playing: s.playing,
+                t_s: self.replay.position_s(now_s).unwrap_or(s.t_s),
+                duration_s: s.duration_s,
+                button_px: self.replay_button_px,
+                bar_px: self.replay_bar_px,
+            }),
         }
     }
 }
@@ -370,6 +553,12 @@ impl eframe::App for ConsoleApp {
             .frame(frame)
             .exact_size(64.0)
             .show(ui, |ui| self.top_bar(ui, now_s));
+        if self.replay.status().is_some() {
+            egui::Panel::top("replay")
+                .frame(frame)
+                .exact_size(34.0)
+                .show(ui, |ui| self.replay_bar(ui, now_s));
+        }
         egui::Panel::bottom("plots")
             .frame(frame)
             .resizable(false)
@@ -381,6 +570,7 @@ impl eframe::App for ConsoleApp {
             .exact_size(370.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
+                    self.payload_row(ui);
                     draw::side_panel(ui, &self.console, self.console.link.is_stale(now_s));
                 });
             });

@@ -20,6 +20,12 @@ const PRESSURE_LABEL_W: f32 = 156.0;
 const GHOST: Color32 = Color32::from_rgba_premultiplied(70, 110, 160, 160);
 const PREVIEW: Color32 = Color32::from_rgb(80, 220, 230);
 const GOAL: Color32 = Color32::from_rgb(230, 60, 200);
+/// The reachable region's shade: a colour nothing else on the page uses, so a screenshot can tell
+/// the region from the background (the browser test checks for it).
+pub const REGION: Color32 = Color32::from_rgb(32, 62, 54);
+const REGION_EDGE: Color32 = Color32::from_rgb(60, 120, 100);
+/// Height of a shading row, px.
+const REGION_ROW_PX: f32 = 2.0;
 /// The arm view's background, also the colour the frame is cleared to.
 pub const BACKGROUND: Color32 = Color32::from_rgb(24, 26, 30);
 
@@ -62,6 +68,26 @@ fn polyline(painter: &egui::Painter, t: &ArmTransform, pts: &[[f64; 2]], stroke:
 fn cross(painter: &egui::Painter, c: Pos2, r: f32, stroke: Stroke) {
     painter.line_segment([c - egui::vec2(r, r), c + egui::vec2(r, r)], stroke);
     painter.line_segment([c - egui::vec2(r, -r), c + egui::vec2(r, -r)], stroke);
+}
+
+/// Shades the reachable region and outlines its boundary.
+fn region(painter: &egui::Painter, t: &ArmTransform, rings: &[Vec<[f64; 2]>]) {
+    for row in crate::region::shade(rings, t, REGION_ROW_PX) {
+        for [x0, x1] in row.spans_px {
+            painter.rect_filled(
+                Rect::from_min_max(Pos2::new(x0, row.y_px), Pos2::new(x1, row.y_px + row.h_px)),
+                0.0,
+                REGION,
+            );
+        }
+    }
+    let edge = Stroke::new(1.0, REGION_EDGE);
+    for ring in rings {
+        if let (Some(first), Some(last)) = (ring.first(), ring.last()) {
+            polyline(painter, t, ring, edge);
+            polyline(painter, t, &[*last, *first], edge);
+        }
+    }
 }
 
 /// Draws the arm view into `rect`.
@@ -111,6 +137,10 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
         Color32::from_gray(160),
     );
 
+    if let Some(w) = &console.workspace {
+        region(painter, &t, &w.region.polygons);
+    }
+
     let stale = console.link.is_stale(now_s);
     let seg_w = t.len_px(0.012).clamp(3.0, 14.0);
 
@@ -139,10 +169,11 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
                 6.0,
                 Stroke::new(2.0, Color32::from_rgb(230, 70, 70)),
             );
+            // Where a click goes instead: the closest reachable point, in the preview colour.
             if let Some(cl) = closest_m {
                 let cp = pos(t.to_screen(*cl));
-                painter.circle_stroke(cp, 4.0, Stroke::new(1.5, Color32::from_rgb(230, 70, 70)));
                 painter.line_segment([c, cp], Stroke::new(1.0, Color32::from_rgb(130, 60, 60)));
+                painter.circle_stroke(cp, 6.0, Stroke::new(1.5, PREVIEW));
             }
             painter.text(
                 c + egui::vec2(10.0, -10.0),
@@ -212,7 +243,7 @@ pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f
     painter.text(
         rect.right_bottom() + egui::vec2(-10.0, -10.0),
         Align2::RIGHT_BOTTOM,
-        "click: go to · drag: teleop · Esc: e-stop",
+        "shaded: reachable · click: go to (closest reachable point) · drag: teleop · Esc: e-stop",
         FontId::proportional(12.0),
         Color32::from_gray(140),
     );
@@ -267,6 +298,19 @@ fn bar(
             Stroke::new(2.0, Color32::WHITE),
         );
     }
+}
+
+/// A replay's time bar in `rect`: the track, the part played (`at`, 0..1) and a knob there.
+pub fn time_bar(painter: &egui::Painter, rect: Rect, at: f32) {
+    let track = Rect::from_min_max(
+        egui::pos2(rect.min.x, rect.center().y - 3.0),
+        egui::pos2(rect.max.x, rect.center().y + 3.0),
+    );
+    painter.rect_filled(track, 3.0, Color32::from_gray(70));
+    let x = rect.min.x + rect.width() * at.clamp(0.0, 1.0);
+    let played = Rect::from_min_max(track.min, egui::pos2(x, track.max.y));
+    painter.rect_filled(played, 3.0, Color32::from_rgb(110, 170, 240));
+    painter.circle_filled(egui::pos2(x, rect.center().y), 7.0, Color32::WHITE);
 }
 
 /// Margins, pressures and events; `stale` greys the bars (they show the last state known).

@@ -4,8 +4,10 @@
 //! the host: [`view`] (arm-to-screen transform, margins, colours, bar scaling), [`history`] (plot
 //! buffers), [`link`] (connection state, reconnect back-off, staleness, latency), [`throttle`]
 //! (teleop and preview rate limits), [`model`] (the console's state fed by server messages) with
-//! [`command`] (what the operator asks for) and [`preview`] (IK previews), [`status`] (the words
-//! shown for mode, link and banner) and [`page`] (URLs, and the page state exposed for tests).
+//! [`command`] (what the operator asks for), [`preview`] (IK previews) and [`region`] (the
+//! shading of the reachable workspace), [`replay`] (the time bar of a replayed recording),
+//! [`status`] (the words shown for mode, link and banner) and [`page`] (URLs, and the page state
+//! exposed for tests).
 //! The eframe app (`app`) and its browser glue (`web`) build only for wasm32, so `cargo test` on
 //! the host needs no window system.
 
@@ -15,6 +17,8 @@ pub mod link;
 pub mod model;
 pub mod page;
 pub mod preview;
+pub mod region;
+pub mod replay;
 pub mod status;
 pub mod throttle;
 pub mod view;

@@ -4,7 +4,11 @@
 use std::collections::VecDeque;
 
 use pneumarm::kinematics::Chain;
-use pneumarm::protocol::{ClientMsg, ErrorCode, EventKind, PROTOCOL_VERSION, ServerMsg, State};
+use pneumarm::protocol::{
+    ClientMsg, ErrorBody, ErrorCode, EventKind, PROTOCOL_VERSION, PayloadAnswer, ServerMsg, State,
+    WorkspaceAnswer,
+};
+use pneumarm::workspace::Region;
 
 use crate::command::{Command, Sent};
 use crate::history::History;
@@ -17,6 +21,9 @@ use crate::view;
 const EVENT_LINES: usize = 12;
 /// How many commands with an id are remembered to name a refusal.
 const PENDING_IDS: usize = 32;
+/// Least time between two requests for the workspace, s (a server whose answer never matches the
+/// state's payload is not asked in a loop).
+const WORKSPACE_RETRY_S: f64 = 1.0;
 
 /// The arm in use, from the server's `hello`.
 #[derive(Debug, Clone)]
@@ -57,11 +64,30 @@ pub struct Console {
     pub notice: Option<Notice>,
     /// The latest IK preview.
     pub preview: Option<Preview>,
+    /// The reachable workspace, once fetched (`GET /api/workspace`).
+    pub workspace: Option<Workspace>,
+    /// The payload and its bound, once fetched (`GET /api/payload`).
+    pub payload: Option<PayloadAnswer>,
     /// Messages that could not be decoded (a newer or broken server).
     pub bad_messages: u64,
     outbox: Vec<ClientMsg>,
     next_id: u64,
     pending: VecDeque<(u64, String)>,
+    /// The server said the workspace changed (or a new connection began) since the last fetch.
+    workspace_due: bool,
+    /// A workspace request is out.
+    workspace_in_flight: bool,
+    /// When the last workspace request went out, s.
+    workspace_asked_s: Option<f64>,
+}
+
+/// The reachable workspace the console shades, for one payload.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Workspace {
+    /// The payload it is for, kg.
+    pub payload_kg: f64,
+    /// The region.
+    pub region: Region,
 }
 
 impl Console {
@@ -106,6 +132,8 @@ impl Console {
                         ),
                     );
                 }
+                // A new connection: the server (or its payload) may have changed meanwhile.
+                self.workspace_due = true;
                 match Chain::new(&pitch_m, base_rad) {
                     Ok(chain) => {
                         self.arm = Some(ArmInfo {
@@ -144,6 +172,7 @@ impl Console {
                         )
                     }
                     EventKind::Workspace { payload_kg } => {
+                        self.workspace_due = true;
                         format!(
                             "payload {:.0} g: the reachable region changed",
                             payload_kg * 1e3
@@ -164,10 +193,22 @@ impl Console {
                 self.events.push_back(line);
             }
             ServerMsg::Pong { id } => self.link.pong(id, now_s),
-            ServerMsg::Ack { id, .. } => {
+            ServerMsg::Ack {
+                id,
+                goal_m,
+                clamped,
+            } => {
                 self.link.message(now_s);
                 if let Some(what) = id.and_then(|id| self.take_pending(id)) {
-                    self.note(now_s, false, format!("{what}: accepted"));
+                    let text = match (clamped, goal_m) {
+                        (Some(true), Some([x, y])) => format!(
+                            "{what}: out of reach, going to the closest reachable point ({:.0}, {:.0}) mm",
+                            x * 1e3,
+                            y * 1e3
+                        ),
+                        _ => format!("{what}: accepted"),
+                    };
+                    self.note(now_s, false, text);
                 }
             }
             ServerMsg::Error {
@@ -211,16 +252,18 @@ impl Console {
             Some(id)
         };
         let msg = match cmd {
+            // Goals out of reach go to the closest reachable point (a click never dead-ends, a
+            // drag that leaves the region slides along its boundary).
             Command::Goal([x_m, y_m]) => ClientMsg::Goal {
                 x_m,
                 y_m,
-                clamp: false,
+                clamp: true,
                 id,
             },
             Command::Teleop([x_m, y_m]) => ClientMsg::TeleopGoal {
                 x_m,
                 y_m,
-                clamp: false,
+                clamp: true,
                 id,
             },
             Command::Stop => ClientMsg::Stop { id },
@@ -263,6 +306,72 @@ impl Console {
     /// An answer to `GET /api/ik` for `target_m` arrived with HTTP `status` and `body`.
     pub fn ik_answer(&mut self, target_m: [f64; 2], status: u16, body: &str) {
         self.preview = Some(Preview::from_ik_answer(target_m, status, body));
+    }
+
+    /// Whether to ask for the workspace now (`GET /api/workspace`): when the server announced a
+    /// new one or a connection began, and at most every [`WORKSPACE_RETRY_S`] while the one shown
+    /// is for another payload than the state's (or none is); one request at a time. True means
+    /// the caller sends it and passes the answer to [`Self::workspace_answer`].
+    pub fn workspace_request(&mut self, now_s: f64) -> bool {
+        if self.workspace_in_flight || self.arm.is_none() {
+            return false;
+        }
+        let other_payload = match (&self.workspace, &self.state) {
+            (Some(w), Some(s)) => w.payload_kg != s.payload_kg,
+            (None, _) => true,
+            (Some(_), None) => false,
+        };
+        let retry = self
+            .workspace_asked_s
+            .is_none_or(|t| now_s - t >= WORKSPACE_RETRY_S || now_s < t);
+        let wanted = self.workspace_due || (other_payload && retry);
+        if wanted {
+            self.workspace_due = false;
+            self.workspace_in_flight = true;
+            self.workspace_asked_s = Some(now_s);
+        }
+        wanted
+    }
+
+    /// An answer to `GET /api/workspace` arrived with HTTP `status` and `body`; an unreadable one
+    /// keeps the region shown and says why.
+    pub fn workspace_answer(&mut self, status: u16, body: &str, now_s: f64) {
+        self.workspace_in_flight = false;
+        let answer = (status == 200)
+            .then(|| serde_json::from_str::<WorkspaceAnswer>(body).ok())
+            .flatten();
+        match answer {
+            Some(a) => {
+                self.workspace = Some(Workspace {
+                    payload_kg: a.payload_kg,
+                    region: Region {
+                        polygons: a.polygons,
+                        area_m2: a.area_m2,
+                    },
+                });
+            }
+            None => self.note(
+                now_s,
+                true,
+                format!("the reachable region could not be read (HTTP {status})"),
+            ),
+        }
+    }
+
+    /// An answer to `GET` or `PUT /api/payload` arrived; a refusal is shown with the server's
+    /// reason.
+    pub fn payload_answer(&mut self, status: u16, body: &str, now_s: f64) {
+        if status == 200
+            && let Ok(a) = serde_json::from_str::<PayloadAnswer>(body)
+        {
+            self.payload = Some(a);
+            return;
+        }
+        let why = serde_json::from_str::<ErrorBody>(body).map_or_else(
+            |_| format!("HTTP {status}"),
+            |b| format!("{}: {}", b.error.code, b.error.message),
+        );
+        self.note(now_s, true, format!("payload refused ({why})"));
     }
 
     /// A notice for the operator.
@@ -496,6 +605,86 @@ mod tests {
                 .unwrap()
                 .text
                 .starts_with("command refused (latched)")
+        );
+    }
+
+    fn workspace_json(payload_kg: f64) -> String {
+        serde_json::to_string(&WorkspaceAnswer {
+            payload_kg,
+            polygons: vec![vec![[0.0, 0.4], [0.1, 0.4], [0.1, 0.5]]],
+            area_m2: 0.005,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn the_workspace_is_fetched_on_connect_and_again_when_the_server_says_it_changed() {
+        let mut c = Console::new();
+        assert!(
+            !c.workspace_request(0.0),
+            "no arm yet: nothing to shade it on"
+        );
+        let mut c = open_console();
+        assert!(c.workspace_request(0.1));
+        assert!(!c.workspace_request(0.2), "one request at a time");
+        c.workspace_answer(200, &workspace_json(0.0), 0.3);
+        let mut st = state(vec![0.0; 3]);
+        st.payload_kg = 0.0;
+        c.handle(ServerMsg::State(st.clone()), 0.3);
+        assert_eq!(c.workspace.as_ref().unwrap().region.polygons[0].len(), 3);
+        assert!(!c.workspace_request(0.4), "up to date");
+        // The payload changes: the event asks for the new region at once.
+        st.payload_kg = 0.2;
+        c.handle(ServerMsg::State(st), 0.5);
+        c.handle(
+            ServerMsg::Event {
+                seq: 1,
+                time_s: 0.5,
+                kind: EventKind::Workspace { payload_kg: 0.2 },
+            },
+            0.5,
+        );
+        assert!(c.workspace_request(0.5));
+        // A bad answer keeps the old region and says so; the mismatch retries, but not at once.
+        c.workspace_answer(500, "oops", 0.6);
+        assert_eq!(c.workspace.as_ref().unwrap().payload_kg, 0.0);
+        assert!(c.notice.as_ref().unwrap().text.contains("reachable region"));
+        assert!(!c.workspace_request(0.7));
+        assert!(c.workspace_request(1.6));
+        c.workspace_answer(200, &workspace_json(0.2), 1.7);
+        assert_eq!(c.workspace.as_ref().unwrap().payload_kg, 0.2);
+        assert!(!c.workspace_request(5.0));
+    }
+
+    #[test]
+    fn goals_ask_to_be_clamped_and_a_clamped_goal_says_where_it_goes() {
+        let mut c = open_console();
+        c.take_outbox();
+        c.command(Command::Goal([0.0, 0.2]), 1.0);
+        c.command(Command::Teleop([0.0, 0.2]), 1.0);
+        let out = c.take_outbox();
+        let id = match out.as_slice() {
+            [
+                ClientMsg::Goal {
+                    clamp: true,
+                    id: Some(id),
+                    ..
+                },
+                ClientMsg::TeleopGoal { clamp: true, .. },
+            ] => *id,
+            other => panic!("{other:?}"),
+        };
+        c.handle(
+            ServerMsg::Ack {
+                id: Some(id),
+                goal_m: Some([0.012, 0.478]),
+                clamped: Some(true),
+            },
+            1.1,
+        );
+        assert_eq!(
+            c.notice.as_ref().unwrap().text,
+            "goal (0, 200) mm: out of reach, going to the closest reachable point (12, 478) mm"
         );
     }
 

@@ -61,6 +61,27 @@ pub struct PageState {
     pub dragging: bool,
     /// Teleop goals queued for the socket so far (the throttle's output, for rate checks).
     pub teleop_sent: u64,
+    /// The payload of the reachable region shaded, kg (`null` before it is fetched).
+    pub workspace_payload_kg: Option<f64>,
+    /// The closest reachable point the preview shows for a hovered point out of reach, m.
+    pub preview_closest_m: Option<[f64; 2]>,
+    /// The replay's time bar, when the server replays a recording; `null` on a live arm.
+    pub replay: Option<ReplayPage>,
+}
+
+/// The time bar of a replay, as the page shows it.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ReplayPage {
+    /// Whether it plays.
+    pub playing: bool,
+    /// The position shown, s from the recording's start.
+    pub t_s: f64,
+    /// Length of the recording, s.
+    pub duration_s: f64,
+    /// Centre of the play/pause button, CSS px.
+    pub button_px: Option<[f32; 2]>,
+    /// The bar: left and right end and vertical centre, CSS px.
+    pub bar_px: Option<[f32; 3]>,
 }
 
 #[cfg(test)]

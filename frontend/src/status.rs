@@ -7,10 +7,7 @@ use crate::link::{Link, Phase};
 
 /// The display name of a controller.
 pub fn controller_name(kind: ControllerKind) -> &'static str {
-    match kind {
-        ControllerKind::Proposed => "proposed",
-        ControllerKind::Baseline => "baseline",
-    }
+    kind.name()
 }
 
 /// The display name of a mode, as on the wire.

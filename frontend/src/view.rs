@@ -169,20 +169,6 @@ pub fn bar_full_pa(largest_seen_pa: f64) -> f64 {
     }
 }
 
-/// Distance from point `p` to the segment `a`–`b` (any units); for hit tests and pixel checks.
-pub fn distance_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let ab = [b[0] - a[0], b[1] - a[1]];
-    let ap = [p[0] - a[0], p[1] - a[1]];
-    let len2 = ab[0] * ab[0] + ab[1] * ab[1];
-    let t = if len2 > 0.0 {
-        ((ap[0] * ab[0] + ap[1] * ab[1]) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let d = [ap[0] - t * ab[0], ap[1] - t * ab[1]];
-    (d[0] * d[0] + d[1] * d[1]).sqrt()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -286,12 +272,5 @@ mod tests {
         assert_eq!(bar_full_pa(250_000.0), DEFAULT_BAR_FULL_PA);
         assert_eq!(bar_full_pa(720_000.0), 800_000.0);
         assert_eq!(bar_full_pa(f64::INFINITY), DEFAULT_BAR_FULL_PA);
-    }
-
-    #[test]
-    fn segment_distance() {
-        assert!((distance_to_segment([0.5, 1.0], [0.0, 0.0], [1.0, 0.0]) - 1.0).abs() < 1e-12);
-        assert!((distance_to_segment([2.0, 0.0], [0.0, 0.0], [1.0, 0.0]) - 1.0).abs() < 1e-12);
-        assert!((distance_to_segment([3.0, 4.0], [0.0, 0.0], [0.0, 0.0]) - 5.0).abs() < 1e-12);
     }
 }

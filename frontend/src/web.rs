@@ -202,10 +202,12 @@ pub struct HttpDone<T> {
     pub body: String,
 }
 
-/// Sends `method url` without a body; the answer is pushed to `done` and `ctx` repainted.
+/// Sends `method url`, with `json_body` as an `application/json` body if given; the answer is
+/// pushed to `done` and `ctx` repainted.
 pub fn http<T: 'static>(
     method: &str,
     url: &str,
+    json_body: Option<String>,
     tag: T,
     done: &Queue<HttpDone<T>>,
     ctx: &egui::Context,
@@ -221,7 +223,13 @@ pub fn http<T: 'static>(
             let window = web_sys::window().ok_or_else(|| JsValue::from_str("no window"))?;
             let init = RequestInit::new();
             init.set_method(&method);
+            if let Some(b) = &json_body {
+                init.set_body(&JsValue::from_str(b));
+            }
             let request = Request::new_with_str_and_init(&url, &init)?;
+            if json_body.is_some() {
+                request.headers().set("content-type", "application/json")?;
+            }
             let response: Response = JsFuture::from(window.fetch_with_request(&request))
                 .await?
                 .dyn_into()?;

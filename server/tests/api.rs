@@ -261,6 +261,10 @@ async fn ik_joints_controller_history() {
     wait_mode(&s, "holding", Duration::from_secs(10)).await;
     let (_, st) = call(&s, "GET", "/api/state", None).await;
     assert_eq!(st["controller"], "baseline");
+    let (st, v) = call(&s, "PUT", "/api/controller", Some(r#"{"kind":"paper"}"#)).await;
+    assert_eq!(st, StatusCode::OK, "{v}");
+    let (_, st) = call(&s, "GET", "/api/state", None).await;
+    assert_eq!(st["controller"], "paper");
     let (st, v) = call(&s, "GET", "/api/history?seconds=0.5&rate_hz=100", None).await;
     assert_eq!(st, StatusCode::OK);
     let t: Vec<f64> = v["samples"]

@@ -9,27 +9,9 @@
 //! The muscle's active length is l(θ) plus a fixed offset (end fittings, tendon) chosen so that both
 //! muscles are pre-contracted by the configured amount at θ = 0.
 
-use serde::{Deserialize, Serialize};
-
+use crate::config::joint::JointConfig;
 use crate::config::{ArmConfig, ConfigError};
 use crate::muscle::Muscle;
-
-/// `[joint]`: the attachment geometry every joint shares (the paper's symbols).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[serde(deny_unknown_fields)]
-pub struct JointConfig {
-    /// Lateral offset r_u of the upper attachment from the joint axis, m.
-    pub r_u_m: f64,
-    /// Axial distance l_u from the joint axis to the upper attachment, m.
-    pub l_u_m: f64,
-    /// Lateral offset r_0 of the lower (moving) attachment, m.
-    pub r_0_m: f64,
-    /// Axial distance l_0 from the joint axis to the lower attachment, m.
-    pub l_0_m: f64,
-    /// Contraction of both muscles at θ = 0, %.
-    pub precontraction_pct: f64,
-}
 
 /// One antagonistic joint: geometry plus the muscle both sides use.
 #[derive(Debug, Clone, PartialEq)]
@@ -164,7 +146,7 @@ impl JointModel {
     }
 
     /// Net torque τ = F_1 d(θ) − F_2 d(−θ) on the mean force curve, N·m. The simulator passes the
-    /// effective pressures of its [`crate::muscle::PressureHysteresis`] states for the
+    /// effective pressures of its [`crate::muscle::hysteresis::PressureHysteresis`] states for the
     /// hysteretic torque.
     #[inline]
     pub fn torque_nm(&self, theta_rad: f64, pressure_pa: [f64; 2]) -> f64 {

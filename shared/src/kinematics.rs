@@ -86,19 +86,6 @@ impl Chain {
         self.link_m.iter().sum()
     }
 
-    /// Absolute segment angles φ_i.
-    pub fn absolute_angles(&self, q_rad: &[f64]) -> JointVec {
-        debug_assert_eq!(q_rad.len(), self.n());
-        let mut phi = self.base_rad;
-        q_rad
-            .iter()
-            .map(|q| {
-                phi += q;
-                phi
-            })
-            .collect()
-    }
-
     /// Tool position g(q) in the base frame.
     pub fn forward(&self, q_rad: &[f64]) -> Point2<f64> {
         let mut phi = self.base_rad;

@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod control;
+pub mod dynamics;
 pub mod ik;
 pub mod joint;
 pub mod kinematics;

@@ -103,11 +103,6 @@ impl MassModel {
         self.payload_kg
     }
 
-    /// Total mass of the arm including the payload, kg.
-    pub fn total_kg(&self) -> f64 {
-        self.segment_kg.iter().sum::<f64>() + self.payload_kg
-    }
-
     /// Gravity in the base frame, m/s² (zero for the horizontal mounting).
     pub fn gravity_m_s2(&self) -> Vector2<f64> {
         self.gravity_m_s2
@@ -291,7 +286,6 @@ mod tests {
         assert!((tau[1] - t2).abs() < 1e-12, "{} vs {t2}", tau[1]);
         let com = m.centres_of_mass(&c, &q);
         assert!((com[1] - Point2::new(-0.35, 0.0)).norm() < 1e-12);
-        assert!((m.total_kg() - 1.7).abs() < 1e-15);
     }
 
     #[test]

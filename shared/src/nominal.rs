@@ -12,12 +12,12 @@ use thiserror::Error;
 
 use crate::JointVec;
 use crate::config::ArmConfig;
-use crate::ik::adaptive::LimitFn;
+use crate::dynamics::Bodies;
+use crate::ik::limit_fn::LimitFn;
 use crate::joint::JointModel;
 use crate::kinematics::Chain;
 use crate::limits::{LimitError, LoadLimits, symmetric_limit_rad};
 use crate::masses::MassModel;
-use crate::sim::dynamics::Bodies;
 
 /// Why the nominal model could not be built.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -199,16 +199,10 @@ impl NominalModel {
         ]
     }
 
-    /// Diagonal of the nominal mass matrix at q: each joint's own inertia, kg·m².
-    pub fn joint_inertia_kg_m2(&self, q_rad: &[f64]) -> JointVec {
-        let m = self.mass_matrix(q_rad);
-        (0..self.n()).map(|i| m[(i, i)]).collect()
-    }
-
     /// The nominal mass matrix M(q), kg·m² (the top-left n × n block; the rest is zero).
     pub fn mass_matrix(&self, q_rad: &[f64]) -> crate::kinematics::JointMatrix {
         let zeros: JointVec = std::iter::repeat_n(0.0, self.n()).collect();
-        crate::sim::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros).mass
+        crate::dynamics::terms(&self.chain, &self.bodies(), q_rad, &zeros).mass
     }
 
     /// **The current limits** at q, `[−q_max,i, q_max,i]` rad per joint: the symmetric

@@ -53,8 +53,29 @@ pub enum ControllerKind {
     /// Feed-forward from the torque surface, gain-scheduled PI, delay compensation (section V).
     #[default]
     Proposed,
-    /// Biased complementary PI, P_bias = p_max / 2 (the paper's comparison).
+    /// Biased complementary PI, P_bias = p_max / 2 (the paper's comparison), per-joint gains.
     Baseline,
+    /// The paper's own design (Fig. 10): PI per joint, feed-forward from the characteristic
+    /// surface, gain scheduling from ∂P/∂θ, transport-delay compensation.
+    Paper,
+}
+
+impl ControllerKind {
+    /// Every kind, in the order reports list them.
+    pub const ALL: [ControllerKind; 3] = [
+        ControllerKind::Proposed,
+        ControllerKind::Paper,
+        ControllerKind::Baseline,
+    ];
+
+    /// The name the protocol and the reports use.
+    pub fn name(self) -> &'static str {
+        match self {
+            ControllerKind::Proposed => "proposed",
+            ControllerKind::Baseline => "baseline",
+            ControllerKind::Paper => "paper",
+        }
+    }
 }
 
 /// A fault as published.

@@ -7,7 +7,8 @@
 #![allow(clippy::unwrap_used)] // test helpers panic on purpose
 
 use pneumarm::config::ArmConfig;
-use pneumarm::ik::adaptive::{AdaptiveOptions, LimitFn, solve_adaptive_attempt};
+use pneumarm::ik::adaptive::{AdaptiveOptions, solve_adaptive_attempt};
+use pneumarm::ik::limit_fn::LimitFn;
 use pneumarm::limits::max_payload_kg;
 use pneumarm::nominal::NominalModel;
 use pneumarm::workspace::{Region, WorkspaceOptions, compute};
@@ -91,6 +92,17 @@ fn another_arm_agrees_with_the_ik() {
         .replace("base_deg = 90.0", "base_deg = 60.0")
         .replace("qmax_deg = [30.0]", "qmax_deg = [35.0]")
         .replace("segment_kg = [0.23]", "segment_kg = [0.3]");
+    // Per-joint lists (the tuned baseline gains) keep their first four entries.
+    let text: String = text
+        .lines()
+        .map(|l| match l.split_once(" = [") {
+            Some((key, list)) if list.matches(',').count() >= 4 => {
+                let four: Vec<&str> = list.trim_end_matches(']').split(',').take(4).collect();
+                format!("{key} = [{}]\n", four.join(","))
+            }
+            _ => format!("{l}\n"),
+        })
+        .collect();
     let cfg = ArmConfig::from_toml_str(&text).unwrap();
     assert_eq!(cfg.n(), 4);
     assert_agrees("four segments", &cfg);

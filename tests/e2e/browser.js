@@ -71,4 +71,15 @@ async function waitForState(page, pred, what, timeoutMs = 60000) {
   throw new Error(`timed out after ${timeoutMs} ms waiting for ${what}; last page state: ${JSON.stringify(last)}`);
 }
 
-module.exports = { launch, pageState, waitForState, FLAGS };
+// Chromium with the console of `srv` open, once the page draws the arm on a live link and
+// `ready(state)` holds: { page, close }.
+async function openConsole(srv, ready = () => true, what = "the arm to be drawn") {
+  const b = await launch();
+  const page = await b.context.newPage();
+  page.on("pageerror", (e) => console.log(`page error: ${e}`));
+  await page.goto(srv.base + "/");
+  await waitForState(page, (s) => s.arm_drawn && s.link === "open" && !s.stale && ready(s), what, 90000);
+  return { page, close: b.close };
+}
+
+module.exports = { launch, openConsole, pageState, waitForState, FLAGS };

@@ -2,7 +2,8 @@
 // serves opened in headless Chromium (Debian's, via playwright-core), and checks a person would
 // make: the arm is drawn (pixels, not the backend's word), a click moves the real arm there (seen
 // through /api/state), a drag streams teleop goals the arm follows, and e-stop (Esc and the
-// button) latches. The link's reconnect is in link.test.js.
+// button) latches. The link's reconnect is in link.test.js; the reachable region, clicks outside
+// it and drags that leave it in workspace.test.js.
 //
 // Needs the release server binary and the built console (server.js: PNEUMARM_BIN,
 // PNEUMARM_WEB_DIR, PNEUMARM_E2E_PLANT). Prints the figures it measures on the way.
@@ -228,14 +229,6 @@ test("e-stop from Esc and from the button latches, and refusals show the server'
     return { ok: st.mode !== "estop", mode: st.mode };
   }, 20000);
   const s2 = await waitForState(page, (p) => p.mode !== "estop" && !p.stale, "the console to see the reset", 20000);
-  // A click where the arm cannot go (too low in the middle: it cannot curl that far) is refused
-  // with the server's reason and the closest point it could reach.
-  const low = [0, 0.3];
-  assert.equal((await api("GET", `/api/ik?x_m=${low[0]}&y_m=${low[1]}`)).status, 422, "the low point is reachable after all");
-  await page.mouse.click(s2.origin_px[0] + low[0] * s2.px_per_m, s2.origin_px[1] - low[1] * s2.px_per_m);
-  const unreachable = await waitForState(page, (p) => /refused \(unreachable\)/.test(p.notice || ""), "the unreachable refusal to show", 20000);
-  console.log(`# notice shown: ${unreachable.notice}`);
-  assert.match(unreachable.notice, /closest reachable/);
   await page.mouse.click(s2.estop_px[0], s2.estop_px[1]);
   await until("e-stop after the button", async () => {
     const st = (await api("GET", "/api/state")).json;

@@ -9,7 +9,7 @@ const { test, before, after } = require("node:test");
 const assert = require("node:assert/strict");
 const fs = require("node:fs");
 const path = require("node:path");
-const { launch, pageState, waitForState } = require("./browser.js");
+const { openConsole, pageState, waitForState } = require("./browser.js");
 const { analyse } = require("./pixels.js");
 const { startServer, until, sleep } = require("./server.js");
 
@@ -21,12 +21,7 @@ const logs = [];
 before(async () => {
   fs.mkdirSync(OUT_DIR, { recursive: true });
   srv = await startServer();
-  const b = await launch();
-  closeBrowser = b.close;
-  page = await b.context.newPage();
-  page.on("pageerror", (e) => console.log(`page error: ${e}`));
-  await page.goto(srv.base + "/");
-  await waitForState(page, (s) => s.arm_drawn && s.link === "open" && !s.stale, "the arm to be drawn", 90000);
+  ({ page, close: closeBrowser } = await openConsole(srv));
 });
 
 after(async () => {

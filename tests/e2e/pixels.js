@@ -2,9 +2,10 @@
 "use strict";
 
 // Arm-coloured: the console draws the measured arm in rgb(255, 140, 0) and nothing else in it.
-function analyse(page, png, state) {
+// `probes`: CSS-pixel points [[x, y], ...] whose colours come back as `probes` ([r, g, b] each).
+function analyse(page, png, state, probes = []) {
   const b64 = png.toString("base64");
-  return page.evaluate(async ({ b64, state }) => {
+  return page.evaluate(async ({ b64, state, probes }) => {
     const bytes = Uint8Array.from(atob(b64), (c) => c.charCodeAt(0));
     const bmp = await createImageBitmap(new Blob([bytes], { type: "image/png" }));
     const cv = new OffscreenCanvas(bmp.width, bmp.height);
@@ -50,8 +51,9 @@ function analyse(page, png, state) {
       onArm: n ? on / n : 0,
       offArm: offPts.length ? off / offPts.length : 1,
       offPoints: offPts.length,
+      probes: probes.map(([x, y]) => at(x, y)),
     };
-  }, { b64, state });
+  }, { b64, state, probes });
 }
 
 module.exports = { analyse };

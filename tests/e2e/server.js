@@ -33,13 +33,15 @@ async function until(what, fn, timeoutMs) {
 
 // `addr`: where to listen (port 0 by default: the server picks a free one; a test that restarts
 // the server passes the first one's address so the console's reconnect finds it again).
-async function startServer({ addr = "127.0.0.1:0" } = {}) {
+// `command`: the subcommand and its own arguments (default `serve --plant PLANT`; `["replay",
+// FILE]` serves a recording). `args`: more arguments after them (`["--config", FILE]`).
+async function startServer({ addr = "127.0.0.1:0", command = ["serve", "--plant", PLANT], args = [] } = {}) {
   for (const f of [BIN, path.join(WEB_DIR, "index.html")]) {
     if (!fs.existsSync(f)) throw new Error(`${f} is missing: build it first (scripts/test.sh does)`);
   }
   const srv = { log: "", base: null };
   // The server prints the address it listens on as its first stdout line.
-  srv.child = spawn(BIN, ["serve", "--addr", addr, "--plant", PLANT, "--web-dir", WEB_DIR], {
+  srv.child = spawn(BIN, [...command, "--addr", addr, "--web-dir", WEB_DIR, ...args], {
     stdio: ["ignore", "pipe", "pipe"],
     env: { ...process.env, RUST_LOG: process.env.RUST_LOG || "info" },
   });

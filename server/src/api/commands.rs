@@ -280,7 +280,13 @@ pub async fn ik(state: &AppState, x_m: f64, y_m: f64) -> Result<IkAnswer, ApiErr
     finite("x_m", x_m)?;
     finite("y_m", y_m)?;
     let planner = state.planner.clone();
-    let sol = blocking(move || planner.ik([x_m, y_m])).await??;
+    let payloads = state.payloads.clone();
+    let payload_kg = state.rt.snapshot().payload_kg;
+    // An unreachable point's `closest_m` is where a clamped goal would go (the console's preview
+    // shows it before the click).
+    let (sol, _, _) =
+        blocking(move || clamped(&payloads, payload_kg, [x_m, y_m], false, |t| planner.ik(t)))
+            .await??;
     Ok(IkAnswer {
         q_limit_rad: state.planner.limits_rad(&sol.q_rad).to_vec(),
         q_rad: sol.q_rad.to_vec(),

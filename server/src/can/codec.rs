@@ -296,6 +296,9 @@ impl Message {
     }
 
     /// Decodes a data frame of this bus.
+    ///
+    /// One piece: one match arm per message of `assets/arm.dbc`, each a few lines; the match is the
+    /// bus's table.
     pub fn decode(frame: &CanFrame) -> Result<Self, DecodeError> {
         let raw = frame.id_word();
         if frame.kind() != FrameKind::Data || frame.is_extended() {

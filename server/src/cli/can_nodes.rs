@@ -93,6 +93,9 @@ fn mode_name(m: ValveMode) -> &'static str {
 }
 
 /// Runs `pneumarm can-nodes`.
+///
+/// One piece: the subcommand's body in the order it runs (parse, open the transport, start the
+/// nodes, serve until stopped).
 pub fn run(args: &CanNodesArgs) -> Result<(), CliError> {
     let cfg = super::config::load(args.config.as_deref())?;
     let mut transport: Box<dyn CanTransport> = match (&args.udp, &args.can) {

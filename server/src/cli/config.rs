@@ -25,8 +25,11 @@ pub fn load(path: Option<&Path>) -> Result<ArmConfig, CliError> {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .map_err(|e| CliError::usage(format!("{}: {e}", p.display())))?;
-            ArmConfig::from_toml_str(&text)
-                .map_err(|e| CliError::usage(format!("{}: {e}", p.display())))
+            let cfg = ArmConfig::from_toml_str(&text)
+                .map_err(|e| CliError::usage(format!("{}: {e}", p.display())))?;
+            pneumarm::limits::check_config(&cfg)
+                .map_err(|e| CliError::usage(format!("{}: {e}", p.display())))?;
+            Ok(cfg)
         }
     }
 }

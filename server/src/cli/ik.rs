@@ -7,9 +7,8 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use pneumarm::JointVec;
-use pneumarm::ik::adaptive::{
-    AdaptiveOptions, ArmLimits, LimitFn, continue_from, solve_adaptive_attempt,
-};
+use pneumarm::ik::adaptive::{AdaptiveOptions, continue_from, solve_adaptive_attempt};
+use pneumarm::ik::limit_fn::{ArmLimits, LimitFn};
 use pneumarm::ik::path::PathSolver;
 use pneumarm::ik::{self, Attempt, Method, Options};
 use pneumarm::kinematics::Chain;

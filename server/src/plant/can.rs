@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use pneumarm::config::SafeState;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
-use pneumarm::protocol::{ErrorCode, Fault};
+use pneumarm::protocol::ErrorCode;
 
 use super::{Plant, PlantError};
 use std::sync::Arc;
@@ -263,15 +263,6 @@ impl Plant for CanPlant {
         }
         Ok(())
     }
-}
-
-/// The faults of a plant as one line, for logs.
-pub fn describe_faults(faults: &[Fault]) -> String {
-    faults
-        .iter()
-        .map(|f| format!("{}: {}", f.code, f.message))
-        .collect::<Vec<_>>()
-        .join("; ")
 }
 
 /// Which bus a CAN plant talks on.

@@ -176,7 +176,10 @@ impl Recording {
                 found: found(),
             });
         };
-        if let Err(e) = config.validate() {
+        if let Err(e) = config
+            .validate()
+            .and_then(|()| pneumarm::limits::check_config(&config))
+        {
             return Err(ReadError::BadMessage {
                 path: path.into(),
                 topic: channels::CONFIG.into(),

@@ -154,6 +154,9 @@ fn info(shared: &Shared, tap: &RecordTap) -> BTreeMap<String, String> {
 }
 
 /// Runs the session until `stop` is set or a write fails.
+///
+/// One piece: the recorder thread's loop (drain the tap, write, rotate, stop on a failed write)
+/// over the state it owns.
 pub fn run(plan: Plan, inputs: Inputs, shared: Arc<Shared>, stop: Arc<AtomicBool>) {
     let Inputs {
         tap,

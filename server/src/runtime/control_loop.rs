@@ -26,7 +26,7 @@ use super::clock::Clock;
 use super::controller::{Controllers, zero_pressures};
 use super::history::{HistoryWriter, Sample, SharedRing};
 use super::publish::{FaultCell, Outbox, Outgoing, RecordTap, StateCell, StateWriter};
-use super::reference::Reference;
+use super::reference::ReferenceSource;
 use super::stats::PeriodStats;
 use super::supervisor::{Refusal, Request, Supervisor};
 use super::{Command, CommandKind, Event, Reply, STATS_WINDOW_S, StartError, zeros};
@@ -72,7 +72,7 @@ pub struct ControlLoop {
     kind: ControllerKind,
     sup: Supervisor,
     safe_state: SafeState,
-    reference: Reference,
+    reference: ReferenceSource,
     teleop_speed_rad_s: f64,
     move_end_s: f64,
     goal_m: Option<[f64; 2]>,
@@ -122,7 +122,7 @@ impl ControlLoop {
             kind: ControllerKind::default(),
             sup: Supervisor::new(cfg.safety.teleop_watchdog_ms / 1000.0),
             safe_state: cfg.safety.safe_state,
-            reference: Reference::Hold,
+            reference: ReferenceSource::Hold,
             teleop_speed_rad_s: parts.teleop_speed_rad_s,
             move_end_s: 0.0,
             goal_m: None,
@@ -237,7 +237,7 @@ impl ControlLoop {
     }
 
     fn hold_measured(&mut self) {
-        self.reference = Reference::Hold;
+        self.reference = ReferenceSource::Hold;
         self.goal_m = None;
         self.q_ref.clear();
         self.q_ref.extend(self.meas.q_rad.iter().copied());
@@ -283,7 +283,7 @@ impl ControlLoop {
                 // a reply.
                 self.move_end_s = now_s + plan.duration_s;
                 self.goal_m = goal_m;
-                self.reference = Reference::Move {
+                self.reference = ReferenceSource::Move {
                     trajectory: plan.trajectory,
                     t0_s: now_s,
                 };
@@ -293,7 +293,7 @@ impl ControlLoop {
                     return Err(Refusal::BadGoal);
                 }
                 self.sup.request(Request::Teleop, now_s)?;
-                self.reference = Reference::Track {
+                self.reference = ReferenceSource::Track {
                     target: q_goal_rad,
                     speed_rad_s: self.teleop_speed_rad_s,
                 };
@@ -392,7 +392,7 @@ impl ControlLoop {
     }
 
     fn enter_safe_state(&mut self, now_s: f64) {
-        self.reference = Reference::Hold;
+        self.reference = ReferenceSource::Hold;
         self.goal_m = None;
         if let Err(e) = self.plant.safe_state(self.safe_state) {
             // Nothing safer is left to do in software; report it.
@@ -449,7 +449,7 @@ impl ControlLoop {
                 .all(|(q, g)| (q - g).abs() < JOINT_TOL_RAD),
         };
         if reached || now_s > self.move_end_s + SETTLE_S {
-            self.reference = Reference::Hold;
+            self.reference = ReferenceSource::Hold;
             self.sup.move_done();
             self.emit(
                 now_s,

@@ -1,8 +1,8 @@
-//! The joint controller seam. [`Controllers`] holds both kinds, built before the loop starts, so
-//! switching allocates nothing. For a plant with muscles (the simulator) they are
-//! `pneumarm::control`'s baseline and proposed controllers ([`Controllers::for_arm`]); for the
-//! ideal stand-in plant, which has no muscle model, both kinds run [`BiasedPi`], a biased
-//! complementary PI tuned to it ([`Controllers::stand_in`]).
+//! The loop's joint controllers. [`Controllers`] holds every kind, built before the loop starts,
+//! so switching allocates nothing. For a plant with muscles (the simulator, CAN) they are
+//! `pneumarm::control`'s controllers on the nominal model ([`Controllers::for_arm`]); for the
+//! ideal stand-in plant, which has no muscles, every kind runs [`StandInPi`], a plain PI tuned to
+//! it that needs no model ([`Controllers::stand_in`]).
 
 use pneumarm::config::ArmConfig;
 use pneumarm::control::{ControllerSet, Reference};
@@ -10,21 +10,15 @@ use pneumarm::plant::{Measurement, PressureCommand};
 use pneumarm::protocol::ControllerKind;
 use pneumarm::{JointVec, PressureVec};
 
-/// Valve supply limit until the muscle config lands: DMSP-10 default p_max (docs/design.md §2.3), Pa.
+/// Pressure range of the stand-in's outputs: the DMSP-10's p_max (docs/design.md §2.3), Pa.
 pub const P_MAX_PA: f64 = 600_000.0;
 
-/// A per-cycle joint controller: measurement and reference in, valve set-points out.
-pub trait JointController: Send {
-    /// One step of `dt_s`; writes one pressure pair per joint into `out` (no allocation).
-    fn step(&mut self, dt_s: f64, meas: &Measurement, q_ref_rad: &[f64], out: &mut PressureCommand);
-    /// Clears internal state (integrators) for a bumpless start from the current measurement.
-    fn reset(&mut self);
-}
-
-/// Stand-in biased complementary PI: P1 = P_bias + u, P2 = P_bias − u, u = PI(q_ref − q),
-/// saturated to [0, p_max] with conditional integration (no wind-up while saturated).
+/// The ideal plant's controller: P1 = P_bias + u, P2 = P_bias − u, u = PI(q_ref − q), saturated
+/// to [0, p_max] with conditional integration (no wind-up while saturated). The same law as the
+/// paper's biased complementary PI (`pneumarm::control::baseline`), without a muscle model,
+/// reference clamping or bumpless hand-over, for a plant that turns pressure straight into motion.
 #[derive(Debug, Clone)]
-pub struct BiasedPi {
+pub struct StandInPi {
     /// Proportional gain, Pa/rad.
     pub kp_pa_per_rad: f64,
     /// Integral gain, Pa/(rad·s).
@@ -36,7 +30,7 @@ pub struct BiasedPi {
     integral: JointVec,
 }
 
-impl BiasedPi {
+impl StandInPi {
     /// A controller for `n` joints with gains tuned for the ideal stand-in plant.
     pub fn new(n: usize) -> Self {
         Self {
@@ -47,10 +41,9 @@ impl BiasedPi {
             integral: std::iter::repeat_n(0.0, n).collect(),
         }
     }
-}
 
-impl JointController for BiasedPi {
-    fn step(
+    /// One step of `dt_s`; writes one pressure pair per joint into `out` (no allocation).
+    pub fn step(
         &mut self,
         dt_s: f64,
         meas: &Measurement,
@@ -76,12 +69,15 @@ impl JointController for BiasedPi {
         }
     }
 
-    fn reset(&mut self) {
+    /// Clears the integrators.
+    pub fn reset(&mut self) {
         self.integral.iter_mut().for_each(|v| *v = 0.0);
     }
 }
 
-/// Both controllers of each kind.
+/// The controllers of every kind.
+// Built once before the loop starts; the stand-ins are three small PIs.
+#[allow(clippy::large_enum_variant)]
 pub enum Controllers {
     /// `pneumarm::control` on the arm's nominal model.
     Model {
@@ -93,9 +89,11 @@ pub enum Controllers {
     /// The PI stand-ins for the ideal plant.
     StandIn {
         /// Runs for `proposed`.
-        proposed: BiasedPi,
+        proposed: StandInPi,
         /// Runs for `baseline`.
-        baseline: BiasedPi,
+        baseline: StandInPi,
+        /// Runs for `paper`.
+        paper: StandInPi,
     },
 }
 
@@ -103,8 +101,9 @@ impl Controllers {
     /// The PI stand-ins (cheap to build).
     pub fn stand_in(cfg: &ArmConfig) -> Self {
         Self::StandIn {
-            proposed: BiasedPi::new(cfg.n()),
-            baseline: BiasedPi::new(cfg.n()),
+            proposed: StandInPi::new(cfg.n()),
+            baseline: StandInPi::new(cfg.n()),
+            paper: StandInPi::new(cfg.n()),
         }
     }
 
@@ -134,9 +133,14 @@ impl Controllers {
                 }
                 *out = set.step(dt_s, meas, reference);
             }
-            Self::StandIn { proposed, baseline } => match kind {
+            Self::StandIn {
+                proposed,
+                baseline,
+                paper,
+            } => match kind {
                 ControllerKind::Proposed => proposed.step(dt_s, meas, q_ref_rad, out),
                 ControllerKind::Baseline => baseline.step(dt_s, meas, q_ref_rad, out),
+                ControllerKind::Paper => paper.step(dt_s, meas, q_ref_rad, out),
             },
         }
     }
@@ -149,9 +153,14 @@ impl Controllers {
                 reference.q_rad.extend(q_ref_rad.iter().copied());
                 set.switch_to(kind, meas, reference);
             }
-            Self::StandIn { proposed, baseline } => match kind {
+            Self::StandIn {
+                proposed,
+                baseline,
+                paper,
+            } => match kind {
                 ControllerKind::Proposed => proposed.reset(),
                 ControllerKind::Baseline => baseline.reset(),
+                ControllerKind::Paper => paper.reset(),
             },
         }
     }
@@ -188,7 +197,7 @@ mod tests {
     #[test]
     fn pi_drives_the_ideal_plant_to_its_reference() {
         let mut plant = IdealPlant::new(2);
-        let mut pi = BiasedPi::new(2);
+        let mut pi = StandInPi::new(2);
         let mut cmd = PressureCommand::default();
         let q_ref = [0.3, -0.2];
         for _ in 0..2000 {

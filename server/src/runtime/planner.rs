@@ -10,7 +10,8 @@ use std::sync::{Arc, Mutex};
 use arc_swap::ArcSwap;
 
 use pneumarm::JointVec;
-use pneumarm::control::trajectory::{MotionLimits, Trajectory, TrajectoryError, joint_move};
+use pneumarm::config::MotionLimits;
+use pneumarm::control::trajectory::{Trajectory, TrajectoryError, joint_move};
 use pneumarm::ik::IkError;
 use pneumarm::ik::adaptive::{
     AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, continue_from, solve_adaptive_attempt,
@@ -114,11 +115,6 @@ impl Planner {
     pub fn set_model(&self, model: Arc<NominalModel>) {
         self.model.store(model);
         self.end_teleop();
-    }
-
-    /// The speed and acceleration limits of moves (and the teleop tracker's speed).
-    pub fn motion_limits(&self) -> MotionLimits {
-        self.motion
     }
 
     /// The current limits at `q` ([`NominalModel::limits_rad`]), `[lo, hi]` rad.
@@ -370,7 +366,7 @@ mod tests {
             Err(PlanError::Invalid(_))
         ));
         let goal = [0.3, 0.0, 0.0, 0.0, 0.0, 0.0];
-        let v = p.motion_limits().max_velocity_rad_s;
+        let v = p.motion.max_velocity_rad_s;
         // Asked for less than the limits allow: as fast as they allow, never faster.
         let fast = p.plan_joints(&goal, Some(0.01), &q0).unwrap();
         assert!(fast.duration_s >= 0.3 / v, "{}", fast.duration_s);

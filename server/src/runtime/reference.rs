@@ -7,7 +7,7 @@ use pneumarm::control::trajectory::Trajectory;
 
 /// The reference's source.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Reference {
+pub enum ReferenceSource {
     /// Stay where it is.
     Hold,
     /// A planned move, started at `t0_s`.
@@ -26,19 +26,19 @@ pub enum Reference {
     },
 }
 
-impl Reference {
+impl ReferenceSource {
     /// Writes this cycle's reference into `q_ref`; true once a move has ended (or for `Hold`).
     pub fn sample(&self, now_s: f64, dt_s: f64, q_ref: &mut JointVec) -> bool {
         match self {
-            Reference::Hold => true,
-            Reference::Move { trajectory, t0_s } => {
+            ReferenceSource::Hold => true,
+            ReferenceSource::Move { trajectory, t0_s } => {
                 let t = now_s - t0_s;
                 for (r, q) in q_ref.iter_mut().zip(trajectory.sample(t)) {
                     *r = q;
                 }
                 t >= trajectory.duration_s()
             }
-            Reference::Track {
+            ReferenceSource::Track {
                 target,
                 speed_rad_s,
             } => {
@@ -56,7 +56,8 @@ impl Reference {
 mod tests {
     use super::*;
     use pneumarm::config::ArmConfig;
-    use pneumarm::control::trajectory::{MotionLimits, joint_move};
+    use pneumarm::config::MotionLimits;
+    use pneumarm::control::trajectory::joint_move;
     use pneumarm::nominal::NominalModel;
 
     #[test]
@@ -66,7 +67,7 @@ mod tests {
         let to = [0.2, -0.1, 0.0, 0.0, 0.0, 0.0];
         let trajectory = joint_move(&model, &from, &to, MotionLimits::default(), 0.0).unwrap();
         let end_s = trajectory.duration_s();
-        let r = Reference::Move {
+        let r = ReferenceSource::Move {
             trajectory,
             t0_s: 10.0,
         };
@@ -81,7 +82,7 @@ mod tests {
 
     #[test]
     fn the_tracker_is_rate_limited() {
-        let r = Reference::Track {
+        let r = ReferenceSource::Track {
             target: [1.0].into_iter().collect(),
             speed_rad_s: 0.5,
         };

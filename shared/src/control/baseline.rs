@@ -1,9 +1,9 @@
 //! The biased complementary PI (section V): P_1 = P_bias + u, P_2 = P_bias − u with
-//! P_bias = p_max/2 and u = PI(θ_ref − θ) per joint.
+//! P_bias = p_max/2 and u = PI(θ_ref − θ) per joint, each joint with its own gains.
 
-use super::gains::BaselineGains;
 use super::{Controller, FadingOffset, RateFilter, Reference, clamp_reference};
 use crate::config::ControlConfig;
+use crate::config::gains::BaselineGains;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
 use crate::{JointVec, PressureVec};
@@ -61,14 +61,14 @@ impl Controller for BaselineController {
             .copied()
             .collect();
         for i in 0..self.model.n() {
+            let [kp, ki, kd] = self.gains.joint(i);
             let e = q_ref[i] - meas.q_rad[i];
-            let u = self.gains.kp_pa_per_rad * e + self.integral_pa[i]
-                - self.gains.kd_pa_per_rad_s * rate[i];
+            let u = kp * e + self.integral_pa[i] - kd * rate[i];
             // Both muscles saturate together at |u| = P_bias: integrate only while the output can
             // still move in the direction the error asks for.
             let saturated = u.abs() >= self.bias_pa && u.signum() == e.signum();
             if !saturated {
-                self.integral_pa[i] += self.gains.ki_pa_per_rad_s * e * dt_s;
+                self.integral_pa[i] += ki * e * dt_s;
                 self.integral_pa[i] = self.integral_pa[i].clamp(-p_max, p_max);
             }
             let [o1, o2] = self.fade.take(i, dt_s);
@@ -90,8 +90,8 @@ impl Controller for BaselineController {
             // The differential part goes into the integrator, the common mode fades out.
             let u = 0.5 * (p1 - p2);
             let e = q_ref[i] - meas.q_rad[i];
-            self.integral_pa[i] =
-                u - self.gains.kp_pa_per_rad * e + self.gains.kd_pa_per_rad_s * rate[i];
+            let [kp, _, kd] = self.gains.joint(i);
+            self.integral_pa[i] = u - kp * e + kd * rate[i];
             offsets.push([p1 - (self.bias_pa + u), p2 - (self.bias_pa - u)]);
         }
         self.fade.set(offsets);

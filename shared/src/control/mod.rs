@@ -1,13 +1,15 @@
-//! Joint control (docs/design.md §2.7, paper section V): one interface, two controllers, and
+//! Joint control (docs/design.md §2.7, paper section V): one interface, three controllers, and
 //! trajectory generation.
 //!
 //! - [`baseline::BaselineController`]: the biased complementary PI the paper compares with,
 //!   P_1 = P_bias + u, P_2 = P_bias − u, P_bias = p_max/2.
+//! - [`paper::PaperController`]: the paper's own design of Fig. 10 as written (PI per joint,
+//!   feed-forward, gain schedule, delay compensation).
 //! - [`proposed::ProposedController`]: feed-forward pressures from the torque surface at the
 //!   reference and its gravity load, a PI in angle units scaled by the scheduled ∂P/∂θ slopes of
 //!   each muscle, and a Smith predictor for the valves' transport delay.
 //!
-//! Both saturate to the working pressures, stop integrating while saturated (anti-windup), clamp
+//! All saturate to the working pressures, stop integrating while saturated (anti-windup), clamp
 //! references inside the current joint limits with a margin, and take over bumplessly from
 //! whatever command was last sent. A step allocates nothing.
 
@@ -15,8 +17,8 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod baseline;
-pub mod gains;
 pub mod metrics;
+pub mod paper;
 pub mod proposed;
 pub mod trajectory;
 
@@ -132,11 +134,13 @@ impl FadingOffset {
     }
 }
 
-/// Both controllers and which one drives: switching hands over bumplessly.
+/// The three controllers and which one drives: switching hands over bumplessly.
 #[derive(Debug, Clone)]
 pub struct ControllerSet {
     /// The biased complementary PI.
     pub baseline: baseline::BaselineController,
+    /// The paper's controller.
+    pub paper: paper::PaperController,
     /// The proposed controller.
     pub proposed: proposed::ProposedController,
     active: ControllerKind,
@@ -144,23 +148,27 @@ pub struct ControllerSet {
 }
 
 impl ControllerSet {
-    /// Both controllers of `cfg`, the proposed one active (builds the nominal model).
+    /// The controllers of `cfg`, the proposed one active (builds the nominal model).
     pub fn from_config(cfg: &crate::config::ArmConfig) -> Result<Self, crate::nominal::ModelError> {
         Ok(Self::new(NominalModel::from_config(cfg)?, cfg))
     }
 
-    /// Both controllers on the nominal model `model` with the gains and timing of `cfg`, the
+    /// The controllers on the nominal model `model` with the gains and timing of `cfg`, the
     /// proposed one active.
     pub fn new(model: NominalModel, cfg: &crate::config::ArmConfig) -> Self {
         // The gains tuned for the valves the arm has.
         let gains = cfg.control.gains(cfg.sim.valves);
         let mut baseline = baseline::BaselineController::new(model.clone(), &cfg.control);
         baseline.set_gains(gains.baseline);
+        let timing = cfg.sim.timing(cfg.sim.valves);
+        let mut paper = paper::PaperController::new(model.clone(), &cfg.control, timing);
+        paper.set_gains(gains.paper);
         let mut proposed =
             proposed::ProposedController::new(model, &cfg.control, cfg.sim.timing(cfg.sim.valves));
         proposed.set_gains(gains.proposed);
         Self {
             baseline,
+            paper,
             proposed,
             active: ControllerKind::Proposed,
             last: PressureCommand::default(),
@@ -195,6 +203,7 @@ impl ControllerSet {
         match self.active {
             ControllerKind::Baseline => &mut self.baseline,
             ControllerKind::Proposed => &mut self.proposed,
+            ControllerKind::Paper => &mut self.paper,
         }
     }
 

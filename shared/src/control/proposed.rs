@@ -13,18 +13,18 @@
 //!   filling and one for the exhausting muscle, so the feedback acts on the predicted, undelayed
 //!   angle and rate;
 //! - hysteresis: the inverse of the muscles' nominal Prandtl-Ishlinskii operator
-//!   (`sim::hysteresis`), kept in step with the commands through the valves' lag;
+//!   (`muscle::hysteresis`), kept in step with the commands through the valves' lag;
 //! - integral action on the deviation from the designed response (a reference model), only
 //!   while the P term is inside its cap, so a large step does not wind it up.
 
-use super::gains::ProposedGains;
 use super::{Controller, FadingOffset, RateFilter, Reference, clamp_reference};
 use crate::config::ControlConfig;
+use crate::config::gains::ProposedGains;
+use crate::config::sim::ValveTiming;
 use crate::kinematics::JointMatrix;
+use crate::muscle::hysteresis::PlayStack;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
-use crate::sim::hysteresis::PlayStack;
-use crate::sim::params::ValveTiming;
 use crate::{JointVec, PressureVec};
 
 /// Longest transport delay the predictor can hold, in control steps.
@@ -425,11 +425,6 @@ impl ProposedController {
         self.features
     }
 
-    /// The valve timing the predictor and the design assume.
-    pub fn valve_timing(&self) -> ValveTiming {
-        self.timing
-    }
-
     /// The integrator states, N·m.
     pub fn integral_nm(&self) -> &[f64] {
         &self.integral_nm
@@ -598,6 +593,7 @@ impl Controller for ProposedController {
                 .advance(dt_s, &w, alpha, &self.design, steps, &mut ahead[..n]);
         }
         let filtered = self.rate.update(dt_s, &meas.q_rad);
+        let measured_rate: JointVec = filtered.iter().copied().collect();
         let rate: JointVec = (0..n).map(|i| filtered[i] + ahead[i][1]).collect();
         let e: JointVec = (0..n)
             .map(|i| q_ref[i] - (meas.q_rad[i] + ahead[i][0]))
@@ -633,8 +629,16 @@ impl Controller for ProposedController {
             // Unwinding is always allowed: after a bumpless take-over with a large error the
             // integrator holds the P part of the last command, and must give it up.
             let unwinds = e_i * self.integral_nm[i] < 0.0;
+            // Holding still (the designed response at rest at the reference and the joint
+            // barely moving), what is left is a static model error: the braid's friction band
+            // and the muscle force's error at this pose, which the transient's slow integral
+            // would take many seconds to remove. It is removed at the holding rate.
+            let holding =
+                self.ref_model.at_rest(i, &q_ref) && measured_rate[i].abs() < HOLD_STILL_RAD_S;
+            let boost = if holding { HOLD_INTEGRAL_GAIN } else { 1.0 };
+            let ki = self.design.ki_nm_per_rad_s[i] * boost;
             if (in_linear || unwinds) && !(saturated && v.signum() == e_i.signum()) {
-                self.integral_nm[i] += self.design.ki_nm_per_rad_s[i] * e_i * dt_s;
+                self.integral_nm[i] += ki * e_i * dt_s;
             }
             let pair = self.compensate(i, pair);
             let [o1, o2] = self.fade.take(i, dt_s);
@@ -726,17 +730,22 @@ impl ProposedController {
         self.cached_ref.clear();
         self.fade.clear();
     }
-
-    /// Uses another valve timing for the predictor and the design (e.g. the slow rig), plus the
-    /// loop latency of `cfg`.
-    pub fn set_valve_timing(&mut self, valves: ValveTiming, cfg: &ControlConfig) {
-        self.timing = with_loop_latency(valves, cfg);
-        self.cached_ref.clear();
-    }
 }
 
 /// The reference model's natural frequency as a share of the loop bandwidth.
 const REF_MODEL_SHARE: f64 = 1.0;
+/// While a joint holds still at its reference, its integral gain is this many times the
+/// transient's: the integral zero moves from `integral` × ω up towards ω/2 (with the tuned
+/// `integral` ≈ 0.04: ≈ 0.4 ω), fast enough to take a static error of a few mrad out within a
+/// second or two, and slow enough for the loop to stay damped.
+const HOLD_INTEGRAL_GAIN: f64 = 10.0;
+/// A joint whose measured rate is below this holds still, rad/s (≈ 3°/s: well above the rate
+/// estimate's noise from the encoder's 0.01° steps, well below any planned move's speed).
+const HOLD_STILL_RAD_S: f64 = 0.05;
+/// The reference model is at rest when it is this close to the reference, rad, and this slow,
+/// rad/s.
+const REF_AT_REST_RAD: f64 = 1e-4;
+const REF_AT_REST_RAD_S: f64 = 1e-3;
 
 /// A critically damped second-order response to the reference, per joint: what the loop would
 /// do with an exact model. Starts at the first reference it sees.
@@ -752,6 +761,16 @@ impl RefModel {
         self.q_rad.extend(q_rad.iter().copied());
         self.qd_rad_s.clear();
         self.qd_rad_s.extend(std::iter::repeat_n(0.0, q_rad.len()));
+    }
+
+    /// Whether joint `i`'s response has come to rest at `q_ref[i]`.
+    fn at_rest(&self, i: usize, q_ref: &[f64]) -> bool {
+        match (self.q_rad.get(i), self.qd_rad_s.get(i), q_ref.get(i)) {
+            (Some(q), Some(qd), Some(r)) => {
+                (q - r).abs() < REF_AT_REST_RAD && qd.abs() < REF_AT_REST_RAD_S
+            }
+            _ => false,
+        }
     }
 
     /// Advances by `dt_s` towards `q_ref` at natural frequency `omega`; returns the angles.
@@ -778,7 +797,7 @@ pub fn loop_latency_s(rate_hz: f64, periods: f64) -> f64 {
     }
 }
 
-fn with_loop_latency(mut valves: ValveTiming, cfg: &ControlConfig) -> ValveTiming {
+pub(crate) fn with_loop_latency(mut valves: ValveTiming, cfg: &ControlConfig) -> ValveTiming {
     let extra = loop_latency_s(cfg.rate_hz, cfg.io_latency_periods);
     valves.inflate_delay_s += extra;
     valves.deflate_delay_s += extra;

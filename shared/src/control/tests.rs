@@ -56,10 +56,10 @@ fn integrators_do_not_wind_up_while_saturated() {
     // A frozen arm far from its reference: the output saturates and stays so.
     let mut b = BaselineController::new(model.clone(), &cfg.control);
     // Gains whose P part alone does not saturate, so the integrator has to stop by itself.
-    let gains = super::gains::BaselineGains {
-        kp_pa_per_rad: 1e5,
-        ki_pa_per_rad_s: 1e5,
-        kd_pa_per_rad_s: 0.0,
+    let gains = crate::config::gains::BaselineGains {
+        kp_pa_per_rad: crate::config::gains::PerJoint::all(1e5),
+        ki_pa_per_rad_s: crate::config::gains::PerJoint::all(1e5),
+        kd_pa_per_rad_s: crate::config::gains::PerJoint::all(0.0),
     };
     b.set_gains(gains);
     let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
@@ -87,7 +87,7 @@ fn integrators_do_not_wind_up_while_saturated() {
     // The integrator holds only what reaching saturation took: u = P_bias, with the error to
     // the reference as clamped into the current limits.
     let error_rad = clamp_reference(&model, &far.q_rad)[0] + 0.4;
-    let u = gains.kp_pa_per_rad * error_rad + b_int;
+    let u = gains.kp_pa_per_rad.get(0) * error_rad + b_int;
     assert!(
         (u - 0.5 * model.p_max_pa()).abs() < 0.01 * model.p_max_pa(),
         "u {u}"
@@ -156,6 +156,9 @@ fn switching_is_bumpless() {
     for (from, to) in [
         (ControllerKind::Baseline, ControllerKind::Proposed),
         (ControllerKind::Proposed, ControllerKind::Baseline),
+        (ControllerKind::Proposed, ControllerKind::Paper),
+        (ControllerKind::Paper, ControllerKind::Baseline),
+        (ControllerKind::Baseline, ControllerKind::Paper),
     ] {
         let mut set = ControllerSet::from_config(&cfg).unwrap();
         let q = [0.1, 0.05, 0.0, -0.05, 0.0, 0.02];

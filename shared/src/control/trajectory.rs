@@ -1,33 +1,12 @@
 //! Trajectory generation (docs/design.md §2.7): time-parametrised joint references with velocity and
-//! acceleration limits, in joint space (synchronised trapezoid) or along a straight line of the
-//! tool (IK at points along the line, warm-started), checked against the current load-dependent
-//! limits before they start.
+//! acceleration limits, in joint space (synchronised trapezoid), checked against the current
+//! load-dependent limits before they start.
 
 use thiserror::Error;
 
 use crate::JointVec;
-use crate::ik::{Options, solve};
+use crate::config::MotionLimits;
 use crate::nominal::NominalModel;
-
-/// Speed limits of a trajectory, per joint alike (`[control.motion]` in the arm config).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[serde(default, deny_unknown_fields)]
-pub struct MotionLimits {
-    /// Largest joint speed, rad/s.
-    pub max_velocity_rad_s: f64,
-    /// Largest joint acceleration, rad/s².
-    pub max_acceleration_rad_s2: f64,
-}
-
-impl Default for MotionLimits {
-    fn default() -> Self {
-        Self {
-            max_velocity_rad_s: 0.5,
-            max_acceleration_rad_s2: 2.0,
-        }
-    }
-}
 
 /// Why a trajectory was not made.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -51,10 +30,10 @@ pub enum TrajectoryError {
         /// Upper limit there, deg.
         hi_deg: f64,
     },
-    /// The IK found no joint vector for a point of the line.
-    #[error("no IK solution at {at:.0} % of the line: {reason}")]
+    /// Somewhere along the way the limits cannot be given (the muscles cannot hold the pose).
+    #[error("at {at:.0} % of the way the pose cannot be held: {reason}")]
     Unreachable {
-        /// Fraction of the line, %.
+        /// Fraction of the path, %.
         at: f64,
         /// The solver's error.
         reason: String,
@@ -226,59 +205,6 @@ pub fn joint_move(
     Ok(Trajectory::new(vec![a, b], limits))
 }
 
-/// A straight line of the tool from where `from` puts it to `goal_m`, in `points` IK solves
-/// (barrier cost with the current limits at the previous point, warm-started), refused if a point
-/// has no solution or leaves the current limits less `margin_rad`.
-pub fn cartesian_line(
-    model: &NominalModel,
-    from: &[f64],
-    goal_m: [f64; 2],
-    points: usize,
-    limits: MotionLimits,
-    margin_rad: f64,
-) -> Result<Trajectory, TrajectoryError> {
-    check_input(model, from, &limits)?;
-    if !(2..=10_000).contains(&points) || !goal_m.iter().all(|g| g.is_finite()) {
-        return Err(TrajectoryError::BadInput(format!(
-            "{points} points to {goal_m:?}"
-        )));
-    }
-    let chain = model.chain();
-    let start = chain.forward(from);
-    let mut waypoints: Vec<JointVec> = vec![from.iter().copied().collect()];
-    let opts = Options::default();
-    for k in 1..=points {
-        let f = k as f64 / points as f64;
-        let target = [
-            start.x + f * (goal_m[0] - start.x),
-            start.y + f * (goal_m[1] - start.y),
-        ];
-        let seed = waypoints.last().cloned().unwrap_or_default();
-        let qmax: JointVec = model
-            .limits_rad(&seed)
-            .iter()
-            .map(|[lo, hi]| (-lo).min(*hi) - margin_rad)
-            .collect();
-        let sol = solve(chain, &qmax, target, &seed, &opts).map_err(|e| {
-            TrajectoryError::Unreachable {
-                at: 100.0 * f,
-                reason: e.to_string(),
-            }
-        })?;
-        waypoints.push(sol.q_rad);
-    }
-    let n = waypoints.len() - 1;
-    check_limits(
-        model,
-        margin_rad,
-        waypoints
-            .iter()
-            .enumerate()
-            .map(|(k, q)| (k as f64 / n as f64, q.clone())),
-    )?;
-    Ok(Trajectory::new(waypoints, limits))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -346,27 +272,5 @@ mod tests {
             "{e}"
         );
         assert!(joint_move(&m, &[0.0; 5], &[0.0; 6], MotionLimits::default(), 0.0).is_err());
-    }
-
-    #[test]
-    fn cartesian_line_keeps_the_tool_on_the_line() {
-        let m = model();
-        let from = [0.1, 0.1, 0.1, 0.1, 0.1, 0.1];
-        let start = m.chain().forward(&from);
-        let goal = [start.x + 0.05, start.y - 0.03];
-        let lim = MotionLimits::default();
-        let t = cartesian_line(&m, &from, goal, 40, lim, 0.01).unwrap();
-        let (v, _) = max_rates(&t, 1e-3);
-        assert!(v <= lim.max_velocity_rad_s * 1.001, "v {v}");
-        let dir = nalgebra::Vector2::new(goal[0] - start.x, goal[1] - start.y).normalize();
-        for k in 0..=20 {
-            let q = t.sample(t.duration_s() * k as f64 / 20.0);
-            let p = m.chain().forward(&q) - start;
-            // Distance from the line: small (chords between IK points of a 6 cm line).
-            let off = (p.x * dir.y - p.y * dir.x).abs();
-            assert!(off < 5e-4, "off the line by {off} m at {k}");
-        }
-        let end = m.chain().forward(&t.sample(t.duration_s()));
-        assert!((end.x - goal[0]).abs() < 1e-8 && (end.y - goal[1]).abs() < 1e-8);
     }
 }

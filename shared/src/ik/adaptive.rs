@@ -11,62 +11,11 @@
 use nalgebra::Point2;
 
 use super::cost::Cost;
+use super::limit_fn::{LimitFn, project_inside, strictly_inside};
 use super::newton::{Newton, Offset, Problem, Progress};
 use super::{IkError, InvalidInput, Options, Solution, UNREACHABLE_M, solve_attempt};
 use crate::JointVec;
-use crate::kinematics::{Chain, JointMatrix};
-
-/// Per-joint symmetric limits as a function of the pose: the seam to [`crate::limits`].
-pub trait LimitFn {
-    /// q_max,i(q) for every joint (rad, > 0), or `None` where they cannot be given (e.g. the
-    /// muscles cannot hold the pose at all).
-    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec>;
-
-    /// q_max(q) and its Jacobian ∂q_max,i/∂q_j (top-left n × n block), for the naive solver that
-    /// differentiates through the limits. Default: central finite differences.
-    fn qmax_with_jacobian(&self, q_rad: &[f64]) -> Option<(JointVec, JointMatrix)> {
-        let m = self.qmax_rad(q_rad)?;
-        let mut jac = JointMatrix::zeros();
-        let mut q: JointVec = q_rad.iter().copied().collect();
-        let h = 1e-7;
-        for j in 0..q_rad.len() {
-            q[j] = q_rad[j] + h;
-            let up = self.qmax_rad(&q)?;
-            q[j] = q_rad[j] - h;
-            let down = self.qmax_rad(&q)?;
-            q[j] = q_rad[j];
-            for i in 0..m.len() {
-                jac[(i, j)] = (up[i] - down[i]) / (2.0 * h);
-            }
-        }
-        Some((m, jac))
-    }
-}
-
-impl<F: Fn(&[f64]) -> Option<JointVec>> LimitFn for F {
-    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
-        self(q_rad)
-    }
-}
-
-/// The arm's load-dependent limits ([`crate::limits::LoadLimits`]) on a chain, as a [`LimitFn`].
-#[derive(Debug, Clone, Copy)]
-pub struct ArmLimits<'a> {
-    /// The fitted limits.
-    pub limits: &'a crate::limits::LoadLimits,
-    /// The chain the gravity torques are computed on.
-    pub chain: &'a Chain,
-}
-
-impl LimitFn for ArmLimits<'_> {
-    fn qmax_rad(&self, q_rad: &[f64]) -> Option<JointVec> {
-        self.limits.qmax_rad(self.chain, q_rad).ok()
-    }
-
-    fn qmax_with_jacobian(&self, q_rad: &[f64]) -> Option<(JointVec, JointMatrix)> {
-        self.limits.qmax_with_jacobian(self.chain, q_rad).ok()
-    }
-}
+use crate::kinematics::Chain;
 
 /// Settings of the continuation.
 #[derive(Debug, Clone, PartialEq)]
@@ -114,13 +63,6 @@ pub struct AdaptiveSolution {
     pub from_straight: bool,
 }
 
-fn strictly_inside(q_rad: &[f64], qmax_rad: &[f64]) -> bool {
-    q_rad
-        .iter()
-        .zip(qmax_rad)
-        .all(|(q, m)| q.abs() < m * (1.0 - 1e-9))
-}
-
 /// ξ(q) at a new iterate, if it can be given there and q is strictly inside it.
 fn refreshed_limits(limit_fn: &dyn LimitFn, q_rad: &[f64], n: usize) -> Option<JointVec> {
     limit_fn
@@ -144,30 +86,6 @@ const RESTORE_ITERATIONS: usize = 60;
 /// Share of each load-dependent limit that [`closest_feasible`] keeps clear of: the point it
 /// reports must solve as a goal of its own, and the barrier cannot reach its own boundary.
 pub const CLOSEST_MARGIN: f64 = 0.02;
-
-/// Moves `q_rad` inside (1 − `margin`)·ξ(q) by clamping and re-evaluating ξ at the clamped pose
-/// until it stays put; false where the limits cannot be given or do not settle.
-pub(crate) fn project_inside(limit_fn: &dyn LimitFn, q_rad: &mut [f64], margin: f64) -> bool {
-    for _ in 0..16 {
-        let Some(m) = limit_fn.qmax_rad(q_rad).filter(|m| m.len() == q_rad.len()) else {
-            return false;
-        };
-        let mut moved: f64 = 0.0;
-        for (q, m) in q_rad.iter_mut().zip(&m) {
-            let b = m * (1.0 - margin);
-            let c = q.clamp(-b, b);
-            moved = moved.max((c - *q).abs());
-            *q = c;
-        }
-        if moved < 1e-12 {
-            return true;
-        }
-    }
-    // Still moving after 16 rounds: accept only if the last pose lies inside its own limits.
-    limit_fn
-        .qmax_rad(q_rad)
-        .is_some_and(|m| m.len() == q_rad.len() && strictly_inside(q_rad, &m))
-}
 
 /// The reachable tool point nearest `target_m` under the load-dependent limits, and a pose that
 /// reaches it strictly inside its own limits (by [`CLOSEST_MARGIN`]): projected
@@ -359,6 +277,10 @@ fn solve_from_start(
 }
 
 /// The homotopy of eq. 18 from (q₀, λ₀), which must lie strictly inside q_max(q₀).
+///
+/// One piece: α, its increment, the corrector's iterate, the last accepted point to undo to and the
+/// refreshed limits are the loop's shared state; split, they would travel between functions as a
+/// struct of a dozen fields.
 #[allow(clippy::result_large_err)]
 pub fn continue_from(
     chain: &Chain,

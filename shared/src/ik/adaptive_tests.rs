@@ -1,6 +1,7 @@
 //! Tests of the continuation with load-dependent limits and of the naive approaches it replaces.
 
-use super::adaptive::{AdaptiveOptions, ArmLimits, LimitFn, consistent_targets, solve_adaptive};
+use super::adaptive::{AdaptiveOptions, consistent_targets, solve_adaptive};
+use super::limit_fn::{ArmLimits, LimitFn};
 use super::naive::{naive_composite, naive_refresh};
 use super::newton::{Newton, Offset, Problem, Progress};
 use super::*;

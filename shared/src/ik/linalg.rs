@@ -138,6 +138,10 @@ impl Kkt<'_> {
     /// Hessian ZᵀHZ is positive definite, which its Cholesky factorisation tests; otherwise δI
     /// is added to H, growing from `delta_hint` (the last δ that worked). None if A is rank
     /// deficient or no δ works.
+    ///
+    /// One piece: the QR of Aᵀ, the reduced Hessian, the inertia-correction retries and the
+    /// back-substitution share their factorisations on the stack; it reads as the textbook method,
+    /// step by step, and allocates nothing.
     pub(crate) fn solve(&self, n: usize, delta_hint: f64) -> Option<KktStep> {
         let m = self.m;
         if m > n {

@@ -7,6 +7,7 @@
 
 pub mod adaptive;
 pub mod cost;
+pub mod limit_fn;
 mod linalg;
 pub mod naive;
 pub mod newton;
@@ -261,6 +262,9 @@ pub fn validate(
 }
 
 /// Like [`solve`], from a given λ too, always returning the last iterate.
+///
+/// One piece: the Newton iteration (KKT step, barrier line search, stopping tests) is one loop over
+/// one iterate; the steps themselves are `newton` and `linalg`.
 pub fn solve_attempt(
     chain: &Chain,
     qmax_rad: &[f64],

@@ -12,8 +12,8 @@
 use nalgebra::{Point2, Vector2};
 
 use super::Options;
-use super::adaptive::LimitFn;
 use super::cost::Cost;
+use super::limit_fn::LimitFn;
 use super::linalg::{Kkt, Mn, Vn};
 use super::newton::{Newton, Problem, Progress};
 use crate::kinematics::Chain;
@@ -132,6 +132,9 @@ fn composite_gradient(limit_fn: &dyn LimitFn, q: &[f64]) -> Option<(f64, Vn)> {
 }
 
 /// ξ(q) straight into the barrier, Newton with the Jacobians recomputed through ξ.
+///
+/// One piece: the rejected method kept whole for comparison, as it would be written without the
+/// continuation.
 pub fn naive_composite(
     chain: &Chain,
     limit_fn: &dyn LimitFn,

@@ -4,7 +4,7 @@
 
 use nalgebra::{Point2, Vector2};
 
-use super::adaptive::{LimitFn, project_inside};
+use super::limit_fn::{LimitFn, project_inside};
 use crate::kinematics::{Chain, JointMatrix};
 use crate::{JointVec, MAX_JOINTS};
 
@@ -13,6 +13,9 @@ pub const REACHED_M: f64 = 1e-6;
 
 /// A joint this close to its limit (share of it) is held on it by a step that pushes it out.
 const NEAR_LIMIT: f64 = 1e-3;
+
+/// Relative error decrease below which an accepted full step counts as a stall.
+const STALL_GAIN: f64 = 0.01;
 
 /// Largest joint step of one Gauss-Newton iteration, rad.
 const STEP_CAP_RAD: f64 = 0.2;
@@ -24,7 +27,8 @@ const STEP_CAP_RAD: f64 = 0.2;
 /// and the step is solved over the free joints with the Jacobian that includes that
 /// (Levenberg-Marquardt damping on the 2 × 2 system keeps it monotone). Without this the clamped
 /// joints drag the tool off every step and convergence is linear and slow. Every trial is moved
-/// back inside its own limits. `None` when it stops short of [`REACHED_M`]. No heap.
+/// back inside its own limits. `None` when it stops short of [`REACHED_M`], or as soon as two
+/// full steps running gain under 1 % each (converging on a point short of the target). No heap.
 pub fn reach(
     chain: &Chain,
     limit_fn: &dyn LimitFn,
@@ -41,6 +45,7 @@ pub fn reach(
     q[..n].copy_from_slice(from_rad);
     let mut err = chain.forward(&q[..n]) - x;
     let mut mu = 1e-9;
+    let mut stalls = 0;
     for _ in 0..iterations {
         if err.norm() <= REACHED_M {
             return Some(q[..n].iter().copied().collect());
@@ -68,9 +73,21 @@ pub fn reach(
         let inside = project_inside(limit_fn, &mut trial[..n], margin);
         let trial_err = chain.forward(&trial[..n]) - x;
         if inside && trial_err.norm() < err.norm() {
+            // A full step that gains under 1 % twice running is converging on a point short of
+            // the target (it lies beyond the limits from here): give up instead of running out
+            // the iterations, which is most of what mapping the workspace costs.
+            let gain = 1.0 - trial_err.norm() / err.norm();
+            stalls = if scale == 1.0 && gain < STALL_GAIN {
+                stalls + 1
+            } else {
+                0
+            };
             q = trial;
             err = trial_err;
             mu = (mu / 10.0).max(1e-12);
+            if stalls >= 2 && err.norm() > REACHED_M {
+                return None;
+            }
         } else {
             mu = if mu < 1e-6 { 1e-6 } else { mu * 10.0 };
             if mu > 1.0 {

@@ -13,7 +13,6 @@ mod fit;
 mod surface;
 
 use arrayvec::ArrayVec;
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 pub use fit::PiecewiseChebyshev;
@@ -29,19 +28,6 @@ use crate::{JointVec, MAX_JOINTS};
 const FIT_TOLERANCE_RAD: f64 = 0.02 * std::f64::consts::PI / 180.0;
 /// Independent points on which the fit error is measured.
 const FIT_VERIFY_POINTS: usize = 2001;
-
-/// `[load_limits]`: how the pressure pairs and the load-dependent limits are chosen.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[serde(deny_unknown_fields)]
-pub struct LoadLimitsConfig {
-    /// Least pressure either muscle is given (keeps its hose filled), Pa.
-    pub pretension_floor_pa: f64,
-    /// Least force either muscle is kept at (a taut antagonist responds at once), N.
-    pub pretension_n: f64,
-    /// Torque the muscles must still be able to add in either direction at a limit, N·m.
-    pub torque_reserve_nm: f64,
-}
 
 /// Why a limit or a pressure pair could not be given. `joint` is 1-based where known.
 #[derive(Debug, Clone, Copy, PartialEq, Error)]

@@ -161,12 +161,14 @@ fn bad_joint_vectors_are_errors() {
 fn arm_too_heavy_for_its_muscles_is_refused_naming_the_joint() {
     let mut c = cfg();
     c.masses.segment_kg = vec![0.8];
-    let e = c.validate().unwrap_err().to_string();
+    // The data alone is fine; the model check refuses it.
+    c.validate().unwrap();
+    let e = check_config(&c).unwrap_err().to_string();
     assert!(e.contains("joint 1") && e.contains("needs up to"), "{e}");
     // The unloaded joint is fine with a light arm.
     let mut c = cfg();
     c.masses.segment_kg = vec![0.05];
-    c.validate().unwrap();
+    check_config(&c).unwrap();
 }
 
 #[test]

@@ -12,76 +12,18 @@
 //!
 //! Everything is clamped at F ≥ 0: a muscle cannot push, it goes slack.
 
-use arrayvec::ArrayVec;
-use serde::{Deserialize, Serialize};
-
 use crate::config::ConfigError;
+use crate::config::muscle::{MuscleConfig, StretchRow};
+use arrayvec::ArrayVec;
 
-mod hysteresis;
+pub mod hysteresis;
 #[cfg(test)]
 mod tests;
-
-pub use hysteresis::PressureHysteresis;
 
 /// Pa per bar.
 const PA_PER_BAR: f64 = 1e5;
 /// Most pressure rows a stretch table may have (keeps the inverse allocation-free).
 pub const MAX_STRETCH_ROWS: usize = 16;
-
-/// The coefficients of F_250(p, κ) = (a·p + b)·e^{c·κ} + d·p·κ + e·p + f, p in bar, κ in %, F in N.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[serde(deny_unknown_fields)]
-pub struct ForceFitBarPct {
-    /// a, N/bar.
-    pub a: f64,
-    /// b, N.
-    pub b: f64,
-    /// c, 1/%.
-    pub c: f64,
-    /// d, N/(bar·%).
-    pub d: f64,
-    /// e, N/bar.
-    pub e: f64,
-    /// f, N.
-    pub f: f64,
-}
-
-/// One pressure row of the stretch table: forces at given stretches (κ < 0).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[serde(deny_unknown_fields)]
-pub struct StretchRow {
-    /// Gauge pressure of this row, Pa.
-    pub pressure_pa: f64,
-    /// Stretch, % of the nominal length (positive numbers: 1.0 means κ = −1 %).
-    pub stretch_pct: Vec<f64>,
-    /// Measured (or simulated) force at each stretch, N.
-    pub force_n: Vec<f64>,
-}
-
-/// `[muscle]`: the muscle every joint uses.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[serde(deny_unknown_fields)]
-pub struct MuscleConfig {
-    /// Nominal (relaxed, unpressurised) length l_n, m.
-    pub nominal_length_m: f64,
-    /// Highest pressure the valves may command, Pa (gauge).
-    pub p_max_pa: f64,
-    /// Largest allowed stretch, % (3 means κ ≥ −3 %).
-    pub max_stretch_pct: f64,
-    /// Force fit of the reference muscle.
-    pub fit: ForceFitBarPct,
-    /// F = force_scale · F_fit(p, contraction_scale · κ): maps the reference muscle to this one.
-    pub force_scale: f64,
-    /// See `force_scale`.
-    pub contraction_scale: f64,
-    /// Stretch region, at least two pressure rows.
-    pub stretch: Vec<StretchRow>,
-    /// Half-width of the inflating/deflating pressure hysteresis band, Pa.
-    pub hysteresis_pa: f64,
-}
 
 /// α(p)·s + β(p)·s² of one stretch row, p in bar.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -124,6 +66,9 @@ fn finite_positive(field: &str, v: f64) -> Result<(), ConfigError> {
 
 impl Muscle {
     /// Builds and checks the muscle of a `[muscle]` section.
+    ///
+    /// One piece: one check per field of the section, in its order, then the stretch fit; splitting
+    /// would scatter the error messages away from the fields they name.
     pub fn from_config(cfg: &MuscleConfig) -> Result<Self, ConfigError> {
         finite_positive("muscle.nominal_length_m", cfg.nominal_length_m)?;
         finite_positive("muscle.p_max_pa", cfg.p_max_pa)?;
@@ -328,13 +273,6 @@ impl Muscle {
             let (alpha, beta) = self.stretch_coefficients(p_bar);
             (self.contracted_force_n(p_bar, 0.0).max(0.0) + alpha * s + beta * s * s).max(0.0)
         }
-    }
-
-    /// The force with pressure hysteresis: the muscle acts as if at `effective_pressure_pa` of a
-    /// [`PressureHysteresis`] the caller keeps. Same as [`Muscle::force_n`] at that pressure.
-    #[inline]
-    pub fn force_hysteretic_n(&self, hysteresis: &PressureHysteresis, kappa: f64) -> f64 {
-        self.force_n(hysteresis.effective_pressure_pa(), kappa)
     }
 
     /// The lowest gauge pressure at which the muscle pulls with `force_n` at contraction κ, Pa;

@@ -1,5 +1,6 @@
 //! The muscle against the measured figures of docs/design.md §2.3.
 
+use super::hysteresis::PressureHysteresis;
 use super::*;
 use crate::config::ArmConfig;
 use proptest::prelude::*;
@@ -95,11 +96,11 @@ fn hysteresis_follows_direction() {
         h.update(1e4 * i as f64);
     }
     assert!((h.effective_pressure_pa() - (6e5 - 15_600.0)).abs() < 1e-9);
-    let rising = m.force_hysteretic_n(&h, 0.06);
+    let rising = m.force_n(h.effective_pressure_pa(), 0.06);
     h.update(6e5 + 5e4);
     h.update(6e5);
     assert!((h.effective_pressure_pa() - (6e5 + 15_600.0)).abs() < 1e-9);
-    let falling = m.force_hysteretic_n(&h, 0.06);
+    let falling = m.force_n(h.effective_pressure_pa(), 0.06);
     let band = falling - rising;
     assert!((10.0..=25.0).contains(&band), "{band} N");
     // A small reversal inside the band does not move the effective pressure.

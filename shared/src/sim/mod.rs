@@ -4,16 +4,13 @@
 //!
 //! The plant differs from the controllers' nominal model by its structure ([`truth`]: Tondu-Lopez
 //! muscles, Maxwell-slip hysteresis, ISO 6358 flow, Stribeck friction by default), by
-//! [`params::Mismatch`] (scaled masses and forces) and, for a drawn plant, by the per-joint
+//! [`crate::config::sim::Mismatch`] (scaled masses and forces) and, for a drawn plant, by the per-joint
 //! factors of an [`uncertainty::PlantDraw`]. Only the simulator builds these; the controllers and
 //! the planner see the nominal model alone.
 
 // Index loops over joints and muscles read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 
-pub mod dynamics;
-pub mod hysteresis;
-pub mod params;
 pub mod sensors;
 pub mod truth;
 pub mod uncertainty;
@@ -22,18 +19,19 @@ pub mod valves;
 use thiserror::Error;
 
 use crate::config::ArmConfig;
+use crate::config::sim::{
+    HysteresisModel, MuscleModel, PneumaticsModel, SimConfig, TruthConfig, ValvePreset,
+};
+use crate::dynamics::{self, Bodies};
+use crate::muscle::hysteresis::PlayStack;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
 use crate::{JointVec, PressureVec};
-use dynamics::Bodies;
-use hysteresis::PlayStack;
-use params::{SimConfig, ValvePreset};
 use sensors::{Noise, quantise};
 use truth::flow::{FlowValve, MuscleVolume};
 use truth::friction::Stribeck;
 use truth::maxwell::MaxwellSlip;
 use truth::tondu::TonduMuscle;
-use truth::{HysteresisModel, MuscleModel, PneumaticsModel, TruthConfig};
 use uncertainty::PlantDraw;
 use valves::Valve;
 
@@ -431,11 +429,6 @@ impl Simulator {
                 })
                 .collect(),
         }
-    }
-
-    /// The pressures each muscle acts with after its hysteresis (for logs and diagnostics), Pa.
-    pub fn effective_pressures_pa(&self) -> &[[f64; 2]] {
-        &self.effective_pa
     }
 
     /// The latest sensor sample.

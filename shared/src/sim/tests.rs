@@ -5,9 +5,9 @@ use crate::config::ArmConfig;
 fn exact_cfg() -> ArmConfig {
     let mut cfg = ArmConfig::builtin().unwrap();
     cfg.sim.mismatch.enabled = false;
-    cfg.sim.truth.muscle = truth::MuscleModel::Fit;
-    cfg.sim.truth.hysteresis = truth::HysteresisModel::Play;
-    cfg.sim.truth.pneumatics = truth::PneumaticsModel::Lag;
+    cfg.sim.truth.muscle = crate::config::sim::MuscleModel::Fit;
+    cfg.sim.truth.hysteresis = crate::config::sim::HysteresisModel::Play;
+    cfg.sim.truth.pneumatics = crate::config::sim::PneumaticsModel::Lag;
     cfg.sim.truth.stribeck = false;
     cfg
 }
@@ -207,7 +207,10 @@ fn hysteresis_offsets_long_sweeps_and_keeps_small_reversals_live() {
 #[test]
 fn the_flow_model_shows_the_dead_time_and_a_flow_limited_rise() {
     let cfg = ArmConfig::builtin().unwrap();
-    assert_eq!(cfg.sim.truth.pneumatics, truth::PneumaticsModel::Flow);
+    assert_eq!(
+        cfg.sim.truth.pneumatics,
+        crate::config::sim::PneumaticsModel::Flow
+    );
     let mut rise = Vec::new();
     for preset in [ValvePreset::Fast, ValvePreset::Slow] {
         let opts = SimOptions {

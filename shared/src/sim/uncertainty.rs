@@ -4,75 +4,11 @@
 
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
-use serde::{Deserialize, Serialize};
 
 use crate::JointVec;
-use crate::config::ConfigError;
-
-/// `[sim.uncertainty]`: half-widths in % around 1, ranges as `[lo, hi]` factors.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[serde(deny_unknown_fields, default)]
-pub struct UncertaintyConfig {
-    /// Segment mass (and inertia): × 1 ± mass_pct/100.
-    pub mass_pct: f64,
-    /// Muscle force: × 1 ± force_pct/100.
-    pub force_pct: f64,
-    /// Valve dead times: × 1 ± delay_pct/100.
-    pub delay_pct: f64,
-    /// Hysteresis (play offset or Maxwell slip force): × [lo, hi].
-    pub hysteresis_scale: [f64; 2],
-    /// Joint friction: × [lo, hi].
-    pub friction_scale: [f64; 2],
-    /// Encoder zero offset: ± angle_offset_deg.
-    pub angle_offset_deg: f64,
-}
-
-impl Default for UncertaintyConfig {
-    fn default() -> Self {
-        Self {
-            mass_pct: 15.0,
-            force_pct: 10.0,
-            delay_pct: 30.0,
-            hysteresis_scale: [0.5, 2.0],
-            friction_scale: [0.5, 2.0],
-            angle_offset_deg: 0.2,
-        }
-    }
-}
+use crate::config::sim::UncertaintyConfig;
 
 impl UncertaintyConfig {
-    /// Checks every range.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        for (name, v, hi) in [
-            ("mass_pct", self.mass_pct, 90.0),
-            ("force_pct", self.force_pct, 90.0),
-            ("delay_pct", self.delay_pct, 90.0),
-            ("angle_offset_deg", self.angle_offset_deg, 5.0),
-        ] {
-            if !(v.is_finite() && (0.0..=hi).contains(&v)) {
-                return Err(ConfigError::invalid(
-                    format!("sim.uncertainty.{name}"),
-                    v,
-                    format!("a half-width: must be in [0, {hi}]"),
-                ));
-            }
-        }
-        for (name, [lo, hi]) in [
-            ("hysteresis_scale", self.hysteresis_scale),
-            ("friction_scale", self.friction_scale),
-        ] {
-            if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && lo <= hi && hi <= 10.0) {
-                return Err(ConfigError::invalid(
-                    format!("sim.uncertainty.{name}"),
-                    format!("[{lo}, {hi}]"),
-                    "must be [lo, hi] with 0 ≤ lo ≤ hi ≤ 10",
-                ));
-            }
-        }
-        Ok(())
-    }
-
     /// Plant `seed`'s factors for `n` joints.
     pub fn draw(&self, n: usize, seed: u64) -> PlantDraw {
         let mut rng = StdRng::seed_from_u64(seed);

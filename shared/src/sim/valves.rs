@@ -1,7 +1,7 @@
 //! Valve pressure dynamics: a transport delay then a first-order lag, each with its own value for
 //! filling and for exhausting (docs/design.md §2.8). Time advances in fixed sub-steps `h`.
 
-use super::params::ValveTiming;
+use crate::config::sim::ValveTiming;
 
 /// One muscle's valve: a ring buffer of past set-points and the muscle's pressure.
 #[derive(Debug, Clone)]

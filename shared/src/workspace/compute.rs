@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 
 use super::Region;
 use crate::MAX_JOINTS;
-use crate::ik::adaptive::{LimitFn, project_inside};
+use crate::ik::limit_fn::{LimitFn, project_inside};
 use crate::ik::reach::reach;
 use crate::kinematics::Chain;
 

@@ -16,7 +16,7 @@ use crate::config::ArmConfig;
 use crate::nominal::{ModelError, NominalModel};
 
 /// The region of the arm of `cfg` carrying `payload_kg` at its tool, in its current limits (the
-/// IK's: [`NominalModel`] as a [`crate::ik::adaptive::LimitFn`]).
+/// IK's: [`NominalModel`] as a [`crate::ik::limit_fn::LimitFn`]).
 pub fn for_arm(
     cfg: &ArmConfig,
     payload_kg: f64,

@@ -528,11 +528,6 @@ impl Master {
         }
         true
     }
-
-    /// The valve state the nodes last reported, per node.
-    pub fn reported_valves(&self) -> Vec<Option<ValveMode>> {
-        self.nodes.iter().map(|n| n.fb.map(|f| f.valve)).collect()
-    }
 }
 
 fn safe_mode(state: SafeState) -> ValveMode {

@@ -9,9 +9,8 @@ use std::time::Instant;
 
 use clap::Args;
 use pneumarm::config::ArmConfig;
-use pneumarm::ik::adaptive::{
-    AdaptiveOptions, ArmLimits, LimitFn, consistent_targets, solve_adaptive,
-};
+use pneumarm::ik::adaptive::{AdaptiveOptions, consistent_targets, solve_adaptive};
+use pneumarm::ik::limit_fn::{ArmLimits, LimitFn};
 use pneumarm::ik::naive::{NaiveOutcome, naive_composite, naive_refresh};
 use pneumarm::ik::path::PathSolver;
 use pneumarm::ik::{self, Method, Options};
@@ -85,6 +84,8 @@ fn read_key(path: &Path) -> Result<Vec<Vec<f64>>, CliError> {
 }
 
 /// Runs `pneumarm bench ik`.
+///
+/// One piece: the benchmark's body, measuring and printing its table in order.
 pub fn run(args: &IkBenchArgs) -> Result<(), CliError> {
     let random = read_key(&args.data.join("optimum_random.csv"))?;
     let path = read_key(&args.data.join("optimum_path.csv"))?;
@@ -204,6 +205,8 @@ pub fn run(args: &IkBenchArgs) -> Result<(), CliError> {
 
 /// Continuation with the load-dependent limits of the built-in arm on 1000 seeded random targets
 /// (tool positions of random poses inside their own limits), against the naive ways.
+///
+/// One piece: one measurement, set up, timed and printed in order.
 fn adaptive(repeat: usize, count: usize) -> Result<(), CliError> {
     let cfg = ArmConfig::builtin().map_err(anyhow::Error::from)?;
     let chain = cfg.chain().map_err(anyhow::Error::from)?;

@@ -56,6 +56,8 @@ fn time_ns(poses: &[Vec<f64>], batch: usize, mut f: impl FnMut(&[f64])) -> (f64,
 }
 
 /// Runs `pneumarm bench limits`.
+///
+/// One piece: the benchmark's body, measuring and printing its lines in order.
 pub fn run(args: &LimitsBenchArgs) -> Result<(), CliError> {
     let cfg = crate::cli::config::load(args.config.as_deref())?;
     if cfg!(debug_assertions) {

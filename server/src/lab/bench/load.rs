@@ -191,6 +191,8 @@ impl PeriodFigures {
 }
 
 /// Runs `pneumarm bench load`.
+///
+/// One piece: the benchmark's body: the rows of settings, each measured and printed in order.
 pub fn run(args: &LoadBenchArgs) -> Result<(), CliError> {
     let cfg = crate::cli::config::load(args.config.as_deref())?;
     if !(args.seconds.is_finite() && args.seconds > 0.0 && args.seconds <= MAX_SECONDS) {

@@ -209,6 +209,9 @@ pub struct Client {
 impl Client {
     /// Connects after `delay` with Nagle off (as a browser does), subscribes, then records the
     /// latency of every state while measuring; `None` if it failed or was dropped.
+    ///
+    /// One piece: one client's life (connect, subscribe, measure, leave) as the loop a real client
+    /// runs.
     pub async fn run(self) -> Option<Vec<f64>> {
         tokio::time::sleep(self.delay).await;
         // A state is ~1.5 KiB: a small read buffer, since the library zero-fills all of it on

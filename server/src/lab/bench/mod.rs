@@ -12,6 +12,7 @@ pub mod load_clients;
 pub mod machine;
 pub mod sim;
 pub mod soak;
+pub mod workspace;
 
 /// Arguments of `pneumarm bench`.
 #[derive(Debug, Args)]
@@ -37,6 +38,8 @@ pub enum BenchWhat {
     Sim(sim::SimBenchArgs),
     /// The server under a mixed load for N seconds: memory, loop timing, every answer by kind.
     Soak(soak::SoakBenchArgs),
+    /// The reachable workspace: computing it per payload, and `GET /api/workspace` from the cache.
+    Workspace(workspace::WorkspaceBenchArgs),
 }
 
 /// Runs `pneumarm bench`.
@@ -48,6 +51,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         BenchWhat::LoadClients(a) => load_clients::run(a),
         BenchWhat::Sim(a) => sim::run(a),
         BenchWhat::Soak(a) => soak::run(a),
+        BenchWhat::Workspace(a) => workspace::run(a),
     }
 }
 

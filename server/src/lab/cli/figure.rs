@@ -14,6 +14,8 @@ pub enum FigureName {
     Fig4,
     /// Torque surface Φ(θ, P) of one muscle (isobars inside its working area).
     Fig6,
+    /// Both muscles' torques over pressure at joint 1's angle, and the least-pressure pair.
+    Fig7,
     /// Working area in the torque-angle plane and the limit derived for joint 1's torque.
     Fig8,
     /// Joint 1's angle and its load-dependent limit as the arm leans.
@@ -22,6 +24,8 @@ pub enum FigureName {
     Fig11,
     /// Fig. 11 with the slow measured valves.
     Fig11Slow,
+    /// The reachable workspace for payloads 0, half the largest and the largest.
+    Workspace,
 }
 
 /// Arguments of `pneumarm figure`.
@@ -36,7 +40,7 @@ pub struct FigureArgs {
     /// Folder with the data sets.
     #[arg(long, default_value = "tests/data")]
     pub data: PathBuf,
-    /// Arm config for fig6, fig8, fig9 and fig11 (TOML); default: the built-in copy of assets/arm.toml.
+    /// Arm config for fig6, fig7, fig8, fig9, fig11 and workspace (TOML); default: the built-in copy of assets/arm.toml.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 }
@@ -64,6 +68,9 @@ pub fn run(args: &FigureArgs) -> Result<(), CliError> {
         FigureName::Fig6 => {
             figures::fig6::render(&crate::cli::config::load(args.config.as_deref())?, &out)?
         }
+        FigureName::Fig7 => {
+            figures::fig7::render(&crate::cli::config::load(args.config.as_deref())?, &out)?
+        }
         FigureName::Fig8 => {
             figures::fig8::render(&crate::cli::config::load(args.config.as_deref())?, &out)?
         }
@@ -72,14 +79,17 @@ pub fn run(args: &FigureArgs) -> Result<(), CliError> {
         }
         FigureName::Fig11 => figures::fig11::render(
             &crate::cli::config::load(args.config.as_deref())?,
-            pneumarm::sim::params::ValvePreset::Fast,
+            pneumarm::config::sim::ValvePreset::Fast,
             &out,
         )?,
         FigureName::Fig11Slow => figures::fig11::render(
             &crate::cli::config::load(args.config.as_deref())?,
-            pneumarm::sim::params::ValvePreset::Slow,
+            pneumarm::config::sim::ValvePreset::Slow,
             &out,
         )?,
+        FigureName::Workspace => {
+            figures::workspace::render(&crate::cli::config::load(args.config.as_deref())?, &out)?
+        }
     }
     println!("wrote {}", out.display());
     Ok(())

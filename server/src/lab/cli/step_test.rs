@@ -1,13 +1,13 @@
-//! `pneumarm step-test`: runs a suite of joint steps on the simulated arm with either or both
+//! `pneumarm step-test`: runs a suite of joint steps on the simulated arm with one or all of the
 //! controllers and reports rise time, overshoot, settling time, IAE and steady-state error.
 
 use std::io::Write;
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
+use pneumarm::config::sim::ValvePreset;
 use pneumarm::control::proposed::Features;
 use pneumarm::protocol::ControllerKind;
-use pneumarm::sim::params::ValvePreset;
 use serde_json::json;
 
 use crate::cli::error::CliError;
@@ -22,10 +22,12 @@ use crate::lab::experiments::{
 pub enum Which {
     /// The proposed controller.
     Proposed,
-    /// The biased complementary PI.
+    /// The paper's controller (Fig. 10).
+    Paper,
+    /// The biased complementary PI with per-joint gains.
     Baseline,
-    /// Both, proposed first.
-    Both,
+    /// All three: proposed, paper, baseline.
+    All,
 }
 
 /// Valve preset of the simulated plant.
@@ -66,7 +68,7 @@ pub struct StepTestArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Controller(s) to run.
-    #[arg(long, value_enum, default_value = "both")]
+    #[arg(long, value_enum, default_value = "all")]
     pub controller: Which,
     /// Suite of steps (JSON: {"steps":[{"joint":1,"from_deg":0,"to_deg":10,"pose_deg":[..],"hold_s":3}]});
     /// default: assets/step_suite.json.
@@ -121,17 +123,15 @@ pub fn load_suite(path: Option<&std::path::Path>, n: usize) -> Result<Suite, Cli
 pub(super) fn kinds(which: Which) -> Vec<ControllerKind> {
     match which {
         Which::Proposed => vec![ControllerKind::Proposed],
+        Which::Paper => vec![ControllerKind::Paper],
         Which::Baseline => vec![ControllerKind::Baseline],
-        Which::Both => vec![ControllerKind::Proposed, ControllerKind::Baseline],
+        Which::All => ControllerKind::ALL.to_vec(),
     }
 }
 
 /// The name a controller has in reports.
 pub fn name(kind: ControllerKind) -> &'static str {
-    match kind {
-        ControllerKind::Proposed => "proposed",
-        ControllerKind::Baseline => "baseline",
-    }
+    kind.name()
 }
 
 /// Runs `pneumarm step-test`.

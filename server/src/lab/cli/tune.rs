@@ -1,16 +1,14 @@
-//! `pneumarm tune`: tunes both controllers by the same procedure (experiments::tune) on the
-//! training steps and prints the `[control.baseline]` / `[control.proposed]` sections to keep in
-//! assets/arm.toml.
+//! `pneumarm tune`: tunes the three controllers by the same procedure (experiments::tune) on the
+//! training steps and prints the `[control.baseline]` / `[control.paper]` / `[control.proposed]`
+//! sections to keep in assets/arm.toml.
 
 use std::path::PathBuf;
-
-use clap::Args;
-use pneumarm::protocol::ControllerKind;
 
 use super::step_test::{Valves, Which, kinds, name};
 use crate::cli::error::CliError;
 use crate::lab::experiments::tune::{DEFAULT_BUDGET, tune};
 use crate::lab::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
+use clap::Args;
 
 /// Arguments of `pneumarm tune`.
 #[derive(Debug, Args)]
@@ -24,14 +22,14 @@ pub struct TuneArgs {
     /// Valve preset of the plant during tuning.
     #[arg(long, value_enum, default_value = "fast")]
     pub valves: Valves,
-    /// Cost evaluations per controller (the same for both).
+    /// Cost evaluations per controller (the same for all; the baseline's for each joint).
     #[arg(long, default_value_t = DEFAULT_BUDGET)]
     pub budget: usize,
     /// Base seed of the sensor noise.
     #[arg(long, default_value_t = 1000)]
     pub seed: u64,
     /// Controller(s) to tune (a second round of one of them from its first round's result).
-    #[arg(long, value_enum, default_value = "both")]
+    #[arg(long, value_enum, default_value = "all")]
     pub controller: Which,
 }
 
@@ -58,19 +56,15 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
     };
     let mut out = String::new();
     let prefix = match opts.valves {
-        pneumarm::sim::params::ValvePreset::Fast => "",
-        pneumarm::sim::params::ValvePreset::Slow => "slow.",
+        pneumarm::config::sim::ValvePreset::Fast => "",
+        pneumarm::config::sim::ValvePreset::Slow => "slow.",
     };
     let mut order = kinds(args.controller);
-    // Baseline first, as before (the order does not change either result).
+    // Baseline first (the order does not change any result).
     order.reverse();
     for kind in order {
-        let start = match kind {
-            ControllerKind::Baseline => Gains::Baseline(cfg.control.gains(opts.valves).baseline),
-            ControllerKind::Proposed => Gains::Proposed(cfg.control.gains(opts.valves).proposed),
-        };
-        let t =
-            tune(&cfg, kind, start, &training, &opts, args.budget).map_err(anyhow::Error::from)?;
+        let start = Gains::configured(&cfg, kind, &opts);
+        let t = tune(&cfg, start, &training, &opts, args.budget).map_err(anyhow::Error::from)?;
         eprintln!(
             "{}: training cost {:.4} → {:.4} in {} evaluations",
             name(kind),
@@ -79,9 +73,21 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
             t.evaluations
         );
         match t.gains {
-            Gains::Baseline(g) => out.push_str(&format!(
-                "[control.{prefix}baseline]\nkp_pa_per_rad = {:.6e}\nki_pa_per_rad_s = {:.6e}\nkd_pa_per_rad_s = {:.6e}\n\n",
-                g.kp_pa_per_rad, g.ki_pa_per_rad_s, g.kd_pa_per_rad_s
+            Gains::Baseline(g) => {
+                let list = |pj: &pneumarm::config::gains::PerJoint| {
+                    let v: Vec<String> = (0..cfg.n()).map(|j| format!("{:.6e}", pj.get(j))).collect();
+                    format!("[{}]", v.join(", "))
+                };
+                out.push_str(&format!(
+                    "[control.{prefix}baseline]\nkp_pa_per_rad = {}\nki_pa_per_rad_s = {}\nkd_pa_per_rad_s = {}\n\n",
+                    list(&g.kp_pa_per_rad),
+                    list(&g.ki_pa_per_rad_s),
+                    list(&g.kd_pa_per_rad_s)
+                ))
+            }
+            Gains::Paper(g) => out.push_str(&format!(
+                "[control.{prefix}paper]\nkp = {:.6}\nki_per_s = {:.6}\n\n",
+                g.kp, g.ki_per_s
             )),
             Gains::Proposed(g) => out.push_str(&format!(
                 "[control.{prefix}proposed]\nbandwidth = {:.6}\ndamping = {:.6}\nintegral = {:.6}\n",

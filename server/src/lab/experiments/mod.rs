@@ -6,14 +6,15 @@ pub mod plants;
 pub mod tune;
 
 use pneumarm::config::ArmConfig;
+use pneumarm::config::gains::{BaselineGains, PaperGains, ProposedGains};
+use pneumarm::config::sim::ValvePreset;
 use pneumarm::control::baseline::BaselineController;
-use pneumarm::control::gains::{BaselineGains, ProposedGains};
 use pneumarm::control::metrics::{StepMetrics, step_metrics};
+use pneumarm::control::paper::PaperController;
 use pneumarm::control::proposed::{Features, ProposedController};
 use pneumarm::control::{Controller, Reference};
 use pneumarm::nominal::NominalModel;
 use pneumarm::protocol::ControllerKind;
-use pneumarm::sim::params::ValvePreset;
 use pneumarm::sim::uncertainty::PlantDraw;
 use pneumarm::sim::{SimOptions, Simulator};
 use serde::{Deserialize, Serialize};
@@ -115,11 +116,36 @@ pub struct RunOptions {
 
 /// Gains to use instead of the config's (the tuner's candidates).
 #[derive(Debug, Clone, Copy, PartialEq)]
+// Built once per cost evaluation: the baseline's per-joint gains need no box.
+#[allow(clippy::large_enum_variant)]
 pub enum Gains {
     /// Baseline gains.
     Baseline(BaselineGains),
+    /// Paper gains.
+    Paper(PaperGains),
     /// Proposed gains.
     Proposed(ProposedGains),
+}
+
+impl Gains {
+    /// The controller these gains are for.
+    pub fn kind(&self) -> ControllerKind {
+        match self {
+            Gains::Baseline(_) => ControllerKind::Baseline,
+            Gains::Paper(_) => ControllerKind::Paper,
+            Gains::Proposed(_) => ControllerKind::Proposed,
+        }
+    }
+
+    /// The gains `cfg` holds for `kind` on the valves of `opts`.
+    pub fn configured(cfg: &ArmConfig, kind: ControllerKind, opts: &RunOptions) -> Self {
+        let set = cfg.control.gains(opts.valves);
+        match kind {
+            ControllerKind::Baseline => Gains::Baseline(set.baseline),
+            ControllerKind::Paper => Gains::Paper(set.paper),
+            ControllerKind::Proposed => Gains::Proposed(set.proposed),
+        }
+    }
 }
 
 /// One sample of a recorded step.
@@ -178,6 +204,14 @@ fn build_controller(
             let mut c = BaselineController::new(model, &cfg.control);
             c.set_gains(preset.baseline);
             if let Some(Gains::Baseline(g)) = gains {
+                c.set_gains(g);
+            }
+            Box::new(c)
+        }
+        ControllerKind::Paper => {
+            let mut c = PaperController::new(model, &cfg.control, cfg.sim.timing(opts.valves));
+            c.set_gains(preset.paper);
+            if let Some(Gains::Paper(g)) = gains {
                 c.set_gains(g);
             }
             Box::new(c)
@@ -384,7 +418,7 @@ mod tests {
     /// Stribeck friction), only mismatched in mass, force and hysteresis scale: the structure
     /// the controller's own parts are designed against.
     fn nominal_structure() -> ArmConfig {
-        use pneumarm::sim::truth::{HysteresisModel, MuscleModel, PneumaticsModel};
+        use pneumarm::config::sim::{HysteresisModel, MuscleModel, PneumaticsModel};
         let mut cfg = ArmConfig::builtin().unwrap();
         cfg.sim.truth.muscle = MuscleModel::Fit;
         cfg.sim.truth.hysteresis = HysteresisModel::Play;

@@ -1,13 +1,16 @@
-//! The tuning procedure, applied identically to both controllers (docs/control.md): the same
-//! cost on the same training steps (`assets/tuning_steps.json`, none of them in the test suite),
-//! minimised by the same Nelder-Mead search in log-gain space with the same seed-free start rule
-//! and the same budget of cost evaluations.
+//! The tuning procedure, applied identically to the three controllers (docs/control.md): the
+//! same cost on the same training steps (`assets/tuning_steps.json`, none of them in the test
+//! suite), minimised by the same Nelder-Mead search in log-gain space with the same seed-free
+//! start rule and the same budget of cost evaluations. The baseline has gains per joint: it is
+//! searched joint by joint, each joint's three gains on the training steps of that joint, each
+//! search with the whole budget; the steps of one joint are about a sixth of the set, so it
+//! gets about the same simulated time as the others.
 //!
 //! Cost per step, in seconds: IAE/|step| + settling time (the hold if it never settles) / 2 +
 //! overshoot/100; summed over the training steps.
 
 use pneumarm::config::ArmConfig;
-use pneumarm::control::gains::{BaselineGains, ProposedGains};
+use pneumarm::config::gains::{BaselineGains, PaperGains, ProposedGains};
 use pneumarm::protocol::ControllerKind;
 
 use super::{ExperimentError, Gains, RunOptions, StepOutcome, Suite, run_suite};
@@ -57,14 +60,19 @@ pub fn cost(
     Ok(j)
 }
 
-/// The gain vector a controller is tuned in (logarithms of its gains).
-fn to_log(g: Gains) -> Vec<f64> {
+/// The gain vector a controller is tuned in (logarithms of its gains); the baseline's for
+/// joint `joint`.
+fn to_log(g: Gains, joint: usize) -> Vec<f64> {
     match g {
-        Gains::Baseline(b) => vec![
-            b.kp_pa_per_rad.ln(),
-            b.ki_pa_per_rad_s.ln(),
-            b.kd_pa_per_rad_s.max(KD_FLOOR_PA).ln(),
-        ],
+        Gains::Baseline(b) => {
+            let [kp, ki, kd] = b.joint(joint);
+            vec![
+                kp.max(KD_FLOOR_PA).ln(),
+                ki.max(KD_FLOOR_PA).ln(),
+                kd.max(KD_FLOOR_PA).ln(),
+            ]
+        }
+        Gains::Paper(p) => vec![p.kp.max(KD_FLOOR_S).ln(), p.ki_per_s.max(KD_FLOOR_S).ln()],
         Gains::Proposed(p) => vec![
             p.bandwidth.ln(),
             p.damping.max(KD_FLOOR_S).ln(),
@@ -73,14 +81,25 @@ fn to_log(g: Gains) -> Vec<f64> {
     }
 }
 
-fn from_log(kind: ControllerKind, x: &[f64], max_bandwidth: f64) -> Gains {
-    match kind {
-        ControllerKind::Baseline => Gains::Baseline(BaselineGains {
-            kp_pa_per_rad: x[0].exp(),
-            ki_pa_per_rad_s: x[1].exp(),
-            kd_pa_per_rad_s: x[2].exp(),
+/// The gains at `x`; the baseline's `start` with joint `joint`'s replaced, for an arm of `n`
+/// joints.
+fn from_log(start: Gains, n: usize, joint: usize, x: &[f64], max_bandwidth: f64) -> Gains {
+    match start {
+        Gains::Baseline(b) => Gains::Baseline(BaselineGains::with_joint(
+            &b,
+            n,
+            joint,
+            [
+                x[0].exp().min(1e9),
+                x[1].exp().min(1e10),
+                x[2].exp().min(1e8),
+            ],
+        )),
+        Gains::Paper(_) => Gains::Paper(PaperGains {
+            kp: x[0].exp().min(100.0),
+            ki_per_s: x[1].exp().min(1e4),
         }),
-        ControllerKind::Proposed => Gains::Proposed(ProposedGains {
+        Gains::Proposed(_) => Gains::Proposed(ProposedGains {
             bandwidth: x[0].exp().clamp(1e-3, max_bandwidth),
             damping: x[1].exp().min(10.0),
             integral: x[2].exp().min(10.0),
@@ -101,26 +120,53 @@ pub struct Tuned {
     pub evaluations: usize,
 }
 
-/// Tunes one controller from `start` with `budget` cost evaluations.
+/// Tunes one controller from `start` (its kind is `start`'s) with `budget` cost evaluations;
+/// the baseline joint by joint, `budget` for each joint's search. The costs reported are
+/// those of the whole training set.
 pub fn tune(
     cfg: &ArmConfig,
-    kind: ControllerKind,
     start: Gains,
     training: &Suite,
     opts: &RunOptions,
     budget: usize,
 ) -> Result<Tuned, ExperimentError> {
+    let kind = start.kind();
     let cap = max_bandwidth(cfg, opts);
-    let mut evals = 0usize;
-    let mut f = |x: &[f64]| -> Result<f64, ExperimentError> {
-        evals += 1;
-        let c = cost(cfg, kind, from_log(kind, x, cap), training, opts)?;
-        Ok(if c.is_finite() { c } else { f64::MAX })
+    let n = cfg.n();
+    let start_cost = cost(cfg, kind, start, training, opts)?;
+    let mut evals = 1usize;
+    // Each search: (the joint whose gains it moves, the steps it is scored on).
+    let searches: Vec<(usize, Suite)> = match start {
+        Gains::Baseline(_) => (0..n)
+            .map(|j| {
+                let steps = training
+                    .steps
+                    .iter()
+                    .filter(|s| s.joint == j + 1)
+                    .cloned()
+                    .collect();
+                (j, Suite { steps })
+            })
+            .filter(|(_, s)| !s.steps.is_empty())
+            .collect(),
+        _ => vec![(0, training.clone())],
     };
-    let x0 = to_log(start);
-    let (best, best_cost, start_cost) = nelder_mead(&mut f, &x0, 0.7, budget)?;
+    let mut best_gains = start;
+    for (joint, steps) in &searches {
+        let from = best_gains;
+        let mut f = |x: &[f64]| -> Result<f64, ExperimentError> {
+            evals += 1;
+            let c = cost(cfg, kind, from_log(from, n, *joint, x, cap), steps, opts)?;
+            Ok(if c.is_finite() { c } else { f64::MAX })
+        };
+        let x0 = to_log(from, *joint);
+        let (best, _, _) = nelder_mead(&mut f, &x0, 0.7, budget)?;
+        best_gains = from_log(from, n, *joint, &best, cap);
+    }
+    let best_cost = cost(cfg, kind, best_gains, training, opts)?;
+    evals += 1;
     Ok(Tuned {
-        gains: from_log(kind, &best, cap),
+        gains: best_gains,
         cost: best_cost,
         start_cost,
         evaluations: evals,
@@ -215,8 +261,8 @@ mod tests {
             record: false,
             plant: None,
         };
-        let fast = max_bandwidth(&cfg, &opts(pneumarm::sim::params::ValvePreset::Fast));
-        let slow = max_bandwidth(&cfg, &opts(pneumarm::sim::params::ValvePreset::Slow));
+        let fast = max_bandwidth(&cfg, &opts(pneumarm::config::sim::ValvePreset::Fast));
+        let slow = max_bandwidth(&cfg, &opts(pneumarm::config::sim::ValvePreset::Slow));
         // The fast valves keep the cap they had in these units; the slow rig, 5× slower, may
         // go 5× further in delay phase for the same phase cost of 15 ms more delay.
         assert!((fast - 0.6).abs() < 0.02, "fast {fast}");

@@ -1,12 +1,13 @@
-//! Fig. 11: joint 1's step responses for several reference steps, the proposed controller
-//! against the biased complementary PI, on the simulated arm with the default mismatch.
+//! Fig. 11: joint 1's step responses for several reference steps, the three controllers
+//! (proposed: thick; the paper's Fig. 10: thin; the biased complementary PI: dashed), on the
+//! default simulated arm (the truth plant).
 
 use std::path::Path;
 
 use pneumarm::config::ArmConfig;
+use pneumarm::config::sim::ValvePreset;
 use pneumarm::nominal::NominalModel;
 use pneumarm::protocol::ControllerKind;
-use pneumarm::sim::params::ValvePreset;
 
 use super::{LinePlot, PALETTE, Series};
 use crate::lab::experiments::{RunOptions, StepOutcome, StepSpec, run_step};
@@ -35,7 +36,7 @@ pub fn plot(cfg: &ArmConfig, valves: ValvePreset) -> anyhow::Result<LinePlot> {
             pose_deg: vec![0.0; cfg.n()],
             hold_s: HOLD_S,
         };
-        for kind in [ControllerKind::Proposed, ControllerKind::Baseline] {
+        for kind in ControllerKind::ALL {
             let outcome = run_step(cfg, &model, kind, None, &step, opts.seed, &opts)?;
             let StepOutcome::Ran { trace, .. } = outcome else {
                 continue;
@@ -48,6 +49,11 @@ pub fn plot(cfg: &ArmConfig, valves: ValvePreset) -> anyhow::Result<LinePlot> {
             series.push(match kind {
                 ControllerKind::Proposed => {
                     Series::solid(format!("proposed, {to:.0}°"), pts, PALETTE[k])
+                }
+                ControllerKind::Paper => {
+                    let mut s = Series::solid(format!("paper, {to:.0}°"), pts, PALETTE[k]);
+                    s.width = 1;
+                    s
                 }
                 ControllerKind::Baseline => {
                     Series::dashed(format!("biased PI, {to:.0}°"), pts, PALETTE[k])
@@ -64,7 +70,7 @@ pub fn plot(cfg: &ArmConfig, valves: ValvePreset) -> anyhow::Result<LinePlot> {
     }
     Ok(LinePlot {
         title: format!(
-            "Fig. 11: joint 1 step responses ({} valves, default plant mismatch)",
+            "Fig. 11: joint 1 step responses ({} valves, default truth plant)",
             match valves {
                 ValvePreset::Fast => "fast",
                 ValvePreset::Slow => "slow",

@@ -18,14 +18,23 @@ pub const POSE_DEG: [f64; 6] = [20.0, 10.0, 10.0, 10.0, 10.0, 10.0];
 /// The blue of the paper's limit line.
 const LIMIT_BLUE: RGBColor = RGBColor(31, 70, 200);
 
-/// The plot for joint 1 at [`POSE_DEG`] (the first `n` entries, zeros beyond).
-pub fn plot(cfg: &ArmConfig) -> anyhow::Result<LinePlot> {
+/// The arm's limits, [`POSE_DEG`] (the first `n` entries, zeros beyond; rad) and the torque
+/// joint 1 must hold there, N·m.
+pub fn joint1_at_pose(cfg: &ArmConfig) -> anyhow::Result<(LoadLimits, Vec<f64>, f64)> {
     let limits = LoadLimits::from_config(cfg)?;
     let chain = cfg.chain()?;
     let q: Vec<f64> = (0..cfg.n())
         .map(|i| POSE_DEG.get(i).copied().unwrap_or(0.0).to_radians())
         .collect();
     let tau = limits.torques_nm(&chain, &q)?[0];
+    Ok((limits, q, tau))
+}
+
+/// The plot for joint 1 at [`POSE_DEG`].
+///
+/// One piece: the figure's data, series by series, as the paper's Fig. 8 draws them.
+pub fn plot(cfg: &ArmConfig) -> anyhow::Result<LinePlot> {
+    let (limits, _, tau) = joint1_at_pose(cfg)?;
     let fig = working_area(&limits, 0, tau, 241);
     let deg: Vec<f64> = fig.theta_rad.iter().map(|t| t.to_degrees()).collect();
     let line = |values: &[[f64; 2]], k: usize, sign: f64| -> Vec<(f64, f64)> {

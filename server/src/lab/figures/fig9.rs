@@ -7,7 +7,8 @@ use std::path::Path;
 
 use plotters::style::BLACK;
 use pneumarm::config::ArmConfig;
-use pneumarm::ik::adaptive::{AdaptiveOptions, ArmLimits, solve_adaptive};
+use pneumarm::ik::adaptive::{AdaptiveOptions, solve_adaptive};
+use pneumarm::ik::limit_fn::ArmLimits;
 use pneumarm::limits::LoadLimits;
 use pneumarm::limits::figure_data::joint1_along;
 

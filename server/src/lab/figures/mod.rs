@@ -10,8 +10,10 @@ use plotters::prelude::*;
 pub mod fig11;
 pub mod fig4;
 pub mod fig6;
+pub mod fig7;
 pub mod fig8;
 pub mod fig9;
+pub mod workspace;
 
 /// One polyline of a plot.
 #[derive(Debug, Clone)]
@@ -26,6 +28,8 @@ pub struct Series {
     pub dashed: bool,
     /// Stroke width, px.
     pub width: u32,
+    /// Each point drawn as a dot, no line between them.
+    pub dots: bool,
 }
 
 impl Series {
@@ -37,6 +41,15 @@ impl Series {
             color,
             dashed: false,
             width: 2,
+            dots: false,
+        }
+    }
+
+    /// Points drawn as dots.
+    pub fn dots(label: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
+        Self {
+            dots: true,
+            ..Self::solid(label, points, color)
         }
     }
 
@@ -159,17 +172,28 @@ impl LinePlot {
         for s in &self.series {
             let style = s.color.stroke_width(s.width);
             let color = s.color;
-            let anno = if s.dashed {
+            let anno = if s.dots {
+                chart.draw_series(
+                    s.points
+                        .iter()
+                        .map(|p| Circle::new(*p, 5 * s.width, color.filled())),
+                )?
+            } else if s.dashed {
                 chart.draw_series(DashedLineSeries::new(s.points.iter().copied(), 7, 4, style))?
             } else {
                 chart.draw_series(LineSeries::new(s.points.iter().copied(), style))?
             };
             if !s.label.is_empty() {
                 let dashed = s.dashed;
-                anno.label(&s.label).legend(move |(x, y)| {
-                    let end = if dashed { x + 10 } else { x + 20 };
-                    PathElement::new(vec![(x, y), (end, y)], color.stroke_width(2))
-                });
+                let anno = anno.label(&s.label);
+                if s.dots {
+                    anno.legend(move |(x, y)| Circle::new((x + 10, y), 5, color.filled()));
+                } else {
+                    anno.legend(move |(x, y)| {
+                        let end = if dashed { x + 10 } else { x + 20 };
+                        PathElement::new(vec![(x, y), (end, y)], color.stroke_width(2))
+                    });
+                }
             }
         }
         if self.series.iter().any(|s| !s.label.is_empty()) {

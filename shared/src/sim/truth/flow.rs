@@ -9,7 +9,7 @@
 //! Muscle volume of a cylindrical braid with fixed fibre length and braid angle α_0 at rest:
 //! V(κ) = π r_0² l_0 (1 − κ)(1 − cos² α_0 (1 − κ)²) / sin² α_0.
 
-use super::{FlowParams, FlowValveParams};
+use crate::config::sim::{FlowParams, FlowValveParams};
 
 /// Atmospheric pressure, Pa (absolute).
 pub const ATMOSPHERE_PA: f64 = 101_325.0;
@@ -186,7 +186,7 @@ impl FlowValve {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::truth::TruthConfig;
+    use crate::config::sim::TruthConfig;
 
     #[test]
     fn flow_is_choked_below_the_critical_ratio_and_zero_without_a_drop() {

@@ -2,7 +2,7 @@
 //! friction torque a joint moving at `v` feels, and the stick test (a joint at rest stays at rest
 //! while the torque on it is below the static friction).
 
-use super::FrictionParams;
+use crate::config::sim::FrictionParams;
 
 /// Stribeck friction of one joint.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,7 +39,7 @@ impl Stribeck {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::truth::TruthConfig;
+    use crate::config::sim::TruthConfig;
 
     #[test]
     fn stribeck_falls_from_static_to_coulomb() {

@@ -4,7 +4,7 @@
 //! driven by the pressure on it). Stretching a muscle raises its tension, shortening lowers it:
 //! a force band against length, where the nominal model has a pressure offset.
 
-use super::MaxwellParams;
+use crate::config::sim::MaxwellParams;
 
 /// Elements of one muscle's Maxwell-slip model.
 pub const ELEMENTS: usize = 4;
@@ -55,7 +55,7 @@ impl MaxwellSlip {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::truth::TruthConfig;
+    use crate::config::sim::TruthConfig;
 
     /// A length cycle traces a loop: stretching ends at +slip force, shortening at −slip force,
     /// and a reversal smaller than the breakaway moves along a minor loop.

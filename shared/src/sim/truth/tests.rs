@@ -1,5 +1,5 @@
-use super::*;
 use crate::config::ArmConfig;
+use crate::config::sim::{HysteresisModel, MuscleModel, PneumaticsModel, TruthConfig};
 
 #[test]
 fn the_shipped_truth_section_is_valid_and_the_default() {

@@ -1,7 +1,7 @@
 //! The truth plant's muscle force: Tondu-Lopez with an end-effect correction ε, a small bladder
 //! term and Festo's passive stretch, F ≥ 0 (a muscle cannot push).
 
-use super::TonduParams;
+use crate::config::sim::TonduParams;
 
 /// A Tondu-Lopez muscle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -39,7 +39,7 @@ impl TonduMuscle {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::truth::TruthConfig;
+    use crate::config::sim::TruthConfig;
 
     /// The fitted parameters reproduce the data they were fitted to (the residuals of
     /// `scripts/fit_truth_muscle.py`, docs/control.md) and are not the nominal fit.

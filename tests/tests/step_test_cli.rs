@@ -4,12 +4,10 @@
 // Helpers outside #[test] functions unwrap too: a failing set-up should fail the test.
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use std::process::Command;
 
 fn bin() -> Command {
-    common::pneumarm(&[])
+    pneumarm_tests::pneumarm(&[])
 }
 
 fn temp(name: &str, text: &str) -> std::path::PathBuf {
@@ -29,7 +27,7 @@ fn json_report_and_refusal() {
             {"joint":1,"from_deg":0,"to_deg":89,"pose_deg":[0,0,0,0,0,0],"hold_s":0.5}]}"#,
     );
     let csv = suite.with_file_name("trace.csv");
-    let out = common::run_ok(
+    let out = pneumarm_tests::run_ok(
         bin()
             .args(["step-test", "--json", "--suite"])
             .arg(&suite)
@@ -38,9 +36,10 @@ fn json_report_and_refusal() {
     );
     let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let ctrls = doc["controllers"].as_array().unwrap();
-    assert_eq!(ctrls.len(), 2);
+    assert_eq!(ctrls.len(), 3);
     assert_eq!(ctrls[0]["name"], "proposed");
-    assert_eq!(ctrls[1]["name"], "baseline");
+    assert_eq!(ctrls[1]["name"], "paper");
+    assert_eq!(ctrls[2]["name"], "baseline");
     for c in ctrls {
         let steps = c["steps"].as_array().unwrap();
         let ran = &steps[0];
@@ -65,7 +64,7 @@ fn json_report_and_refusal() {
         "t_s,step,controller,joint,q_ref_rad,q_rad,p1_pa,p2_pa"
     );
     // Settling (1.5 s) plus the hold (0.5 s) at 500 Hz, per controller, for the one step run.
-    assert_eq!(lines.count(), 2 * 1000);
+    assert_eq!(lines.count(), 3 * 1000);
 }
 
 #[test]

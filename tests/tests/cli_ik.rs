@@ -8,7 +8,7 @@ use std::process::{Command, Output};
 use pneumarm::kinematics::Chain;
 
 fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    Command::new(pneumarm_tests::pneumarm_bin())
 }
 
 fn data(name: &str) -> PathBuf {

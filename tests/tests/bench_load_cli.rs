@@ -6,7 +6,7 @@
 use std::process::{Command, Output};
 
 fn bench(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    Command::new(pneumarm_tests::pneumarm_bin())
         .args(["bench", "load", "--plant", "ideal", "--seconds", "0.5"])
         .args(args)
         .env("RUST_LOG", "warn")
@@ -97,7 +97,7 @@ fn the_qos_setting_is_a_column_and_bad_values_are_usage_errors() {
     let bad = bench(&["--clients", "0", "--cpu-latency-qos-us", "soon"]);
     assert_eq!(bad.status.code(), Some(2));
     // The client process refuses anything but loopback.
-    let far = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    let far = Command::new(pneumarm_tests::pneumarm_bin())
         .args(["bench", "load-clients", "--url", "ws://192.0.2.1:80/ws"])
         .args(["--clients", "1", "--rate-hz", "50", "--epoch-ns", "0"])
         .output()

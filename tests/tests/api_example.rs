@@ -5,8 +5,6 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-mod common;
-
 use std::path::Path;
 use std::process::Command;
 
@@ -27,7 +25,7 @@ fn the_example_script_of_api_md_runs_against_the_server() {
     let script = example_script();
     let file = Path::new(env!("CARGO_TARGET_TMPDIR")).join("api_example.py");
     std::fs::write(&file, &script).unwrap();
-    let (server, addr) = common::serve(&["--plant", "ideal"]);
+    let (server, addr) = pneumarm_tests::serve(&["--plant", "ideal"]);
     let out = Command::new("python3")
         .arg(&file)
         .arg(format!("http://{addr}"))

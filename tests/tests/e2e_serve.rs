@@ -4,15 +4,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-mod common;
-
 use std::net::SocketAddr;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::Proc;
-use common::ws::{TcpWs as Ws, next_of, send};
 use futures_util::SinkExt;
+use pneumarm_tests::Proc;
+use pneumarm_tests::ws::{TcpWs as Ws, next_of, send};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -26,7 +24,7 @@ impl Served {
     fn start(extra: &[&str]) -> Self {
         let mut args = vec!["--plant", "ideal"];
         args.extend_from_slice(extra);
-        let (proc, addr) = common::serve_capturing(&args);
+        let (proc, addr) = pneumarm_tests::serve_capturing(&args);
         Self { proc, addr }
     }
 
@@ -54,7 +52,7 @@ async fn post(c: &reqwest::Client, url: &str, body: &str) -> (u16, Value) {
 }
 
 async fn wait_mode(c: &reqwest::Client, s: &Served, mode: &str, within: Duration) -> Value {
-    common::wait_mode(
+    pneumarm_tests::wait_mode(
         || async { get(c, &s.url("/api/state")).await.1 },
         mode,
         within,
@@ -63,7 +61,7 @@ async fn wait_mode(c: &reqwest::Client, s: &Served, mode: &str, within: Duration
 }
 
 async fn connect(s: &Served, query: &str) -> Ws {
-    common::ws::connect(&format!("ws://{}/ws{query}", s.addr)).await
+    pneumarm_tests::ws::connect(&format!("ws://{}/ws{query}", s.addr)).await
 }
 
 const T: Duration = Duration::from_secs(5);
@@ -298,7 +296,7 @@ fn ctrl_c_puts_the_valves_in_the_safe_state_and_exits_cleanly() {
             .unwrap()
             .success()
     );
-    let status = common::wait_exit(&mut s.proc, Duration::from_secs(5));
+    let status = pneumarm_tests::wait_exit(&mut s.proc, Duration::from_secs(5));
     assert!(status.success(), "{status}");
     std::thread::sleep(Duration::from_millis(100));
     let log = s.proc.stderr.as_ref().unwrap().lock().unwrap().clone();
@@ -309,7 +307,7 @@ fn ctrl_c_puts_the_valves_in_the_safe_state_and_exits_cleanly() {
 
 #[test]
 fn bad_flags_are_usage_errors() {
-    let out = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    let out = Command::new(pneumarm_tests::pneumarm_bin())
         .args(["serve", "--plant", "warp"])
         .output()
         .unwrap();

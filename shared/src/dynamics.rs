@@ -5,6 +5,9 @@
 //! mass m_k, centre of mass c_k at a fraction of its pitch, and inertia I_k about c_k; an optional
 //! point payload sits at the tool.
 
+// Index loops over joints and bodies read like the sums they implement.
+#![allow(clippy::needless_range_loop)]
+
 use nalgebra::{Point2, Vector2};
 
 use crate::JointVec;

@@ -6,7 +6,7 @@
 use std::process::{Command, Output};
 
 fn soak(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    Command::new(pneumarm_tests::pneumarm_bin())
         .args(["bench", "soak", "--plant", "ideal"])
         .args(args)
         .env("RUST_LOG", "warn")

@@ -7,15 +7,13 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-mod common;
-
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{Proc, http, pneumarm, serve_capturing, spawn_capturing, wait_state};
+use pneumarm_tests::{Proc, http, pneumarm, serve_capturing, spawn_capturing, wait_state};
 use serde_json::Value;
 
 /// One HTTP/1.1 request with exactly the head lines `head` (the caller sets Host); status and
@@ -25,7 +23,7 @@ fn raw(addr: SocketAddr, head: &str, body: &str) -> (u16, String) {
         "{head}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
     );
-    common::raw_http(addr, &req)
+    pneumarm_tests::raw_http(addr, &req)
 }
 
 fn code_of(body: &str) -> String {
@@ -329,7 +327,7 @@ fn sigterm_makes_the_valves_safe_first_while_a_client_holds_a_half_sent_request(
     let mut cmd = pneumarm(&["serve", "--addr", "127.0.0.1:0"]);
     cmd.env("RUST_LOG", "info");
     let mut srv = spawn_capturing(cmd);
-    let addr = common::listening_addr(&srv);
+    let addr = pneumarm_tests::listening_addr(&srv);
     let (ok, _) = wait_state(addr, 20.0, |s| s["mode"] == "idle");
     assert!(ok);
     // Moving, with a client that has sent half a request and waits.
@@ -353,7 +351,7 @@ fn sigterm_makes_the_valves_safe_first_while_a_client_holds_a_half_sent_request(
             .unwrap()
             .success()
     );
-    let status = common::wait_exit(&mut srv, Duration::from_secs(6));
+    let status = pneumarm_tests::wait_exit(&mut srv, Duration::from_secs(6));
     assert!(status.success(), "{status}");
     // The half-open client is still connected: the server left without waiting for it.
     drop(half);

@@ -7,7 +7,7 @@
 use std::process::{Command, Output};
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    Command::new(pneumarm_tests::pneumarm_bin())
         .args(args)
         .output()
         .unwrap()
@@ -64,5 +64,29 @@ fn bad_payloads_exit_2() {
                 assert!(stderr(&out).contains("max_kg"), "{cmd:?}: {}", stderr(&out));
             }
         }
+    }
+}
+
+#[test]
+fn figure_workspace_draws_three_payloads_and_the_bench_prints_its_lines() {
+    let dir = std::env::temp_dir().join(format!("pneumarm-ws-fig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("workspace.svg");
+    let out = run(&["figure", "workspace", "--out", path.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let svg = std::fs::read_to_string(&path).unwrap();
+    for needle in ["payload 0 g", "payload 431 g", "full reach 0.60 m"] {
+        assert!(svg.contains(needle), "{needle}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+    let out = run(&["bench", "workspace", "--runs", "1", "--requests", "3"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let text = String::from_utf8(out.stdout).unwrap();
+    for needle in [
+        "workspace at 0.000 kg",
+        "workspace at 0.431 kg",
+        "GET /api/workspace from the cache",
+    ] {
+        assert!(text.contains(needle), "{needle}: {text}");
     }
 }

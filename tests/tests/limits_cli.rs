@@ -9,7 +9,7 @@ use pneumarm::config::{ArmConfig, BUILTIN_ARM_TOML};
 use pneumarm::limits::LoadLimits;
 
 fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    Command::new(pneumarm_tests::pneumarm_bin())
         .arg("limits")
         .args(args)
         .output()
@@ -146,16 +146,17 @@ fn horizontal_mounting_gives_the_unloaded_limit_everywhere() {
 }
 
 #[test]
-fn figures_6_8_9_are_drawn() {
+fn figures_6_7_8_9_are_drawn() {
     let dir = std::env::temp_dir().join(format!("pneumarm-limits-fig-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     for (name, needle) in [
         ("fig6", "6.0 bar"),
+        ("fig7", "least pressure: P_1 = "),
         ("fig8", "q_max = "),
         ("fig9", "q_max,1(q) at the solution"),
     ] {
         let path = dir.join(format!("{name}.svg"));
-        let out = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+        let out = Command::new(pneumarm_tests::pneumarm_bin())
             .args(["figure", name, "--out", path.to_str().unwrap()])
             .output()
             .unwrap();
@@ -163,7 +164,7 @@ fn figures_6_8_9_are_drawn() {
         let svg = std::fs::read_to_string(&path).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains(needle), "{name}");
     }
-    let bad = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    let bad = Command::new(pneumarm_tests::pneumarm_bin())
         .args(["figure", "fig8", "--config", "/nonexistent.toml"])
         .output()
         .unwrap();
@@ -173,7 +174,7 @@ fn figures_6_8_9_are_drawn() {
 
 #[test]
 fn bench_limits_prints_its_figures() {
-    let out = Command::new(env!("CARGO_BIN_EXE_pneumarm"))
+    let out = Command::new(pneumarm_tests::pneumarm_bin())
         .args(["bench", "limits", "--poses", "5", "--batch", "2"])
         .output()
         .unwrap();

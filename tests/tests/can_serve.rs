@@ -3,12 +3,10 @@
 //! path as with the same arm in-process, and a killed node heartbeat puts the server in fault.
 #![allow(clippy::expect_used, clippy::unwrap_used)] // a test crate: panics are the failures
 
-mod common;
-
 use std::time::{Duration, Instant};
 
-use common::{free_port, http, pneumarm, serve, spawn, wait_state};
 use pneumarm::config::ArmConfig;
+use pneumarm_tests::{free_port, http, pneumarm, serve, spawn, wait_state};
 use serde_json::Value;
 
 /// The arm behind the nodes and in the in-process reference: the simulated arm, which the server's
@@ -33,7 +31,8 @@ fn tool_error_m(s: &Value, g: [f64; 2]) -> f64 {
 
 /// Posts the goal, waits for holding within 2 mm; returns the time it took and the tool error.
 fn reach(addr: std::net::SocketAddr, g: [f64; 2]) -> (f64, f64) {
-    let (ok, _) = wait_state(addr, 10.0, |s| {
+    // Ready: a generous deadline, a debug build fits the limits at start-up on a loaded machine.
+    let (ok, _) = wait_state(addr, 60.0, |s| {
         s["mode"] == "idle" && s["q_rad"].as_array().is_some_and(|q| q.len() == 6)
     });
     assert!(ok, "server idle with 6 joints");

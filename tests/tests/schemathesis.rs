@@ -5,12 +5,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-mod common;
-
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use common::{http, pneumarm, spawn_capturing};
+use pneumarm_tests::{http, pneumarm, spawn_capturing};
 
 /// Examples per operation: enough that every operation gets its coverage cases and a few
 /// random ones; the whole run takes well under a minute on an idle machine.
@@ -26,9 +24,9 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
     let mut cmd = pneumarm(&["serve", "--addr", "127.0.0.1:0"]);
     cmd.current_dir(&dir);
     let srv = spawn_capturing(cmd);
-    let addr = common::listening_addr(&srv);
+    let addr = pneumarm_tests::listening_addr(&srv);
 
-    let mut cmd = Command::new(common::venv_python());
+    let mut cmd = Command::new(pneumarm_tests::venv_python());
     cmd.args([
         "-c",
         "import sys; from schemathesis.cli import schemathesis; \

@@ -1,16 +1,27 @@
-//! `ArmConfig`: the arm as a TOML file describes it (geometry, limits, control, safety), validated
-//! on load. Every validation error names the field and the bad value.
+//! `ArmConfig`: the arm as a TOML file describes it (geometry, limits, control, safety), as plain
+//! data at the bottom of the crate: one module per section that has types of its own ([`muscle`],
+//! [`joint`], [`limits`], [`gains`], [`sim`]), nothing here builds a model. [`ArmConfig::validate`]
+//! checks what the data shows by itself (ranges, lengths, finiteness) and names the field and the
+//! bad value; what needs a model (a muscle force map, whether the muscles hold the arm) is checked
+//! by the models' constructors and by `crate::limits::check_config`, which every loader of a
+//! user's file calls after parsing.
 //!
 //! Per-joint lists take either one value (applied to every joint) or exactly one per joint.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub mod gains;
+pub mod joint;
+pub mod limits;
+pub mod muscle;
+pub mod sim;
+
 use crate::kinematics::Chain;
 use crate::{JointVec, MAX_JOINTS, MIN_JOINTS};
 
 /// The default arm, `assets/arm.toml`, compiled in.
-pub const BUILTIN_ARM_TOML: &str = include_str!("../../assets/arm.toml");
+pub const BUILTIN_ARM_TOML: &str = include_str!("../../../assets/arm.toml");
 
 /// Standard gravity, m/s².
 pub const STANDARD_GRAVITY_M_S2: f64 = 9.806_65;
@@ -90,6 +101,29 @@ pub struct ChainConfig {
     pub mounting: Mounting,
 }
 
+impl ChainConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let n = self.segments;
+        if !(MIN_JOINTS..=MAX_JOINTS).contains(&n) {
+            return Err(ConfigError::invalid(
+                "chain.segments",
+                n,
+                format!("must be in {MIN_JOINTS}..={MAX_JOINTS}"),
+            ));
+        }
+        per_joint("chain.pitch_m", &self.pitch_m, n, positive)?;
+        if !self.base_deg.is_finite() {
+            return Err(ConfigError::invalid(
+                "chain.base_deg",
+                self.base_deg,
+                "must be finite",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// `[limits]`: fixed joint limits (the paper's design range) and the mechanical stops.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
@@ -99,6 +133,36 @@ pub struct LimitsConfig {
     pub qmax_deg: Vec<f64>,
     /// Mechanical stop per joint, degrees (|q| can never exceed it); ≥ `qmax_deg`.
     pub mechanical_deg: Vec<f64>,
+}
+
+impl LimitsConfig {
+    /// Checks every field for a chain of `n` joints.
+    pub fn validate(&self, n: usize) -> Result<(), ConfigError> {
+        let qmax = per_joint("limits.qmax_deg", &self.qmax_deg, n, |v| {
+            if v > 0.0 && v < 90.0 {
+                Ok(())
+            } else {
+                Err("must be in (0, 90)".into())
+            }
+        })?;
+        let mech = per_joint("limits.mechanical_deg", &self.mechanical_deg, n, |v| {
+            if v > 0.0 && v < 180.0 {
+                Ok(())
+            } else {
+                Err("must be in (0, 180)".into())
+            }
+        })?;
+        for (i, (m, q)) in mech.iter().zip(&qmax).enumerate() {
+            if m < q {
+                return Err(ConfigError::invalid(
+                    format!("limits.mechanical_deg[{}]", i + 1),
+                    m,
+                    format!("must be ≥ limits.qmax_deg[{}] = {q}", i + 1),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// `[masses]`: what the muscles must hold (docs/design.md §2.2); read by [`crate::masses::MassModel`].
@@ -128,6 +192,26 @@ pub enum SafeState {
     Hold,
     /// Exhaust both muscles: the arm goes limp.
     Vent,
+}
+
+/// Speed limits of a trajectory, per joint alike (`[control.motion]` in the arm config).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(default, deny_unknown_fields)]
+pub struct MotionLimits {
+    /// Largest joint speed, rad/s.
+    pub max_velocity_rad_s: f64,
+    /// Largest joint acceleration, rad/s².
+    pub max_acceleration_rad_s2: f64,
+}
+
+impl Default for MotionLimits {
+    fn default() -> Self {
+        Self {
+            max_velocity_rad_s: 0.5,
+            max_acceleration_rad_s2: 2.0,
+        }
+    }
 }
 
 /// `[control]`: the control loop.
@@ -172,30 +256,110 @@ pub struct ControlConfig {
     pub cpu_latency_qos_us: i64,
     /// Speed and acceleration limits of planned moves and of teleoperation.
     #[serde(default)]
-    pub motion: crate::control::trajectory::MotionLimits,
+    pub motion: MotionLimits,
     /// Gains of the biased complementary PI.
     #[serde(default)]
-    pub baseline: crate::control::gains::BaselineGains,
+    pub baseline: gains::BaselineGains,
+    /// Gains of the paper's controller (Fig. 10).
+    #[serde(default)]
+    pub paper: gains::PaperGains,
     /// Gains of the proposed controller.
     #[serde(default)]
-    pub proposed: crate::control::gains::ProposedGains,
+    pub proposed: gains::ProposedGains,
     /// Gains tuned on the slow valve preset (`[control.slow.*]`); absent: the ones above.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub slow: Option<crate::control::gains::GainSet>,
+    pub slow: Option<gains::GainSet>,
 }
 
 impl ControlConfig {
+    /// Checks every field for an arm of `n` joints (per-joint gains have one value per joint).
+    pub fn validate(&self, n: usize) -> Result<(), ConfigError> {
+        let rate = self.rate_hz;
+        if !(rate.is_finite() && (1.0..=5000.0).contains(&rate)) {
+            return Err(ConfigError::invalid(
+                "control.rate_hz",
+                rate,
+                "must be in 1..=5000",
+            ));
+        }
+        let spin = self.spin_us;
+        if !(spin.is_finite() && spin >= 0.0 && spin < 1e6 / rate) {
+            return Err(ConfigError::invalid(
+                "control.spin_us",
+                spin,
+                "must be in [0, the loop period 1e6 / control.rate_hz)",
+            ));
+        }
+        let slice = self.sleep_slice_us;
+        if !(slice.is_finite() && slice >= 0.0) {
+            return Err(ConfigError::invalid(
+                "control.sleep_slice_us",
+                slice,
+                "must be ≥ 0",
+            ));
+        }
+        let qos = self.cpu_latency_qos_us;
+        if qos > i64::from(i32::MAX) {
+            return Err(ConfigError::invalid(
+                "control.cpu_latency_qos_us",
+                qos,
+                "must be at most 2147483647 (negative: no request)",
+            ));
+        }
+        let lat = self.io_latency_periods;
+        if !(lat.is_finite() && (0.0..=20.0).contains(&lat)) {
+            return Err(ConfigError::invalid(
+                "control.io_latency_periods",
+                lat,
+                "must be in [0, 20]",
+            ));
+        }
+        let motion = self.motion;
+        for (field, v) in [
+            (
+                "control.motion.max_velocity_rad_s",
+                motion.max_velocity_rad_s,
+            ),
+            (
+                "control.motion.max_acceleration_rad_s2",
+                motion.max_acceleration_rad_s2,
+            ),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ConfigError::invalid(field, v, "must be > 0"));
+            }
+        }
+        let margin = self.reference_margin_deg;
+        if !(margin.is_finite() && (0.0..=10.0).contains(&margin)) {
+            return Err(ConfigError::invalid(
+                "control.reference_margin_deg",
+                margin,
+                "must be in [0, 10]",
+            ));
+        }
+        self.baseline.validate(n)?;
+        self.paper.validate()?;
+        self.proposed.validate()?;
+        if let Some(set) = &self.slow {
+            set.baseline.validate(n)?;
+            set.paper.validate()?;
+            set.proposed.validate()?;
+        }
+        Ok(())
+    }
+
     /// The CPU latency request `cpu_latency_qos_us` asks for, µs (`None`: none).
     pub fn cpu_latency_qos(&self) -> Option<u32> {
         u32::try_from(self.cpu_latency_qos_us).ok()
     }
 
     /// Both controllers' gains for a valve preset: the slow rig has its own tuning.
-    pub fn gains(&self, preset: crate::sim::params::ValvePreset) -> crate::control::gains::GainSet {
+    pub fn gains(&self, preset: sim::ValvePreset) -> gains::GainSet {
         match (preset, self.slow) {
-            (crate::sim::params::ValvePreset::Slow, Some(set)) => set,
-            _ => crate::control::gains::GainSet {
+            (sim::ValvePreset::Slow, Some(set)) => set,
+            _ => gains::GainSet {
                 baseline: self.baseline,
+                paper: self.paper,
                 proposed: self.proposed,
             },
         }
@@ -246,6 +410,7 @@ impl Default for ControlConfig {
             motion: Default::default(),
             cpu_latency_qos_us: default_cpu_latency_qos_us(),
             baseline: Default::default(),
+            paper: Default::default(),
             proposed: Default::default(),
             slow: None,
         }
@@ -267,6 +432,29 @@ pub struct SafetyConfig {
     /// valves in the safe state through the plant and latches `fault`, ms.
     #[serde(default = "default_loop_watchdog_ms")]
     pub loop_watchdog_ms: f64,
+}
+
+impl SafetyConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let wd = self.teleop_watchdog_ms;
+        if !(wd.is_finite() && wd > 0.0) {
+            return Err(ConfigError::invalid(
+                "safety.teleop_watchdog_ms",
+                wd,
+                "must be > 0",
+            ));
+        }
+        let lw = self.loop_watchdog_ms;
+        if !(lw.is_finite() && (10.0..=10_000.0).contains(&lw)) {
+            return Err(ConfigError::invalid(
+                "safety.loop_watchdog_ms",
+                lw,
+                "must be in 10..=10000",
+            ));
+        }
+        Ok(())
+    }
 }
 
 fn default_watchdog_ms() -> f64 {
@@ -314,6 +502,28 @@ pub struct RecordingConfig {
     /// A recording continues in a new file once its file passes this size, MB (10⁶ bytes).
     #[serde(default = "default_max_file_mb")]
     pub max_file_mb: f64,
+}
+
+impl RecordingConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let mb = self.max_file_mb;
+        if !(mb.is_finite() && mb >= 1.0) {
+            return Err(ConfigError::invalid(
+                "recording.max_file_mb",
+                mb,
+                "must be ≥ 1",
+            ));
+        }
+        if self.dir.is_empty() {
+            return Err(ConfigError::invalid(
+                "recording.dir",
+                "\"\"",
+                "must name a directory",
+            ));
+        }
+        Ok(())
+    }
 }
 
 fn default_recording_dir() -> String {
@@ -397,6 +607,23 @@ impl Default for ServerConfig {
 impl ServerConfig {
     /// Checks every field; the first problem found is returned.
     pub fn validate(&self) -> Result<(), ConfigError> {
+        let fox_hz = self.foxglove_rate_hz;
+        if !(fox_hz.is_finite() && fox_hz > 0.0 && fox_hz <= 1000.0) {
+            return Err(ConfigError::invalid(
+                "server.foxglove_rate_hz",
+                fox_hz,
+                "must be in (0, 1000]",
+            ));
+        }
+        for (i, o) in self.foxglove_origins.iter().enumerate() {
+            if !(o.starts_with("http://") || o.starts_with("https://")) || o.ends_with('/') {
+                return Err(ConfigError::invalid(
+                    format!("server.foxglove_origins[{}]", i + 1),
+                    o,
+                    "must be an origin: http(s)://host[:port], no path",
+                ));
+            }
+        }
         if !(1..=65_536).contains(&self.max_connections) {
             return Err(ConfigError::invalid(
                 "server.max_connections",
@@ -459,11 +686,11 @@ pub struct ArmConfig {
     /// Segment masses and payload.
     pub masses: MassesConfig,
     /// The muscle every joint uses.
-    pub muscle: crate::muscle::MuscleConfig,
+    pub muscle: muscle::MuscleConfig,
     /// The attachment geometry every joint shares.
-    pub joint: crate::joint::JointConfig,
+    pub joint: joint::JointConfig,
     /// Pressure-pair and load-dependent limit settings.
-    pub load_limits: crate::limits::LoadLimitsConfig,
+    pub load_limits: limits::LoadLimitsConfig,
     /// Control loop.
     #[serde(default)]
     pub control: ControlConfig,
@@ -472,7 +699,7 @@ pub struct ArmConfig {
     pub safety: SafetyConfig,
     /// Plant simulation.
     #[serde(default)]
-    pub sim: crate::sim::params::SimConfig,
+    pub sim: sim::SimConfig,
     /// MCAP recordings.
     #[serde(default)]
     pub recording: RecordingConfig,
@@ -534,174 +761,16 @@ impl ArmConfig {
         Ok(cfg)
     }
 
-    /// Checks every field; the first problem found is returned.
+    /// Checks every field that the data alone can check, section by section; the first problem
+    /// found is returned.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let n = self.chain.segments;
-        if !(MIN_JOINTS..=MAX_JOINTS).contains(&n) {
-            return Err(ConfigError::invalid(
-                "chain.segments",
-                n,
-                format!("must be in {MIN_JOINTS}..={MAX_JOINTS}"),
-            ));
-        }
-        per_joint("chain.pitch_m", &self.chain.pitch_m, n, positive)?;
-        if !self.chain.base_deg.is_finite() {
-            return Err(ConfigError::invalid(
-                "chain.base_deg",
-                self.chain.base_deg,
-                "must be finite",
-            ));
-        }
-        let qmax = per_joint("limits.qmax_deg", &self.limits.qmax_deg, n, |v| {
-            if v > 0.0 && v < 90.0 {
-                Ok(())
-            } else {
-                Err("must be in (0, 90)".into())
-            }
-        })?;
-        let mech = per_joint(
-            "limits.mechanical_deg",
-            &self.limits.mechanical_deg,
-            n,
-            |v| {
-                if v > 0.0 && v < 180.0 {
-                    Ok(())
-                } else {
-                    Err("must be in (0, 180)".into())
-                }
-            },
-        )?;
-        for (i, (m, q)) in mech.iter().zip(&qmax).enumerate() {
-            if m < q {
-                return Err(ConfigError::invalid(
-                    format!("limits.mechanical_deg[{}]", i + 1),
-                    m,
-                    format!("must be ≥ limits.qmax_deg[{}] = {q}", i + 1),
-                ));
-            }
-        }
-        crate::masses::MassModel::from_config(self)?;
-        crate::limits::check_config(self)?;
-        let rate = self.control.rate_hz;
-        if !(rate.is_finite() && (1.0..=5000.0).contains(&rate)) {
-            return Err(ConfigError::invalid(
-                "control.rate_hz",
-                rate,
-                "must be in 1..=5000",
-            ));
-        }
-        let spin = self.control.spin_us;
-        if !(spin.is_finite() && spin >= 0.0 && spin < 1e6 / rate) {
-            return Err(ConfigError::invalid(
-                "control.spin_us",
-                spin,
-                "must be in [0, the loop period 1e6 / control.rate_hz)",
-            ));
-        }
-        let slice = self.control.sleep_slice_us;
-        if !(slice.is_finite() && slice >= 0.0) {
-            return Err(ConfigError::invalid(
-                "control.sleep_slice_us",
-                slice,
-                "must be ≥ 0",
-            ));
-        }
-        let qos = self.control.cpu_latency_qos_us;
-        if qos > i64::from(i32::MAX) {
-            return Err(ConfigError::invalid(
-                "control.cpu_latency_qos_us",
-                qos,
-                "must be at most 2147483647 (negative: no request)",
-            ));
-        }
-        let lat = self.control.io_latency_periods;
-        if !(lat.is_finite() && (0.0..=20.0).contains(&lat)) {
-            return Err(ConfigError::invalid(
-                "control.io_latency_periods",
-                lat,
-                "must be in [0, 20]",
-            ));
-        }
-        let motion = self.control.motion;
-        for (field, v) in [
-            (
-                "control.motion.max_velocity_rad_s",
-                motion.max_velocity_rad_s,
-            ),
-            (
-                "control.motion.max_acceleration_rad_s2",
-                motion.max_acceleration_rad_s2,
-            ),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(ConfigError::invalid(field, v, "must be > 0"));
-            }
-        }
-        let wd = self.safety.teleop_watchdog_ms;
-        if !(wd.is_finite() && wd > 0.0) {
-            return Err(ConfigError::invalid(
-                "safety.teleop_watchdog_ms",
-                wd,
-                "must be > 0",
-            ));
-        }
-        let lw = self.safety.loop_watchdog_ms;
-        if !(lw.is_finite() && (10.0..=10_000.0).contains(&lw)) {
-            return Err(ConfigError::invalid(
-                "safety.loop_watchdog_ms",
-                lw,
-                "must be in 10..=10000",
-            ));
-        }
-        let mb = self.recording.max_file_mb;
-        if !(mb.is_finite() && mb >= 1.0) {
-            return Err(ConfigError::invalid(
-                "recording.max_file_mb",
-                mb,
-                "must be ≥ 1",
-            ));
-        }
-        if self.recording.dir.is_empty() {
-            return Err(ConfigError::invalid(
-                "recording.dir",
-                "\"\"",
-                "must name a directory",
-            ));
-        }
-        let fox_hz = self.server.foxglove_rate_hz;
-        if !(fox_hz.is_finite() && fox_hz > 0.0 && fox_hz <= 1000.0) {
-            return Err(ConfigError::invalid(
-                "server.foxglove_rate_hz",
-                fox_hz,
-                "must be in (0, 1000]",
-            ));
-        }
-        for (i, o) in self.server.foxglove_origins.iter().enumerate() {
-            if !(o.starts_with("http://") || o.starts_with("https://")) || o.ends_with('/') {
-                return Err(ConfigError::invalid(
-                    format!("server.foxglove_origins[{}]", i + 1),
-                    o,
-                    "must be an origin: http(s)://host[:port], no path",
-                ));
-            }
-        }
+        self.chain.validate()?;
+        self.limits.validate(self.n())?;
+        self.control.validate(self.n())?;
+        self.safety.validate()?;
+        self.recording.validate()?;
         self.server.validate()?;
-        let margin = self.control.reference_margin_deg;
-        if !(margin.is_finite() && (0.0..=10.0).contains(&margin)) {
-            return Err(ConfigError::invalid(
-                "control.reference_margin_deg",
-                margin,
-                "must be in [0, 10]",
-            ));
-        }
-        self.control.baseline.validate()?;
-        self.control.proposed.validate()?;
-        if let Some(set) = &self.control.slow {
-            set.baseline.validate()?;
-            set.proposed.validate()?;
-        }
-        self.sim.validate()?;
-        Ok(())
+        self.sim.validate()
     }
 
     /// Number of joints.

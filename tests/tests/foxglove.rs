@@ -5,16 +5,14 @@
 //! Refused: a foreign web origin (403), a client asking for no Foxglove subprotocol (400).
 #![allow(clippy::expect_used, clippy::unwrap_used)]
 
-mod common;
-
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 
-use common::{http, serve};
+use pneumarm_tests::{http, serve};
 use serde_json::Value;
 
 fn client() -> Command {
-    common::recording_peer("foxglove_client.py")
+    pneumarm_tests::recording_peer("foxglove_client.py")
 }
 
 #[test]

@@ -16,6 +16,9 @@
 //!   (`muscle::hysteresis`), kept in step with the commands through the valves' lag;
 //! - integral action on the deviation from the designed response (a reference model), only
 //!   while the P term is inside its cap, so a large step does not wind it up.
+//!
+//! The feedback design is in `design.rs`, the predictor in `predictor.rs` and the designed
+//! response the integrator follows in `reference_model.rs`; this file is the controller.
 
 use super::{Controller, FadingOffset, RateFilter, Reference, clamp_reference};
 use crate::config::ControlConfig;
@@ -27,16 +30,24 @@ use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
 use crate::{JointVec, PressureVec};
 
-/// Longest transport delay the predictor can hold, in control steps.
-const DELAY_CAPACITY: usize = 512;
-/// Share of a joint's torque headroom (at the reference, towards the error) the P term may ask
-/// for: the rest stays for the rate term to brake with, so a large step does not run into the
-/// target at full torque behind the valves' delay.
-const P_HEADROOM_SHARE: f64 = 0.5;
-/// Damping ratio the predictor's joint model assumes for the bare joint (braid friction and
-/// air flow; the nominal model has no damping term, a light one keeps the model's free
-/// oscillation from outliving the real joint's).
-const MODEL_DAMPING: f64 = 0.2;
+mod design;
+mod predictor;
+mod reference_model;
+
+pub use design::LoopDesign;
+use predictor::Predictor;
+use reference_model::RefModel;
+
+/// The reference model's natural frequency as a share of the loop bandwidth.
+const REF_MODEL_SHARE: f64 = 1.0;
+/// While a joint holds still at its reference, its integral gain is this many times the
+/// transient's: the integral zero moves from `integral` × ω up towards ω/2 (with the tuned
+/// `integral` ≈ 0.04: ≈ 0.4 ω), fast enough to take a static error of a few mrad out within a
+/// second or two, and slow enough for the loop to stay damped.
+const HOLD_INTEGRAL_GAIN: f64 = 10.0;
+/// A joint whose measured rate is below this holds still, rad/s (≈ 3°/s: well above the rate
+/// estimate's noise from the encoder's 0.01° steps, well below any planned move's speed).
+const HOLD_STILL_RAD_S: f64 = 0.05;
 
 /// Which parts of the proposed controller are on (for ablations; all on by default).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,225 +69,6 @@ impl Default for Features {
             schedule: true,
             delay: true,
             hysteresis: true,
-        }
-    }
-}
-
-/// The arm's feedback design at a working point, from three dimensionless gains: every joint
-/// gets the loop bandwidth ω = `bandwidth` / (dead time + lag) and damping ratio `damping`
-/// through the nominal mass matrix, τ_fb = M (ω² e − 2ζω q̇) − G_c e + ∫ k_i e, so the joints do
-/// not shake each other (a torque at joint 1 alone mostly swings the light links above it, whose
-/// high-frequency inertia 1/(M⁻¹)₁₁ is far below M₁₁). G_c, the off-diagonal part of the gravity
-/// Jacobian ∂τ_req/∂q, cancels the gravity coupling between joints that the per-joint
-/// stiffnesses do not see. The muscles' own net stiffness K_i stays on top of the loop's: it is
-/// the only stiffness not scaled by M, and in the directions where the links are light M ω² is
-/// tiny while the muscles' damping is not, so without K those directions only creep back
-/// (closed-loop poles at −0.2 and −2 s⁻¹ on the upright arm: the slow tails of joint 1). The
-/// integral zero sits at `integral` × ω. The torque becomes an equilibrium shift v_i = τ_i / K_i
-/// for the schedule.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LoopDesign {
-    /// Loop bandwidth, rad/s.
-    pub omega_rad_s: f64,
-    /// Damping ratio.
-    pub zeta: f64,
-    /// Nominal mass matrix at the working point, kg·m².
-    pub mass: JointMatrix,
-    /// Its inverse (identity outside the n × n block), for the predictor.
-    pub mass_inv: JointMatrix,
-    /// Net stiffness of each joint at its working point, N·m/rad.
-    pub stiffness_nm_per_rad: JointVec,
-    /// Integral gains, N·m per rad·s.
-    pub ki_nm_per_rad_s: JointVec,
-    /// Per joint, the error range the P term acts on, `[−below, above]`, rad: beyond it the P
-    /// demand would exceed [`P_HEADROOM_SHARE`] of the torque headroom.
-    pub error_cap_rad: arrayvec::ArrayVec<[f64; 2], { crate::MAX_JOINTS }>,
-    /// The gravity load's coupling between joints, ∂τ_req,i/∂q_j for i ≠ j (zero diagonal),
-    /// N·m/rad: the per-joint stiffnesses do not see it (the links above a joint lean with it,
-    /// which makes the upright arm's whole-arm sway soft). The P term cancels it and the
-    /// predictor's model has it.
-    pub gravity_coupling: JointMatrix,
-    /// The reference the design is for (the coupling acts about it), rad.
-    pub q_ref_rad: JointVec,
-    /// A bound on the predictor model's fastest rate (Gershgorin on M⁻¹K and M⁻¹C), 1/s.
-    pub model_rate_max_per_s: f64,
-}
-
-impl LoopDesign {
-    /// The design for mass matrix `mass` (n × n block used), net stiffnesses `k`, torque
-    /// headroom `[below, above]` (N·m, ≥ 0) and gravity Jacobian ∂τ_req/∂q (`None`: no
-    /// coupling term) at the working point, behind valves of dead time plus lag `t_s`.
-    pub fn new(
-        gains: &ProposedGains,
-        mass: JointMatrix,
-        k: &[f64],
-        headroom_nm: &[[f64; 2]],
-        gravity_jacobian: Option<&JointMatrix>,
-        t_s: f64,
-    ) -> Self {
-        let n = k.len();
-        let omega = gains.bandwidth / t_s.max(1e-4);
-        let mut padded = mass;
-        for i in n..crate::MAX_JOINTS {
-            padded[(i, i)] = 1.0;
-        }
-        let mass_inv = padded
-            .try_inverse()
-            .unwrap_or_else(|| JointMatrix::from_diagonal_element(0.0));
-        let stiffness: JointVec = k.iter().map(|k| k.max(1e-6)).collect();
-        let ki: JointVec = (0..n)
-            .map(|i| {
-                let inertial = mass[(i, i)] * omega * omega;
-                gains.integral * omega * stiffness[i].max(inertial)
-            })
-            .collect();
-        let mut gravity_coupling = JointMatrix::zeros();
-        if let Some(jac) = gravity_jacobian {
-            for i in 0..n {
-                for j in 0..n {
-                    if i != j {
-                        gravity_coupling[(i, j)] = jac[(i, j)];
-                    }
-                }
-            }
-        }
-        let (mut stiff, mut damp): (f64, f64) = (0.0, 0.0);
-        for i in 0..n {
-            let (mut ks, mut cs) = (0.0, 0.0);
-            for j in 0..n {
-                let c = 2.0 * MODEL_DAMPING * (stiffness[j] * mass[(j, j)]).sqrt();
-                ks += (mass_inv[(i, j)] * stiffness[j]).abs();
-                for l in 0..n {
-                    ks += (mass_inv[(i, l)] * gravity_coupling[(l, j)]).abs();
-                }
-                cs += (mass_inv[(i, j)] * c).abs();
-            }
-            stiff = stiff.max(ks);
-            damp = damp.max(cs);
-        }
-        let error_cap_rad = (0..n)
-            .map(|i| {
-                let p = (mass[(i, i)] * omega * omega).max(1e-9);
-                let [below, above] = headroom_nm.get(i).copied().unwrap_or([0.0, 0.0]);
-                [
-                    P_HEADROOM_SHARE * below.max(0.0) / p,
-                    P_HEADROOM_SHARE * above.max(0.0) / p,
-                ]
-            })
-            .collect();
-        Self {
-            error_cap_rad,
-            gravity_coupling,
-            q_ref_rad: JointVec::new(),
-            model_rate_max_per_s: stiff.sqrt().max(damp),
-            omega_rad_s: omega,
-            zeta: gains.damping,
-            mass,
-            mass_inv,
-            stiffness_nm_per_rad: stiffness,
-            ki_nm_per_rad_s: ki,
-        }
-    }
-}
-
-/// One entry of the predictor's history: the model's angles and rates.
-type ModelSample = (JointVec, JointVec);
-
-/// The arm's Smith predictor: the nominal linear model from the equilibrium commands w (rad) to
-/// the angles, M ẍ = K∘(w_lag − x) − C ẋ with the valves' lag on w, undelayed, and its history
-/// for the delayed copy.
-#[derive(Debug, Clone)]
-struct Predictor {
-    lagged_rad: JointVec,
-    x_rad: JointVec,
-    xd_rad_s: JointVec,
-    history: Vec<ModelSample>,
-    head: usize,
-}
-
-impl Predictor {
-    fn new(n: usize) -> Self {
-        let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
-        Self {
-            lagged_rad: zeros.clone(),
-            x_rad: zeros.clone(),
-            xd_rad_s: zeros.clone(),
-            history: vec![(zeros.clone(), zeros); DELAY_CAPACITY],
-            head: 0,
-        }
-    }
-
-    /// At rest at `x_rad` under the lagged input `lagged_rad`.
-    fn fill(&mut self, x_rad: &[f64], lagged_rad: &[f64]) {
-        self.lagged_rad.clone_from_slice(lagged_rad);
-        self.x_rad.clone_from_slice(x_rad);
-        self.xd_rad_s.iter_mut().for_each(|v| *v = 0.0);
-        let zeros = self.xd_rad_s.clone();
-        for h in self.history.iter_mut() {
-            h.0.clone_from_slice(x_rad);
-            h.1.clone_from_slice(&zeros);
-        }
-    }
-
-    fn past(&self, steps: usize) -> &ModelSample {
-        let back = (self.head + DELAY_CAPACITY - steps.min(DELAY_CAPACITY - 1)) % DELAY_CAPACITY;
-        &self.history[back]
-    }
-
-    /// Advances the model by `dt_s` with inputs `w_rad`; writes how far the undelayed model is
-    /// ahead of the delayed one, in angle and rate. Half of a change reaches the joint after the
-    /// filling muscle's dead time, half after the exhausting one's (a differential command fills
-    /// one muscle and vents the other).
-    fn advance(
-        &mut self,
-        dt_s: f64,
-        w_rad: &[f64],
-        alpha: f64,
-        design: &LoopDesign,
-        delays: [usize; 2],
-        ahead: &mut [[f64; 2]],
-    ) {
-        let n = w_rad.len();
-        for i in 0..n {
-            self.lagged_rad[i] += alpha * (w_rad[i] - self.lagged_rad[i]);
-        }
-        // Semi-implicit Euler in sub-steps short enough for the model's fastest rate (≤ ½ per
-        // sub-step; the light distal links swing fast when the joints below them are free).
-        let subs = ((dt_s * design.model_rate_max_per_s / 0.5).ceil() as usize).clamp(1, 64);
-        let h = dt_s / subs as f64;
-        for _ in 0..subs {
-            let mut torque = [0.0; crate::MAX_JOINTS];
-            for i in 0..n {
-                let k = design.stiffness_nm_per_rad[i];
-                let c = 2.0 * MODEL_DAMPING * (k * design.mass[(i, i)]).sqrt();
-                torque[i] = k * (self.lagged_rad[i] - self.x_rad[i]) - c * self.xd_rad_s[i];
-                // The gravity coupling the per-joint stiffnesses leave out, about the reference.
-                for (j, r) in design.q_ref_rad.iter().enumerate().take(n) {
-                    torque[i] -= design.gravity_coupling[(i, j)] * (self.x_rad[j] - r);
-                }
-            }
-            for i in 0..n {
-                let mut acc = 0.0;
-                for j in 0..n {
-                    acc += design.mass_inv[(i, j)] * torque[j];
-                }
-                self.xd_rad_s[i] += h * acc;
-            }
-            for i in 0..n {
-                self.x_rad[i] += h * self.xd_rad_s[i];
-            }
-        }
-        self.head = (self.head + 1) % DELAY_CAPACITY;
-        let (x, xd) = (&self.x_rad, &self.xd_rad_s);
-        let slot = &mut self.history[self.head];
-        slot.0.clone_from(x);
-        slot.1.clone_from(xd);
-        let (a, b) = (self.past(delays[0]), self.past(delays[1]));
-        for i in 0..n {
-            ahead[i] = [
-                self.x_rad[i] - 0.5 * (a.0[i] + b.0[i]),
-                self.xd_rad_s[i] - 0.5 * (a.1[i] + b.1[i]),
-            ];
         }
     }
 }
@@ -729,61 +521,6 @@ impl ProposedController {
         self.hyst_inv.clear();
         self.cached_ref.clear();
         self.fade.clear();
-    }
-}
-
-/// The reference model's natural frequency as a share of the loop bandwidth.
-const REF_MODEL_SHARE: f64 = 1.0;
-/// While a joint holds still at its reference, its integral gain is this many times the
-/// transient's: the integral zero moves from `integral` × ω up towards ω/2 (with the tuned
-/// `integral` ≈ 0.04: ≈ 0.4 ω), fast enough to take a static error of a few mrad out within a
-/// second or two, and slow enough for the loop to stay damped.
-const HOLD_INTEGRAL_GAIN: f64 = 10.0;
-/// A joint whose measured rate is below this holds still, rad/s (≈ 3°/s: well above the rate
-/// estimate's noise from the encoder's 0.01° steps, well below any planned move's speed).
-const HOLD_STILL_RAD_S: f64 = 0.05;
-/// The reference model is at rest when it is this close to the reference, rad, and this slow,
-/// rad/s.
-const REF_AT_REST_RAD: f64 = 1e-4;
-const REF_AT_REST_RAD_S: f64 = 1e-3;
-
-/// A critically damped second-order response to the reference, per joint: what the loop would
-/// do with an exact model. Starts at the first reference it sees.
-#[derive(Debug, Clone, Default)]
-struct RefModel {
-    q_rad: JointVec,
-    qd_rad_s: JointVec,
-}
-
-impl RefModel {
-    fn reset(&mut self, q_rad: &[f64]) {
-        self.q_rad.clear();
-        self.q_rad.extend(q_rad.iter().copied());
-        self.qd_rad_s.clear();
-        self.qd_rad_s.extend(std::iter::repeat_n(0.0, q_rad.len()));
-    }
-
-    /// Whether joint `i`'s response has come to rest at `q_ref[i]`.
-    fn at_rest(&self, i: usize, q_ref: &[f64]) -> bool {
-        match (self.q_rad.get(i), self.qd_rad_s.get(i), q_ref.get(i)) {
-            (Some(q), Some(qd), Some(r)) => {
-                (q - r).abs() < REF_AT_REST_RAD && qd.abs() < REF_AT_REST_RAD_S
-            }
-            _ => false,
-        }
-    }
-
-    /// Advances by `dt_s` towards `q_ref` at natural frequency `omega`; returns the angles.
-    fn advance(&mut self, dt_s: f64, q_ref: &[f64], omega: f64) -> &[f64] {
-        if self.q_rad.len() != q_ref.len() {
-            self.reset(q_ref);
-        }
-        for i in 0..q_ref.len() {
-            let acc = omega * omega * (q_ref[i] - self.q_rad[i]) - 2.0 * omega * self.qd_rad_s[i];
-            self.qd_rad_s[i] += dt_s * acc;
-            self.q_rad[i] += dt_s * self.qd_rad_s[i];
-        }
-        &self.q_rad
     }
 }
 

@@ -11,6 +11,7 @@
 // Index loops over joints and muscles read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 
+mod pneumatics;
 pub mod sensors;
 pub mod truth;
 pub mod uncertainty;
@@ -19,21 +20,18 @@ pub mod valves;
 use thiserror::Error;
 
 use crate::config::ArmConfig;
-use crate::config::sim::{
-    HysteresisModel, MuscleModel, PneumaticsModel, SimConfig, TruthConfig, ValvePreset,
-};
+use crate::config::sim::{HysteresisModel, MuscleModel, SimConfig, TruthConfig, ValvePreset};
 use crate::dynamics::{self, Bodies};
 use crate::muscle::hysteresis::PlayStack;
 use crate::nominal::NominalModel;
 use crate::plant::{Measurement, PressureCommand};
 use crate::{JointVec, PressureVec};
+use pneumatics::Pneumatics;
 use sensors::{Noise, quantise};
-use truth::flow::{FlowValve, MuscleVolume};
 use truth::friction::Stribeck;
 use truth::maxwell::MaxwellSlip;
 use truth::tondu::TonduMuscle;
 use uncertainty::PlantDraw;
-use valves::Valve;
 
 /// Stiffness of the mechanical stops beyond `limits.mechanical_deg`, N·m/rad.
 const STOP_STIFFNESS_NM_RAD: f64 = 50.0;
@@ -46,42 +44,6 @@ const RATE_FILTER_S: f64 = 0.01;
 /// Below this speed a joint with Stribeck friction counts as stuck: the implicit friction step
 /// then damps it with τ_S / this, so a torque under the static friction creeps at most this fast.
 const STICK_RAD_S: f64 = 1e-5;
-/// Time constant of the supply pressure's droop under flow, s: the volume of the supply line and
-/// manifold (assumption) keeps the droop from following each valve's flow within a sub-step.
-const SUPPLY_LAG_S: f64 = 0.02;
-
-/// The valves and muscle pressures of the plant, as `[sim.truth] pneumatics` picks them.
-#[derive(Debug, Clone)]
-enum Pneumatics {
-    /// Dead time + lag.
-    Lag(Vec<[Valve; 2]>),
-    /// Dead time + ISO 6358 flow into the muscle volume.
-    Flow {
-        valves: Vec<[FlowValve; 2]>,
-        volume: MuscleVolume,
-        droop_pa_s_kg: f64,
-        /// The supply pressure at the valves now, Pa gauge: it sags towards
-        /// `supply_pa − droop · flow` with [`SUPPLY_LAG_S`] (the supply line's own volume).
-        supply_now_pa: f64,
-    },
-}
-
-impl Pneumatics {
-    fn pressure_pa(&self, i: usize, m: usize) -> f64 {
-        match self {
-            Pneumatics::Lag(v) => v[i][m].pressure_pa(),
-            Pneumatics::Flow { valves, .. } => valves[i][m].pressure_pa(),
-        }
-    }
-
-    fn reset(&mut self, i: usize, m: usize, pressure_pa: f64) {
-        match self {
-            Pneumatics::Lag(v) => v[i][m].reset(pressure_pa),
-            Pneumatics::Flow { valves, .. } => valves[i][m].reset(pressure_pa),
-        }
-    }
-}
-
 /// Why the simulator refused a call.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum SimError {
@@ -224,8 +186,6 @@ impl Simulator {
         }
         // The payload sits on the last segment: it takes that segment's draw.
         bodies.payload_kg *= mass_scale * draw.mass_scale[n - 1];
-        let timing = cfg.sim.timing(opts.valves);
-        let h = cfg.sim.substep_s;
         let play = truth.hysteresis == HysteresisModel::Play;
         let base_offset = model.joint().muscle().hysteresis_pa();
         let hyst_pa: JointVec = (0..n)
@@ -246,52 +206,13 @@ impl Simulator {
                 }
             })
             .collect();
-        let delays = |i: usize| {
-            let mut t = timing;
-            t.inflate_delay_s *= draw.delay_scale[i];
-            t.deflate_delay_s *= draw.delay_scale[i];
-            t
-        };
-        let pneumatics = match truth.pneumatics {
-            PneumaticsModel::Lag => Pneumatics::Lag(
-                (0..n)
-                    .map(|i| {
-                        let t = delays(i);
-                        [
-                            Valve::new(&t, h, cfg.sim.supply_pa, 0.0),
-                            Valve::new(&t, h, cfg.sim.supply_pa, 0.0),
-                        ]
-                    })
-                    .collect(),
-            ),
-            PneumaticsModel::Flow => {
-                let valve = truth.flow.valve(opts.valves);
-                Pneumatics::Flow {
-                    valves: (0..n)
-                        .map(|i| {
-                            let t = delays(i);
-                            let v = || {
-                                FlowValve::new(
-                                    &truth.flow,
-                                    valve,
-                                    t.inflate_delay_s,
-                                    t.deflate_delay_s,
-                                    h,
-                                    0.0,
-                                )
-                            };
-                            [v(), v()]
-                        })
-                        .collect(),
-                    volume: MuscleVolume::new(
-                        &truth.flow,
-                        model.joint().muscle().nominal_length_m(),
-                    ),
-                    droop_pa_s_kg: truth.flow.supply_droop_pa_s_kg,
-                    supply_now_pa: cfg.sim.supply_pa,
-                }
-            }
-        };
+        let pneumatics = Pneumatics::new(
+            &cfg.sim,
+            opts.valves,
+            &draw,
+            model.joint().muscle().nominal_length_m(),
+            n,
+        );
         let zeros: JointVec = std::iter::repeat_n(0.0, n).collect();
         let lengths = model.joint().muscle_lengths_m(0.0);
         let mut sim = Self {
@@ -397,9 +318,7 @@ impl Simulator {
             }
             cmd.pressure_pa.push(pair);
         }
-        if let Pneumatics::Flow { supply_now_pa, .. } = &mut self.pneumatics {
-            *supply_now_pa = self.cfg.supply_pa;
-        }
+        self.pneumatics.reset_supply(self.cfg.supply_pa);
         self.pending_s = 0.0;
         self.meas = Measurement {
             q_rad: self.q.clone(),
@@ -469,36 +388,8 @@ impl Simulator {
     fn substep(&mut self, h: f64, cmd: &PressureCommand) -> Result<(), SimError> {
         let n = self.joints();
         let joint = self.model.joint();
-        match &mut self.pneumatics {
-            Pneumatics::Lag(valves) => {
-                for i in 0..n {
-                    for m in 0..2 {
-                        valves[i][m].step(cmd.pressure_pa[i][m]);
-                    }
-                }
-            }
-            Pneumatics::Flow {
-                valves,
-                volume,
-                droop_pa_s_kg,
-                supply_now_pa,
-            } => {
-                let drawn: f64 = valves.iter().flatten().map(|v| v.fill_flow_kg_s()).sum();
-                let sagged = (self.cfg.supply_pa - *droop_pa_s_kg * drawn).max(0.0);
-                *supply_now_pa += (1.0 - (-h / SUPPLY_LAG_S).exp()) * (sagged - *supply_now_pa);
-                let supply = *supply_now_pa;
-                let ln = joint.muscle().nominal_length_m();
-                for i in 0..n {
-                    let kappa = joint.contractions(self.q[i]);
-                    let [d1, d2] = joint.lever_arms_m(self.q[i]);
-                    let kappa_rate = [d1 / ln * self.qd[i], -d2 / ln * self.qd[i]];
-                    for m in 0..2 {
-                        let (v, dv) = volume.volume_m3(kappa[m]);
-                        valves[i][m].step(h, cmd.pressure_pa[i][m], supply, v, dv * kappa_rate[m]);
-                    }
-                }
-            }
-        }
+        self.pneumatics
+            .step(h, cmd, self.cfg.supply_pa, joint, &self.q, &self.qd);
         for i in 0..n {
             let lengths = joint.muscle_lengths_m(self.q[i]);
             for m in 0..2 {

@@ -4,6 +4,11 @@
 //! Both are tagged by `"type"`; [`PROTOCOL_VERSION`] is sent in the first message (`hello`).
 //! Encode and decode only through [`ServerMsg::to_json`] / [`ServerMsg::from_json`] and the
 //! [`ClientMsg`] twins, so both sides agree on one form. Units are SI and in every field name.
+//!
+//! One piece: this file is the wire vocabulary both the server and the console compile, and a
+//! reader checking what a message carries wants every message and the types they embed side by
+//! side, with the one encode/decode pair; only [`ErrorCode`], which the whole workspace shares
+//! beyond the wire, has a file of its own.
 
 use serde::{Deserialize, Serialize};
 

@@ -6,6 +6,12 @@
 //! a normal-priority thread can hold it up on ([`super::publish`]; the history ring only with
 //! `try_lock`). It does not log while it runs either (a log line is a write to stderr under its
 //! lock, which blocks when a pipe is full): the relay logs the events it delivers.
+//!
+//! One piece: [`ControlLoop`]'s methods are the steps of one cycle (sense, handle commands,
+//! supervise, track, actuate, publish) over the same state, and each reads as a stage of
+//! [`ControlLoop::cycle`]; [`run`] is the fixed-rate thread around it. The parts that stand on
+//! their own are already beside it: the supervisor, the controllers, the reference source, the
+//! ways out in `publish.rs`.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};

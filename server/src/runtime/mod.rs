@@ -7,6 +7,11 @@
 //! subscribes to [`Event`]s on a bounded `broadcast` channel (fed by a relay thread, so the loop
 //! never touches a lock or the async runtime: [`publish`]), and reads the 60 s [`history`] ring.
 //! Planning (IK, durations) happens in [`planner`] on the caller's side, off the loop.
+//!
+//! One piece: this file is the runtime's whole surface to the rest of the server, the messages
+//! in and out of the loop ([`Command`], [`Event`], [`Snapshot`]), the handle that carries them
+//! and [`Runtime`] that starts and stops the thread, so a caller finds every way into the loop
+//! in one place; what the loop does with them is in the submodules.
 
 pub mod clock;
 pub mod control_loop;

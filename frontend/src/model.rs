@@ -197,6 +197,7 @@ impl Console {
                 id,
                 goal_m,
                 clamped,
+                ..
             } => {
                 self.link.message(now_s);
                 if let Some(what) = id.and_then(|id| self.take_pending(id)) {
@@ -586,6 +587,7 @@ mod tests {
                 id: ids[1],
                 goal_m: None,
                 clamped: None,
+                applied_time_s: None,
             },
             2.1,
         );
@@ -679,6 +681,7 @@ mod tests {
                 id: Some(id),
                 goal_m: Some([0.012, 0.478]),
                 clamped: Some(true),
+                applied_time_s: None,
             },
             1.1,
         );

@@ -246,6 +246,9 @@ pub enum ServerMsg {
         /// For a tool goal: whether it was moved to the closest reachable point.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         clamped: Option<bool>,
+        /// Stop and e-stop: the server's monotonic time at which the loop applied it, s.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        applied_time_s: Option<f64>,
     },
     /// A message was malformed or refused; the connection stays up.
     Error {
@@ -506,6 +509,10 @@ pub struct History {
 pub struct CommandAccepted {
     /// Mode after the command.
     pub mode: Mode,
+    /// Stop and e-stop: the server's monotonic time at which the loop applied it, s (the
+    /// clock of the state's `time_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub applied_time_s: Option<f64>,
 }
 
 /// REST `POST /api/recording` body.

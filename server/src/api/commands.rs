@@ -10,6 +10,7 @@ use super::AppState;
 use super::error::ApiError;
 use crate::runtime::payload::{Payloads, Workspace};
 use crate::runtime::planner::{Plan, PlanError};
+use crate::runtime::stop_lane::{Applied, LaneKind};
 use crate::runtime::{CommandKind, SendError};
 
 fn finite(name: &str, v: f64) -> Result<(), ApiError> {
@@ -262,16 +263,33 @@ pub fn warm_workspace(payloads: Arc<Payloads>, payload_kg: f64) {
     }
 }
 
-/// Stop, e-stop, reset or controller switch.
+/// Reset or controller switch (stop and e-stop take [`stop_now`]).
 pub async fn simple(state: &AppState, kind: CommandKind) -> Result<Mode, ApiError> {
     refuse_in_replay(state)?;
-    if matches!(
-        kind,
-        CommandKind::Stop | CommandKind::Estop | CommandKind::Reset
-    ) {
+    if kind == CommandKind::Reset {
         state.planner.end_teleop();
     }
     Ok(state.rt.request(kind).await?)
+}
+
+/// Stop or e-stop through the loop's stop lane (never behind the command queue, never `busy`):
+/// the mode after it and the loop's time it was applied at, logged beside the arrival time.
+pub async fn stop_now(state: &AppState, kind: LaneKind) -> Result<Applied, ApiError> {
+    let arrival_s = state.now_s();
+    refuse_in_replay(state)?;
+    let applied = state.rt.stop_now(kind).await;
+    state.planner.end_teleop();
+    match &applied {
+        Ok(a) => tracing::info!(
+            ?kind,
+            arrival_s,
+            applied_time_s = a.time_s,
+            mode = ?a.mode,
+            "stop lane: applied"
+        ),
+        Err(e) => tracing::error!(?kind, arrival_s, "stop lane: {e}"),
+    }
+    Ok(applied?)
 }
 
 /// IK without motion: the adaptive solution (self-consistent with the load-dependent limits, the

@@ -196,6 +196,9 @@ impl From<SendError> for ApiError {
             SendError::Refused(
                 Refusal::BadGoal | Refusal::OutsideLimits { .. } | Refusal::Unholdable(_),
             ) => Self::invalid(e.to_string()),
+            SendError::Refused(Refusal::Superseded) => {
+                Self::new(StatusCode::CONFLICT, ErrorCode::Latched, e.to_string())
+            }
             SendError::Refused(Refusal::Moving(_)) => {
                 Self::new(StatusCode::CONFLICT, ErrorCode::Moving, e.to_string())
             }

@@ -20,6 +20,7 @@ use super::error::ApiError;
 use super::extract::{ApiJson, ApiQuery};
 use super::limits::{HISTORY_ANSWER_BYTES, HISTORY_CONCURRENT};
 use crate::runtime::CommandKind;
+use crate::runtime::stop_lane::LaneKind;
 use crate::runtime::watchdog::Liveness;
 
 /// Liveness of the control loop, and the version.
@@ -161,29 +162,42 @@ pub async fn ik(
 
 async fn simple(s: &AppState, kind: CommandKind) -> Result<Json<CommandAccepted>, ApiError> {
     let mode = commands::simple(s, kind).await?;
-    Ok(Json(CommandAccepted { mode }))
+    Ok(Json(CommandAccepted {
+        mode,
+        applied_time_s: None,
+    }))
 }
 
-/// Protective stop: holds the measured position, latched until reset.
+async fn stop_now(s: &AppState, kind: LaneKind) -> Result<Json<CommandAccepted>, ApiError> {
+    let a = commands::stop_now(s, kind).await?;
+    Ok(Json(CommandAccepted {
+        mode: a.mode,
+        applied_time_s: Some(a.time_s),
+    }))
+}
+
+/// Protective stop: holds the measured position, latched until reset. It takes the loop's stop
+/// lane, never the command queue, and answers once the loop has applied it.
 #[utoipa::path(post, path = "/api/stop", tag = "commands",
     responses(
-        (status = 200, description = "Mode after the stop", body = CommandAccepted),
+        (status = 200, description = "Mode after the stop and applied_time_s, when the loop applied it", body = CommandAccepted),
         (status = 409, description = "The server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
-        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop did not apply it within 1 s (`stopped`; it stays latched for the loop)", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn stop(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
-    simple(&s, CommandKind::Stop).await
+    stop_now(&s, LaneKind::Stop).await
 }
 
-/// Emergency stop: valves to the configured safe state, latched until reset.
+/// Emergency stop: valves to the configured safe state, latched until reset. It takes the
+/// loop's stop lane, never the command queue, and answers once the loop has applied it.
 #[utoipa::path(post, path = "/api/estop", tag = "commands",
     responses(
-        (status = 200, description = "Mode after the e-stop", body = CommandAccepted),
+        (status = 200, description = "Mode after the e-stop and applied_time_s, when the loop applied it", body = CommandAccepted),
         (status = 409, description = "The server replays a recording (`replay`)", body = pneumarm::protocol::ErrorBody),
-        (status = 503, description = "The loop's command queue is full (`busy`) or the loop is not running (`stopped`)", body = pneumarm::protocol::ErrorBody),
+        (status = 503, description = "The loop did not apply it within 1 s (`stopped`; it stays latched for the loop)", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn estop(State(s): State<AppState>) -> Result<Json<CommandAccepted>, ApiError> {
-    simple(&s, CommandKind::Estop).await
+    stop_now(&s, LaneKind::Estop).await
 }
 
 /// Clears a latched stop, e-stop or fault; holds where the arm is, never starts motion.

@@ -28,6 +28,7 @@ use super::AppState;
 use super::commands;
 use super::error::ApiError;
 use super::limits::{RateLimit, WS_MESSAGE_LIMIT_BYTES};
+use crate::runtime::stop_lane::LaneKind;
 use crate::runtime::{CommandKind, Event};
 
 /// Default state rate, Hz.
@@ -273,6 +274,7 @@ async fn answer(
             id,
             goal_m: None,
             clamped: None,
+            applied_time_s: None,
         },
         Err(e) => e.to_ws(id),
     };
@@ -332,16 +334,32 @@ async fn answer(
                 (r, id) => (Some(goal_ack(id, r)), None),
             }
         }
-        ClientMsg::Stop { id } | ClientMsg::Estop { id } | ClientMsg::Reset { id } => {
+        ClientMsg::Stop { id } | ClientMsg::Estop { id } => {
             if let Some(e) = needs_auth(id) {
                 return (Some(e), None);
             }
             let kind = match msg {
-                ClientMsg::Stop { .. } => CommandKind::Stop,
-                ClientMsg::Estop { .. } => CommandKind::Estop,
-                _ => CommandKind::Reset,
+                ClientMsg::Stop { .. } => LaneKind::Stop,
+                _ => LaneKind::Estop,
             };
-            let r = commands::simple(state, kind).await.map(|_| ());
+            let reply = match commands::stop_now(state, kind).await {
+                Ok(a) => ServerMsg::Ack {
+                    id,
+                    goal_m: None,
+                    clamped: None,
+                    applied_time_s: Some(a.time_s),
+                },
+                Err(e) => e.to_ws(id),
+            };
+            (Some(reply), None)
+        }
+        ClientMsg::Reset { id } => {
+            if let Some(e) = needs_auth(id) {
+                return (Some(e), None);
+            }
+            let r = commands::simple(state, CommandKind::Reset)
+                .await
+                .map(|_| ());
             (Some(ack(id, r)), None)
         }
         ClientMsg::SetController { kind, id } => {
@@ -363,6 +381,7 @@ fn goal_ack(id: Option<u64>, r: Result<([f64; 2], bool), ApiError>) -> ServerMsg
             id,
             goal_m: Some(goal_m),
             clamped: Some(clamped),
+            applied_time_s: None,
         },
         Err(e) => e.to_ws(id),
     }

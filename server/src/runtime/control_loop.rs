@@ -28,6 +28,7 @@ use super::history::{HistoryWriter, Sample, SharedRing};
 use super::publish::{FaultCell, Outbox, Outgoing, RecordTap, StateCell, StateWriter};
 use super::reference::ReferenceSource;
 use super::stats::PeriodStats;
+use super::stop_lane::{Application, StopLane};
 use super::supervisor::{Refusal, Request, Supervisor};
 use super::{Command, CommandKind, Event, Reply, STATS_WINDOW_S, StartError, zeros};
 use crate::plant::Plant;
@@ -61,6 +62,8 @@ pub(crate) struct LoopIo {
     pub alarms: Arc<super::watchdog::Alarms>,
     /// Every cycle's snapshot, while a recording runs.
     pub record: Arc<RecordTap>,
+    /// Stop and e-stop, checked first every cycle.
+    pub lane: Arc<StopLane>,
 }
 
 /// The loop's state: plant, supervisor, reference, controllers and the outgoing channels.
@@ -98,6 +101,11 @@ pub struct ControlLoop {
     record: Arc<RecordTap>,
     seq: u64,
     replies: ArrayVec<(oneshot::Sender<Reply>, Reply), COMMANDS_PER_CYCLE>,
+    lane: Arc<StopLane>,
+    /// The newest stop-lane request applied.
+    lane_upto: u64,
+    /// This cycle's stop-lane application, answered after publishing.
+    lane_applied: Option<Application>,
 }
 
 impl ControlLoop {
@@ -144,6 +152,12 @@ impl ControlLoop {
             record: io.record,
             seq: 0,
             replies: ArrayVec::new(),
+            lane: {
+                io.lane.attach();
+                io.lane
+            },
+            lane_upto: 0,
+            lane_applied: None,
         })
     }
 
@@ -191,6 +205,7 @@ impl ControlLoop {
             self.started = true;
             self.hold_measured();
         }
+        self.take_lane(now_s);
         let health = self.plant.health();
         if !health.is_ok() && self.sup.mode() != Mode::Fault {
             for f in &health.faults {
@@ -217,6 +232,9 @@ impl ControlLoop {
         self.actuate(now_s, dt_s);
         self.publish(now_s);
         // Answer after publishing, so a requester that got its answer sees the new state.
+        if let Some(app) = self.lane_applied.take() {
+            self.outbox.push(Outgoing::Applied(self.lane.clone(), app));
+        }
         for (tx, r) in self.replies.drain(..) {
             self.outbox.push(Outgoing::Reply(tx, r));
         }
@@ -250,9 +268,31 @@ impl ControlLoop {
         }
     }
 
-    fn handle(&mut self, c: Command, now_s: f64) {
+    /// The stop lane, before any queued command: what is latched is applied now, and every
+    /// request up to the newest number is answered with this cycle's time.
+    fn take_lane(&mut self, now_s: f64) {
+        let taken = self.lane.take();
+        // Stop and e-stop are never refused (the supervisor keeps the stronger latch).
+        if taken.stop {
+            let _ = self.decide(CommandKind::Stop, now_s);
+        }
+        if taken.estop {
+            let _ = self.decide(CommandKind::Estop, now_s);
+        }
+        if taken.upto > self.lane_upto {
+            self.lane_upto = taken.upto;
+            self.lane_applied = Some(Application {
+                upto: taken.upto,
+                time_s: now_s,
+                mode: self.sup.mode(),
+            });
+        }
+    }
+
+    /// Applies `kind` and announces a mode change; the mode after it.
+    fn decide(&mut self, kind: CommandKind, now_s: f64) -> Reply {
         let before = self.sup.mode();
-        let result = self.apply(c.kind, now_s);
+        let result = self.apply(kind, now_s);
         let after = self.sup.mode();
         if after != before {
             self.emit(
@@ -263,9 +303,18 @@ impl ControlLoop {
                 },
             );
         }
+        result.map(|()| after)
+    }
+
+    fn handle(&mut self, c: Command, now_s: f64) {
+        let result = if c.kind == CommandKind::Reset && c.sent_after < self.lane_upto {
+            Err(Refusal::Superseded)
+        } else {
+            self.decide(c.kind, now_s)
+        };
         if let Some(reply) = c.reply {
             // At most COMMANDS_PER_CYCLE commands are handled per cycle, so this always fits.
-            let _ = self.replies.try_push((reply, result.map(|()| after)));
+            let _ = self.replies.try_push((reply, result));
         }
     }
 

@@ -19,6 +19,7 @@ pub mod qos;
 pub mod reference;
 pub mod spin;
 pub mod stats;
+pub mod stop_lane;
 pub mod supervisor;
 pub mod watchdog;
 
@@ -29,6 +30,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use publish::{Delivery, FaultCell, Outbox, RecordTap, Relay, StateCell};
+use stop_lane::{Applied, LaneKind, StopLane};
 
 use pneumarm::config::ArmConfig;
 
@@ -124,6 +126,9 @@ pub struct Command {
     pub kind: CommandKind,
     /// Where the loop answers (a oneshot send never blocks).
     pub reply: Option<oneshot::Sender<Reply>>,
+    /// The stop lane's newest request number when it was sent ([`StopLane::requested`]): a
+    /// reset sent before a stop or e-stop that the loop has applied is refused, never clears it.
+    pub sent_after: u64,
 }
 
 /// A published event.
@@ -349,6 +354,7 @@ pub struct RuntimeHandle {
     faults: FaultCell,
     alarms: Arc<Alarms>,
     record: Arc<RecordTap>,
+    lane: Arc<StopLane>,
 }
 
 impl RuntimeHandle {
@@ -380,6 +386,7 @@ impl RuntimeHandle {
             faults,
             alarms: Arc::new(Alarms::default()),
             record: Arc::new(RecordTap::new(1)),
+            lane: Arc::new(StopLane::default()),
         };
         (handle, feed)
     }
@@ -395,6 +402,7 @@ impl RuntimeHandle {
         match self.cmd_tx.try_send(Command {
             kind: CommandKind::Announce(kind),
             reply: None,
+            sent_after: self.lane.requested(),
         }) {
             Ok(()) => true,
             Err(e) => {
@@ -411,12 +419,25 @@ impl RuntimeHandle {
             .try_send(Command {
                 kind,
                 reply: Some(tx),
+                sent_after: self.lane.requested(),
             })
             .map_err(|e| match e {
                 TrySendError::Full(_) => SendError::Busy,
                 TrySendError::Disconnected(_) => SendError::Stopped,
             })?;
         Ok(rx)
+    }
+
+    /// A stop or e-stop through the stop lane: never queued behind other commands, never
+    /// refused as busy; answers when the loop has applied it (at most
+    /// [`stop_lane::APPLY_WAIT`] later, else [`SendError::Stopped`]).
+    pub async fn stop_now(&self, kind: LaneKind) -> Result<Applied, SendError> {
+        self.lane.request(kind).await.ok_or(SendError::Stopped)
+    }
+
+    /// Stop and e-stop requests made through the stop lane so far.
+    pub fn stop_requests(&self) -> u64 {
+        self.lane.requested()
     }
 
     /// Sends `kind` and waits for the loop's answer.
@@ -581,6 +602,7 @@ impl Runtime {
         let record = Arc::new(RecordTap::new(
             (cfg.control.rate_hz * RECORD_QUEUE_S).ceil() as usize,
         ));
+        let lane = Arc::new(StopLane::default());
         let io = control_loop::LoopIo {
             cmd_rx,
             state: state.clone(),
@@ -589,6 +611,7 @@ impl Runtime {
             faults: faults.clone(),
             alarms: alarms.clone(),
             record: record.clone(),
+            lane: lane.clone(),
         };
         let core = ControlLoop::new(cfg, plant, io, parts)?;
         Ok((
@@ -601,6 +624,7 @@ impl Runtime {
                 faults,
                 alarms,
                 record,
+                lane,
             },
         ))
     }

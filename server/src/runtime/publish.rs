@@ -26,6 +26,7 @@ use crossbeam_queue::ArrayQueue;
 use pneumarm::protocol::{EventKind, Fault, Mode};
 use tokio::sync::{broadcast, oneshot};
 
+use super::stop_lane::{Application, StopLane};
 use super::{Event, Reply, Snapshot};
 
 /// Items the relay queue holds; the loop pushes at most a few per cycle, so the relay must fall
@@ -166,6 +167,8 @@ pub enum Outgoing {
     Event(Event),
     /// A command's answer.
     Reply(oneshot::Sender<Reply>, Reply),
+    /// The stop lane's requests up to a number were applied.
+    Applied(Arc<StopLane>, Application),
 }
 
 /// Delivers outgoing items: what the relay thread does (and the loop itself when built without
@@ -192,6 +195,7 @@ impl Delivery {
             Outgoing::Reply(tx, r) => {
                 let _ = tx.send(r);
             }
+            Outgoing::Applied(lane, app) => lane.publish(app),
         }
     }
 }

@@ -30,6 +30,9 @@ pub enum Refusal {
     /// A stop, e-stop or fault is latched; `reset` first.
     #[error("{0:?} is latched: reset first")]
     Latched(Mode),
+    /// A reset sent before a stop or e-stop that is applied now: it does not clear it.
+    #[error("a stop or e-stop arrived after this reset was sent; it stays latched (reset again)")]
+    Superseded,
     /// The goal does not fit the arm (wrong joint count).
     #[error("goal does not fit the arm")]
     BadGoal,

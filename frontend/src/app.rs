@@ -84,6 +84,9 @@ impl ConsoleApp {
     }
 
     /// Socket events, link timers and HTTP answers.
+    ///
+    /// One piece: every source the console polls once a frame (the socket, the link's timers, each
+    /// kind of HTTP answer), in the order their effects must apply.
     fn pump(&mut self, ctx: &egui::Context, now_s: f64) {
         if let Some(socket) = &self.socket {
             for ev in socket.drain() {
@@ -287,6 +290,9 @@ impl ConsoleApp {
         }
     }
 
+    /// The bar above the arm view: the mode, e-stop, stop and reset, the controller, the loop's
+    /// figures and the status. One piece: one horizontal layout whose widgets share the console
+    /// and the HTTP client, in the order they appear.
     fn top_bar(&mut self, ui: &mut egui::Ui, now_s: f64) {
         let ctx = ui.ctx().clone();
         ui.horizontal(|ui| {

@@ -91,6 +91,10 @@ fn region(painter: &egui::Painter, t: &ArmTransform, rings: &[Vec<[f64; 2]>]) {
 }
 
 /// Draws the arm view into `rect`.
+///
+/// One piece: the view's layers painted back to front (floor and scale bar, workspace, reference
+/// ghost, preview, arm, goal, the stale mark) under one transform; the order of the code is the
+/// order of the picture, and each layer is a few lines.
 pub fn arm_view(painter: &egui::Painter, rect: Rect, console: &Console, now_s: f64) -> Drawn {
     // No fill of its own: the frame is cleared to [`BACKGROUND`] (one full-screen pass less for
     // a software renderer).

@@ -116,6 +116,9 @@ impl Console {
     }
 
     /// Handles one decoded server message.
+    ///
+    /// One piece: one short arm per server message; the match is the protocol's list of what the
+    /// console reacts to, read in one place.
     pub fn handle(&mut self, msg: ServerMsg, now_s: f64) {
         match msg {
             ServerMsg::Hello {
@@ -530,6 +533,8 @@ mod tests {
         assert!(c.arm_points_m().is_none());
     }
 
+    /// One piece: one console through a run of refusals (unreachable goals, a latched e-stop), each
+    /// checked on the notice it leaves.
     #[test]
     fn a_refusal_names_the_command_and_the_reason() {
         let mut c = open_console();

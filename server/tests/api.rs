@@ -117,6 +117,8 @@ async fn an_unreachable_goal_gets_422_with_the_closest_point() {
     assert_eq!(call(&s, "GET", "/api/state", None).await.1["mode"], "idle");
 }
 
+/// One piece: a table of bad bodies sent in turn to one server, then the check that it still
+/// answers.
 #[tokio::test]
 async fn bad_bodies_get_4xx_in_the_error_shape_and_the_server_keeps_running() {
     let s = server(None);

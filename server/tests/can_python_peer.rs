@@ -51,6 +51,8 @@ fn json_f64(line: &str, key: &str) -> Option<f64> {
     line[i..].split([',', '}']).next()?.trim().parse().ok()
 }
 
+/// One piece: one session with the Python nodes (set-points clamped and followed, a lost
+/// heartbeat, the peer's summary of the bus); the steps share the bus and the processes.
 #[test]
 fn python_can_cantools_nodes_against_the_master() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());

@@ -40,6 +40,8 @@ fn wait_for(secs: f64, mut ok: impl FnMut() -> bool) -> bool {
     false
 }
 
+/// One piece: one scenario on one bus: the goal is reached, then the killed heartbeat latches the
+/// fault, each step on the state the one before left.
 #[test]
 fn a_joint_goal_is_reached_over_can_and_a_dead_heartbeat_latches_fault() {
     let (a, b) = (free_port(), free_port());

@@ -173,6 +173,9 @@ struct Hold {
 
 /// Builds the loop on `plant`, rests, sends the goal `g`, waits for `goal_reached` and measures
 /// the hold. `between` runs after every cycle (the rest of a bus period on the node side).
+///
+/// One piece: rest, goal, wait for `goal_reached`, measure, in order on one loop and one fake
+/// clock.
 fn hold_at(
     cfg: &ArmConfig,
     model: &NominalModel,

@@ -71,6 +71,8 @@ fn run_cycles(addr: SocketAddr, n: u64) {
     assert!(ok, "the loop did not run {n} cycles: {st}");
 }
 
+/// One piece: one scripted run against one server (start a recording, move, stop, read the file
+/// back), each step on the state the one before left.
 #[test]
 fn a_scripted_run_is_recorded_whole_and_reads_back_valid() {
     let dir = fresh_dir("scripted");

@@ -137,6 +137,9 @@ fn json_bytes(v: &impl serde::Serialize) -> Vec<u8> {
     serde_json::to_vec(v).unwrap_or_default()
 }
 
+/// One `/foxglove` client: server info and channel advertisements, then the subscribed channels at
+/// the configured rate. One piece: one `select!` over the socket, the loop's events and the ticker,
+/// whose arms share the subscriptions.
 async fn client(socket: WebSocket, state: AppState) {
     let (mut tx, mut rx) = socket.split();
     // Subscribe before the first message so nothing after it is missed.

@@ -174,6 +174,8 @@ pub async fn gates(State(state): State<AppState>, req: Request, next: Next) -> R
     }
 }
 
+/// The gates in order on one request, each returning early with its refusal. One piece: the order
+/// is the policy (docs/api.md lists it), and it reads top to bottom.
 async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
     let conn = req.extensions().get::<ConnInfo>().cloned();
     let (parts, body) = req.into_parts();

@@ -298,6 +298,9 @@ impl HttpBody for Tracked {
 /// Serves `router` on `listener` until `shutdown` resolves, then drains: idle connections close
 /// at once, requests in progress get `opts.drain_deadline` to finish. Returns the connections
 /// still open at the deadline (0 when all finished).
+///
+/// One piece: the accept loop and the drain share the connection set and the drain signal; apart
+/// they would pass both back and forth.
 pub async fn serve<L>(
     mut listener: L,
     router: Router,

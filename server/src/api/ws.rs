@@ -144,6 +144,9 @@ fn period(rate_hz: f64) -> tokio::time::Interval {
     i
 }
 
+/// One `/ws` client: hello, then states at its rate, events and replies until it closes or the
+/// server shuts down. One piece: one `select!` over those sources, whose arms share the socket and
+/// the client's rate.
 async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
     let (mut tx, mut rx) = socket.split();
     // Subscribe before hello so no event after hello is missed.
@@ -263,6 +266,9 @@ async fn on_text(
 }
 
 /// What a well-formed message gets: a reply (if any) and a new state rate (if subscribed).
+///
+/// One piece: one arm per client message, each a few lines; the match is the protocol's list of
+/// what a client may send.
 async fn answer(
     state: &AppState,
     authorized: bool,

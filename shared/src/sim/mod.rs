@@ -177,35 +177,10 @@ impl Simulator {
             (false, _) => (1.0, 1.0, 0.0),
         };
         let truth = cfg.sim.truth;
-        let mut bodies = model.bodies();
-        for (k, m) in bodies.mass_kg.iter_mut().enumerate() {
-            *m *= mass_scale * draw.mass_scale[k];
-        }
-        for (k, i) in bodies.inertia_kg_m2.iter_mut().enumerate() {
-            *i *= mass_scale * draw.mass_scale[k];
-        }
-        // The payload sits on the last segment: it takes that segment's draw.
-        bodies.payload_kg *= mass_scale * draw.mass_scale[n - 1];
+        let bodies = drawn_bodies(&model, mass_scale, &draw);
         let play = truth.hysteresis == HysteresisModel::Play;
         let base_offset = model.joint().muscle().hysteresis_pa();
-        let hyst_pa: JointVec = (0..n)
-            .map(|i| {
-                if play {
-                    hyst_scale * draw.hysteresis_scale[i] * base_offset
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        let maxwell_scale: JointVec = (0..n)
-            .map(|i| {
-                if play {
-                    0.0
-                } else {
-                    hyst_scale * draw.hysteresis_scale[i]
-                }
-            })
-            .collect();
+        let (hyst_pa, maxwell_scale) = hysteresis_scales(play, hyst_scale, &draw, base_offset, n);
         let pneumatics = Pneumatics::new(
             &cfg.sim,
             opts.valves,
@@ -570,6 +545,53 @@ impl Simulator {
         self.meas.qd_rad_s = qd_meas;
         self.meas.pressure_pa = p_meas;
     }
+}
+
+/// The plant's bodies: the nominal ones of `model` with every segment's mass and inertia times
+/// the mismatch's `mass_scale` and the segment's draw.
+fn drawn_bodies(model: &NominalModel, mass_scale: f64, draw: &PlantDraw) -> Bodies {
+    let n = model.n();
+    let mut bodies = model.bodies();
+    for (k, m) in bodies.mass_kg.iter_mut().enumerate() {
+        *m *= mass_scale * draw.mass_scale[k];
+    }
+    for (k, i) in bodies.inertia_kg_m2.iter_mut().enumerate() {
+        *i *= mass_scale * draw.mass_scale[k];
+    }
+    // The payload sits on the last segment: it takes that segment's draw.
+    bodies.payload_kg *= mass_scale * draw.mass_scale[n - 1];
+    bodies
+}
+
+/// For `n` joints, the play operator's offset (Pa) and the Maxwell-slip model's scale: the model
+/// `[sim.truth] hysteresis` picks (`play` or not) gets the mismatch's `hyst_scale` times the
+/// joint's draw (the play offset also times the nominal `base_offset` Pa), the other none.
+fn hysteresis_scales(
+    play: bool,
+    hyst_scale: f64,
+    draw: &PlantDraw,
+    base_offset: f64,
+    n: usize,
+) -> (JointVec, JointVec) {
+    let hyst_pa: JointVec = (0..n)
+        .map(|i| {
+            if play {
+                hyst_scale * draw.hysteresis_scale[i] * base_offset
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let maxwell_scale: JointVec = (0..n)
+        .map(|i| {
+            if play {
+                0.0
+            } else {
+                hyst_scale * draw.hysteresis_scale[i]
+            }
+        })
+        .collect();
+    (hyst_pa, maxwell_scale)
 }
 
 fn axpy(x: &[f64], y: &[f64], s: f64) -> JointVec {

@@ -451,6 +451,9 @@ pub fn process_cpu_s() -> Option<f64> {
 }
 
 /// Runs the hidden `pneumarm bench load-clients` (the child side).
+///
+/// One piece: the child's whole life in order: check the arguments, start the clients, follow the
+/// parent's words until `stop` or the timeout, print one report.
 pub fn run(args: &LoadClientsArgs) -> Result<(), CliError> {
     if !is_loopback(&args.url) || !args.foxglove_url.as_deref().is_none_or(is_loopback) {
         return Err(CliError::usage(

@@ -143,116 +143,9 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), CliError> {
         .build()
         .context("client runtime")?;
     let url = format!("ws://{addr}/ws");
-    // Watchers that come and go.
-    for k in 0..4u64 {
-        let (url, tally, running) = (url.clone(), tally.clone(), running.clone());
-        clients_rt.spawn(async move {
-            tokio::time::sleep(Duration::from_millis(50 * k)).await;
-            while running.load(Ordering::Relaxed) {
-                match tokio_tungstenite::connect_async(url.as_str()).await {
-                    Ok((mut ws, _)) => {
-                        let mut states = 0;
-                        while states < 5 {
-                            match ws.next().await {
-                                Some(Ok(Message::Text(_))) => states += 1,
-                                Some(Ok(_)) => {}
-                                _ => break,
-                            }
-                        }
-                        let _ = ws.close(None).await;
-                        tally.add("ws watcher visit".into());
-                    }
-                    Err(_) => tally.add("ws watcher connect failed (error)".into()),
-                }
-                tokio::time::sleep(Duration::from_millis(200)).await;
-            }
-        });
-    }
-    // One teleop stream at 20 Hz on a small circle, reconnecting if dropped.
-    {
-        let (url, tally, running) = (url.clone(), tally.clone(), running.clone());
-        clients_rt.spawn(async move {
-            let t0 = Instant::now();
-            while running.load(Ordering::Relaxed) {
-                let Ok((ws, _)) = tokio_tungstenite::connect_async(url.as_str()).await else {
-                    tally.add("ws teleop connect failed (error)".into());
-                    tokio::time::sleep(Duration::from_millis(200)).await;
-                    continue;
-                };
-                let (mut tx, mut rx) = ws.split();
-                let reader_tally = tally.clone();
-                let reader = tokio::spawn(async move {
-                    while let Some(Ok(m)) = rx.next().await {
-                        if let Message::Text(t) = m
-                            && let Ok(v) = serde_json::from_str::<serde_json::Value>(t.as_str())
-                            && v["type"] == "error"
-                        {
-                            let code = v["code"].as_str().unwrap_or("?").to_owned();
-                            let tag = if expected(409, &code) { "" } else { " (error)" };
-                            reader_tally.add(format!("ws teleop error {code}{tag}"));
-                        }
-                    }
-                });
-                let mut tick = tokio::time::interval(Duration::from_millis(50));
-                while running.load(Ordering::Relaxed) {
-                    tick.tick().await;
-                    let a = t0.elapsed().as_secs_f64() * 0.5;
-                    let msg = serde_json::json!({
-                        "type": "teleop_goal",
-                        "x_m": 0.1 + 0.03 * a.cos(),
-                        "y_m": 0.5 + 0.03 * a.sin(),
-                    });
-                    if tx
-                        .send(Message::Text(msg.to_string().into()))
-                        .await
-                        .is_err()
-                    {
-                        tally.add("ws teleop dropped (error)".into());
-                        break;
-                    }
-                    tally.add("ws teleop_goal sent".into());
-                }
-                reader.abort();
-            }
-        });
-    }
-    // REST goals, and e-stop/reset cycles, on threads of their own.
-    let mut threads = Vec::new();
-    for (name, period, steps) in [
-        (
-            "soak-goals",
-            Duration::from_millis(700),
-            vec![("POST", "/api/goal", r#"{"x_m":0.12,"y_m":0.48}"#, "goal")],
-        ),
-        (
-            "soak-estop",
-            Duration::from_millis(1500),
-            vec![
-                ("POST", "/api/estop", "", "estop"),
-                ("POST", "/api/reset", "", "reset"),
-            ],
-        ),
-    ] {
-        let (tally, running) = (tally.clone(), running.clone());
-        let t = std::thread::Builder::new()
-            .name(name.into())
-            .spawn(move || {
-                while running.load(Ordering::Relaxed) {
-                    for (method, path, body, what) in &steps {
-                        let (status, code) = rest(addr, method, path, body);
-                        let tag = if expected(status, &code) {
-                            ""
-                        } else {
-                            " (error)"
-                        };
-                        tally.add(format!("{what} {status} {code}").trim_end().to_owned() + tag);
-                        std::thread::sleep(period / steps.len() as u32);
-                    }
-                }
-            })
-            .context("starting a client thread")?;
-        threads.push(t);
-    }
+    spawn_watchers(&clients_rt, &url, &tally, &running);
+    spawn_teleop(&clients_rt, &url, &tally, &running);
+    let threads = spawn_rest_clients(addr, &tally, &running)?;
 
     std::thread::sleep(warm_up);
     let rss0 = rss_kib();
@@ -293,6 +186,147 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), CliError> {
         stats1.overruns.saturating_sub(stats0.overruns),
         t0.elapsed().as_secs_f64()
     );
+    print_answers(&tally);
+    Ok(())
+}
+
+/// Four `/ws` watchers that come and go: each connects, reads five states, closes and comes
+/// back 200 ms later.
+fn spawn_watchers(
+    rt: &tokio::runtime::Runtime,
+    url: &str,
+    tally: &Arc<Tally>,
+    running: &Arc<AtomicBool>,
+) {
+    for k in 0..4u64 {
+        let (url, tally, running) = (url.to_owned(), tally.clone(), running.clone());
+        rt.spawn(async move {
+            tokio::time::sleep(Duration::from_millis(50 * k)).await;
+            while running.load(Ordering::Relaxed) {
+                match tokio_tungstenite::connect_async(url.as_str()).await {
+                    Ok((mut ws, _)) => {
+                        let mut states = 0;
+                        while states < 5 {
+                            match ws.next().await {
+                                Some(Ok(Message::Text(_))) => states += 1,
+                                Some(Ok(_)) => {}
+                                _ => break,
+                            }
+                        }
+                        let _ = ws.close(None).await;
+                        tally.add("ws watcher visit".into());
+                    }
+                    Err(_) => tally.add("ws watcher connect failed (error)".into()),
+                }
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+        });
+    }
+}
+
+/// One teleop stream at 20 Hz on a small circle, reconnecting if dropped; the errors it is
+/// sent back are tallied.
+fn spawn_teleop(
+    rt: &tokio::runtime::Runtime,
+    url: &str,
+    tally: &Arc<Tally>,
+    running: &Arc<AtomicBool>,
+) {
+    let (url, tally, running) = (url.to_owned(), tally.clone(), running.clone());
+    rt.spawn(async move {
+        let t0 = Instant::now();
+        while running.load(Ordering::Relaxed) {
+            let Ok((ws, _)) = tokio_tungstenite::connect_async(url.as_str()).await else {
+                tally.add("ws teleop connect failed (error)".into());
+                tokio::time::sleep(Duration::from_millis(200)).await;
+                continue;
+            };
+            let (mut tx, mut rx) = ws.split();
+            let reader_tally = tally.clone();
+            let reader = tokio::spawn(async move {
+                while let Some(Ok(m)) = rx.next().await {
+                    if let Message::Text(t) = m
+                        && let Ok(v) = serde_json::from_str::<serde_json::Value>(t.as_str())
+                        && v["type"] == "error"
+                    {
+                        let code = v["code"].as_str().unwrap_or("?").to_owned();
+                        let tag = if expected(409, &code) { "" } else { " (error)" };
+                        reader_tally.add(format!("ws teleop error {code}{tag}"));
+                    }
+                }
+            });
+            let mut tick = tokio::time::interval(Duration::from_millis(50));
+            while running.load(Ordering::Relaxed) {
+                tick.tick().await;
+                let a = t0.elapsed().as_secs_f64() * 0.5;
+                let msg = serde_json::json!({
+                    "type": "teleop_goal",
+                    "x_m": 0.1 + 0.03 * a.cos(),
+                    "y_m": 0.5 + 0.03 * a.sin(),
+                });
+                if tx
+                    .send(Message::Text(msg.to_string().into()))
+                    .await
+                    .is_err()
+                {
+                    tally.add("ws teleop dropped (error)".into());
+                    break;
+                }
+                tally.add("ws teleop_goal sent".into());
+            }
+            reader.abort();
+        }
+    });
+}
+
+/// REST goals, and e-stop/reset cycles, on threads of their own.
+fn spawn_rest_clients(
+    addr: SocketAddr,
+    tally: &Arc<Tally>,
+    running: &Arc<AtomicBool>,
+) -> anyhow::Result<Vec<std::thread::JoinHandle<()>>> {
+    let mut threads = Vec::new();
+    for (name, period, steps) in [
+        (
+            "soak-goals",
+            Duration::from_millis(700),
+            vec![("POST", "/api/goal", r#"{"x_m":0.12,"y_m":0.48}"#, "goal")],
+        ),
+        (
+            "soak-estop",
+            Duration::from_millis(1500),
+            vec![
+                ("POST", "/api/estop", "", "estop"),
+                ("POST", "/api/reset", "", "reset"),
+            ],
+        ),
+    ] {
+        let (tally, running) = (tally.clone(), running.clone());
+        let t = std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || {
+                while running.load(Ordering::Relaxed) {
+                    for (method, path, body, what) in &steps {
+                        let (status, code) = rest(addr, method, path, body);
+                        let tag = if expected(status, &code) {
+                            ""
+                        } else {
+                            " (error)"
+                        };
+                        tally.add(format!("{what} {status} {code}").trim_end().to_owned() + tag);
+                        std::thread::sleep(period / steps.len() as u32);
+                    }
+                }
+            })
+            .context("starting a client thread")?;
+        threads.push(t);
+    }
+    Ok(threads)
+}
+
+/// Prints every kind of answer with its count, and how many were errors other than the
+/// expected refusals.
+fn print_answers(tally: &Tally) {
     let answers = tally.0.lock().map(|m| m.clone()).unwrap_or_default();
     let errors: u64 = answers
         .iter()
@@ -307,5 +341,4 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), CliError> {
         "errors (other than the expected refusals): {errors}; {}",
         machine_load()
     );
-    Ok(())
 }

@@ -135,6 +135,9 @@ pub fn name(kind: ControllerKind) -> &'static str {
 }
 
 /// Runs `pneumarm step-test`.
+///
+/// One piece: the command's body in the order it prints: every step of the suite per controller
+/// (rows, CSV, summary), then the batch over drawn plants, then the JSON.
 pub fn run(args: &StepTestArgs) -> Result<(), CliError> {
     let cfg = crate::cli::config::load(args.config.as_deref())?;
     let suite = load_suite(args.suite.as_deref(), cfg.n())?;

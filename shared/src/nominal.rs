@@ -29,6 +29,20 @@ pub enum ModelError {
 
 pub use crate::limits::LimitPairs;
 
+/// One joint's working point at a reference, as the feed-forward controllers linearise about
+/// it ([`NominalModel::holding_points`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HoldingPoint {
+    /// The gravity torque the joint must hold there, τ_req,i(q), N·m.
+    pub torque_nm: f64,
+    /// How that torque grows as the joint turns, ∂τ_req,i/∂q_i, N·m/rad.
+    pub gravity_stiffness_nm_per_rad: f64,
+    /// The feed-forward pair that holds `torque_nm` at q_i
+    /// ([`NominalModel::pressures_for_torque`]), or the bias pair
+    /// ([`NominalModel::bias_pair_pa`]) where none does, Pa.
+    pub ff_pa: [f64; 2],
+}
+
 /// The arm's nominal model.
 #[derive(Debug, Clone)]
 pub struct NominalModel {
@@ -119,6 +133,33 @@ impl NominalModel {
         self.limits
             .pressures_for_torque(joint, theta_rad, torque_nm)
             .ok()
+    }
+
+    /// Half the working pressure in each muscle, Pa: the pair a controller falls back to where no
+    /// feed-forward pair holds the load.
+    pub fn bias_pair_pa(&self) -> [f64; 2] {
+        let bias = 0.5 * self.p_max_pa();
+        [bias, bias]
+    }
+
+    /// Per joint, the working point at q: the gravity load, its growth with the joint's angle and
+    /// the feed-forward pair that holds it (the bias pair where none does). The paper's and the
+    /// proposed controller both schedule about it.
+    pub fn holding_points(
+        &self,
+        q_rad: &[f64],
+    ) -> arrayvec::ArrayVec<HoldingPoint, { crate::MAX_JOINTS }> {
+        let tau = self.gravity_torque_nm(q_rad);
+        let gravity_k = self.gravity_stiffness_nm_per_rad(q_rad);
+        (0..self.n())
+            .map(|i| HoldingPoint {
+                torque_nm: tau[i],
+                gravity_stiffness_nm_per_rad: gravity_k[i],
+                ff_pa: self
+                    .pressures_for_torque(i, q_rad[i], tau[i])
+                    .unwrap_or(self.bias_pair_pa()),
+            })
+            .collect()
     }
 
     /// Each muscle's floor at θ, `[P_1, P_2]` in Pa: the least pressure that keeps it taut at the

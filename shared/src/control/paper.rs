@@ -122,20 +122,16 @@ impl PaperController {
         if self.cached_ref.as_slice() == q_ref {
             return;
         }
-        let bias = 0.5 * self.model.p_max_pa();
-        let tau = self.model.gravity_torque_nm(q_ref);
-        let gravity_k = self.model.gravity_stiffness_nm_per_rad(q_ref);
         self.points.clear();
-        for i in 0..self.model.n() {
-            let ff_pa = self
-                .model
-                .pressures_for_torque(i, q_ref[i], tau[i])
-                .unwrap_or([bias, bias]);
-            let slope_pa_per_rad = self
-                .model
-                .slopes_pa_per_rad(i, q_ref[i], ff_pa, gravity_k[i]);
+        for (i, hp) in self.model.holding_points(q_ref).iter().enumerate() {
+            let slope_pa_per_rad = self.model.slopes_pa_per_rad(
+                i,
+                q_ref[i],
+                hp.ff_pa,
+                hp.gravity_stiffness_nm_per_rad,
+            );
             self.points.push(WorkingPoint {
-                ff_pa,
+                ff_pa: hp.ff_pa,
                 slope_pa_per_rad,
             });
         }

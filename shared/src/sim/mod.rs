@@ -275,14 +275,10 @@ impl Simulator {
         }
         self.q = q_rad.iter().copied().collect();
         self.qd = std::iter::repeat_n(0.0, n).collect();
-        let tau = self.model.gravity_torque_nm(q_rad);
+        let holding = self.model.holding_points(q_rad);
         let mut cmd = PressureCommand::default();
         for i in 0..n {
-            let half = 0.5 * self.model.p_max_pa();
-            let pair = self
-                .model
-                .pressures_for_torque(i, q_rad[i], tau[i])
-                .unwrap_or([half, half]);
+            let pair = holding[i].ff_pa;
             let lengths = self.model.joint().muscle_lengths_m(q_rad[i]);
             for m in 0..2 {
                 self.pneumatics.reset(i, m, pair[m]);

@@ -116,7 +116,6 @@ impl ProposedController {
     pub fn new(model: NominalModel, cfg: &ControlConfig, valves: ValveTiming) -> Self {
         let valves = with_loop_latency(valves, cfg);
         let n = model.n();
-        let bias = 0.5 * model.p_max_pa();
         // The unloaded arm at q = 0: what a fixed-gain design would be tuned around.
         let zeros = vec![0.0; n];
         let gk0 = model.gravity_stiffness_nm_per_rad(&zeros);
@@ -124,7 +123,7 @@ impl ProposedController {
             .map(|i| {
                 let ff0 = model
                     .pressures_for_torque(i, 0.0, 0.0)
-                    .unwrap_or([bias, bias]);
+                    .unwrap_or(model.bias_pair_pa());
                 (
                     model.slopes_pa_per_rad(i, 0.0, ff0, gk0[i]),
                     model.net_stiffness_nm_per_rad(i, 0.0, ff0, gk0[i]),
@@ -233,28 +232,23 @@ impl ProposedController {
         if self.cached_ref.as_slice() == q_ref {
             return;
         }
-        let bias = 0.5 * self.model.p_max_pa();
-        let tau = self.model.gravity_torque_nm(q_ref);
-        let gravity_k = self.model.gravity_stiffness_nm_per_rad(q_ref);
         self.points.clear();
         let mut k = JointVec::new();
         let mut headroom = arrayvec::ArrayVec::<[f64; 2], { crate::MAX_JOINTS }>::new();
-        for i in 0..self.model.n() {
+        for (i, hp) in self.model.holding_points(q_ref).iter().enumerate() {
+            let (tau, gravity_k) = (hp.torque_nm, hp.gravity_stiffness_nm_per_rad);
             let (lo, hi) = self.model.torque_span_nm(i, q_ref[i]);
-            headroom.push([tau[i] - lo, hi - tau[i]]);
+            headroom.push([tau - lo, hi - tau]);
             let ff_pa = if self.features.feedforward {
-                self.model
-                    .pressures_for_torque(i, q_ref[i], tau[i])
-                    .unwrap_or([bias, bias])
+                hp.ff_pa
             } else {
-                [bias, bias]
+                self.model.bias_pair_pa()
             };
             let (slope_pa_per_rad, k_i) = if self.features.schedule {
                 (
+                    self.model.slopes_pa_per_rad(i, q_ref[i], ff_pa, gravity_k),
                     self.model
-                        .slopes_pa_per_rad(i, q_ref[i], ff_pa, gravity_k[i]),
-                    self.model
-                        .net_stiffness_nm_per_rad(i, q_ref[i], ff_pa, gravity_k[i]),
+                        .net_stiffness_nm_per_rad(i, q_ref[i], ff_pa, gravity_k),
                 )
             } else {
                 self.fixed[i]

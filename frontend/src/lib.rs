@@ -9,7 +9,8 @@
 //! [`status`] (the words shown for mode, link and banner) and [`page`] (URLs, and the page state
 //! exposed for tests).
 //! The eframe app (`app`) and its browser glue (`web`) build only for wasm32, so `cargo test` on
-//! the host needs no window system.
+//! the host needs no window system; `start`, the page's entry point, builds the app on the
+//! canvas (the app uses the glue, the glue does not know the app).
 
 pub mod command;
 pub mod history;
@@ -29,3 +30,40 @@ mod app;
 mod draw;
 #[cfg(target_arch = "wasm32")]
 mod web;
+
+/// Starts the console on the page's `#console` canvas.
+#[cfg(target_arch = "wasm32")]
+#[wasm_bindgen::prelude::wasm_bindgen(start)]
+pub fn start() -> Result<(), wasm_bindgen::JsValue> {
+    use wasm_bindgen::JsCast as _;
+    use wasm_bindgen::JsValue;
+
+    let document = web_sys::window()
+        .and_then(|w| w.document())
+        .ok_or_else(|| JsValue::from_str("no document"))?;
+    let canvas = document
+        .get_element_by_id("console")
+        .ok_or_else(|| JsValue::from_str("the page has no #console canvas"))?
+        .dyn_into::<web_sys::HtmlCanvasElement>()?;
+    let runner = eframe::WebRunner::new();
+    wasm_bindgen_futures::spawn_local(async move {
+        let started = runner
+            .start(
+                canvas,
+                eframe::WebOptions::default(),
+                Box::new(|cc| Ok(Box::new(app::ConsoleApp::new(&cc.egui_ctx)))),
+            )
+            .await;
+        let text = match started {
+            Ok(()) => None,
+            Err(e) => Some(format!("the console failed to start: {e:?}")),
+        };
+        if let Some(el) = document.get_element_by_id("loading") {
+            match text {
+                None => el.remove(),
+                Some(t) => el.set_text_content(Some(&t)),
+            }
+        }
+    });
+    Ok(())
+}

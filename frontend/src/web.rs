@@ -1,5 +1,6 @@
-//! Browser glue (wasm32 only): the entry point, the WebSocket, `fetch`, the clock and the page
-//! state element. Everything here only moves data; decisions live in the host-tested modules.
+//! Browser glue (wasm32 only): the WebSocket, `fetch`, the clock and the page state element.
+//! Everything here only moves data; decisions live in the host-tested modules. The app uses this
+//! glue, never the other way round: the entry point that builds the app is `start` in `lib.rs`.
 
 use std::cell::RefCell;
 use std::collections::VecDeque;
@@ -9,44 +10,7 @@ use eframe::egui;
 use wasm_bindgen::JsCast as _;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen_futures::JsFuture;
-use web_sys::{
-    CloseEvent, HtmlCanvasElement, MessageEvent, Request, RequestInit, Response, WebSocket,
-};
-
-use crate::app::ConsoleApp;
-
-/// Starts the console on the page's `#console` canvas.
-#[wasm_bindgen(start)]
-pub fn start() -> Result<(), JsValue> {
-    let document = web_sys::window()
-        .and_then(|w| w.document())
-        .ok_or_else(|| JsValue::from_str("no document"))?;
-    let canvas = document
-        .get_element_by_id("console")
-        .ok_or_else(|| JsValue::from_str("the page has no #console canvas"))?
-        .dyn_into::<HtmlCanvasElement>()?;
-    let runner = eframe::WebRunner::new();
-    wasm_bindgen_futures::spawn_local(async move {
-        let started = runner
-            .start(
-                canvas,
-                eframe::WebOptions::default(),
-                Box::new(|cc| Ok(Box::new(ConsoleApp::new(&cc.egui_ctx)))),
-            )
-            .await;
-        let text = match started {
-            Ok(()) => None,
-            Err(e) => Some(format!("the console failed to start: {e:?}")),
-        };
-        if let Some(el) = document.get_element_by_id("loading") {
-            match text {
-                None => el.remove(),
-                Some(t) => el.set_text_content(Some(&t)),
-            }
-        }
-    });
-    Ok(())
-}
+use web_sys::{CloseEvent, MessageEvent, Request, RequestInit, Response, WebSocket};
 
 /// Seconds since the page was opened (`performance.now()`), the console's one clock.
 pub fn now_s() -> f64 {

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """How well a running `pneumarm serve` holds goals: POSTs each goal, waits until the mode is
 `holding`, then polls /api/state every 50 ms for the rest of 16 s (skipping the first second of
-the hold) and prints the tool's max / mean distance from the goal. Standard library only.
+the hold) and prints the tool's max / mean distance from the goal. It takes the operator lease
+before each goal (docs/api.md, "The operator lease"). Standard library only.
 
     python3 scripts/hold.py http://127.0.0.1:8080 0.15,0.55 -0.1,0.57
 """
@@ -17,9 +18,12 @@ def get(base, path):
     return json.load(urllib.request.urlopen(base + path, timeout=5))
 
 
-def post(base, path, body):
+def post(base, path, body, lease=None):
+    headers = {"content-type": "application/json"}
+    if lease:
+        headers["x-pneumarm-lease"] = lease
     req = urllib.request.Request(base + path, data=json.dumps(body).encode(),
-                                 headers={"content-type": "application/json"}, method="POST")
+                                 headers=headers, method="POST")
     try:
         return json.load(urllib.request.urlopen(req, timeout=5))
     except urllib.error.HTTPError as e:
@@ -39,7 +43,8 @@ def main(argv):
             pass
         time.sleep(0.1)
     for gx, gy in goals:
-        print(f"goal ({gx}, {gy}):", post(base, "/api/goal", {"x_m": gx, "y_m": gy}))
+        lease = post(base, "/api/lease/take", {"client": "hold.py"}).get("lease_id")
+        print(f"goal ({gx}, {gy}):", post(base, "/api/goal", {"x_m": gx, "y_m": gy}, lease))
         t0, held_at, errs = time.time(), None, []
         while time.time() - t0 < 16:
             s = get(base, "/api/state")

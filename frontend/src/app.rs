@@ -10,6 +10,7 @@ use pneumarm::protocol::{ClientMsg, ControllerKind};
 
 use crate::command::{Command, Sent};
 use crate::draw;
+use crate::lease::Gate;
 use crate::link::Action;
 use crate::model::Console;
 use crate::page::{self, PageState, ReplayPage};
@@ -56,6 +57,18 @@ pub struct ConsoleApp {
     seek_drag: Option<f64>,
     replay_button_px: Option<[f32; 2]>,
     replay_bar_px: Option<[f32; 3]>,
+    /// A REST command waiting for the lease this console asked for.
+    deferred: Option<Deferred>,
+    take_control_px: Option<[f32; 2]>,
+    release_px: Option<[f32; 2]>,
+}
+
+/// A REST command that needs the lease, held back until it is granted.
+struct Deferred {
+    method: &'static str,
+    url: String,
+    body: Option<String>,
+    tag: HttpTag,
 }
 
 impl ConsoleApp {
@@ -80,6 +93,9 @@ impl ConsoleApp {
             seek_drag: None,
             replay_button_px: None,
             replay_bar_px: None,
+            deferred: None,
+            take_control_px: None,
+            release_px: None,
         }
     }
 
@@ -239,20 +255,45 @@ impl ConsoleApp {
     }
 
     fn replay_post(
-        &self,
+        &mut self,
         ctx: &egui::Context,
         req: &pneumarm::protocol::ReplayRequest,
         what: &'static str,
     ) {
         if let Ok(body) = serde_json::to_string(req) {
-            web::http(
-                "POST",
-                replay::URL,
-                Some(body),
-                HttpTag::ReplayControl(what),
-                &self.http,
-                ctx,
-            );
+            let d = Deferred {
+                method: "POST",
+                url: replay::URL.into(),
+                body: Some(body),
+                tag: HttpTag::ReplayControl(what),
+            };
+            self.with_lease(ctx, d, &format!("replay {what}"));
+        }
+    }
+
+    /// Sends a REST command that needs the lease: now if this console holds it, once granted if
+    /// it asked for it, not at all if another client holds it (the notice says so).
+    fn with_lease(&mut self, ctx: &egui::Context, d: Deferred, what: &str) {
+        match self.console.lease_for(what, web::now_s()) {
+            Gate::HeldBy(_) => {}
+            _ if self.console.lease.holds() => self.send_rest(ctx, d),
+            _ => self.deferred = Some(d),
+        }
+    }
+
+    fn send_rest(&self, ctx: &egui::Context, d: Deferred) {
+        web::set_lease(self.console.lease.id());
+        web::http(d.method, &d.url, d.body, d.tag, &self.http, ctx);
+    }
+
+    /// The held-back REST command, once the lease is granted (dropped if it was refused).
+    fn send_deferred(&mut self, ctx: &egui::Context) {
+        if self.console.lease.holds() {
+            if let Some(d) = self.deferred.take() {
+                self.send_rest(ctx, d);
+            }
+        } else if !self.console.lease.pending() {
+            self.deferred = None;
         }
     }
 
@@ -325,8 +366,13 @@ impl ConsoleApp {
             {
                 self.command(&ctx, Command::Stop, now_s);
             }
+            // A watcher's console is read-only but for E-STOP and Stop.
+            let watching = self.console.lease.watching();
             if ui
-                .add(egui::Button::new("Reset").min_size(egui::vec2(60.0, 30.0)))
+                .add_enabled(
+                    !watching,
+                    egui::Button::new("Reset").min_size(egui::vec2(60.0, 30.0)),
+                )
                 .clicked()
             {
                 self.command(&ctx, Command::Reset, now_s);
@@ -334,16 +380,20 @@ impl ConsoleApp {
             ui.separator();
             ui.label("controller");
             let mut choice = controller.unwrap_or_default();
-            egui::ComboBox::from_id_salt("controller")
-                .selected_text(status::controller_name(choice))
-                .show_ui(ui, |ui| {
-                    for k in ControllerKind::ALL {
-                        ui.selectable_value(&mut choice, k, status::controller_name(k));
-                    }
-                });
+            ui.add_enabled_ui(!watching, |ui| {
+                egui::ComboBox::from_id_salt("controller")
+                    .selected_text(status::controller_name(choice))
+                    .show_ui(ui, |ui| {
+                        for k in ControllerKind::ALL {
+                            ui.selectable_value(&mut choice, k, status::controller_name(k));
+                        }
+                    });
+            });
             if controller.is_some_and(|c| c != choice) {
                 self.command(&ctx, Command::Controller(choice), now_s);
             }
+            ui.separator();
+            self.control(ui, now_s);
             ui.separator();
             let link = &self.console.link;
             let latency = link
@@ -372,6 +422,41 @@ impl ConsoleApp {
             ui.set_height(18.0);
             ui.label(RichText::new(text).color(colour));
         });
+    }
+
+    /// Who has control (the operator lease), and the button to take it or give it back.
+    fn control(&mut self, ui: &mut egui::Ui, now_s: f64) {
+        let lease = &self.console.lease;
+        let (text, colour) = if lease.holds() {
+            ("control: you".to_owned(), Color32::from_rgb(120, 200, 120))
+        } else {
+            match lease.holder() {
+                Some(h) => (
+                    format!("control: {h} (watching)"),
+                    Color32::from_rgb(240, 170, 60),
+                ),
+                None => ("control: free".to_owned(), Color32::LIGHT_GRAY),
+            }
+        };
+        ui.label(RichText::new(text).color(colour));
+        self.take_control_px = None;
+        self.release_px = None;
+        if self.console.lease.holds() {
+            let b = ui.add(egui::Button::new("Release").min_size(egui::vec2(70.0, 30.0)));
+            let c = b.rect.center();
+            self.release_px = Some([c.x, c.y]);
+            if b.clicked() {
+                self.console.release_control(now_s);
+                web::set_lease(None);
+            }
+        } else if !self.console.lease.pending() {
+            let b = ui.add(egui::Button::new("Take control").min_size(egui::vec2(100.0, 30.0)));
+            let c = b.rect.center();
+            self.take_control_px = Some([c.x, c.y]);
+            if b.clicked() {
+                self.console.take_control(now_s);
+            }
+        }
     }
 
     /// The link banner and the faults, painted over the top of the arm view (not laid out
@@ -472,16 +557,19 @@ impl ConsoleApp {
                     .suffix(" g"),
             );
             ui.label(format!("of {:.0} g", p.max_kg * 1e3));
-            if ui.button("carry").clicked() {
+            let watching = self.console.lease.watching();
+            if ui
+                .add_enabled(!watching, egui::Button::new("carry"))
+                .clicked()
+            {
                 let body = format!(r#"{{"mass_kg": {}}}"#, self.payload_edit_g / 1e3);
-                web::http(
-                    "PUT",
-                    "/api/payload",
-                    Some(body),
-                    HttpTag::Payload,
-                    &self.http,
-                    &ctx,
-                );
+                let d = Deferred {
+                    method: "PUT",
+                    url: "/api/payload".into(),
+                    body: Some(body),
+                    tag: HttpTag::Payload,
+                };
+                self.with_lease(&ctx, d, "payload");
             }
         });
         ui.separator();
@@ -523,6 +611,10 @@ impl ConsoleApp {
                 button_px: self.replay_button_px,
                 bar_px: self.replay_bar_px,
             }),
+            lease_holder: self.console.lease.holder().map(str::to_owned),
+            lease_mine: self.console.lease.holds(),
+            take_control_px: self.take_control_px,
+            release_px: self.release_px,
         }
     }
 }
@@ -576,6 +668,9 @@ impl eframe::App for ConsoleApp {
             });
         egui::CentralPanel::no_frame().show(ui, |ui| self.arm_panel(ui, now_s));
 
+        self.console.retain_lease(now_s, web::page_visible());
+        web::set_lease(self.console.lease.id());
+        self.send_deferred(&ctx);
         self.send_outbox();
         if let Ok(json) = serde_json::to_string(&self.page_state(now_s)) {
             web::set_page_state(&json);

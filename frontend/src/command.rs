@@ -42,4 +42,6 @@ pub enum Sent {
     Queued,
     /// Not sent: the link is down (the caller may use the REST fallback for e-stop).
     LinkDown,
+    /// Not sent: another client holds the operator lease (the console watches).
+    Watching,
 }

@@ -4,7 +4,8 @@
 //! the host: [`view`] (arm-to-screen transform, margins, colours, bar scaling), [`history`] (plot
 //! buffers), [`link`] (connection state, reconnect back-off, staleness, latency), [`throttle`]
 //! (teleop and preview rate limits), [`model`] (the console's state fed by server messages) with
-//! [`command`] (what the operator asks for), [`preview`] (IK previews) and [`region`] (the
+//! [`command`] (what the operator asks for), [`lease`] (the operator lease from the console's
+//! side), [`preview`] (IK previews) and [`region`] (the
 //! shading of the reachable workspace), [`replay`] (the time bar of a replayed recording),
 //! [`status`] (the words shown for mode, link and banner) and [`page`] (URLs, and the page state
 //! exposed for tests).
@@ -13,6 +14,7 @@
 
 pub mod command;
 pub mod history;
+pub mod lease;
 pub mod link;
 pub mod model;
 pub mod page;

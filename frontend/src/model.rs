@@ -5,13 +5,14 @@ use std::collections::VecDeque;
 
 use pneumarm::kinematics::Chain;
 use pneumarm::protocol::{
-    ClientMsg, ErrorBody, ErrorCode, EventKind, PROTOCOL_VERSION, PayloadAnswer, ServerMsg, State,
-    WorkspaceAnswer,
+    ClientMsg, ErrorBody, ErrorCode, EventKind, LeaseReason, PROTOCOL_VERSION, PayloadAnswer,
+    ServerMsg, State, WorkspaceAnswer,
 };
 use pneumarm::workspace::Region;
 
 use crate::command::{Command, Sent};
 use crate::history::History;
+use crate::lease::{Gate, LeaseView};
 use crate::link::Link;
 use crate::preview::Preview;
 use crate::status::{controller_name, mode_name};
@@ -70,6 +71,13 @@ pub struct Console {
     pub payload: Option<PayloadAnswer>,
     /// Messages that could not be decoded (a newer or broken server).
     pub bad_messages: u64,
+    /// The operator lease, from this console's side.
+    pub lease: LeaseView,
+    /// The name this console holds the lease under.
+    pub client: String,
+    /// What the grant of a lease this console asked for said, for the notice of the command
+    /// answered next (the grant's own notice would be overwritten at once).
+    granted_note: Option<String>,
     outbox: Vec<ClientMsg>,
     next_id: u64,
     pending: VecDeque<(u64, String)>,
@@ -95,6 +103,7 @@ impl Console {
     pub fn new() -> Self {
         Self {
             next_id: 1,
+            client: "console".into(),
             ..Self::default()
         }
     }
@@ -151,6 +160,7 @@ impl Console {
             }
             ServerMsg::State(state) => {
                 self.link.state(now_s);
+                self.lease.holder_seen(state.lease_holder.clone());
                 self.history.push(&state);
                 self.state = Some(state);
             }
@@ -186,6 +196,18 @@ impl Console {
                         path,
                         error: Some(e),
                     } => format!("recording failed ({path}): {e}"),
+                    EventKind::Lease {
+                        holder,
+                        previous,
+                        reason,
+                    } => {
+                        let line = lease_line(holder.as_deref(), previous.as_deref(), reason);
+                        if let Some(said) = self.lease.changed(holder, previous.as_deref(), reason)
+                        {
+                            self.note(now_s, true, said);
+                        }
+                        line
+                    }
                 };
                 if self.events.len() == EVENT_LINES {
                     self.events.pop_front();
@@ -208,8 +230,27 @@ impl Console {
                         ),
                         _ => format!("{what}: accepted"),
                     };
+                    let text = match self.granted_note.take() {
+                        Some(g) => format!("{g}; {text}"),
+                        None => text,
+                    };
                     self.note(now_s, false, text);
                 }
+            }
+            ServerMsg::LeaseGranted {
+                id,
+                lease_id,
+                holder,
+                ..
+            } => {
+                self.link.message(now_s);
+                self.lease.granted(lease_id, holder, now_s);
+                let what = id
+                    .and_then(|id| self.take_pending(id))
+                    .unwrap_or_else(|| "lease".into());
+                let text = format!("{what}: you have control");
+                self.granted_note = Some(text.clone());
+                self.note(now_s, false, text);
             }
             ServerMsg::Error {
                 code,
@@ -218,6 +259,9 @@ impl Console {
                 closest_m,
             } => {
                 self.link.message(now_s);
+                if matches!(code, ErrorCode::LeaseHeld | ErrorCode::LeaseRequired) {
+                    self.lease.refused();
+                }
                 let what = id
                     .and_then(|id| self.take_pending(id))
                     .unwrap_or_else(|| "command".into());
@@ -239,17 +283,40 @@ impl Console {
             }
             return Sent::LinkDown;
         }
+        if self.lease.holds() {
+            // A later command: the grant was said with the answer before (or had none to go with).
+            self.granted_note = None;
+        }
+        // Motion and mode commands need the lease: a free one is acquired first (the server
+        // handles this connection's messages in order); another's is not taken without asking.
+        if !matches!(cmd, Command::Stop | Command::Estop) {
+            match self.lease.gate() {
+                Gate::Send => {}
+                Gate::AcquireFirst => {
+                    let id = self.remember("took the free lease".into());
+                    self.outbox.push(ClientMsg::LeaseAcquire {
+                        client: self.client.clone(),
+                        id: Some(id),
+                    });
+                }
+                Gate::HeldBy(holder) => {
+                    self.note(
+                        now_s,
+                        true,
+                        format!(
+                            "{}: not sent, {holder} has control (Take control to command)",
+                            cmd.describe()
+                        ),
+                    );
+                    return Sent::Watching;
+                }
+            }
+        }
         // Teleop goals stream at 20 Hz and carry no id: a refusal is named "command".
         let id = if matches!(cmd, Command::Teleop(_)) {
             None
         } else {
-            let id = self.next_id;
-            self.next_id += 1;
-            if self.pending.len() == PENDING_IDS {
-                self.pending.pop_front();
-            }
-            self.pending.push_back((id, cmd.describe()));
-            Some(id)
+            Some(self.remember(cmd.describe()))
         };
         let msg = match cmd {
             // Goals out of reach go to the closest reachable point (a click never dead-ends, a
@@ -275,6 +342,76 @@ impl Console {
         Sent::Queued
     }
 
+    /// A new message id, remembered as `what` to name its answer.
+    fn remember(&mut self, what: String) -> u64 {
+        let id = self.next_id;
+        self.next_id += 1;
+        if self.pending.len() == PENDING_IDS {
+            self.pending.pop_front();
+        }
+        self.pending.push_back((id, what));
+        id
+    }
+
+    /// What a REST command `what` of the operator (payload, replay control) needs first: a free
+    /// lease is acquired over the socket (the command waits for the grant), another's refused
+    /// with a notice.
+    pub fn lease_for(&mut self, what: &str, now_s: f64) -> Gate {
+        let gate = self.lease.gate();
+        match &gate {
+            Gate::Send => {}
+            Gate::AcquireFirst => {
+                let id = self.remember("took the free lease".into());
+                self.outbox.push(ClientMsg::LeaseAcquire {
+                    client: self.client.clone(),
+                    id: Some(id),
+                });
+            }
+            Gate::HeldBy(holder) => self.note(
+                now_s,
+                true,
+                format!("{what}: not sent, {holder} has control (Take control to command)"),
+            ),
+        }
+        gate
+    }
+
+    /// The operator takes control: the lease, from its holder if need be.
+    pub fn take_control(&mut self, now_s: f64) {
+        if !self.link.is_open() {
+            self.note(
+                now_s,
+                true,
+                "take control: not sent, the link is down".into(),
+            );
+            return;
+        }
+        self.lease.take();
+        let id = self.remember("take control".into());
+        self.outbox.push(ClientMsg::LeaseTake {
+            client: self.client.clone(),
+            id: Some(id),
+        });
+    }
+
+    /// The operator gives control back: the lease is returned.
+    pub fn release_control(&mut self, now_s: f64) {
+        if !self.lease.holds() {
+            return;
+        }
+        self.lease.released();
+        let id = self.remember("release".into());
+        self.outbox.push(ClientMsg::LeaseRelease { id: Some(id) });
+        self.note(now_s, false, "released control: watching".into());
+    }
+
+    /// Keeps this console's lease alive while its page is `visible` (call every frame).
+    pub fn retain_lease(&mut self, now_s: f64, visible: bool) {
+        if self.link.is_open() && self.lease.retain_due(now_s, visible) {
+            self.outbox.push(ClientMsg::LeaseRetain { id: None });
+        }
+    }
+
     /// Queues a message the link wants sent (subscription, ping).
     pub fn queue(&mut self, msg: ClientMsg) {
         self.outbox.push(msg);
@@ -289,9 +426,17 @@ impl Console {
     /// on reconnect) and the operator is told.
     pub fn link_lost(&mut self, now_s: f64, reason: &str) {
         self.link.closed(now_s, reason);
+        self.lease.link_lost();
         let dropped = std::mem::take(&mut self.outbox)
             .into_iter()
-            .filter(|m| !matches!(m, ClientMsg::Ping { .. } | ClientMsg::Subscribe { .. }))
+            .filter(|m| {
+                !matches!(
+                    m,
+                    ClientMsg::Ping { .. }
+                        | ClientMsg::Subscribe { .. }
+                        | ClientMsg::LeaseRetain { .. }
+                )
+            })
             .count();
         if dropped > 0 {
             self.note(
@@ -434,6 +579,18 @@ impl Console {
     }
 }
 
+/// The event line of a lease change.
+fn lease_line(holder: Option<&str>, previous: Option<&str>, reason: LeaseReason) -> String {
+    match (reason, holder, previous) {
+        (LeaseReason::Taken, Some(h), Some(p)) => format!("control: {h} took it from {p}"),
+        (_, Some(h), _) => format!("control: {h}"),
+        (LeaseReason::Expired, None, Some(p)) => format!("control: free ({p}'s lease went stale)"),
+        (LeaseReason::Disconnected, None, Some(p)) => format!("control: free ({p} left)"),
+        (_, None, Some(p)) => format!("control: free ({p} released it)"),
+        (_, None, None) => "control: free".into(),
+    }
+}
+
 /// What the notice line says about a refused command, from its code and structured fields: an
 /// unreachable goal names the closest reachable point (the server's message says the same in
 /// words); every other refusal shows the server's message.
@@ -464,7 +621,15 @@ mod tests {
         }
     }
 
+    /// A console connected, said hello to, holding the operator lease.
     fn open_console() -> Console {
+        let mut c = watching_console();
+        c.lease.granted("ab".repeat(16), "console".into(), 0.0);
+        c
+    }
+
+    /// A console connected and said hello to, without the lease.
+    fn watching_console() -> Console {
         let mut c = Console::new();
         c.link.connecting(0.0);
         for m in c.link.opened(0.0) {
@@ -472,6 +637,131 @@ mod tests {
         }
         c.handle_text(&hello().to_json(), 0.01);
         c
+    }
+
+    #[test]
+    fn the_first_command_takes_a_free_lease_and_says_so() {
+        let mut c = watching_console();
+        c.take_outbox();
+        assert_eq!(c.command(Command::Goal([0.1, 0.2]), 0.1), Sent::Queued);
+        let out = c.take_outbox();
+        assert!(
+            matches!(&out[..], [ClientMsg::LeaseAcquire { client, id: Some(1) }, ClientMsg::Goal { id: Some(2), .. }] if client == "console"),
+            "{out:?}"
+        );
+        c.handle(
+            ServerMsg::LeaseGranted {
+                id: Some(1),
+                lease_id: "cd".repeat(16),
+                epoch: 1,
+                holder: "console".into(),
+                expires_s: 2.0,
+            },
+            0.12,
+        );
+        assert!(c.lease.holds());
+        assert_eq!(
+            c.notice.as_ref().unwrap().text,
+            "took the free lease: you have control"
+        );
+        // The goal's answer keeps saying so.
+        c.handle(
+            ServerMsg::Ack {
+                id: Some(2),
+                goal_m: Some([0.1, 0.2]),
+                clamped: Some(false),
+            },
+            0.13,
+        );
+        assert_eq!(
+            c.notice.as_ref().unwrap().text,
+            "took the free lease: you have control; goal (100, 200) mm: accepted"
+        );
+        // Kept alive while visible, every half second.
+        c.retain_lease(0.3, true);
+        assert!(c.take_outbox().is_empty());
+        c.retain_lease(0.7, true);
+        assert_eq!(c.take_outbox(), vec![ClientMsg::LeaseRetain { id: None }]);
+        c.retain_lease(2.0, false);
+        assert!(c.take_outbox().is_empty(), "hidden: no retain");
+        // Released: watching, with the lease free.
+        c.release_control(2.1);
+        assert!(matches!(
+            &c.take_outbox()[..],
+            [ClientMsg::LeaseRelease { .. }]
+        ));
+        assert!(!c.lease.holds());
+    }
+
+    #[test]
+    fn a_watcher_is_read_only_but_for_estop_and_stop_and_may_take_control() {
+        let mut c = watching_console();
+        c.take_outbox();
+        c.handle(
+            ServerMsg::State(State {
+                lease_holder: Some("script".into()),
+                ..state(vec![0.0, 0.0, 0.0])
+            }),
+            0.1,
+        );
+        assert!(c.lease.watching());
+        assert_eq!(c.command(Command::Reset, 0.2), Sent::Watching);
+        assert!(c.take_outbox().is_empty());
+        assert!(
+            c.notice
+                .as_ref()
+                .unwrap()
+                .text
+                .contains("script has control")
+        );
+        assert_eq!(c.command(Command::Estop, 0.3), Sent::Queued);
+        assert_eq!(c.command(Command::Stop, 0.3), Sent::Queued);
+        assert!(matches!(
+            &c.take_outbox()[..],
+            [ClientMsg::Estop { .. }, ClientMsg::Stop { .. }]
+        ));
+        // Take control: the lease is taken, and commands go out.
+        c.take_control(0.4);
+        assert!(matches!(
+            &c.take_outbox()[..],
+            [ClientMsg::LeaseTake { .. }]
+        ));
+        assert_eq!(c.command(Command::Reset, 0.41), Sent::Queued);
+        c.handle(
+            ServerMsg::LeaseGranted {
+                id: None,
+                lease_id: "ef".repeat(16),
+                epoch: 2,
+                holder: "console".into(),
+                expires_s: 2.0,
+            },
+            0.42,
+        );
+        // Taken back: said, and the console watches again.
+        c.handle(
+            ServerMsg::Event {
+                seq: 9,
+                time_s: 1.0,
+                kind: EventKind::Lease {
+                    holder: Some("script".into()),
+                    previous: Some("console".into()),
+                    reason: LeaseReason::Taken,
+                },
+            },
+            0.5,
+        );
+        assert!(c.lease.watching());
+        assert!(
+            c.notice
+                .as_ref()
+                .unwrap()
+                .text
+                .contains("script took control")
+        );
+        assert_eq!(
+            c.events.back().unwrap(),
+            "control: script took it from console"
+        );
     }
 
     fn state(q: Vec<f64>) -> State {

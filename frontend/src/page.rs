@@ -67,6 +67,14 @@ pub struct PageState {
     pub preview_closest_m: Option<[f64; 2]>,
     /// The replay's time bar, when the server replays a recording; `null` on a live arm.
     pub replay: Option<ReplayPage>,
+    /// Who holds the operator lease, as the console shows it (`null`: free).
+    pub lease_holder: Option<String>,
+    /// Whether this console holds it.
+    pub lease_mine: bool,
+    /// Centre of the "Take control" button, px (shown while this console does not hold it).
+    pub take_control_px: Option<[f32; 2]>,
+    /// Centre of the "Release" button, px (shown while this console holds it).
+    pub release_px: Option<[f32; 2]>,
 }
 
 /// The time bar of a replay, as the page shows it.

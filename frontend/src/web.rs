@@ -84,6 +84,24 @@ pub fn set_page_state(json: &str) {
     }
 }
 
+/// Whether the page is visible (not a background tab or a minimised window): the console keeps
+/// its lease alive only then.
+pub fn page_visible() -> bool {
+    web_sys::window()
+        .and_then(|w| w.document())
+        .is_none_or(|d| !d.hidden())
+}
+
+thread_local! {
+    /// The console's operator lease id, sent as `X-Pneumarm-Lease` on every REST request.
+    static LEASE: RefCell<Option<String>> = const { RefCell::new(None) };
+}
+
+/// The lease id REST requests carry from now on (`None`: none).
+pub fn set_lease(id: Option<&str>) {
+    LEASE.with(|l| *l.borrow_mut() = id.map(str::to_owned));
+}
+
 /// Sets the document title (the browser tab says when the link is down).
 pub fn set_title(title: &str) {
     if let Some(d) = web_sys::window().and_then(|w| w.document()) {
@@ -229,6 +247,9 @@ pub fn http<T: 'static>(
             let request = Request::new_with_str_and_init(&url, &init)?;
             if json_body.is_some() {
                 request.headers().set("content-type", "application/json")?;
+            }
+            if let Some(lease) = LEASE.with(|l| l.borrow().clone()) {
+                request.headers().set("x-pneumarm-lease", &lease)?;
             }
             let response: Response = JsFuture::from(window.fetch_with_request(&request))
                 .await?

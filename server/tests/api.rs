@@ -10,10 +10,7 @@ use std::time::Duration;
 use axum::body::Body;
 use axum::http::{Request, StatusCode, header};
 use common::in_process::{InProcess as Server, server};
-use http_body_util::BodyExt;
-use pneumarm_server::api::app;
 use serde_json::{Value, json};
-use tower::ServiceExt;
 
 async fn call(s: &Server, method: &str, uri: &str, body: Option<&str>) -> (StatusCode, Value) {
     call_with(s, method, uri, body, None).await
@@ -27,6 +24,11 @@ async fn call_with(
     bearer: Option<&str>,
 ) -> (StatusCode, Value) {
     let mut req = Request::builder().method(method).uri(uri);
+    // Motion and mode commands carry the operator lease, taken for each.
+    if common::needs_lease(method, uri) {
+        let (id, _) = s.state.lease_grant("tests", true).unwrap();
+        req = req.header("x-pneumarm-lease", id.to_hex());
+    }
     if let Some(t) = bearer {
         req = req.header(header::AUTHORIZATION, format!("Bearer {t}"));
     }
@@ -36,12 +38,7 @@ async fn call_with(
     let req = req
         .body(body.map_or_else(Body::empty, |b| Body::from(b.to_owned())))
         .unwrap();
-    let resp = app(s.state.clone()).oneshot(req).await.unwrap();
-    let status = resp.status();
-    let bytes = resp.into_body().collect().await.unwrap().to_bytes();
-    let v = serde_json::from_slice(&bytes)
-        .unwrap_or(Value::String(String::from_utf8_lossy(&bytes).into()));
-    (status, v)
+    common::in_process::oneshot(&s.state, req).await
 }
 
 fn assert_error(v: &Value, code: &str) {
@@ -317,6 +314,11 @@ async fn the_openapi_document_lists_every_route() {
         ("/api/workspace", "get"),
         // POST/DELETE would start a recording in the working directory: server/tests/recording.rs.
         ("/api/recording", "get"),
+        ("/api/lease", "get"),
+        ("/api/lease", "post"),
+        ("/api/lease", "delete"),
+        ("/api/lease/take", "post"),
+        ("/api/lease/retain", "post"),
     ] {
         assert!(
             paths.get(p).and_then(|x| x.get(m)).is_some(),
@@ -334,7 +336,7 @@ async fn the_openapi_document_lists_every_route() {
     assert!(paths["/api/replay"]["post"].is_object());
     assert_eq!(
         paths.len(),
-        15,
+        18,
         "undocumented or extra paths: {:?}",
         paths.keys()
     );

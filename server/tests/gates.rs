@@ -1,5 +1,5 @@
 //! The gates (issue 13, item 1) through the router with `oneshot`: their documented order (413,
-//! 415, 421, 403, 401, then the handler's 400/422), what each admits, that a refusal changes no
+//! 415, 421, 403, 401, 409 `lease_required`, then the handler's 400/422), what each admits, that a refusal changes no
 //! state, and that a panicking handler answers 500 `internal` while the server goes on.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
@@ -56,13 +56,15 @@ async fn the_gates_answer_in_their_documented_order_and_change_nothing() {
     let big = "x".repeat(70 * 1024);
     let goal = r#"{"x_m":0.3,"y_m":0.2}"#;
     let bearer = format!("Bearer {TOKEN}");
+    let (lease, _) = s.state.lease_grant("operator", false).unwrap();
+    let lease = lease.to_hex();
     // Every gate failing at once; each row mends the gate that answered, in order.
     let mut headers: Vec<(&str, &str)> = vec![
         ("host", "attacker.example:8080"),
         ("origin", "http://evil.example"),
         ("content-type", "text/plain"),
     ];
-    let rows: [(&str, StatusCode, &str); 5] = [
+    let rows: [(&str, StatusCode, &str); 6] = [
         ("big", StatusCode::PAYLOAD_TOO_LARGE, "payload_too_large"),
         (
             "text",
@@ -72,6 +74,7 @@ async fn the_gates_answer_in_their_documented_order_and_change_nothing() {
         ("host", StatusCode::MISDIRECTED_REQUEST, "forbidden_host"),
         ("origin", StatusCode::FORBIDDEN, "forbidden_origin"),
         ("token", StatusCode::UNAUTHORIZED, "unauthorized"),
+        ("lease", StatusCode::CONFLICT, "lease_required"),
     ];
     for (i, (what, status, want)) in rows.iter().enumerate() {
         let body = if i == 0 { big.clone() } else { goal.to_owned() };
@@ -85,12 +88,13 @@ async fn the_gates_answer_in_their_documented_order_and_change_nothing() {
             "text" => headers[2] = ("content-type", "application/json; charset=utf-8"),
             "host" => headers[0] = ("host", "127.0.0.1:8080"),
             "origin" => headers[1] = ("origin", "http://127.0.0.1:8080"),
+            "token" => headers.push(("authorization", &bearer)),
             _ => {}
         }
     }
     assert_eq!(mode(&s).await, before, "no refusal changed the state");
     // Past every gate: the handler's own checks.
-    headers.push(("authorization", &bearer));
+    headers.push(("x-pneumarm-lease", &lease));
     let (st, v) = send(
         app(s.state.clone()),
         req("POST", "/api/goal", &headers, Body::from("{not json")),
@@ -136,6 +140,9 @@ async fn call(
 async fn what_each_gate_admits() {
     let s = server(None);
     let json = ("content-type", "application/json");
+    let (lease, _) = s.state.lease_grant("operator", false).unwrap();
+    let lease_hex = lease.to_hex();
+    let lease = ("x-pneumarm-lease", lease_hex.as_str());
     let admitted: [Case; 4] = [
         // Reads from a foreign origin are answered (the browser keeps the answer from the page).
         (
@@ -146,7 +153,7 @@ async fn what_each_gate_admits() {
         ),
         // Body-less commands need no content type; scripts send no Origin.
         ("POST", "/api/estop", &[("host", "localhost:8080")], ""),
-        ("POST", "/api/reset", &[("host", "[::1]:8080")], ""),
+        ("POST", "/api/reset", &[("host", "[::1]:8080"), lease], ""),
         // The console's own origin may write.
         (
             "PUT",
@@ -155,6 +162,7 @@ async fn what_each_gate_admits() {
                 ("host", "127.0.0.1:9"),
                 ("origin", "http://127.0.0.1:9"),
                 json,
+                lease,
             ],
             r#"{"kind":"baseline"}"#,
         ),
@@ -288,7 +296,7 @@ type Trip<'a> = (&'a str, Vec<(&'a str, &'a str)>, &'a str, StatusCode);
 /// Every gate refusal a route really answers is listed for that route in the OpenAPI document,
 /// with the error body: each operation of the document is sent requests that trip one gate each
 /// (a rebound Host, a foreign Origin on a write, an oversized body, a text body, a write without
-/// the token), and the status it gets must be among the operation's responses.
+/// the token, a motion or mode command without the lease), and the status it gets must be among the operation's responses.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_openapi_document_lists_every_gate_refusal_of_every_route() {
     use utoipa::OpenApi;
@@ -334,6 +342,14 @@ async fn the_openapi_document_lists_every_gate_refusal_of_every_route() {
                     StatusCode::FORBIDDEN,
                 ));
                 trips.push(("no token", vec![host], "", StatusCode::UNAUTHORIZED));
+            }
+            if common::needs_lease(&method, path) {
+                trips.push((
+                    "token but no lease",
+                    vec![host, auth],
+                    "",
+                    StatusCode::CONFLICT,
+                ));
             }
             for (what, headers, body, want) in trips {
                 let (st, v) = call(&s, &method, path, &headers, body).await;

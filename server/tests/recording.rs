@@ -106,6 +106,7 @@ fn a_scripted_run_is_recorded_whole_and_reads_back_valid() {
     run_cycles(addr, 200);
     tokio::runtime::Runtime::new().unwrap().block_on(async {
         let mut ws = common::ws::connect(&format!("ws://{addr}/ws")).await;
+        common::ws::take_lease(&mut ws, "tests", 6).await;
         common::ws::send(&mut ws, json!({"type": "stop", "id": 7})).await;
         let ack = common::ws::next_of(&mut ws, "ack", Duration::from_secs(10)).await;
         assert_eq!(ack["id"], 7);
@@ -192,21 +193,30 @@ fn a_scripted_run_is_recorded_whole_and_reads_back_valid() {
             )
         })
         .collect();
+    // Each REST motion or mode command is preceded by the test helper's lease take.
+    let take = ("re", "POST /api/lease/take", true, Value::Null);
     let want = [
+        take.clone(),
         (
             "re",
             "POST /api/recording",
             false,
             json!("recording_active"),
         ),
+        take.clone(),
         ("re", "POST /api/goal", true, Value::Null),
+        take.clone(),
         ("re", "POST /api/joints", false, json!("invalid")),
+        ("ws", "lease_take", true, Value::Null),
         ("ws", "stop", true, Value::Null),
         ("ws", "goal", false, json!("latched")),
+        take.clone(),
         ("re", "POST /api/reset", true, Value::Null),
+        take,
     ]
     .map(|(s, c, a, code)| (s.to_owned(), c.to_owned(), a, code));
-    // The DELETE that stops the recording is answered after its last message.
+    // The DELETE that stops the recording is answered after its last message (its lease take
+    // before it is recorded).
     assert_eq!(commands, want, "{r}");
 }
 
@@ -302,7 +312,10 @@ fn replay_serves_the_recorded_states_and_refuses_arm_commands() {
         assert_eq!((code, st["playing"].clone()), (200, json!(false)), "{st}");
         let (ok, got) = wait_state(addr, 10.0, |s| s["cycle"] == want.cycle);
         assert!(ok, "replay shows cycle {} not {}", got["cycle"], want.cycle);
-        assert_eq!(got, serde_json::to_value(want).unwrap());
+        // The recorded state, but for who holds this server's lease now.
+        let mut want = serde_json::to_value(want).unwrap();
+        want["lease_holder"] = json!("tests");
+        assert_eq!(got, want);
     }
     // Playing moves on through the recorded cycles.
     let (_, st) = post(addr, "/api/replay", json!({"action": "seek", "t_s": 0.0}));

@@ -147,6 +147,9 @@ pub struct State {
     pub loop_stats: LoopStats,
     /// Active faults.
     pub faults: Vec<Fault>,
+    /// The client holding the operator lease (`POST /api/lease`), if any; never its id.
+    #[serde(default)]
+    pub lease_holder: Option<String>,
 }
 
 /// What an event reports.
@@ -192,6 +195,35 @@ pub enum EventKind {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         error: Option<String>,
     },
+    /// The operator lease changed hands: acquired, taken, released, gone stale or left with its
+    /// connection.
+    Lease {
+        /// The client holding it now (`None`: free).
+        holder: Option<String>,
+        /// The client that held it before (`None`: it was free).
+        previous: Option<String>,
+        /// Why it changed.
+        reason: LeaseReason,
+    },
+}
+
+/// Why the operator lease changed (in a `lease` event).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum LeaseReason {
+    /// A client acquired the free lease.
+    Acquired,
+    /// A client took it from its holder by force.
+    Taken,
+    /// Its holder returned it.
+    Released,
+    /// Neither a command nor a retain came within `[safety] lease_timeout_ms`: it was freed and
+    /// teleop ended (a planned move runs to its end).
+    Expired,
+    /// The WebSocket connection it was bound to closed.
+    Disconnected,
 }
 
 /// Server → client WebSocket messages.
@@ -246,6 +278,21 @@ pub enum ServerMsg {
         /// For a tool goal: whether it was moved to the closest reachable point.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         clamped: Option<bool>,
+    },
+    /// The operator lease was granted to this connection (`lease_acquire`, `lease_take`): its id
+    /// serves REST commands of the same client too (`X-Pneumarm-Lease`).
+    LeaseGranted {
+        /// The message's id, if it had one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        id: Option<u64>,
+        /// The lease's id (32 hex digits).
+        lease_id: String,
+        /// The grant's epoch.
+        epoch: u64,
+        /// The holder's name.
+        holder: String,
+        /// Seconds until it goes stale without a command or a retain.
+        expires_s: f64,
     },
     /// A message was malformed or refused; the connection stays up.
     Error {
@@ -331,6 +378,35 @@ pub enum ClientMsg {
     Ping {
         /// Echoed in the pong.
         id: u64,
+    },
+    /// Acquire the free operator lease for this connection (an `error` `lease_held` when
+    /// another client holds it); acked.
+    LeaseAcquire {
+        /// The name others see as the holder.
+        client: String,
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Take the operator lease for this connection, from its holder if need be; acked.
+    LeaseTake {
+        /// The name others see as the holder.
+        client: String,
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Return this connection's lease; acked (an `error` `lease_required` when it holds none).
+    LeaseRelease {
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
+    /// Keep this connection's lease alive (commands do too); acked.
+    LeaseRetain {
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
     },
 }
 
@@ -582,6 +658,50 @@ pub struct ReplayStatus {
     pub speed: f64,
 }
 
+/// REST `POST /api/lease` and `POST /api/lease/take` body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct LeaseRequest {
+    /// The name others see as the holder (1-64 printable characters).
+    pub client: String,
+}
+
+/// REST `POST /api/lease` and `POST /api/lease/take` answer: the lease, with its id.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub struct LeaseGrant {
+    /// The lease's id (32 hex digits, 128 random bits): send it as `X-Pneumarm-Lease` with
+    /// every motion and mode command.
+    pub lease_id: String,
+    /// Counts the grants of this server's lease (from 1); a new holder gets a new epoch.
+    pub epoch: u64,
+    /// The name of the holder.
+    pub holder: String,
+    /// Seconds until the lease goes stale without a command or a retain.
+    pub expires_s: f64,
+}
+
+/// REST `GET|DELETE /api/lease`, `POST /api/lease/retain` answer, and the `lease` of a 409
+/// `lease_held`: who holds the lease (never its id).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+pub struct LeaseInfo {
+    /// The name of the holder (`None`: free).
+    pub holder: Option<String>,
+    /// Since when it is held, s on the server's clock (state `time_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub since_s: Option<f64>,
+    /// The epoch of the last grant (0: never granted).
+    pub epoch: u64,
+    /// Seconds until it goes stale without a command or a retain.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expires_s: Option<f64>,
+}
+
 /// REST `GET /api/health` answer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -618,6 +738,9 @@ pub struct ErrorDetail {
     /// For `unreachable`: the closest reachable point, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub closest_m: Option<[f64; 2]>,
+    /// For `lease_held`: who holds the lease and since when.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lease: Option<LeaseInfo>,
 }
 
 #[cfg(test)]
@@ -646,6 +769,16 @@ mod tests {
                 kind: ControllerKind::Baseline,
                 id: None,
             },
+            ClientMsg::LeaseAcquire {
+                client: "console".into(),
+                id: Some(1),
+            },
+            ClientMsg::LeaseTake {
+                client: "script".into(),
+                id: None,
+            },
+            ClientMsg::LeaseRelease { id: None },
+            ClientMsg::LeaseRetain { id: Some(2) },
         ];
         for m in msgs {
             assert_eq!(ClientMsg::from_json(&m.to_json()).unwrap(), m);

@@ -20,6 +20,14 @@ const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 // (a plain 60 s timer left pending would hold every test run open for a minute).
 const raceSleep = (ms) => new Promise((r) => setTimeout(r, ms).unref());
 
+// Whether `method path` needs the operator lease.
+function needsLease(method, p) {
+  const path = p.split("?")[0];
+  return (method === "POST" && ["/api/goal", "/api/joints", "/api/reset", "/api/replay", "/api/recording"].includes(path))
+    || (method === "PUT" && ["/api/controller", "/api/payload"].includes(path))
+    || (method === "DELETE" && path === "/api/recording");
+}
+
 async function until(what, fn, timeoutMs) {
   const t0 = Date.now();
   let last;
@@ -59,16 +67,26 @@ async function startServer({ addr = "127.0.0.1:0", command = ["serve", "--plant"
     exited.then((code) => { throw new Error(`the server exited (${code}):\n${srv.log}`); }),
     raceSleep(60000).then(() => { throw new Error(`the server printed no address in 60 s:\n${srv.log}`); }),
   ]);
-  srv.api = async (method, p, body) => {
+  const call = async (method, p, body, headers = {}) => {
     const res = await fetch(srv.base + p, {
       method,
-      headers: body ? { "content-type": "application/json" } : {},
+      headers: body ? { "content-type": "application/json", ...headers } : headers,
       body: body ? JSON.stringify(body) : undefined,
     });
     const text = await res.text();
     let json = null;
     try { json = JSON.parse(text); } catch { /* not JSON: keep the text */ }
     return { status: res.status, json, text };
+  };
+  // A motion or mode command (docs/api.md, "The operator lease") takes the lease for itself and
+  // returns it at once, so that the console under test finds it free again.
+  srv.api = async (method, p, body) => {
+    if (!needsLease(method, p)) return call(method, p, body);
+    const grant = await call("POST", "/api/lease/take", { client: "e2e" });
+    const lease = { "x-pneumarm-lease": grant.json.lease_id };
+    const answer = await call(method, p, body, lease);
+    await call("DELETE", "/api/lease", undefined, lease);
+    return answer;
   };
   srv.stop = async () => {
     if (srv.child.exitCode !== null) return;

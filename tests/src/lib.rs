@@ -202,14 +202,63 @@ pub fn run_ok(cmd: &mut Command) -> std::process::Output {
     out
 }
 
-/// One HTTP/1.1 request; returns the status and the body.
+/// One HTTP/1.1 request; returns the status and the body. A motion or mode command
+/// ([`needs_lease`]) carries the operator lease, taken for it by force as client `tests`
+/// ([`take_lease`]) when the server grants it (else it goes without, and is refused as the
+/// server refuses it).
 pub fn http(addr: SocketAddr, method: &str, path: &str, body: Option<&str>) -> (u16, String) {
+    let lease = needs_lease(method, path)
+        .then(|| take_lease(addr, "tests"))
+        .flatten();
+    let header = lease.map_or_else(String::new, |id| format!("X-Pneumarm-Lease: {id}\r\n"));
+    http_with(addr, method, path, body, &header)
+}
+
+/// [`http`] with `headers` (each line ending in `\r\n`) as they are, and no lease of its own.
+pub fn http_with(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: Option<&str>,
+    headers: &str,
+) -> (u16, String) {
     let body = body.unwrap_or("");
     let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n{headers}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
         body.len()
     );
     raw_http(addr, &req)
+}
+
+/// Whether `method path` is a motion or mode command, which needs the operator lease
+/// (docs/api.md, "The operator lease").
+pub fn needs_lease(method: &str, path: &str) -> bool {
+    let path = path.split('?').next().unwrap_or(path);
+    matches!(
+        (method, path),
+        (
+            "POST",
+            "/api/goal" | "/api/joints" | "/api/reset" | "/api/replay"
+        ) | ("PUT", "/api/controller" | "/api/payload")
+            | ("POST" | "DELETE", "/api/recording")
+    )
+}
+
+/// Takes the operator lease by force (`POST /api/lease/take`) as `client`: its id, or `None`
+/// when the server refuses (no token, say).
+pub fn take_lease(addr: SocketAddr, client: &str) -> Option<String> {
+    let (status, body) = http_with(
+        addr,
+        "POST",
+        "/api/lease/take",
+        Some(&format!(r#"{{"client":"{client}"}}"#)),
+        "",
+    );
+    if status != 200 {
+        return None;
+    }
+    let v: serde_json::Value = serde_json::from_str(&body).ok()?;
+    v["lease_id"].as_str().map(str::to_owned)
 }
 
 /// Sends `request` as it is on a new connection and reads the answer to the end (the request

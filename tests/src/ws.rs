@@ -23,6 +23,36 @@ pub async fn send<S: AsyncRead + AsyncWrite + Unpin>(ws: &mut WebSocketStream<S>
     ws.send(Message::Text(v.to_string().into())).await.unwrap();
 }
 
+/// Takes the operator lease for this connection as `client` (`lease_take`, id `id`) and waits
+/// for the `lease_granted`; panics on a refusal. Returns the lease id.
+pub async fn take_lease<S: AsyncRead + AsyncWrite + Unpin>(
+    ws: &mut WebSocketStream<S>,
+    client: &str,
+    id: u64,
+) -> String {
+    send(
+        ws,
+        serde_json::json!({"type": "lease_take", "client": client, "id": id}),
+    )
+    .await;
+    let deadline = Instant::now() + Duration::from_secs(5);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let msg = tokio::time::timeout(left, ws.next())
+            .await
+            .expect("an answer to lease_take within 5 s")
+            .unwrap()
+            .unwrap();
+        if let Message::Text(t) = msg {
+            let v: Value = serde_json::from_str(t.as_str()).unwrap();
+            if v["id"] == id && (v["type"] == "lease_granted" || v["type"] == "error") {
+                assert_eq!(v["type"], "lease_granted", "lease_take refused: {v}");
+                return v["lease_id"].as_str().unwrap().to_owned();
+            }
+        }
+    }
+}
+
 /// The next message whose `type` is `ty` (skipping others), within `within`.
 pub async fn next_of<S: AsyncRead + AsyncWrite + Unpin>(
     ws: &mut WebSocketStream<S>,

@@ -43,12 +43,14 @@ fn the_example_script_of_api_md_runs_against_the_server() {
     let starts = [
         "server ",
         "ik 200 [",
+        "lease 200 example",
         "goal 202 planned ",
         "holding ",
         "far goal 422 unreachable closest [",
         "estop estop",
         "goal while latched 409 latched",
         "reset holding",
+        "released None",
     ];
     assert_eq!(lines.len(), starts.len(), "{stdout}");
     for (line, start) in lines.iter().zip(starts) {

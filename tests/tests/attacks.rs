@@ -3,7 +3,9 @@
 //! Origin on writes and on the `/ws` upgrade), a DNS-rebinding Host is refused on every route,
 //! slow-header connections neither keep the e-stop out nor stay open, an oversized WebSocket
 //! message is refused from its header without the memory it claims, parallel history queries are
-//! bounded, and SIGTERM makes the valves safe first while a client holds a half-sent request.
+//! bounded, SIGTERM makes the valves safe first while a client holds a half-sent request, and two
+//! operators: the second is refused the lease, a take-over names both, a foreign page can neither
+//! take nor return it, and a lease left alone goes stale, ending teleop (a planned move runs on).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
@@ -13,7 +15,9 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use pneumarm_tests::{Proc, http, pneumarm, serve_capturing, spawn_capturing, wait_state};
+use pneumarm_tests::{
+    Proc, http, http_with, pneumarm, serve_capturing, spawn_capturing, wait_state,
+};
 use serde_json::Value;
 
 /// One HTTP/1.1 request with exactly the head lines `head` (the caller sets Host); status and
@@ -120,14 +124,222 @@ fn a_cross_site_page_cannot_command_the_arm() {
         "{body}"
     );
     assert_eq!(state(addr)["mode"], "estop");
-    // The server's own origin (the console) may.
+    // The server's own origin (the console) may, holding the lease.
     let own = format!("Origin: http://{addr}\r\n");
+    let json = "Content-Type: application/json\r\n";
     let (code, body) = raw(
         addr,
-        &format!("POST /api/reset HTTP/1.1\r\n{host}{own}"),
+        &format!("POST /api/lease HTTP/1.1\r\n{host}{own}{json}"),
+        r#"{"client":"console"}"#,
+    );
+    assert_eq!(code, 200, "{body}");
+    let lease: Value = serde_json::from_str(&body).unwrap();
+    let lease = format!(
+        "X-Pneumarm-Lease: {}\r\n",
+        lease["lease_id"].as_str().unwrap()
+    );
+    // The page can neither take the operator's lease nor return it.
+    for head in [
+        format!("POST /api/lease/take HTTP/1.1\r\n{host}{evil}{json}"),
+        format!("POST /api/lease HTTP/1.1\r\n{host}{evil}{json}"),
+    ] {
+        let (code, body) = raw(addr, &head, r#"{"client":"evil"}"#);
+        assert_eq!(
+            (code, code_of(&body).as_str()),
+            (403, "forbidden_origin"),
+            "{head}: {body}"
+        );
+    }
+    let (code, body) = raw(
+        addr,
+        &format!("DELETE /api/lease HTTP/1.1\r\n{host}{evil}{lease}"),
+        "",
+    );
+    assert_eq!(
+        (code, code_of(&body).as_str()),
+        (403, "forbidden_origin"),
+        "{body}"
+    );
+    assert_eq!(state(addr)["lease_holder"], "console");
+    let (code, body) = raw(
+        addr,
+        &format!("POST /api/reset HTTP/1.1\r\n{host}{own}{lease}"),
         "",
     );
     assert_eq!(code, 200, "{body}");
+}
+
+/// `POST path` with `body` as a script would send it, with the lease `lease` if given.
+fn post_as(addr: SocketAddr, path: &str, body: &str, lease: Option<&str>) -> (u16, Value) {
+    let header = lease.map_or_else(String::new, |l| format!("X-Pneumarm-Lease: {l}\r\n"));
+    let (code, body) = http_with(addr, "POST", path, Some(body), &header);
+    (code, serde_json::from_str(&body).unwrap_or(Value::Null))
+}
+
+#[test]
+fn two_operators_one_commands_the_other_is_told_who() {
+    use pneumarm_tests::ws::{connect, next_of, send, take_lease};
+    let (_srv, addr) = serve_capturing(&["--plant", "ideal"]);
+    let t = Duration::from_secs(5);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        // A watcher sees every change.
+        let mut watcher = connect(&format!("ws://{addr}/ws")).await;
+        next_of(&mut watcher, "hello", t).await;
+        let lease_event = |ev: &Value| {
+            (
+                ev["holder"].as_str().map(str::to_owned),
+                ev["previous"].as_str().map(str::to_owned),
+                ev["reason"].as_str().unwrap_or_default().to_owned(),
+            )
+        };
+        let s = |x: &str| Some(x.to_owned());
+
+        let (code, a) = post_as(addr, "/api/lease", r#"{"client":"alice"}"#, None);
+        assert_eq!(code, 200, "{a}");
+        let alice = a["lease_id"].as_str().unwrap().to_owned();
+        let ev = next_lease(&mut watcher, t).await;
+        assert_eq!(
+            lease_event(&ev),
+            (s("alice"), None, "acquired".into()),
+            "{ev}"
+        );
+
+        // Bob is refused the lease and told who holds it; his goal without it is refused.
+        let (code, b) = post_as(addr, "/api/lease", r#"{"client":"bob"}"#, None);
+        assert_eq!(
+            (code, b["error"]["code"].as_str()),
+            (409, Some("lease_held")),
+            "{b}"
+        );
+        assert_eq!(b["error"]["lease"]["holder"], "alice", "{b}");
+        let goal = r#"{"x_m":0.1,"y_m":0.5}"#;
+        let (code, v) = post_as(addr, "/api/goal", goal, None);
+        assert_eq!(
+            (code, v["error"]["code"].as_str()),
+            (409, Some("lease_required"))
+        );
+        // Bob's WebSocket goals and resets are refused as well.
+        let mut bob_ws = connect(&format!("ws://{addr}/ws")).await;
+        send(
+            &mut bob_ws,
+            serde_json::json!({"type":"lease_acquire","client":"bob","id":1}),
+        )
+        .await;
+        let e = next_of(&mut bob_ws, "error", t).await;
+        assert_eq!(
+            (e["code"].as_str(), e["id"].as_u64()),
+            (Some("lease_held"), Some(1))
+        );
+        send(
+            &mut bob_ws,
+            serde_json::json!({"type":"teleop_goal","x_m":0.1,"y_m":0.5,"id":2}),
+        )
+        .await;
+        assert_eq!(
+            next_of(&mut bob_ws, "error", t).await["code"],
+            "lease_required"
+        );
+        assert!(state(addr)["goal_m"].is_null(), "bob moved the arm");
+        // Alice commands.
+        let (code, v) = post_as(addr, "/api/goal", goal, Some(&alice));
+        assert_eq!(code, 202, "{v}");
+
+        // Bob takes it over his WebSocket: the event names both; alice's id is dead.
+        take_lease(&mut bob_ws, "bob", 3).await;
+        let ev = next_lease(&mut watcher, t).await;
+        assert_eq!(
+            lease_event(&ev),
+            (s("bob"), s("alice"), "taken".into()),
+            "{ev}"
+        );
+        let (code, v) = post_as(addr, "/api/goal", goal, Some(&alice));
+        assert_eq!(
+            (code, v["error"]["code"].as_str()),
+            (409, Some("lease_required")),
+            "{v}"
+        );
+        assert_eq!(state(addr)["lease_holder"], "bob");
+
+        // Bob streams teleop, then goes quiet: the arm holds, then the lease goes stale.
+        let (ok, st) = wait_state(addr, 20.0, |s| s["mode"] == "holding");
+        assert!(ok, "alice's goal ends: {st}");
+        for k in 0..20 {
+            let x = 0.1 + 0.001 * f64::from(k);
+            send(
+                &mut bob_ws,
+                serde_json::json!({"type":"teleop_goal","x_m":x,"y_m":0.5}),
+            )
+            .await;
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert_eq!(state(addr)["mode"], "teleop");
+        let quiet = Instant::now();
+        let ev = next_lease(&mut watcher, t).await;
+        assert_eq!(lease_event(&ev), (None, s("bob"), "expired".into()), "{ev}");
+        assert!(
+            quiet.elapsed() >= Duration::from_millis(1500),
+            "{:?}",
+            quiet.elapsed()
+        );
+        let st = state(addr);
+        assert_eq!(
+            (st["mode"].as_str(), &st["lease_holder"]),
+            (Some("holding"), &Value::Null),
+            "{st}"
+        );
+        send(
+            &mut bob_ws,
+            serde_json::json!({"type":"teleop_goal","x_m":0.1,"y_m":0.5,"id":4}),
+        )
+        .await;
+        assert_eq!(
+            next_of(&mut bob_ws, "error", t).await["code"],
+            "lease_required"
+        );
+
+        // A planned move outlives its lease: it runs to its end.
+        let (code, c) = post_as(addr, "/api/lease", r#"{"client":"carol"}"#, None);
+        assert_eq!(code, 200, "{c}");
+        let carol = c["lease_id"].as_str().unwrap().to_owned();
+        let (code, v) = post_as(
+            addr,
+            "/api/joints",
+            r#"{"q_rad":[0.2,0.2,0.2,0.2,0.2,0.2],"duration_s":4}"#,
+            Some(&carol),
+        );
+        assert_eq!(code, 202, "{v}");
+        let ev = next_lease(&mut watcher, t).await;
+        assert_eq!(ev["reason"], "acquired");
+        let ev = next_lease(&mut watcher, t).await;
+        assert_eq!(
+            lease_event(&ev),
+            (None, s("carol"), "expired".into()),
+            "{ev}"
+        );
+        assert_eq!(
+            state(addr)["mode"],
+            "moving",
+            "the move goes on without its lease"
+        );
+        let (ok, st) = wait_state(addr, 10.0, |s| s["mode"] == "holding");
+        assert!(ok, "{st}");
+        for (q, want) in st["q_ref_rad"].as_array().unwrap().iter().zip([0.2; 6]) {
+            assert!((q.as_f64().unwrap() - want).abs() < 1e-6, "ended at {st}");
+        }
+    });
+}
+
+/// The next `lease` event on `ws`.
+async fn next_lease(ws: &mut pneumarm_tests::ws::TcpWs, within: Duration) -> Value {
+    let deadline = Instant::now() + within;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let ev = pneumarm_tests::ws::next_of(ws, "event", left).await;
+        if ev["kind"] == "lease" {
+            return ev;
+        }
+    }
 }
 
 #[test]

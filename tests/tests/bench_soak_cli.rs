@@ -30,11 +30,12 @@ fn a_short_soak_exercises_every_client_and_counts_no_error() {
     ] {
         assert!(stdout.contains(line), "no `{line}` in {stdout}");
     }
-    // Every kind of client got answers: watchers came and went, teleop ran, goals and
-    // e-stop/reset cycles were answered.
+    // Every kind of client got answers: watchers came and went, teleop ran and took the lease
+    // back, goals and e-stop/reset cycles (each taking the lease first) were answered.
     for kind in [
         "ws watcher visit",
         "ws teleop_goal sent",
+        "ws teleop lease_take sent",
         "goal 202",
         "estop 200",
         "reset 200",

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use futures_util::SinkExt;
 use pneumarm_tests::Proc;
-use pneumarm_tests::ws::{TcpWs as Ws, next_of, send};
+use pneumarm_tests::ws::{TcpWs as Ws, next_of, send, take_lease};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 
@@ -39,14 +39,25 @@ async fn get(c: &reqwest::Client, url: &str) -> (u16, Value) {
     (s, r.json().await.unwrap_or(Value::Null))
 }
 
+/// POSTs `body`; a motion or mode command carries the operator lease, taken for it by force.
 async fn post(c: &reqwest::Client, url: &str, body: &str) -> (u16, Value) {
-    let r = c
+    let mut req = c
         .post(url)
         .header("content-type", "application/json")
-        .body(body.to_owned())
-        .send()
-        .await
-        .unwrap();
+        .body(body.to_owned());
+    let (base, path) = url.split_at(url.find("/api/").unwrap_or(0));
+    if pneumarm_tests::needs_lease("POST", path) {
+        let take = c
+            .post(format!("{base}/api/lease/take"))
+            .header("content-type", "application/json")
+            .body(r#"{"client":"tests"}"#)
+            .send()
+            .await
+            .unwrap();
+        let grant: Value = take.json().await.unwrap();
+        req = req.header("x-pneumarm-lease", grant["lease_id"].as_str().unwrap());
+    }
+    let r = req.send().await.unwrap();
     let s = r.status().as_u16();
     (s, r.json().await.unwrap_or(Value::Null))
 }
@@ -65,6 +76,22 @@ async fn connect(s: &Served, query: &str) -> Ws {
 }
 
 const T: Duration = Duration::from_secs(5);
+
+/// The next `mode_changed` event within [`T`] (skipping `lease` events and others).
+async fn next_mode_change(ws: &mut Ws) -> Value {
+    let deadline = Instant::now() + T;
+    loop {
+        let ev = next_of(
+            ws,
+            "event",
+            deadline.saturating_duration_since(Instant::now()),
+        )
+        .await;
+        if ev["kind"] == "mode_changed" {
+            return ev;
+        }
+    }
+}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn rest_goals_errors_and_latches_against_the_binary() {
@@ -153,6 +180,20 @@ async fn websocket_hello_state_events_ping_and_errors() {
     send(&mut ws, json!({"type":"ping","id":7})).await;
     assert_eq!(next_of(&mut ws, "pong", T).await["id"], 7);
 
+    // Commands need the lease on this connection; taking it is an event.
+    send(&mut ws, json!({"type":"goal","x_m":0.1,"y_m":0.5,"id":8})).await;
+    assert_eq!(next_of(&mut ws, "error", T).await["code"], "lease_required");
+    take_lease(&mut ws, "tests", 8).await;
+    let ev = next_of(&mut ws, "event", T).await;
+    assert_eq!(
+        (
+            ev["kind"].as_str(),
+            ev["holder"].as_str(),
+            ev["reason"].as_str()
+        ),
+        (Some("lease"), Some("tests"), Some("acquired"))
+    );
+
     // Malformed and refused messages get an error with their id; the connection stays up.
     send(
         &mut ws,
@@ -175,11 +216,14 @@ async fn websocket_hello_state_events_ping_and_errors() {
         (Some("unreachable"), Some(10))
     );
     assert!(e["closest_m"].is_array());
+    // The closest point may take longer than the lease lives (the workspace is computed for
+    // it, slowly in a debug build): the lease is taken afresh.
+    take_lease(&mut ws, "tests", 20).await;
 
     // E-stop over the socket: ack, the mode event, goals refused until reset.
     send(&mut ws, json!({"type":"estop","id":11})).await;
     assert_eq!(next_of(&mut ws, "ack", T).await["id"], 11);
-    let ev = next_of(&mut ws, "event", T).await;
+    let ev = next_mode_change(&mut ws).await;
     assert_eq!(
         (ev["kind"].as_str(), ev["to"].as_str()),
         (Some("mode_changed"), Some("estop"))
@@ -191,7 +235,7 @@ async fn websocket_hello_state_events_ping_and_errors() {
         (Some("latched"), Some(12))
     );
     send(&mut ws, json!({"type":"reset"})).await;
-    let ev2 = next_of(&mut ws, "event", T).await;
+    let ev2 = next_mode_change(&mut ws).await;
     assert_eq!(ev2["to"], "holding");
     assert_eq!(
         ev2["seq"].as_u64().unwrap(),
@@ -208,6 +252,7 @@ async fn the_teleop_watchdog_holds_the_arm_when_goals_stop() {
     let c = reqwest::Client::new();
     let mut ws = connect(&s, "").await;
     next_of(&mut ws, "hello", T).await;
+    take_lease(&mut ws, "tests", 1).await;
     // A 50 Hz teleop stream sweeping x.
     for k in 0..40 {
         let x = 0.002 * f64::from(k);
@@ -278,8 +323,16 @@ async fn with_a_token_commands_need_it_and_watching_stays_open() {
     next_of(&mut anon, "state", T).await;
     send(&mut anon, json!({"type":"reset","id":1})).await;
     assert_eq!(next_of(&mut anon, "error", T).await["code"], "unauthorized");
+    // Without the token no lease either (401 before 409).
+    send(
+        &mut anon,
+        json!({"type":"lease_take","client":"anon","id":4}),
+    )
+    .await;
+    assert_eq!(next_of(&mut anon, "error", T).await["code"], "unauthorized");
     let mut op = connect(&s, "?token=t0ken").await;
     assert_eq!(next_of(&mut op, "hello", T).await["token_required"], false);
+    take_lease(&mut op, "operator", 3).await;
     send(&mut op, json!({"type":"reset","id":2})).await;
     assert_eq!(next_of(&mut op, "ack", T).await["id"], 2);
 }

@@ -27,7 +27,8 @@ fn a_foxglove_client_decodes_every_channel_with_each_subprotocol() {
             .unwrap();
         let mut lines = BufReader::new(py.stdout.take().unwrap()).lines();
         assert_eq!(lines.next().unwrap().unwrap(), "subscribed");
-        // Commands while it watches: an event and a command record each.
+        // Commands while it watches: an event and a command record each (the reset's lease
+        // take a command record and a `lease` event too).
         assert_eq!(http(addr, "POST", "/api/stop", None).0, 200);
         assert_eq!(http(addr, "POST", "/api/reset", None).0, 200);
         let r: Value = serde_json::from_str(&lines.next().unwrap().unwrap()).unwrap();
@@ -61,7 +62,8 @@ fn a_foxglove_client_decodes_every_channel_with_each_subprotocol() {
             n("/pneumarm/events") >= 2,
             "stop and reset change the mode: {r}"
         );
-        assert_eq!(n("/pneumarm/commands"), 2, "{r}");
+        // Stop, the helper's lease take before the reset, and the reset.
+        assert_eq!(n("/pneumarm/commands"), 3, "{r}");
         assert_eq!(r["state_frames_after_unsubscribe"], 0, "{r}");
     }
 }

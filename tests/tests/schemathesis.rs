@@ -1,7 +1,10 @@
 //! Schemathesis (pinned in tests/openapi/requirements.txt, in the venv of scripts/setup.sh)
 //! against the real binary: `pneumarm serve` on loopback, its own `/api/openapi.json`, every
 //! operation, with the checks that hold for this API: no 5xx, every status, content type and
-//! body as the document says. Bounded: a fixed seed and example count, a few minutes at most.
+//! body as the document says. It holds the operator lease, taken first and passed as a header
+//! (kept alive meanwhile, until the run itself takes or returns it: then the motion and mode
+//! commands get the documented 409 `lease_required`). Bounded: a fixed seed and example count,
+//! a few minutes at most.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
@@ -25,6 +28,22 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
     cmd.current_dir(&dir);
     let srv = spawn_capturing(cmd);
     let addr = pneumarm_tests::listening_addr(&srv);
+    let lease = pneumarm_tests::take_lease(addr, "schemathesis").expect("the lease");
+    let header = format!("X-Pneumarm-Lease: {lease}\r\n");
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let retainer = {
+        let (done, header) = (done.clone(), header.clone());
+        std::thread::Builder::new()
+            .name("lease-retainer".into())
+            .spawn(move || {
+                while !done.load(std::sync::atomic::Ordering::Relaxed) {
+                    // Refused once the run has taken or returned it: nothing to keep then.
+                    pneumarm_tests::http_with(addr, "POST", "/api/lease/retain", None, &header);
+                    std::thread::sleep(Duration::from_millis(300));
+                }
+            })
+            .unwrap()
+    };
 
     let mut cmd = Command::new(pneumarm_tests::venv_python());
     cmd.args([
@@ -46,6 +65,8 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
         "none",
         "--request-timeout",
         "15",
+        "--header",
+        &format!("X-Pneumarm-Lease:{lease}"),
         "--no-color",
     ])
     .current_dir(&dir);
@@ -62,6 +83,8 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
         }
         std::thread::sleep(Duration::from_millis(100));
     };
+    done.store(true, std::sync::atomic::Ordering::Relaxed);
+    retainer.join().unwrap();
     // Its stdout to the end (the reader stops at the closed pipe), then its stderr.
     let out: Vec<String> = st.lines.iter().collect();
     let err = st.stderr.as_ref().unwrap().lock().unwrap().clone();

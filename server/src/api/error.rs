@@ -4,7 +4,7 @@
 
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
-use pneumarm::protocol::{ErrorBody, ErrorCode, ErrorDetail, ServerMsg};
+use pneumarm::protocol::{ErrorBody, ErrorCode, ErrorDetail, LeaseInfo, ServerMsg};
 
 use crate::runtime::planner::PlanError;
 use crate::runtime::{Refusal, SendError};
@@ -20,6 +20,8 @@ pub struct ApiError {
     pub message: String,
     /// For `unreachable`: the closest reachable point, m.
     pub closest_m: Option<[f64; 2]>,
+    /// For `lease_held`: who holds the lease.
+    pub lease: Option<LeaseInfo>,
 }
 
 impl ApiError {
@@ -30,6 +32,39 @@ impl ApiError {
             code,
             message: message.into(),
             closest_m: None,
+            lease: None,
+        }
+    }
+
+    /// 409 `lease_required`: a motion or mode command without the current lease (`info`: who
+    /// holds it now).
+    pub fn lease_required(info: &LeaseInfo) -> Self {
+        let now = match &info.holder {
+            Some(h) => format!("`{h}` holds it"),
+            None => "it is free".to_owned(),
+        };
+        Self::new(
+            StatusCode::CONFLICT,
+            ErrorCode::LeaseRequired,
+            format!(
+                "motion and mode commands need the operator lease (POST /api/lease, then \
+                 X-Pneumarm-Lease: <lease_id>; on /ws lease_acquire); {now}"
+            ),
+        )
+    }
+
+    /// 409 `lease_held`: another client holds the lease (named, with since when, in `lease`).
+    pub fn lease_held(info: LeaseInfo) -> Self {
+        let holder = info.holder.clone().unwrap_or_default();
+        Self {
+            lease: Some(info),
+            ..Self::new(
+                StatusCode::CONFLICT,
+                ErrorCode::LeaseHeld,
+                format!(
+                    "`{holder}` holds the operator lease; POST /api/lease/take takes it from them"
+                ),
+            )
         }
     }
 
@@ -130,6 +165,7 @@ impl IntoResponse for ApiError {
                 code: self.code,
                 message: self.message,
                 closest_m: self.closest_m,
+                lease: self.lease,
             },
         };
         let mut r = (self.status, axum::Json(body)).into_response();

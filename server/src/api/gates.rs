@@ -283,8 +283,12 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
         commands::authorize(state, given)?;
     }
 
-    // 8. The lease (motion and mode commands): `X-Pneumarm-Lease`, checked here once the lease
-    //    exists (issue 13, item 2).
+    // 8. The lease, for motion and mode commands: `X-Pneumarm-Lease` must be the current lease,
+    //    which the command keeps alive.
+    if super::operator::needs_lease(&parts.method, &path) {
+        let id = super::operator::header_id(&parts.headers);
+        state.lease_use(id.as_ref())?;
+    }
 
     Ok(Request::from_parts(parts, Body::from(bytes)))
 }
@@ -351,7 +355,13 @@ pub fn refusals(method: &Method, path: &str) -> Vec<Refusal> {
             "no or a wrong token (a server bound beyond loopback, or started with --token)",
         ));
     }
-    // 409 `lease_required` (motion and mode commands) goes here, after the token.
+    if super::operator::needs_lease(method, path) {
+        out.push(r(
+            StatusCode::CONFLICT,
+            ErrorCode::LeaseRequired,
+            "no X-Pneumarm-Lease, or not the current operator lease (stale, taken or released)",
+        ));
+    }
     out.push(r(
         StatusCode::BAD_REQUEST,
         ErrorCode::BadBody,

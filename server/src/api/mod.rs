@@ -9,8 +9,10 @@ pub mod error;
 pub mod extract;
 pub mod foxglove;
 pub mod gates;
+pub mod lease;
 pub mod limits;
 pub mod openapi;
+pub mod operator;
 pub mod recording;
 pub mod rest;
 pub mod server;
@@ -79,6 +81,8 @@ pub struct AppState {
     pub next_client: Arc<AtomicU64>,
     /// The recording replayed, in replay mode (arm commands are refused with 409 `replay`).
     pub replay: Option<Arc<rec::replay::Player>>,
+    /// The operator lease ([`operator`]).
+    pub lease: operator::SharedLease,
 }
 
 impl AppState {
@@ -115,6 +119,7 @@ impl AppState {
             commands,
             recorder,
             next_client: Arc::new(AtomicU64::new(1)),
+            lease: operator::shared(cfg.safety.lease_timeout_ms),
             cfg,
             replay: None,
         }
@@ -137,13 +142,29 @@ impl AppState {
         {
             return c.1.clone();
         }
-        let json = Utf8Bytes::from(ServerMsg::State(snap.to_state(&self.rt.faults())).to_json());
+        let json = Utf8Bytes::from(ServerMsg::State(self.wire_state(&snap)).to_json());
         if let Ok(mut c) = self.state_cache.lock()
             && (c.0 == u64::MAX || snap.cycle > c.0)
         {
             *c = (snap.cycle, json.clone());
         }
         json
+    }
+}
+
+impl AppState {
+    /// The wire state of `snap`: the loop's, with the active faults and the lease holder.
+    pub fn wire_state(&self, snap: &crate::runtime::Snapshot) -> pneumarm::protocol::State {
+        let mut st = snap.to_state(&self.rt.faults());
+        st.lease_holder = self.lease_holder();
+        st
+    }
+
+    /// Drops the cached `state` message (the lease holder in it changed).
+    pub fn invalidate_state(&self) {
+        if let Ok(mut c) = self.state_cache.lock() {
+            c.0 = u64::MAX;
+        }
     }
 }
 
@@ -164,6 +185,14 @@ pub fn app(state: AppState) -> Router {
         .route("/reset", post(rest::reset))
         .route("/controller", put(rest::controller))
         .route("/history", get(rest::history))
+        .route(
+            "/lease",
+            get(operator::status)
+                .post(operator::acquire)
+                .delete(operator::release),
+        )
+        .route("/lease/take", post(operator::take))
+        .route("/lease/retain", post(operator::retain))
         .route(
             "/replay",
             get(recording::replay_status).post(recording::replay),

@@ -41,6 +41,11 @@ use super::gates;
         super::recording::stop,
         super::recording::replay_status,
         super::recording::replay,
+        super::operator::status,
+        super::operator::acquire,
+        super::operator::take,
+        super::operator::retain,
+        super::operator::release,
     ),
     components(schemas(
         pneumarm::protocol::ServerMsg,

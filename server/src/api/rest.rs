@@ -55,7 +55,7 @@ pub async fn config(State(s): State<AppState>) -> Json<ArmConfig> {
 #[utoipa::path(get, path = "/api/state", tag = "status",
     responses((status = 200, description = "Latest state", body = ArmState)))]
 pub async fn state(State(s): State<AppState>) -> Json<ArmState> {
-    Json(s.rt.state())
+    Json(s.wire_state(&s.rt.latest()))
 }
 
 /// Moves the tool to a goal: the adaptive IK solution (inside the load-dependent limits at itself),

@@ -19,7 +19,7 @@ use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{Query, State};
 use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
-use pneumarm::protocol::{ClientMsg, ErrorCode, PROTOCOL_VERSION, ServerMsg};
+use pneumarm::protocol::{ClientMsg, ErrorCode, LeaseReason, PROTOCOL_VERSION, ServerMsg};
 use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 use tokio::time::{MissedTickBehavior, interval};
@@ -27,6 +27,7 @@ use tokio::time::{MissedTickBehavior, interval};
 use super::AppState;
 use super::commands;
 use super::error::ApiError;
+use super::lease::LeaseId;
 use super::limits::{RateLimit, WS_MESSAGE_LIMIT_BYTES};
 use crate::runtime::{CommandKind, Event};
 
@@ -167,6 +168,11 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
     let mut ticker = period(DEFAULT_RATE_HZ);
     let mut rate = RateLimit::new(state.cfg.server.commands_per_s);
     let mut shutdown = state.shutdown.subscribe();
+    // The operator lease this connection holds, returned when it closes.
+    let mut lease = BoundLease {
+        state: state.clone(),
+        id: None,
+    };
     let close = |code: u16, reason: &'static str| {
         Message::Close(Some(CloseFrame {
             code,
@@ -202,7 +208,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
             msg = rx.next() => match msg {
                 Some(Ok(Message::Text(t))) => {
                     let (reply, new_rate) =
-                        on_text(&state, authorized, id, &mut rate, t.as_str()).await;
+                        on_text(&state, authorized, id, &mut rate, &mut lease.id, t.as_str()).await;
                     if let Some(r) = new_rate {
                         ticker = period(r);
                     }
@@ -233,12 +239,31 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
     }
 }
 
+/// The lease a connection holds: returned (a `lease` event, reason `disconnected`) when the
+/// connection ends, however it ends.
+struct BoundLease {
+    state: AppState,
+    id: Option<LeaseId>,
+}
+
+impl Drop for BoundLease {
+    fn drop(&mut self) {
+        if let Some(id) = self.id.take() {
+            // Taken or stale meanwhile: nothing to return.
+            let _ = self
+                .state
+                .lease_release(Some(&id), LeaseReason::Disconnected);
+        }
+    }
+}
+
 /// Handles one text message: the reply (if any) and a new state rate (if subscribed).
 async fn on_text(
     state: &AppState,
     authorized: bool,
     client: u64,
     rate: &mut RateLimit,
+    lease: &mut Option<LeaseId>,
     text: &str,
 ) -> (Option<ServerMsg>, Option<f64>) {
     let msg = match ClientMsg::from_json(text) {
@@ -256,7 +281,7 @@ async fn on_text(
         }
     };
     let logged = msg.clone();
-    let (reply, new_rate) = answer(state, authorized, rate, msg).await;
+    let (reply, new_rate) = answer(state, authorized, rate, lease, msg).await;
     super::command_log::record_ws(state, client, &logged, reply.as_ref());
     (reply, new_rate)
 }
@@ -266,6 +291,7 @@ async fn answer(
     state: &AppState,
     authorized: bool,
     rate: &mut RateLimit,
+    lease: &mut Option<LeaseId>,
     msg: ClientMsg,
 ) -> (Option<ServerMsg>, Option<f64>) {
     let ack = |id: Option<u64>, r: Result<(), ApiError>| match r {
@@ -282,6 +308,11 @@ async fn answer(
         } else {
             Some(ApiError::unauthorized().to_ws(id))
         }
+    };
+    // Motion and mode commands need the token and this connection's lease (which they keep
+    // alive).
+    let needs_lease = |id, lease: &Option<LeaseId>| {
+        needs_auth(id).or_else(|| state.lease_use(lease.as_ref()).err().map(|e| e.to_ws(id)))
     };
     // Commands count against the rate; stop, e-stop, pings and subscriptions never do.
     let command_id = match &msg {
@@ -309,7 +340,7 @@ async fn answer(
             clamp,
             id,
         } => {
-            if let Some(e) = needs_auth(id) {
+            if let Some(e) = needs_lease(id, lease) {
                 return (Some(e), None);
             }
             let r = commands::goal(state, x_m, y_m, None, clamp).await;
@@ -321,7 +352,7 @@ async fn answer(
             clamp,
             id,
         } => {
-            if let Some(e) = needs_auth(id) {
+            if let Some(e) = needs_lease(id, lease) {
                 return (Some(e), None);
             }
             let r = commands::teleop(state, x_m, y_m, clamp).await;
@@ -333,7 +364,12 @@ async fn answer(
             }
         }
         ClientMsg::Stop { id } | ClientMsg::Estop { id } | ClientMsg::Reset { id } => {
-            if let Some(e) = needs_auth(id) {
+            let refused = if matches!(msg, ClientMsg::Reset { .. }) {
+                needs_lease(id, lease)
+            } else {
+                needs_auth(id)
+            };
+            if let Some(e) = refused {
                 return (Some(e), None);
             }
             let kind = match msg {
@@ -344,8 +380,27 @@ async fn answer(
             let r = commands::simple(state, kind).await.map(|_| ());
             (Some(ack(id, r)), None)
         }
-        ClientMsg::SetController { kind, id } => {
+        ClientMsg::LeaseAcquire { ref client, id } | ClientMsg::LeaseTake { ref client, id } => {
             if let Some(e) = needs_auth(id) {
+                return (Some(e), None);
+            }
+            let take = matches!(msg, ClientMsg::LeaseTake { .. });
+            let op = LeaseOp::Grant { client, take };
+            (Some(lease_answer(state, lease, op, id)), None)
+        }
+        ClientMsg::LeaseRelease { id } | ClientMsg::LeaseRetain { id } => {
+            if let Some(e) = needs_auth(id) {
+                return (Some(e), None);
+            }
+            let op = if matches!(msg, ClientMsg::LeaseRelease { .. }) {
+                LeaseOp::Release
+            } else {
+                LeaseOp::Retain
+            };
+            (Some(lease_answer(state, lease, op, id)), None)
+        }
+        ClientMsg::SetController { kind, id } => {
+            if let Some(e) = needs_lease(id, lease) {
                 return (Some(e), None);
             }
             let r = commands::simple(state, CommandKind::SetController(kind))
@@ -354,6 +409,51 @@ async fn answer(
             (Some(ack(id, r)), None)
         }
     }
+}
+
+/// What a lease message does to this connection's lease.
+enum LeaseOp<'a> {
+    /// Acquire (or with `take`, take) it under a name.
+    Grant { client: &'a str, take: bool },
+    /// Return it.
+    Release,
+    /// Keep it alive.
+    Retain,
+}
+
+/// The answer to a lease message: `lease_granted` for a grant, `ack` for a release or retain,
+/// or the refusal.
+fn lease_answer(
+    state: &AppState,
+    lease: &mut Option<LeaseId>,
+    op: LeaseOp<'_>,
+    id: Option<u64>,
+) -> ServerMsg {
+    let ack = ServerMsg::Ack {
+        id,
+        goal_m: None,
+        clamped: None,
+    };
+    let r = match op {
+        LeaseOp::Grant { client, take } => state.lease_grant(client, take).map(|(granted, g)| {
+            *lease = Some(granted);
+            ServerMsg::LeaseGranted {
+                id,
+                lease_id: g.lease_id,
+                epoch: g.epoch,
+                holder: g.holder,
+                expires_s: g.expires_s,
+            }
+        }),
+        LeaseOp::Release => state
+            .lease_release(lease.as_ref(), LeaseReason::Released)
+            .map(|_| {
+                *lease = None;
+                ack
+            }),
+        LeaseOp::Retain => state.lease_use(lease.as_ref()).map(|_| ack),
+    };
+    r.unwrap_or_else(|e| e.to_ws(id))
 }
 
 /// The answer to a tool goal: where it goes and whether that was moved, or the error.

@@ -64,7 +64,10 @@ pub(crate) async fn serve_until(
 ) -> usize {
     let opts = api::server::ServeOptions::new(&state.cfg.server);
     let counts = std::sync::Arc::default();
-    api::server::serve(listener, api::app(state), opts, counts, shutdown).await
+    let expiry = tokio::spawn(api::operator::expire_stale(state.clone()));
+    let left = api::server::serve(listener, api::app(state), opts, counts, shutdown).await;
+    expiry.abort();
+    left
 }
 
 /// The API served on a loopback port in the background of a bench: its own async runtime

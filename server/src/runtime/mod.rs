@@ -189,6 +189,7 @@ impl Snapshot {
             payload_kg: self.payload_kg,
             loop_stats: self.loop_stats,
             faults: faults.to_vec(),
+            lease_holder: None,
         }
     }
 }

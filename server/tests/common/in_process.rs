@@ -65,6 +65,26 @@ pub fn server_with(token: Option<&str>, event_queue: usize) -> InProcess {
     InProcess { state, rt }
 }
 
+/// `req` through the whole router of `state` with `oneshot`: the status and the body as JSON
+/// (or as a JSON string when it is not JSON).
+pub async fn oneshot(
+    state: &AppState,
+    req: axum::http::Request<axum::body::Body>,
+) -> (axum::http::StatusCode, serde_json::Value) {
+    use http_body_util::BodyExt;
+    use tower::ServiceExt;
+    let resp = pneumarm_server::api::app(state.clone())
+        .oneshot(req)
+        .await
+        .unwrap();
+    let status = resp.status();
+    let bytes = resp.into_body().collect().await.unwrap().to_bytes();
+    let v = serde_json::from_slice(&bytes).unwrap_or(serde_json::Value::String(
+        String::from_utf8_lossy(&bytes).into(),
+    ));
+    (status, v)
+}
+
 /// Accepts in-memory connections handed to it by [`DuplexConnector::connect`]: `axum::serve`
 /// runs on it as on a TCP listener, and each connection's buffer is as small as the test says.
 pub struct DuplexListener {

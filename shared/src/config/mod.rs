@@ -432,6 +432,11 @@ pub struct SafetyConfig {
     /// valves in the safe state through the plant and latches `fault`, ms.
     #[serde(default = "default_loop_watchdog_ms")]
     pub loop_watchdog_ms: f64,
+    /// The operator lease goes stale (is freed) this long after the last command or retain
+    /// that carried it, ms. Longer than `teleop_watchdog_ms`, so a teleop stream has ended when
+    /// its lease goes.
+    #[serde(default = "default_lease_timeout_ms")]
+    pub lease_timeout_ms: f64,
 }
 
 impl SafetyConfig {
@@ -453,8 +458,20 @@ impl SafetyConfig {
                 "must be in 10..=10000",
             ));
         }
+        let lt = self.lease_timeout_ms;
+        if !(lt.is_finite() && lt > wd && lt <= 600_000.0) {
+            return Err(ConfigError::invalid(
+                "safety.lease_timeout_ms",
+                lt,
+                "must be in (safety.teleop_watchdog_ms, 600000]",
+            ));
+        }
         Ok(())
     }
+}
+
+fn default_lease_timeout_ms() -> f64 {
+    2000.0
 }
 
 fn default_watchdog_ms() -> f64 {
@@ -471,6 +488,7 @@ impl Default for SafetyConfig {
             safe_state: SafeState::default(),
             teleop_watchdog_ms: default_watchdog_ms(),
             loop_watchdog_ms: default_loop_watchdog_ms(),
+            lease_timeout_ms: default_lease_timeout_ms(),
         }
     }
 }

@@ -3,8 +3,9 @@
 //! states and leave, one teleop stream, REST goals, and e-stop/reset cycles. Prints the process's
 //! resident memory after the warm-up and at the end, the loop's worst p99 period error and its
 //! overruns, and every answer by kind: the expected refusals (a goal while latched, a rate limit)
-//! apart from errors. Loopback only, bounded in time. The operator lease does not exist yet, so
-//! there are no lease take-overs.
+//! apart from errors. The clients that command take the operator lease from each other: the
+//! teleop stream every second, the goals and resets before each (a teleop goal after a take-over
+//! is an expected `lease_required`). Loopback only, bounded in time.
 
 use std::collections::BTreeMap;
 use std::io::{Read, Write};
@@ -65,20 +66,16 @@ fn rss_kib() -> u64 {
 
 /// One REST request on its own connection; the status and the error code, if any (with the
 /// message, for an answer the load does not expect).
-fn rest(addr: SocketAddr, method: &str, path: &str, body: &str) -> (u16, String) {
-    let Ok(mut s) = TcpStream::connect_timeout(&addr, Duration::from_secs(5)) else {
-        return (0, "connect".into());
-    };
-    let _ = s.set_read_timeout(Some(Duration::from_secs(15)));
-    let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n\
-         Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
-        body.len()
-    );
-    let mut resp = String::new();
-    if s.write_all(req.as_bytes()).is_err() || s.read_to_string(&mut resp).is_err() {
+fn rest(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: &str,
+    lease: Option<&str>,
+) -> (u16, String) {
+    let Some(resp) = exchange(addr, method, path, body, lease) else {
         return (0, "io".into());
-    }
+    };
     let status = resp
         .split(' ')
         .nth(1)
@@ -106,9 +103,45 @@ fn rest(addr: SocketAddr, method: &str, path: &str, body: &str) -> (u16, String)
     }
 }
 
+/// One request on its own connection (with `X-Pneumarm-Lease: lease` if given): the whole
+/// answer, or `None` when the connection failed.
+fn exchange(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: &str,
+    lease: Option<&str>,
+) -> Option<String> {
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).ok()?;
+    let _ = s.set_read_timeout(Some(Duration::from_secs(15)));
+    let lease = lease.map_or_else(String::new, |l| format!("X-Pneumarm-Lease: {l}\r\n"));
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n\
+         {lease}Content-Length: {}\r\nConnection: close\r\n\r\n{body}",
+        body.len()
+    );
+    let mut resp = String::new();
+    s.write_all(req.as_bytes()).ok()?;
+    s.read_to_string(&mut resp).ok()?;
+    Some(resp)
+}
+
+/// Takes the operator lease as `client` (`POST /api/lease/take`): its id.
+fn take_lease(addr: SocketAddr, client: &str) -> Option<String> {
+    let body = format!(r#"{{"client":"{client}"}}"#);
+    let resp = exchange(addr, "POST", "/api/lease/take", &body, None)?;
+    let (_, json) = resp.split_once("\r\n\r\n")?;
+    let v: serde_json::Value = serde_json::from_str(json).ok()?;
+    v["lease_id"].as_str().map(str::to_owned)
+}
+
 /// Whether an answer is one the load expects (success, or a refusal the protocol promises).
 fn expected(status: u16, code: &str) -> bool {
-    (200..300).contains(&status) || matches!(code, "latched" | "rate_limited" | "moving")
+    (200..300).contains(&status)
+        || matches!(
+            code,
+            "latched" | "rate_limited" | "moving" | "lease_required"
+        )
 }
 
 /// Runs `pneumarm bench soak`.
@@ -194,8 +227,24 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), CliError> {
                     }
                 });
                 let mut tick = tokio::time::interval(Duration::from_millis(50));
+                let mut ticks = 0u64;
                 while running.load(Ordering::Relaxed) {
                     tick.tick().await;
+                    // The lease, taken back every second (from the goals and resets).
+                    if ticks.is_multiple_of(20) {
+                        let take =
+                            serde_json::json!({"type": "lease_take", "client": "soak-teleop"});
+                        if tx
+                            .send(Message::Text(take.to_string().into()))
+                            .await
+                            .is_err()
+                        {
+                            tally.add("ws teleop dropped (error)".into());
+                            break;
+                        }
+                        tally.add("ws teleop lease_take sent".into());
+                    }
+                    ticks += 1;
                     let a = t0.elapsed().as_secs_f64() * 0.5;
                     let msg = serde_json::json!({
                         "type": "teleop_goal",
@@ -239,7 +288,9 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), CliError> {
             .spawn(move || {
                 while running.load(Ordering::Relaxed) {
                     for (method, path, body, what) in &steps {
-                        let (status, code) = rest(addr, method, path, body);
+                        // Motion and mode commands take the lease first (a take-over).
+                        let lease = (*what != "estop").then(|| take_lease(addr, name)).flatten();
+                        let (status, code) = rest(addr, method, path, body, lease.as_deref());
                         let tag = if expected(status, &code) {
                             ""
                         } else {

@@ -1,0 +1,213 @@
+//! The operator lease as the console sees it (docs/api.md, "The operator lease"): who holds it,
+//! whether this console does, when to keep it alive, and what a motion or mode command must do
+//! first. Pure: the console feeds it server messages and the time.
+
+use pneumarm::protocol::LeaseReason;
+
+/// How often the console keeps its lease alive while it is open and visible, s (the server's
+/// lease goes stale after `[safety] lease_timeout_ms`, 2 s by default).
+pub const RETAIN_PERIOD_S: f64 = 0.5;
+
+/// What a motion or mode command needs before it goes out.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Gate {
+    /// This console holds the lease (or has asked for it just before): send.
+    Send,
+    /// The lease is free: acquire it first, then send.
+    AcquireFirst,
+    /// Another client holds it: not sent; the operator may take control.
+    HeldBy(String),
+}
+
+/// The lease, from this console's side.
+#[derive(Debug, Clone, Default)]
+pub struct LeaseView {
+    /// The id of the lease this console holds (for `X-Pneumarm-Lease` on REST).
+    id: Option<String>,
+    /// A `lease_acquire` or `lease_take` is out.
+    asked: bool,
+    /// Who holds it, as the server last said (state or event).
+    holder: Option<String>,
+    /// When the last retain went out, s.
+    retained_s: Option<f64>,
+}
+
+impl LeaseView {
+    /// Whether this console holds the lease.
+    pub fn holds(&self) -> bool {
+        self.id.is_some()
+    }
+
+    /// The id of this console's lease.
+    pub fn id(&self) -> Option<&str> {
+        self.id.as_deref()
+    }
+
+    /// Who holds the lease, as the server last said.
+    pub fn holder(&self) -> Option<&str> {
+        self.holder.as_deref()
+    }
+
+    /// Whether a `lease_acquire` or `lease_take` is out.
+    pub fn pending(&self) -> bool {
+        self.asked
+    }
+
+    /// Whether another client holds it: the console is read-only but for E-STOP and Stop.
+    pub fn watching(&self) -> bool {
+        !self.holds() && !self.asked && self.holder.is_some()
+    }
+
+    /// What a motion or mode command must do first; an acquisition counts as asked.
+    pub fn gate(&mut self) -> Gate {
+        if self.holds() || self.asked {
+            return Gate::Send;
+        }
+        match &self.holder {
+            Some(h) => Gate::HeldBy(h.clone()),
+            None => {
+                self.asked = true;
+                Gate::AcquireFirst
+            }
+        }
+    }
+
+    /// The operator asked to take control: a `lease_take` goes out.
+    pub fn take(&mut self) {
+        self.asked = true;
+    }
+
+    /// The server granted this console the lease `id`, as `holder`.
+    pub fn granted(&mut self, id: String, holder: String, now_s: f64) {
+        self.id = Some(id);
+        self.holder = Some(holder);
+        self.asked = false;
+        self.retained_s = Some(now_s);
+    }
+
+    /// The server refused a lease message or a command for the lease (`lease_held`,
+    /// `lease_required`): this console holds none.
+    pub fn refused(&mut self) {
+        self.id = None;
+        self.asked = false;
+    }
+
+    /// This console returned its lease (a `lease_release` goes out).
+    pub fn released(&mut self) {
+        self.id = None;
+        self.asked = false;
+    }
+
+    /// The holder a state shows (between events).
+    pub fn holder_seen(&mut self, holder: Option<String>) {
+        if !self.holds() {
+            self.holder = holder;
+        }
+    }
+
+    /// A `lease` event: the new holder; what to tell the operator when this console lost it.
+    pub fn changed(
+        &mut self,
+        holder: Option<String>,
+        previous: Option<&str>,
+        reason: LeaseReason,
+    ) -> Option<String> {
+        let lost = self.holds()
+            && previous.is_some()
+            && previous == self.holder.as_deref()
+            && matches!(reason, LeaseReason::Taken | LeaseReason::Expired);
+        self.holder = holder.clone();
+        if !lost {
+            return None;
+        }
+        self.id = None;
+        Some(match (reason, holder) {
+            (LeaseReason::Taken, Some(h)) => {
+                format!("{h} took control: watching (Take control to command)")
+            }
+            _ => "control lost: the lease went stale (the next command takes it again)".into(),
+        })
+    }
+
+    /// Whether to send a `lease_retain` now: every [`RETAIN_PERIOD_S`] while this console holds
+    /// the lease and its page is visible.
+    pub fn retain_due(&mut self, now_s: f64, visible: bool) -> bool {
+        if !self.holds() || !visible {
+            return false;
+        }
+        let due = self
+            .retained_s
+            .is_none_or(|t| now_s - t >= RETAIN_PERIOD_S || now_s < t);
+        if due {
+            self.retained_s = Some(now_s);
+        }
+        due
+    }
+
+    /// The socket closed: the server returned the lease with it.
+    pub fn link_lost(&mut self) {
+        self.id = None;
+        self.asked = false;
+        self.holder = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_free_lease_is_acquired_by_the_first_command_and_kept_alive() {
+        let mut l = LeaseView::default();
+        assert!(!l.watching());
+        assert_eq!(l.gate(), Gate::AcquireFirst);
+        // Commands right after it go out behind the acquisition.
+        assert_eq!(l.gate(), Gate::Send);
+        l.granted("ab".repeat(16), "console".into(), 1.0);
+        assert!(l.holds() && !l.watching());
+        assert_eq!(l.id(), Some("ab".repeat(16).as_str()));
+        assert!(!l.retain_due(1.2, true));
+        assert!(l.retain_due(1.5, true));
+        assert!(!l.retain_due(1.6, true));
+        // Hidden: no retains (the lease goes stale and is freed).
+        assert!(!l.retain_due(3.0, false));
+        assert!(l.retain_due(3.1, true));
+    }
+
+    #[test]
+    fn another_holder_makes_the_console_a_watcher_until_it_takes_control() {
+        let mut l = LeaseView::default();
+        l.holder_seen(Some("script".into()));
+        assert!(l.watching());
+        assert_eq!(l.gate(), Gate::HeldBy("script".into()));
+        l.take();
+        assert!(!l.watching());
+        assert_eq!(l.gate(), Gate::Send);
+        l.granted("cd".repeat(16), "console".into(), 0.0);
+        // The state still shows the old holder for a moment: ours stands.
+        l.holder_seen(Some("script".into()));
+        assert_eq!(l.holder(), Some("console"));
+        // The script takes it back: the console says so and watches.
+        let said = l.changed(Some("script".into()), Some("console"), LeaseReason::Taken);
+        assert!(said.unwrap().contains("script took control"));
+        assert!(l.watching() && !l.holds());
+        // It goes stale at the script: free again, the next command acquires it.
+        assert_eq!(l.changed(None, Some("script"), LeaseReason::Expired), None);
+        assert_eq!(l.gate(), Gate::AcquireFirst);
+    }
+
+    #[test]
+    fn refusals_and_a_lost_link_drop_the_lease() {
+        let mut l = LeaseView::default();
+        assert_eq!(l.gate(), Gate::AcquireFirst);
+        l.refused();
+        assert!(!l.holds());
+        l.granted("ef".repeat(16), "console".into(), 0.0);
+        l.link_lost();
+        assert!(!l.holds() && l.holder().is_none());
+        l.granted("ef".repeat(16), "console".into(), 0.0);
+        l.released();
+        assert!(!l.holds());
+        assert!(!l.retain_due(10.0, true));
+    }
+}

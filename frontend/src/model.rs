@@ -1,5 +1,9 @@
 //! The console's state, fed by server messages and operator commands, with no UI or browser in
 //! sight: the app draws from it, the web glue carries its outbox, and tests drive it directly.
+//!
+//! One piece: [`Console`] is one state machine (a server message, a command or an answer in, the
+//! state and the outbox changed), and about half of this file is its tests, which drive it
+//! through those same calls the way the web glue does.
 
 use std::collections::VecDeque;
 
@@ -219,6 +223,7 @@ impl Console {
                 id,
                 goal_m,
                 clamped,
+                ..
             } => {
                 self.link.message(now_s);
                 if let Some(what) = id.and_then(|id| self.take_pending(id)) {
@@ -670,6 +675,7 @@ mod tests {
                 id: Some(2),
                 goal_m: Some([0.1, 0.2]),
                 clamped: Some(false),
+                applied_time_s: None,
             },
             0.13,
         );
@@ -876,6 +882,7 @@ mod tests {
                 id: ids[1],
                 goal_m: None,
                 clamped: None,
+                applied_time_s: None,
             },
             2.1,
         );
@@ -969,6 +976,7 @@ mod tests {
                 id: Some(id),
                 goal_m: Some([0.012, 0.478]),
                 clamped: Some(true),
+                applied_time_s: None,
             },
             1.1,
         );

@@ -4,6 +4,11 @@
 //! Both are tagged by `"type"`; [`PROTOCOL_VERSION`] is sent in the first message (`hello`).
 //! Encode and decode only through [`ServerMsg::to_json`] / [`ServerMsg::from_json`] and the
 //! [`ClientMsg`] twins, so both sides agree on one form. Units are SI and in every field name.
+//!
+//! One piece: this file is the wire vocabulary both the server and the console compile, and a
+//! reader checking what a message carries wants every message and the types they embed side by
+//! side, with the one encode/decode pair; only [`ErrorCode`], which the whole workspace shares
+//! beyond the wire, has a file of its own.
 
 use serde::{Deserialize, Serialize};
 
@@ -278,6 +283,9 @@ pub enum ServerMsg {
         /// For a tool goal: whether it was moved to the closest reachable point.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         clamped: Option<bool>,
+        /// Stop and e-stop: the server's monotonic time at which the loop applied it, s.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        applied_time_s: Option<f64>,
     },
     /// The operator lease was granted to this connection (`lease_acquire`, `lease_take`): its id
     /// serves REST commands of the same client too (`X-Pneumarm-Lease`).
@@ -582,6 +590,10 @@ pub struct History {
 pub struct CommandAccepted {
     /// Mode after the command.
     pub mode: Mode,
+    /// Stop and e-stop: the server's monotonic time at which the loop applied it, s (the
+    /// clock of the state's `time_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub applied_time_s: Option<f64>,
 }
 
 /// REST `POST /api/recording` body.

@@ -29,6 +29,7 @@ use super::commands;
 use super::error::ApiError;
 use super::lease::LeaseId;
 use super::limits::{RateLimit, WS_MESSAGE_LIMIT_BYTES};
+use crate::runtime::stop_lane::LaneKind;
 use crate::runtime::{CommandKind, Event};
 
 /// Default state rate, Hz.
@@ -299,6 +300,7 @@ async fn answer(
             id,
             goal_m: None,
             clamped: None,
+            applied_time_s: None,
         },
         Err(e) => e.to_ws(id),
     };
@@ -363,21 +365,32 @@ async fn answer(
                 (r, id) => (Some(goal_ack(id, r)), None),
             }
         }
-        ClientMsg::Stop { id } | ClientMsg::Estop { id } | ClientMsg::Reset { id } => {
-            let refused = if matches!(msg, ClientMsg::Reset { .. }) {
-                needs_lease(id, lease)
-            } else {
-                needs_auth(id)
-            };
-            if let Some(e) = refused {
+        ClientMsg::Stop { id } | ClientMsg::Estop { id } => {
+            if let Some(e) = needs_auth(id) {
                 return (Some(e), None);
             }
             let kind = match msg {
-                ClientMsg::Stop { .. } => CommandKind::Stop,
-                ClientMsg::Estop { .. } => CommandKind::Estop,
-                _ => CommandKind::Reset,
+                ClientMsg::Stop { .. } => LaneKind::Stop,
+                _ => LaneKind::Estop,
             };
-            let r = commands::simple(state, kind).await.map(|_| ());
+            let reply = match commands::stop_now(state, kind).await {
+                Ok(a) => ServerMsg::Ack {
+                    id,
+                    goal_m: None,
+                    clamped: None,
+                    applied_time_s: Some(a.time_s),
+                },
+                Err(e) => e.to_ws(id),
+            };
+            (Some(reply), None)
+        }
+        ClientMsg::Reset { id } => {
+            if let Some(e) = needs_lease(id, lease) {
+                return (Some(e), None);
+            }
+            let r = commands::simple(state, CommandKind::Reset)
+                .await
+                .map(|_| ());
             (Some(ack(id, r)), None)
         }
         ClientMsg::LeaseAcquire { ref client, id } | ClientMsg::LeaseTake { ref client, id } => {
@@ -433,6 +446,7 @@ fn lease_answer(
         id,
         goal_m: None,
         clamped: None,
+        applied_time_s: None,
     };
     let r = match op {
         LeaseOp::Grant { client, take } => state.lease_grant(client, take).map(|(granted, g)| {
@@ -463,6 +477,7 @@ fn goal_ack(id: Option<u64>, r: Result<([f64; 2], bool), ApiError>) -> ServerMsg
             id,
             goal_m: Some(goal_m),
             clamped: Some(clamped),
+            applied_time_s: None,
         },
         Err(e) => e.to_ws(id),
     }

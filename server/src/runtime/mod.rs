@@ -7,6 +7,11 @@
 //! subscribes to [`Event`]s on a bounded `broadcast` channel (fed by a relay thread, so the loop
 //! never touches a lock or the async runtime: [`publish`]), and reads the 60 s [`history`] ring.
 //! Planning (IK, durations) happens in [`planner`] on the caller's side, off the loop.
+//!
+//! One piece: this file is the runtime's whole surface to the rest of the server, the messages
+//! in and out of the loop ([`Command`], [`Event`], [`Snapshot`]), the handle that carries them
+//! and [`Runtime`] that starts and stops the thread, so a caller finds every way into the loop
+//! in one place; what the loop does with them is in the submodules.
 
 pub mod clock;
 pub mod control_loop;
@@ -19,6 +24,7 @@ pub mod qos;
 pub mod reference;
 pub mod spin;
 pub mod stats;
+pub mod stop_lane;
 pub mod supervisor;
 pub mod watchdog;
 
@@ -29,6 +35,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use publish::{Delivery, FaultCell, Outbox, RecordTap, Relay, StateCell};
+use stop_lane::{Applied, LaneKind, StopLane};
 
 use pneumarm::config::ArmConfig;
 
@@ -124,6 +131,9 @@ pub struct Command {
     pub kind: CommandKind,
     /// Where the loop answers (a oneshot send never blocks).
     pub reply: Option<oneshot::Sender<Reply>>,
+    /// The stop lane's newest request number when it was sent ([`StopLane::requested`]): a
+    /// reset sent before a stop or e-stop that the loop has applied is refused, never clears it.
+    pub sent_after: u64,
 }
 
 /// A published event.
@@ -350,6 +360,7 @@ pub struct RuntimeHandle {
     faults: FaultCell,
     alarms: Arc<Alarms>,
     record: Arc<RecordTap>,
+    lane: Arc<StopLane>,
 }
 
 impl RuntimeHandle {
@@ -381,6 +392,7 @@ impl RuntimeHandle {
             faults,
             alarms: Arc::new(Alarms::default()),
             record: Arc::new(RecordTap::new(1)),
+            lane: Arc::new(StopLane::default()),
         };
         (handle, feed)
     }
@@ -396,6 +408,7 @@ impl RuntimeHandle {
         match self.cmd_tx.try_send(Command {
             kind: CommandKind::Announce(kind),
             reply: None,
+            sent_after: self.lane.requested(),
         }) {
             Ok(()) => true,
             Err(e) => {
@@ -412,12 +425,25 @@ impl RuntimeHandle {
             .try_send(Command {
                 kind,
                 reply: Some(tx),
+                sent_after: self.lane.requested(),
             })
             .map_err(|e| match e {
                 TrySendError::Full(_) => SendError::Busy,
                 TrySendError::Disconnected(_) => SendError::Stopped,
             })?;
         Ok(rx)
+    }
+
+    /// A stop or e-stop through the stop lane: never queued behind other commands, never
+    /// refused as busy; answers when the loop has applied it (at most
+    /// [`stop_lane::APPLY_WAIT`] later, else [`SendError::Stopped`]).
+    pub async fn stop_now(&self, kind: LaneKind) -> Result<Applied, SendError> {
+        self.lane.request(kind).await.ok_or(SendError::Stopped)
+    }
+
+    /// Stop and e-stop requests made through the stop lane so far.
+    pub fn stop_requests(&self) -> u64 {
+        self.lane.requested()
     }
 
     /// Sends `kind` and waits for the loop's answer.
@@ -582,6 +608,7 @@ impl Runtime {
         let record = Arc::new(RecordTap::new(
             (cfg.control.rate_hz * RECORD_QUEUE_S).ceil() as usize,
         ));
+        let lane = Arc::new(StopLane::default());
         let io = control_loop::LoopIo {
             cmd_rx,
             state: state.clone(),
@@ -590,6 +617,7 @@ impl Runtime {
             faults: faults.clone(),
             alarms: alarms.clone(),
             record: record.clone(),
+            lane: lane.clone(),
         };
         let core = ControlLoop::new(cfg, plant, io, parts)?;
         Ok((
@@ -602,6 +630,7 @@ impl Runtime {
                 faults,
                 alarms,
                 record,
+                lane,
             },
         ))
     }

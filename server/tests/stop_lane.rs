@@ -135,11 +135,15 @@ async fn a_reset_sent_after_the_estop_clears_it() {
 }
 
 async fn post(state: &AppState, path: &str) -> (StatusCode, Value) {
-    let req = Request::builder()
-        .method("POST")
-        .uri(path)
-        .body(Body::empty())
-        .unwrap();
+    post_with(state, path, &[]).await
+}
+
+async fn post_with(state: &AppState, path: &str, headers: &[(&str, &str)]) -> (StatusCode, Value) {
+    let mut req = Request::builder().method("POST").uri(path);
+    for (k, v) in headers {
+        req = req.header(*k, *v);
+    }
+    let req = req.body(Body::empty()).unwrap();
     let resp = app(state.clone()).oneshot(req).await.unwrap();
     let status = resp.status();
     let bytes = resp.into_body().collect().await.unwrap().to_bytes();
@@ -169,9 +173,15 @@ async fn rest_stop_and_estop_are_never_busy_and_say_when_they_were_applied() {
             d.cycle();
         }
     }
-    // Other commands still meet the full queue as before.
+    // Other commands (the reset with the operator lease) still meet the full queue as before.
+    let (lease, _) = state.lease_grant("tests", false).unwrap();
     d.fill_queue();
-    let (status, v) = post(&state, "/api/reset").await;
+    let (status, v) = post_with(
+        &state,
+        "/api/reset",
+        &[("x-pneumarm-lease", &lease.to_hex())],
+    )
+    .await;
     assert_eq!(status, StatusCode::SERVICE_UNAVAILABLE, "{v}");
     assert_eq!(v["error"]["code"], "busy");
 }

@@ -1,5 +1,9 @@
 //! The eframe app (wasm32 only): each frame pumps the link, draws the panels and turns the
 //! operator's input into commands. Drawing helpers are in `draw`; decisions in the host modules.
+//!
+//! One piece: [`ConsoleApp`]'s panels and its pump share the app's state (the socket, the HTTP
+//! answers, the throttles, the replay bar) within one frame; what could stand apart already does
+//! (`draw`, `model`, `throttle`, `replay`).
 
 use std::cell::RefCell;
 use std::collections::VecDeque;

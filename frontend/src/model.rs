@@ -2,8 +2,8 @@
 //! sight: the app draws from it, the web glue carries its outbox, and tests drive it directly.
 //!
 //! One piece: [`Console`] is one state machine (a server message, a command or an answer in, the
-//! state and the outbox changed), and about half of this file is its tests, which drive it
-//! through those same calls the way the web glue does.
+//! state and the outbox changed), and over 40 % of this file is its tests, which drive it through
+//! those same calls the way the web glue does.
 
 use std::collections::VecDeque;
 

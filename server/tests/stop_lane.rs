@@ -164,6 +164,8 @@ async fn rest_stop_and_estop_are_never_busy_and_say_when_they_were_applied() {
         let applied_s = v["applied_time_s"].as_f64().unwrap();
         assert_eq!(applied_s, cycle_s);
         assert!(applied_s >= arrival_s, "{applied_s} < {arrival_s}");
+        let handler_s = v["arrival_time_s"].as_f64().unwrap();
+        assert!((arrival_s..=applied_s).contains(&handler_s), "{v}");
         // Drain the queue for the next round.
         for _ in 0..COMMAND_QUEUE {
             d.cycle();

@@ -513,6 +513,10 @@ pub struct CommandAccepted {
     /// clock of the state's `time_s`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub applied_time_s: Option<f64>,
+    /// Stop and e-stop: the server's time at which the request reached its handler, s (same
+    /// clock).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arrival_time_s: Option<f64>,
 }
 
 /// REST `POST /api/recording` body.

@@ -273,8 +273,9 @@ pub async fn simple(state: &AppState, kind: CommandKind) -> Result<Mode, ApiErro
 }
 
 /// Stop or e-stop through the loop's stop lane (never behind the command queue, never `busy`):
-/// the mode after it and the loop's time it was applied at, logged beside the arrival time.
-pub async fn stop_now(state: &AppState, kind: LaneKind) -> Result<Applied, ApiError> {
+/// the mode after it and the loop's time it was applied at, and the request's arrival time
+/// (logged together).
+pub async fn stop_now(state: &AppState, kind: LaneKind) -> Result<(Applied, f64), ApiError> {
     let arrival_s = state.now_s();
     refuse_in_replay(state)?;
     let applied = state.rt.stop_now(kind).await;
@@ -289,7 +290,7 @@ pub async fn stop_now(state: &AppState, kind: LaneKind) -> Result<Applied, ApiEr
         ),
         Err(e) => tracing::error!(?kind, arrival_s, "stop lane: {e}"),
     }
-    Ok(applied?)
+    Ok((applied?, arrival_s))
 }
 
 /// IK without motion: the adaptive solution (self-consistent with the load-dependent limits, the

@@ -165,14 +165,16 @@ async fn simple(s: &AppState, kind: CommandKind) -> Result<Json<CommandAccepted>
     Ok(Json(CommandAccepted {
         mode,
         applied_time_s: None,
+        arrival_time_s: None,
     }))
 }
 
 async fn stop_now(s: &AppState, kind: LaneKind) -> Result<Json<CommandAccepted>, ApiError> {
-    let a = commands::stop_now(s, kind).await?;
+    let (a, arrival_s) = commands::stop_now(s, kind).await?;
     Ok(Json(CommandAccepted {
         mode: a.mode,
         applied_time_s: Some(a.time_s),
+        arrival_time_s: Some(arrival_s),
     }))
 }
 

@@ -343,7 +343,7 @@ async fn answer(
                 _ => LaneKind::Estop,
             };
             let reply = match commands::stop_now(state, kind).await {
-                Ok(a) => ServerMsg::Ack {
+                Ok((a, _)) => ServerMsg::Ack {
                     id,
                     goal_m: None,
                     clamped: None,

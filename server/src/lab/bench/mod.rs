@@ -5,6 +5,7 @@ use clap::{Args, Subcommand};
 
 use crate::cli::error::CliError;
 
+pub mod estop;
 pub mod ik;
 pub mod limits;
 pub mod load;
@@ -25,6 +26,12 @@ pub struct BenchArgs {
 /// The subjects that can be benchmarked.
 #[derive(Debug, Subcommand)]
 pub enum BenchWhat {
+    /// E-stop/reset pairs through 300 REST connections at their rate limit and 200 WebSocket
+    /// clients (one flooding `set_controller`): share accepted, arrival/send → applied.
+    Estop(estop::EstopBenchArgs),
+    /// The e-stop bench's load generator (started by `bench estop`, at lower priority).
+    #[command(hide = true)]
+    EstopClients(estop::EstopClientsArgs),
     /// IK on the `tests/data` sets: time per solve, share reached and at the best optimum.
     Ik(ik::IkBenchArgs),
     /// Load-dependent limits: fit build time and error, q ↦ q_max(q), pressure pairs.
@@ -45,6 +52,8 @@ pub enum BenchWhat {
 /// Runs `pneumarm bench`.
 pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     match &args.what {
+        BenchWhat::Estop(a) => estop::run(a),
+        BenchWhat::EstopClients(a) => estop::run_clients(a),
         BenchWhat::Ik(a) => ik::run(a),
         BenchWhat::Limits(a) => limits::run(a),
         BenchWhat::Load(a) => load::run(a),

@@ -313,12 +313,14 @@ pub async fn ik(state: &AppState, x_m: f64, y_m: f64) -> Result<IkAnswer, ApiErr
     })
 }
 
-/// Checks the token for a command; `None` configured means open (loopback bind).
+/// Checks the token for a command; `None` configured means open (loopback bind). Compared in
+/// constant time, so the answer's timing tells nothing about how much of a guess was right.
 pub fn authorize(state: &AppState, given: Option<&str>) -> Result<(), ApiError> {
-    match &state.token {
-        None => Ok(()),
-        Some(t) if given == Some(&**t) => Ok(()),
-        Some(_) => Err(ApiError::unauthorized()),
+    use subtle::ConstantTimeEq;
+    match (&state.token, given) {
+        (None, _) => Ok(()),
+        (Some(t), Some(g)) if bool::from(g.as_bytes().ct_eq(t.as_bytes())) => Ok(()),
+        (Some(_), _) => Err(ApiError::unauthorized()),
     }
 }
 

@@ -3,7 +3,6 @@
 //! a token. SIGINT, SIGTERM and SIGHUP put the valves into the safe state first, then drain the
 //! connections for at most 2 s, then the process exits.
 
-use std::hash::{BuildHasher, Hasher};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -127,7 +126,7 @@ pub(crate) fn resolve_token(
         (Some(""), _) => return Err(CliError::usage("--token must not be empty")),
         (Some(t), _) => Some(t.into()),
         (None, true) => None,
-        (None, false) => Some(generate_token().into()),
+        (None, false) => Some(generate_token()?.into()),
     })
 }
 
@@ -187,12 +186,28 @@ pub(crate) fn default_web_dir() -> Option<PathBuf> {
     Some(PathBuf::from("web-dist"))
 }
 
-/// 128 random bits as hex, from the OS-seeded hasher keys (no extra dependency).
-fn generate_token() -> String {
-    let word = || {
-        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
-        h.write_u128(Instant::now().elapsed().as_nanos());
-        h.finish()
-    };
-    format!("{:016x}{:016x}", word(), word())
+/// 128 bits from the OS random source, as hex.
+fn generate_token() -> Result<String, CliError> {
+    let mut bits = [0u8; 16];
+    getrandom::fill(&mut bits)
+        .map_err(|e| CliError::Failed(anyhow::anyhow!("no OS random source for the token: {e}")))?;
+    Ok(bits.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_generated_token_is_128_bits_of_hex_and_new_each_time() {
+        let a = generate_token().unwrap();
+        let b = generate_token().unwrap();
+        assert_eq!(a.len(), 32);
+        assert!(a.bytes().all(|c| c.is_ascii_hexdigit()), "{a}");
+        assert_ne!(a, b);
+        let wide: SocketAddr = "0.0.0.0:8080".parse().unwrap();
+        assert_eq!(resolve_token(None, wide).unwrap().unwrap().len(), 32);
+        let local: SocketAddr = "127.0.0.1:8080".parse().unwrap();
+        assert!(resolve_token(None, local).unwrap().is_none());
+    }
 }

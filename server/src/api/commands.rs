@@ -273,8 +273,9 @@ pub async fn simple(state: &AppState, kind: CommandKind) -> Result<Mode, ApiErro
 }
 
 /// Stop or e-stop through the loop's stop lane (never behind the command queue, never `busy`):
-/// the mode after it and the loop's time it was applied at, logged beside the arrival time.
-pub async fn stop_now(state: &AppState, kind: LaneKind) -> Result<Applied, ApiError> {
+/// the mode after it and the loop's time it was applied at, and the request's arrival time
+/// (logged together).
+pub async fn stop_now(state: &AppState, kind: LaneKind) -> Result<(Applied, f64), ApiError> {
     let arrival_s = state.now_s();
     refuse_in_replay(state)?;
     let applied = state.rt.stop_now(kind).await;
@@ -289,7 +290,7 @@ pub async fn stop_now(state: &AppState, kind: LaneKind) -> Result<Applied, ApiEr
         ),
         Err(e) => tracing::error!(?kind, arrival_s, "stop lane: {e}"),
     }
-    Ok(applied?)
+    Ok((applied?, arrival_s))
 }
 
 /// IK without motion: the adaptive solution (self-consistent with the load-dependent limits, the
@@ -312,12 +313,14 @@ pub async fn ik(state: &AppState, x_m: f64, y_m: f64) -> Result<IkAnswer, ApiErr
     })
 }
 
-/// Checks the token for a command; `None` configured means open (loopback bind).
+/// Checks the token for a command; `None` configured means open (loopback bind). Compared in
+/// constant time, so the answer's timing tells nothing about how much of a guess was right.
 pub fn authorize(state: &AppState, given: Option<&str>) -> Result<(), ApiError> {
-    match &state.token {
-        None => Ok(()),
-        Some(t) if given == Some(&**t) => Ok(()),
-        Some(_) => Err(ApiError::unauthorized()),
+    use subtle::ConstantTimeEq;
+    match (&state.token, given) {
+        (None, _) => Ok(()),
+        (Some(t), Some(g)) if bool::from(g.as_bytes().ct_eq(t.as_bytes())) => Ok(()),
+        (Some(_), _) => Err(ApiError::unauthorized()),
     }
 }
 

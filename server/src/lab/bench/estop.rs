@@ -3,7 +3,10 @@
 //! lower priority (`nice`; on a real installation the clients are other machines), holds
 //! `--rest` keep-alive REST connections each sending `PUT /api/controller` at its rate limit and
 //! `--ws` WebSocket clients, one of them flooding `set_controller` as fast as it can. Meanwhile
-//! a thread of this process sends `--pairs` e-stop/reset pairs on a connection of its own.
+//! a thread of this process sends `--pairs` e-stop/reset pairs on a connection of its own. The
+//! bench takes the operator lease first: the e-stop sender's resets and the REST flood carry it
+//! (the lease holder floods, and its commands fill the queue); the WebSocket flood has no lease
+//! and is refused `lease_required` at the gate.
 //! Prints the share of e-stops accepted, arrival → applied (`arrival_time_s` →
 //! `applied_time_s` of the answer, both the server's clock) and send → applied (the sender shares
 //! that clock: same process) as p99 and max. Loopback only, bounded in time.
@@ -64,6 +67,9 @@ pub struct EstopClientsArgs {
     /// Commands per second of each REST connection.
     #[arg(long)]
     pub rate_hz: f64,
+    /// The operator lease the REST connections' commands carry (the lease holder floods).
+    #[arg(long)]
+    pub lease: String,
 }
 
 /// What the load generator did: one JSON line on its stdout.
@@ -83,9 +89,18 @@ pub struct LoadReport {
     pub ws_connected: u64,
 }
 
-/// One request on a keep-alive connection; the status and body (status 0: I/O failed).
-fn call(s: &mut TcpStream, addr: SocketAddr, method: &str, path: &str) -> (u16, String) {
-    let req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: 0\r\n\r\n");
+/// One request on a keep-alive connection, carrying the operator lease if given; the status
+/// and body (status 0: I/O failed).
+fn call(
+    s: &mut TcpStream,
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    lease: Option<&str>,
+) -> (u16, String) {
+    let lease = lease.map_or_else(String::new, |l| format!("X-Pneumarm-Lease: {l}\r\n"));
+    let req =
+        format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{lease}Content-Length: 0\r\n\r\n");
     if s.write_all(req.as_bytes()).is_err() {
         return (0, String::new());
     }
@@ -124,14 +139,37 @@ struct Pairs {
     reset_retries: u64,
 }
 
-fn run_pairs(addr: SocketAddr, start: Instant, pairs: usize) -> anyhow::Result<Pairs> {
+/// Takes the operator lease for the bench (`POST /api/lease`): its id.
+fn take_lease(addr: SocketAddr) -> anyhow::Result<String> {
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
+    s.set_read_timeout(Some(Duration::from_secs(15)))?;
+    let body = r#"{"client":"bench-estop"}"#;
+    let req = format!(
+        "POST /api/lease HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n\
+         Content-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    s.write_all(req.as_bytes())?;
+    let (status, answer) = read_response(&mut s).context("the lease's answer")?;
+    let v: serde_json::Value = serde_json::from_str(&answer).unwrap_or_default();
+    match v["lease_id"].as_str() {
+        Some(id) if status == 200 => Ok(id.to_owned()),
+        _ => anyhow::bail!("POST /api/lease: {status} {answer}"),
+    }
+}
+
+/// Resets refused in a row before the bench gives up (a reset is refused `busy` while the flood
+/// fills the queue, or `latched` when it overtook its e-stop; never this often).
+const MAX_RESET_RETRIES: u64 = 5_000;
+
+fn run_pairs(addr: SocketAddr, start: Instant, pairs: usize, lease: &str) -> anyhow::Result<Pairs> {
     let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5))?;
     s.set_nodelay(true)?;
     s.set_read_timeout(Some(Duration::from_secs(15)))?;
     let mut out = Pairs::default();
     for _ in 0..pairs {
         let sent_s = start.elapsed().as_secs_f64();
-        let (status, body) = call(&mut s, addr, "POST", "/api/estop");
+        let (status, body) = call(&mut s, addr, "POST", "/api/estop", None);
         let v: serde_json::Value = serde_json::from_str(&body).unwrap_or_default();
         match (
             status,
@@ -145,14 +183,20 @@ fn run_pairs(addr: SocketAddr, start: Instant, pairs: usize) -> anyhow::Result<P
             }
             _ => out.refused.push(format!("{status} {body}")),
         }
-        // The reset shares the command queue with the flood: `busy` is expected; try again.
+        // The reset (which needs the lease) shares the command queue with the flood: `busy` is
+        // expected; try again.
+        let mut refused = 0;
         loop {
-            let (status, _) = call(&mut s, addr, "POST", "/api/reset");
+            let (status, answer) = call(&mut s, addr, "POST", "/api/reset", Some(lease));
             if status == 200 {
                 break;
             }
             if status == 0 {
                 anyhow::bail!("the e-stop connection failed");
+            }
+            refused += 1;
+            if refused > MAX_RESET_RETRIES {
+                anyhow::bail!("{refused} resets refused in a row, the last: {status} {answer}");
             }
             out.reset_retries += 1;
             std::thread::sleep(Duration::from_millis(2));
@@ -187,6 +231,7 @@ pub fn run(args: &EstopBenchArgs) -> Result<(), CliError> {
         args.plant,
         machine_load()
     );
+    let lease = take_lease(addr).map_err(CliError::Failed)?;
     let exe = std::env::current_exe().context("the bench's own binary")?;
     let mut child = Command::new("nice")
         .arg("-n")
@@ -199,7 +244,7 @@ pub fn run(args: &EstopBenchArgs) -> Result<(), CliError> {
             "--ws",
             &args.ws.to_string(),
         ])
-        .args(["--rate-hz", &rate_hz.to_string()])
+        .args(["--rate-hz", &rate_hz.to_string(), "--lease", &lease])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .spawn()
@@ -220,7 +265,7 @@ pub fn run(args: &EstopBenchArgs) -> Result<(), CliError> {
     }
     let stats0 = handle.snapshot().loop_stats;
     let t0 = Instant::now();
-    let pairs = run_pairs(addr, start_instant, args.pairs);
+    let pairs = run_pairs(addr, start_instant, args.pairs, &lease);
     let elapsed_s = t0.elapsed().as_secs_f64();
     let stats1 = handle.snapshot().loop_stats;
     let _ = writeln!(stdin, "stop");
@@ -278,6 +323,7 @@ pub fn run(args: &EstopBenchArgs) -> Result<(), CliError> {
 /// ends, counting the answers.
 async fn rest_client(
     addr: SocketAddr,
+    lease: Arc<str>,
     period: Duration,
     running: Arc<AtomicBool>,
     counts: Arc<[AtomicU64; 4]>,
@@ -290,7 +336,7 @@ async fn rest_client(
     let body = r#"{"kind":"proposed"}"#;
     let req = format!(
         "PUT /api/controller HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\n\
-         Content-Length: {}\r\n\r\n{body}",
+         X-Pneumarm-Lease: {lease}\r\nContent-Length: {}\r\n\r\n{body}",
         body.len()
     );
     let mut tick = tokio::time::interval(period);
@@ -337,6 +383,7 @@ pub fn run_clients(args: &EstopClientsArgs) -> Result<(), CliError> {
     let period = Duration::try_from_secs_f64(1.0 / args.rate_hz.clamp(1.0, 10_000.0))
         .map_err(|_| CliError::usage("--rate-hz must be a positive number"))?;
     let url = format!("ws://{}/ws", args.addr);
+    let lease: Arc<str> = args.lease.as_str().into();
     rt.block_on(async {
         for k in 0..args.ws {
             let Ok((ws, _)) = tokio_tungstenite::connect_async(url.as_str()).await else {
@@ -366,7 +413,7 @@ pub fn run_clients(args: &EstopClientsArgs) -> Result<(), CliError> {
             }
         }
         for _ in 0..args.rest {
-            rt_spawn_rest(args.addr, period, &running, &counts);
+            rt_spawn_rest(args.addr, &lease, period, &running, &counts);
         }
     });
     println!("ready");
@@ -390,9 +437,16 @@ pub fn run_clients(args: &EstopClientsArgs) -> Result<(), CliError> {
 
 fn rt_spawn_rest(
     addr: SocketAddr,
+    lease: &Arc<str>,
     period: Duration,
     running: &Arc<AtomicBool>,
     counts: &Arc<[AtomicU64; 4]>,
 ) {
-    tokio::spawn(rest_client(addr, period, running.clone(), counts.clone()));
+    tokio::spawn(rest_client(
+        addr,
+        lease.clone(),
+        period,
+        running.clone(),
+        counts.clone(),
+    ));
 }

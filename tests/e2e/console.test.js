@@ -218,6 +218,9 @@ test("e-stop from Esc and from the button latches, and refusals show the server'
   await sleep(1000);
   assert.equal((await api("GET", "/api/state")).json.mode, "estop", "e-stop must stay latched");
   assert.equal((await api("POST", "/api/goal", { x_m: 0.1, y_m: 0.4 })).status, 409);
+  // That script took the operator lease and returned it: once the console has seen it free, its
+  // next command takes it again.
+  await waitForState(page, (p) => p.lease_holder === null && !p.lease_mine, "the console to see the lease free", 20000);
   // A click while latched is refused, and the console says why.
   const s = await pageState(page);
   await page.mouse.click(s.origin_px[0] + 0.1 * s.px_per_m, s.origin_px[1] - 0.4 * s.px_per_m);

@@ -70,8 +70,13 @@ function grid(reach_m) {
 function slowWatchdogConfig() {
   configDir = fs.mkdtempSync(path.join(require("node:os").tmpdir(), "pneumarm-workspace-e2e-"));
   const text = fs.readFileSync(path.join(ROOT, "assets/arm.toml"), "utf8");
-  const changed = text.replace(/^teleop_watchdog_ms = .*$/m, "teleop_watchdog_ms = 3000");
-  assert.notEqual(changed, text, "assets/arm.toml has no teleop_watchdog_ms line");
+  // The operator lease must outlive the teleop watchdog ([safety] lease_timeout_ms is validated
+  // so): it goes with it.
+  const changed = text
+    .replace(/^teleop_watchdog_ms = .*$/m, "teleop_watchdog_ms = 3000")
+    .replace(/^lease_timeout_ms = .*$/m, "lease_timeout_ms = 6000");
+  assert.ok(/^teleop_watchdog_ms = 3000$/m.test(changed) && /^lease_timeout_ms = 6000$/m.test(changed),
+    "assets/arm.toml has no teleop_watchdog_ms or lease_timeout_ms line");
   const file = path.join(configDir, "arm.toml");
   fs.writeFileSync(file, changed);
   return file;

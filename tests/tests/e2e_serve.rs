@@ -237,10 +237,10 @@ async fn websocket_hello_state_events_ping_and_errors() {
     send(&mut ws, json!({"type":"reset"})).await;
     let ev2 = next_mode_change(&mut ws).await;
     assert_eq!(ev2["to"], "holding");
-    assert_eq!(
-        ev2["seq"].as_u64().unwrap(),
-        ev["seq"].as_u64().unwrap() + 1,
-        "events in order"
+    // In order; lease events (a retain, a take) may come between the two mode changes.
+    assert!(
+        ev2["seq"].as_u64().unwrap() > ev["seq"].as_u64().unwrap(),
+        "events in order: {ev} then {ev2}"
     );
     send(&mut ws, json!({"type":"ping","id":13})).await;
     assert_eq!(next_of(&mut ws, "pong", T).await["id"], 13);

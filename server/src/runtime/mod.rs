@@ -9,9 +9,9 @@
 //! Planning (IK, durations) happens in [`planner`] on the caller's side, off the loop.
 //!
 //! One piece: this file is the runtime's whole surface to the rest of the server, the messages
-//! in and out of the loop ([`Command`], [`Event`], [`Snapshot`]), the handle that carries them
-//! and [`Runtime`] that starts and stops the thread, so a caller finds every way into the loop
-//! in one place; what the loop does with them is in the submodules.
+//! in and out of the loop ([`Command`], [`Event`]; the published state is [`snapshot`]'s), the
+//! handle that carries them and [`Runtime`] that starts and stops the thread, so a caller finds
+//! every way into the loop in one place; what the loop does with them is in the submodules.
 
 pub mod clock;
 pub mod control_loop;
@@ -22,6 +22,7 @@ pub mod planner;
 pub mod publish;
 pub mod qos;
 pub mod reference;
+pub mod snapshot;
 pub mod spin;
 pub mod stats;
 pub mod stop_lane;
@@ -37,18 +38,17 @@ use std::time::Duration;
 use publish::{Delivery, FaultCell, Outbox, RecordTap, Relay, StateCell};
 use stop_lane::{Applied, LaneKind, StopLane};
 
+use pneumarm::JointVec;
 use pneumarm::config::ArmConfig;
-
-use pneumarm::limits::LimitPairs;
 use pneumarm::nominal::NominalModel;
-use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, State};
-use pneumarm::{JointVec, PressureVec};
+use pneumarm::protocol::{ControllerKind, EventKind, Fault, Mode, State};
 use tokio::sync::{broadcast, oneshot};
 
 use crate::plant::Plant;
 use clock::Clock;
 pub use control_loop::ControlLoop;
 use history::{Ring, SharedRing};
+pub use snapshot::Snapshot;
 pub use supervisor::Refusal;
 use watchdog::{Alarms, Liveness, SharedPlant};
 
@@ -145,111 +145,6 @@ pub struct Event {
     pub time_s: f64,
     /// What happened.
     pub kind: EventKind,
-}
-
-/// The loop's latest state: fixed-size, so publishing it never allocates.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Snapshot {
-    /// Seconds since start.
-    pub time_s: f64,
-    /// Cycles run.
-    pub cycle: u64,
-    /// Supervisor mode.
-    pub mode: Mode,
-    /// Active controller.
-    pub controller: ControllerKind,
-    /// Measured angles, rad.
-    pub q_rad: JointVec,
-    /// References, rad.
-    pub q_ref_rad: JointVec,
-    /// Measured rates, rad/s.
-    pub qd_rad_s: JointVec,
-    /// Current limits, rad.
-    pub q_limit_rad: LimitPairs,
-    /// Measured pressures, Pa.
-    pub pressure_pa: PressureVec,
-    /// Commanded pressures, Pa.
-    pub pressure_ref_pa: PressureVec,
-    /// Tool position, m.
-    pub tool_m: [f64; 2],
-    /// Active end-effector goal, m.
-    pub goal_m: Option<[f64; 2]>,
-    /// Payload at the tool the loop carries, kg.
-    pub payload_kg: f64,
-    /// Loop timing.
-    pub loop_stats: LoopStats,
-}
-
-impl Snapshot {
-    /// The wire form, with the active faults.
-    pub fn to_state(&self, faults: &[Fault]) -> State {
-        State {
-            time_s: self.time_s,
-            cycle: self.cycle,
-            mode: self.mode,
-            controller: self.controller,
-            q_rad: self.q_rad.to_vec(),
-            q_ref_rad: self.q_ref_rad.to_vec(),
-            qd_rad_s: self.qd_rad_s.to_vec(),
-            q_limit_rad: self.q_limit_rad.to_vec(),
-            pressure_pa: self.pressure_pa.to_vec(),
-            pressure_ref_pa: self.pressure_ref_pa.to_vec(),
-            tool_m: self.tool_m,
-            goal_m: self.goal_m,
-            payload_kg: self.payload_kg,
-            loop_stats: self.loop_stats,
-            faults: faults.to_vec(),
-            lease_holder: None,
-        }
-    }
-}
-
-impl Snapshot {
-    /// The snapshot of a wire state (a replayed one); vectors beyond [`pneumarm::MAX_JOINTS`]
-    /// are cut.
-    pub fn from_state(s: &State) -> Self {
-        Self {
-            time_s: s.time_s,
-            cycle: s.cycle,
-            mode: s.mode,
-            controller: s.controller,
-            q_rad: s.q_rad.iter().copied().take(pneumarm::MAX_JOINTS).collect(),
-            q_ref_rad: s
-                .q_ref_rad
-                .iter()
-                .copied()
-                .take(pneumarm::MAX_JOINTS)
-                .collect(),
-            qd_rad_s: s
-                .qd_rad_s
-                .iter()
-                .copied()
-                .take(pneumarm::MAX_JOINTS)
-                .collect(),
-            q_limit_rad: s
-                .q_limit_rad
-                .iter()
-                .copied()
-                .take(pneumarm::MAX_JOINTS)
-                .collect(),
-            pressure_pa: s
-                .pressure_pa
-                .iter()
-                .copied()
-                .take(pneumarm::MAX_JOINTS)
-                .collect(),
-            pressure_ref_pa: s
-                .pressure_ref_pa
-                .iter()
-                .copied()
-                .take(pneumarm::MAX_JOINTS)
-                .collect(),
-            tool_m: s.tool_m,
-            goal_m: s.goal_m,
-            payload_kg: s.payload_kg,
-            loop_stats: s.loop_stats,
-        }
-    }
 }
 
 /// The publishing side of a [`RuntimeHandle`] that no control loop feeds: a replay publishes

@@ -1,6 +1,6 @@
-//! Faults of the control thread itself (issue 13, item 5): a panic in the loop latches `fault`
-//! with the valves in the safe state; a stalled loop gets the safe state from the watchdog
-//! through the plant, and latches `fault` when it runs again; liveness says which.
+//! Faults of the control thread itself (docs/api.md, the fault codes): a panic in the loop
+//! latches `fault` with the valves in the safe state; a stalled loop gets the safe state from the
+//! watchdog through the plant, and latches `fault` when it runs again; liveness says which.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 

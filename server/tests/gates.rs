@@ -1,6 +1,7 @@
-//! The gates (issue 13, item 1) through the router with `oneshot`: their documented order (413,
-//! 415, 421, 403, 401, 409 `lease_required`, then the handler's 400/422), what each admits, that a refusal changes no
-//! state, and that a panicking handler answers 500 `internal` while the server goes on.
+//! The gates (docs/api.md, "Gates") through the router with `oneshot`: their documented order (413,
+//! 415, 421, 403, 401, 409 `lease_required`, then the handler's 400/422), what each admits, that a
+//! refusal changes no state, and that a panicking handler answers 500 `internal` while the server
+//! goes on.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 

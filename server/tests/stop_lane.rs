@@ -1,4 +1,4 @@
-//! Stop and e-stop take the loop's stop lane (issue 13, item 3): with the command queue full
+//! Stop and e-stop take the loop's stop lane (docs/runtime.md): with the command queue full
 //! they are never answered `busy`, the loop applies them in its next cycle, and REST and
 //! WebSocket answers carry `applied_time_s`, the loop's time of that cycle, at or after the
 //! request's arrival. The loop is driven cycle by cycle here, so "the queue is full" is a state

@@ -1,4 +1,4 @@
-//! The WebSocket event queue (issue 5): a client that lets its bounded event queue overflow is
+//! The WebSocket event queue (docs/api.md): a client that lets its bounded event queue overflow is
 //! closed with 1008, never silently skipped, while the other clients get every event in order
 //! and the loop keeps its pace. The router is served in this process over in-memory connections
 //! whose buffers the test sizes, so "never reads" fills the pipe at once, as a stalled TCP peer

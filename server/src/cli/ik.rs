@@ -1,5 +1,5 @@
 //! `pneumarm ik`: solves the redundancy resolution for every target of a CSV file and writes one
-//! row per target (docs/design.md §2.6, issue 2). All input is checked before the first solve.
+//! row per target (docs/design.md §2.6). All input is checked before the first solve.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -70,7 +70,8 @@ fn energy_is_conserved_with_actuation_and_friction_off() {
 
 #[test]
 fn static_equilibrium_matches_the_torque_model() {
-    // With plant = model, the feed-forward pair of §2.5 for τ_req(q) holds the arm at q.
+    // With plant = model, the feed-forward pair of docs/design.md §2.5 for τ_req(q) holds the arm
+    // at q.
     let cfg = exact_cfg();
     let mut sim = Simulator::with_options(&cfg, 2, quiet(&cfg)).unwrap();
     let q0 = [0.25, 0.1, -0.15, 0.2, 0.05, -0.1];

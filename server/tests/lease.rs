@@ -65,6 +65,9 @@ async fn lease_event(
     }
 }
 
+/// One piece: the lease's life on one server in order (free, acquired, refused to another, taken
+/// over, returned, refused bad names), each step starting from the holder and epoch the step
+/// before left.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn one_operator_commands_the_others_watch() {
     let s = server(None);

@@ -1,11 +1,12 @@
-//! The attacks of issue 13's "Why", replayed against the real binary on loopback, each with the
-//! defended outcome asserted: a cross-site page cannot command the arm (text/plain POST, foreign
-//! Origin on writes and on the `/ws` upgrade), a DNS-rebinding Host is refused on every route,
-//! slow-header connections neither keep the e-stop out nor stay open, an oversized WebSocket
-//! message is refused from its header without the memory it claims, parallel history queries are
-//! bounded, SIGTERM makes the valves safe first while a client holds a half-sent request, and two
-//! operators: the second is refused the lease, a take-over names both, a foreign page can neither
-//! take nor return it, and a lease left alone goes stale, ending teleop (a planned move runs on).
+//! Attacks on a server reachable from a browser and a LAN, replayed against the real binary on
+//! loopback, each with the defended outcome asserted: a cross-site page cannot command the arm
+//! (text/plain POST, foreign Origin on writes and on the `/ws` upgrade), a DNS-rebinding Host is
+//! refused on every route, slow-header connections neither keep the e-stop out nor stay open, an
+//! oversized WebSocket message is refused from its header without the memory it claims, parallel
+//! history queries are bounded, SIGTERM makes the valves safe first while a client holds a
+//! half-sent request, and two operators: the second is refused the lease, a take-over names both, a
+//! foreign page can neither take nor return it, and a lease left alone goes stale, ending teleop (a
+//! planned move runs on).
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
@@ -77,6 +78,9 @@ fn config_with_max_connections(max: usize) -> PathBuf {
     path
 }
 
+/// One piece: one server taken through the attack in order: the refused writes leave the arm as it
+/// was, the e-stop the page cannot clear stays latched, and the console's own origin, holding the
+/// lease the page can neither take nor return, clears it at the end.
 #[test]
 fn a_cross_site_page_cannot_command_the_arm() {
     let (_srv, addr) = serve_capturing(&["--plant", "ideal"]);
@@ -176,6 +180,9 @@ fn post_as(addr: SocketAddr, path: &str, body: &str, lease: Option<&str>) -> (u1
     (code, serde_json::from_str(&body).unwrap_or(Value::Null))
 }
 
+/// One piece: one story on one server, each step starting from the lease the step before left
+/// (alice's, bob's after the take-over, none once it went stale, carol's under a planned move);
+/// split, each part would first replay the steps before it.
 #[test]
 fn two_operators_one_commands_the_other_is_told_who() {
     use pneumarm_tests::ws::{connect, next_of, send, take_lease};

@@ -8,7 +8,12 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
-use std::process::Command;
+use std::net::SocketAddr;
+use std::path::Path;
+use std::process::{Command, ExitStatus};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use pneumarm_tests::{http, pneumarm, spawn_capturing};
@@ -29,67 +34,10 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
     let srv = spawn_capturing(cmd);
     let addr = pneumarm_tests::listening_addr(&srv);
     let lease = pneumarm_tests::take_lease(addr, "schemathesis").expect("the lease");
-    let header = format!("X-Pneumarm-Lease: {lease}\r\n");
-    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let retainer = {
-        let (done, header) = (done.clone(), header.clone());
-        std::thread::Builder::new()
-            .name("lease-retainer".into())
-            .spawn(move || {
-                while !done.load(std::sync::atomic::Ordering::Relaxed) {
-                    // Refused once the run has taken or returned it: nothing to keep then.
-                    pneumarm_tests::http_with(addr, "POST", "/api/lease/retain", None, &header);
-                    std::thread::sleep(Duration::from_millis(300));
-                }
-            })
-            .unwrap()
-    };
+    let retainer = Retainer::start(addr, &lease);
 
-    let mut cmd = Command::new(pneumarm_tests::venv_python());
-    cmd.args([
-        "-c",
-        "import sys; from schemathesis.cli import schemathesis; \
-             sys.argv[0] = 'schemathesis'; sys.exit(schemathesis())",
-        "run",
-        &format!("http://{addr}/api/openapi.json"),
-        "--checks",
-        "not_a_server_error,status_code_conformance,content_type_conformance,\
-             response_schema_conformance",
-        "--max-examples",
-        MAX_EXAMPLES,
-        "--seed",
-        "1",
-        "--workers",
-        "1",
-        "--generation-database",
-        "none",
-        "--request-timeout",
-        "15",
-        "--header",
-        &format!("X-Pneumarm-Lease:{lease}"),
-        "--no-color",
-    ])
-    .current_dir(&dir);
-    let mut st = spawn_capturing(cmd);
-    let t0 = Instant::now();
-    let status = loop {
-        if let Some(status) = st.child.try_wait().unwrap() {
-            break Some(status);
-        }
-        if t0.elapsed() > DEADLINE {
-            st.child.kill().unwrap();
-            st.child.wait().unwrap();
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    done.store(true, std::sync::atomic::Ordering::Relaxed);
-    retainer.join().unwrap();
-    // Its stdout to the end (the reader stops at the closed pipe), then its stderr.
-    let out: Vec<String> = st.lines.iter().collect();
-    let err = st.stderr.as_ref().unwrap().lock().unwrap().clone();
-    let out = out.join("\n");
-    let report = format!("{out}\n{err}");
+    let (status, report) = run_schemathesis(addr, &lease, &dir);
+    drop(retainer);
     assert!(
         status.is_some(),
         "schemathesis ran past {DEADLINE:?}:\n{report}"
@@ -118,4 +66,91 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
     assert!(!log.contains("panicked"), "{log}");
     drop(srv);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A thread that keeps the operator lease alive (`POST /api/lease/retain` every 300 ms) until it
+/// is dropped.
+struct Retainer {
+    done: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl Retainer {
+    fn start(addr: SocketAddr, lease: &str) -> Self {
+        let done = Arc::new(AtomicBool::new(false));
+        let header = format!("X-Pneumarm-Lease: {lease}\r\n");
+        let thread = {
+            let done = done.clone();
+            std::thread::Builder::new()
+                .name("lease-retainer".into())
+                .spawn(move || {
+                    while !done.load(Ordering::Relaxed) {
+                        // Refused once the run has taken or returned it: nothing to keep then.
+                        pneumarm_tests::http_with(addr, "POST", "/api/lease/retain", None, &header);
+                        std::thread::sleep(Duration::from_millis(300));
+                    }
+                })
+                .unwrap()
+        };
+        Self {
+            done,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for Retainer {
+    fn drop(&mut self) {
+        self.done.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Runs schemathesis in `dir` against the server at `addr` with `lease` as a header: its exit
+/// status (`None`: killed past [`DEADLINE`]) and its whole output, stdout then stderr.
+fn run_schemathesis(addr: SocketAddr, lease: &str, dir: &Path) -> (Option<ExitStatus>, String) {
+    let mut cmd = Command::new(pneumarm_tests::venv_python());
+    cmd.args([
+        "-c",
+        "import sys; from schemathesis.cli import schemathesis; \
+             sys.argv[0] = 'schemathesis'; sys.exit(schemathesis())",
+        "run",
+        &format!("http://{addr}/api/openapi.json"),
+        "--checks",
+        "not_a_server_error,status_code_conformance,content_type_conformance,\
+             response_schema_conformance",
+        "--max-examples",
+        MAX_EXAMPLES,
+        "--seed",
+        "1",
+        "--workers",
+        "1",
+        "--generation-database",
+        "none",
+        "--request-timeout",
+        "15",
+        "--header",
+        &format!("X-Pneumarm-Lease:{lease}"),
+        "--no-color",
+    ])
+    .current_dir(dir);
+    let mut st = spawn_capturing(cmd);
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(status) = st.child.try_wait().unwrap() {
+            break Some(status);
+        }
+        if t0.elapsed() > DEADLINE {
+            st.child.kill().unwrap();
+            st.child.wait().unwrap();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // Its stdout to the end (the reader stops at the closed pipe), then its stderr.
+    let out: Vec<String> = st.lines.iter().collect();
+    let err = st.stderr.as_ref().unwrap().lock().unwrap().clone();
+    (status, format!("{}\n{err}", out.join("\n")))
 }

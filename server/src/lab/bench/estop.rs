@@ -13,7 +13,7 @@
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
-use std::process::{Command, Stdio};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -205,6 +205,71 @@ fn run_pairs(addr: SocketAddr, start: Instant, pairs: usize, lease: &str) -> any
     Ok(out)
 }
 
+/// The load generator: `pneumarm bench estop-clients` in a child process at nice
+/// [`CLIENT_NICE`], told to stop on its stdin, answering with its [`LoadReport`] on its stdout.
+struct LoadGenerator {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+}
+
+impl LoadGenerator {
+    /// Starts it against `addr` with the clients of `args` at `rate_hz`, the REST ones carrying
+    /// `lease`, and waits for its `ready`.
+    fn start(
+        addr: SocketAddr,
+        args: &EstopBenchArgs,
+        rate_hz: f64,
+        lease: &str,
+    ) -> Result<Self, CliError> {
+        let exe = std::env::current_exe().context("the bench's own binary")?;
+        let mut child = Command::new("nice")
+            .arg("-n")
+            .arg(CLIENT_NICE.to_string())
+            .arg(exe)
+            .args(["bench", "estop-clients", "--addr", &addr.to_string()])
+            .args([
+                "--rest",
+                &args.rest.to_string(),
+                "--ws",
+                &args.ws.to_string(),
+            ])
+            .args(["--rate-hz", &rate_hz.to_string(), "--lease", lease])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .spawn()
+            .context("starting the load generator (nice)")?;
+        let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+            return Err(CliError::Failed(anyhow::anyhow!(
+                "the load generator's pipes"
+            )));
+        };
+        let mut stdout = BufReader::new(stdout);
+        let mut line = String::new();
+        stdout.read_line(&mut line).context("the load generator")?;
+        if line.trim() != "ready" {
+            let _ = child.kill();
+            return Err(CliError::Failed(anyhow::anyhow!(
+                "the load generator did not start: {line}"
+            )));
+        }
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+        })
+    }
+
+    /// Stops it and reads its report (empty if it said nothing readable).
+    fn stop(mut self) -> LoadReport {
+        let _ = writeln!(self.stdin, "stop");
+        let mut line = String::new();
+        let _ = self.stdout.read_line(&mut line);
+        let _ = self.child.wait();
+        serde_json::from_str(&line).unwrap_or_default()
+    }
+}
+
 /// Runs `pneumarm bench estop`.
 pub fn run(args: &EstopBenchArgs) -> Result<(), CliError> {
     if args.pairs == 0 || args.rest > 400 || args.ws > 250 {
@@ -232,47 +297,13 @@ pub fn run(args: &EstopBenchArgs) -> Result<(), CliError> {
         machine_load()
     );
     let lease = take_lease(addr).map_err(CliError::Failed)?;
-    let exe = std::env::current_exe().context("the bench's own binary")?;
-    let mut child = Command::new("nice")
-        .arg("-n")
-        .arg(CLIENT_NICE.to_string())
-        .arg(exe)
-        .args(["bench", "estop-clients", "--addr", &addr.to_string()])
-        .args([
-            "--rest",
-            &args.rest.to_string(),
-            "--ws",
-            &args.ws.to_string(),
-        ])
-        .args(["--rate-hz", &rate_hz.to_string(), "--lease", &lease])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .spawn()
-        .context("starting the load generator (nice)")?;
-    let (Some(mut stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
-        return Err(CliError::Failed(anyhow::anyhow!(
-            "the load generator's pipes"
-        )));
-    };
-    let mut stdout = BufReader::new(stdout);
-    let mut line = String::new();
-    stdout.read_line(&mut line).context("the load generator")?;
-    if line.trim() != "ready" {
-        let _ = child.kill();
-        return Err(CliError::Failed(anyhow::anyhow!(
-            "the load generator did not start: {line}"
-        )));
-    }
+    let load = LoadGenerator::start(addr, args, rate_hz, &lease)?;
     let stats0 = handle.snapshot().loop_stats;
     let t0 = Instant::now();
     let pairs = run_pairs(addr, start_instant, args.pairs, &lease);
     let elapsed_s = t0.elapsed().as_secs_f64();
     let stats1 = handle.snapshot().loop_stats;
-    let _ = writeln!(stdin, "stop");
-    line.clear();
-    let _ = stdout.read_line(&mut line);
-    let load: LoadReport = serde_json::from_str(&line).unwrap_or_default();
-    let _ = child.wait();
+    let load = load.stop();
     server.stop();
     rt.shutdown();
     let mut p = pairs.map_err(CliError::Failed)?;

@@ -275,6 +275,54 @@ impl Plant for FaultyPlant {
     }
 }
 
+/// A plant whose link never comes up; counts the cycles it is given.
+struct NoLink {
+    inner: IdealPlant,
+    cycles: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+impl Plant for NoLink {
+    fn joints(&self) -> usize {
+        self.inner.joints()
+    }
+    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
+        self.cycles
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        self.inner.advance(dt_s)
+    }
+    fn read(&mut self) -> Result<Measurement, PlantError> {
+        self.inner.read()
+    }
+    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
+        self.inner.write(cmd)
+    }
+    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
+        self.inner.safe_state(state)
+    }
+    fn health(&self) -> PlantHealth {
+        PlantHealth::default()
+    }
+    fn start_up(&mut self) -> Result<(), PlantError> {
+        Err(PlantError::Link("no node answers".into()))
+    }
+}
+
+#[test]
+fn a_link_that_does_not_come_up_fails_the_start_and_runs_no_cycle() {
+    let cfg = cfg();
+    let cycles = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let plant = NoLink {
+        inner: IdealPlant::new(cfg.n()),
+        cycles: cycles.clone(),
+    };
+    let clock = Arc::new(pneumarm_server::runtime::clock::MonotonicClock::new());
+    let Err(e) = Runtime::start(&cfg, Box::new(plant), clock) else {
+        panic!("the runtime started without its link");
+    };
+    assert!(e.to_string().contains("no node answers"), "{e}");
+    assert_eq!(cycles.load(std::sync::atomic::Ordering::SeqCst), 0);
+}
+
 #[test]
 fn a_plant_failure_latches_fault_and_safe_state() {
     let mut cfg = cfg();

@@ -8,7 +8,6 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::Context;
 use clap::Args;
 use pneumarm::config::ArmConfig;
 use std::time::Duration;
@@ -20,7 +19,7 @@ use crate::plant::spec::PlantSpec;
 use crate::runtime::clock::{MonotonicClock, WakeStats};
 use crate::runtime::payload::Payloads;
 use crate::runtime::planner::Planner;
-use crate::runtime::{Runtime, RuntimeParts};
+use crate::runtime::{Runtime, RuntimeParts, StartError};
 use pneumarm::nominal::NominalModel;
 
 /// Arguments of `pneumarm serve`.
@@ -162,8 +161,11 @@ pub(crate) fn start(
     if let Some(w) = wake {
         clock = clock.with_wake_stats(w);
     }
-    let rt = Runtime::start_with(cfg, opened, Arc::new(clock), parts)
-        .context("starting the control loop")?;
+    let rt = Runtime::start_with(cfg, opened, Arc::new(clock), parts).map_err(|e| match e {
+        // The link's start-up fails as opening it does: the plant named, exit 2.
+        StartError::Plant(e) => CliError::usage(format!("--plant {plant}: {e}")),
+        e => CliError::Failed(anyhow::Error::new(e).context("starting the control loop")),
+    })?;
     let mut state = AppState::new(
         rt.handle(),
         Arc::new(planner),

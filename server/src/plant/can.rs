@@ -23,6 +23,8 @@ const MAX_RX_PER_CYCLE: usize = 256;
 /// Share of the SYNC period `advance` waits, after its SYNC, for every node's feedback to that
 /// SYNC (the synchronous window): six TPDO1 frames take ≈ 0.7 ms at 1 Mbit/s.
 const FEEDBACK_WINDOW_SHARE: f64 = 0.4;
+/// How long [`Plant::start_up`] gives the NMT start-up.
+const START_TIMEOUT: Duration = Duration::from_secs(5);
 /// Longest sleep between looks at the transport inside the window, µs.
 const WINDOW_POLL_US: u64 = 100;
 
@@ -47,10 +49,12 @@ pub struct CanPlant {
     link_errors: u64,
     last_drain_us: u64,
     feedback_window: Duration,
+    start_timeout: Duration,
 }
 
 impl CanPlant {
-    /// A plant on `transport`; call [`CanPlant::start`] (or let the first cycles do it).
+    /// A plant on `transport`; call [`CanPlant::start`] (or [`Plant::start_up`], as the control
+    /// thread does, or let the first cycles do it).
     pub fn new(transport: Box<dyn CanTransport>, clock: Arc<dyn Clock>, cfg: MasterConfig) -> Self {
         let window_us = (cfg.sync_period_us as f64 * FEEDBACK_WINDOW_SHARE) as u64;
         Self {
@@ -62,6 +66,7 @@ impl CanPlant {
             link_errors: 0,
             last_drain_us: 0,
             feedback_window: Duration::from_micros(window_us),
+            start_timeout: START_TIMEOUT,
         }
     }
 
@@ -246,6 +251,9 @@ impl Plant for CanPlant {
         Ok(())
     }
 
+    fn start_up(&mut self) -> Result<(), PlantError> {
+        self.start(self.start_timeout)
+    }
     fn health(&self) -> PlantHealth {
         PlantHealth {
             faults: self.master.faults().to_vec(),
@@ -362,9 +370,10 @@ impl CanSpec {
         }
     }
 
-    /// Checks the bus load (refusing above 80 % with the arithmetic), opens the transport, runs
-    /// the NMT start-up (5 s at most) and returns the running plant with the bus-load line for
-    /// the start-up log.
+    /// Checks the bus load (refusing above 80 % with the arithmetic), opens the transport and
+    /// returns the plant with the bus-load line for the start-up log. The NMT start-up (5 s at
+    /// most) is the plant's [`Plant::start_up`], which the control thread runs right before its
+    /// first cycle: the nodes see SYNCs and the master's heartbeat without a gap from then on.
     pub fn open(
         &self,
         cfg: &pneumarm::config::ArmConfig,
@@ -387,12 +396,11 @@ impl CanSpec {
             #[cfg(not(target_os = "linux"))]
             CanLink::SocketCan(_) => return Err(PlantError::Link("SocketCAN needs Linux".into())),
         };
-        let mut plant = CanPlant::new(
+        let plant = CanPlant::new(
             transport,
             Arc::new(crate::runtime::clock::MonotonicClock::new()),
             self.master_config(cfg),
         );
-        plant.start(Duration::from_secs(5))?;
         Ok((plant, load.explain()))
     }
 }

@@ -68,6 +68,13 @@ pub trait Plant: Send {
     fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError>;
     /// Current health.
     fn health(&self) -> PlantHealth;
+    /// Brings the link to the arm up (a CAN plant: the NMT start-up, until every node reports).
+    /// The control thread calls it once, right before its first cycle, so a bus that needs its
+    /// cycles from the moment it starts never waits between start-up and the loop. Plants
+    /// without a link do nothing.
+    fn start_up(&mut self) -> Result<(), PlantError> {
+        Ok(())
+    }
     /// Clears the plant's own latched faults after the supervisor's reset (a CAN plant restarts
     /// its nodes); never starts motion. Plants without latches do nothing.
     fn reset(&mut self) -> Result<(), PlantError> {

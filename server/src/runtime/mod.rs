@@ -45,7 +45,7 @@ use pneumarm::protocol::{ControllerKind, EventKind, Fault, LoopStats, Mode, Stat
 use pneumarm::{JointVec, PressureVec};
 use tokio::sync::{broadcast, oneshot};
 
-use crate::plant::Plant;
+use crate::plant::{Plant, PlantError};
 use clock::Clock;
 pub use control_loop::ControlLoop;
 use history::{Ring, SharedRing};
@@ -294,6 +294,9 @@ pub enum StartError {
     /// The thread could not be started.
     #[error("cannot start the control thread: {0}")]
     Thread(#[from] std::io::Error),
+    /// The link to the arm did not come up ([`Plant::start_up`]).
+    #[error("the plant did not start: {0}")]
+    Plant(PlantError),
 }
 
 /// What the loop is built with besides the plant: controllers and the nominal model.
@@ -539,14 +542,31 @@ impl Runtime {
         let period = std::time::Duration::from_nanos((1e9 / cfg.control.rate_hz).round() as u64);
         let qos_us = cfg.control.cpu_latency_qos();
         let running = watchdog::RunningGuard(alarms.clone());
+        let mut link = plant.clone();
+        let (started_tx, started_rx) = sync_channel(1);
         let thread = std::thread::Builder::new()
             .name("control-loop".into())
             .spawn(move || {
                 let _running = running;
                 // Held exactly as long as the loop runs; released when it ends.
                 let _qos = qos::CpuLatencyQos::hold(qos_us);
-                control_loop::run(core, clock.as_ref(), period, &stop_flag);
+                // The link comes up here, so the first cycle follows its start-up at once.
+                let started = link.start_up();
+                let up = started.is_ok();
+                // The receiver waits for this; it is gone only if `start_with` has panicked.
+                let _ = started_tx.send(started);
+                if up {
+                    control_loop::run(core, clock.as_ref(), period, &stop_flag);
+                }
             })?;
+        let started = started_rx
+            .recv()
+            .unwrap_or_else(|_| Err(PlantError::Link("the control thread ended at start".into())));
+        if let Err(e) = started {
+            // The thread has ended (or ends now) without running the loop.
+            thread.join().ok();
+            return Err(StartError::Plant(e));
+        }
         // Return once the first cycle has published, so callers never see an empty state.
         let t0 = std::time::Instant::now();
         while handle.cycle() == 0 && t0.elapsed() < std::time::Duration::from_secs(2) {

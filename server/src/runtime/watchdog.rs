@@ -74,8 +74,14 @@ impl Plant for SharedPlant {
     fn health(&self) -> PlantHealth {
         self.lock().health()
     }
+    fn start_up(&mut self) -> Result<(), PlantError> {
+        self.lock().start_up()
+    }
     fn reset(&mut self) -> Result<(), PlantError> {
         self.lock().reset()
+    }
+    fn set_payload_kg(&mut self, payload_kg: f64) {
+        self.lock().set_payload_kg(payload_kg);
     }
 }
 
@@ -260,5 +266,58 @@ fn latch_for_dead_loop(w: &Watched) {
     if snap.mode != Mode::Fault {
         snap.mode = Mode::Fault;
         w.state.store(Arc::new(snap));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::{Arc, Mutex};
+
+    use super::*;
+    use crate::plant::IdealPlant;
+
+    /// An ideal plant that logs the calls a wrapper must pass on.
+    struct Logged(IdealPlant, Arc<Mutex<Vec<String>>>);
+
+    impl Plant for Logged {
+        fn joints(&self) -> usize {
+            self.0.joints()
+        }
+        fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
+            self.0.advance(dt_s)
+        }
+        fn read(&mut self) -> Result<Measurement, PlantError> {
+            self.0.read()
+        }
+        fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
+            self.0.write(cmd)
+        }
+        fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
+            self.0.safe_state(state)
+        }
+        fn health(&self) -> PlantHealth {
+            self.0.health()
+        }
+        fn start_up(&mut self) -> Result<(), PlantError> {
+            self.1.lock().unwrap().push("start_up".into());
+            Ok(())
+        }
+        fn reset(&mut self) -> Result<(), PlantError> {
+            self.1.lock().unwrap().push("reset".into());
+            Ok(())
+        }
+        fn set_payload_kg(&mut self, payload_kg: f64) {
+            self.1.lock().unwrap().push(format!("payload {payload_kg}"));
+        }
+    }
+
+    #[test]
+    fn the_shared_plant_passes_on_the_calls_with_defaults() {
+        let log = Arc::new(Mutex::new(Vec::new()));
+        let mut shared = SharedPlant::new(Box::new(Logged(IdealPlant::new(2), log.clone())));
+        shared.start_up().unwrap();
+        shared.set_payload_kg(0.25);
+        shared.reset().unwrap();
+        assert_eq!(*log.lock().unwrap(), ["start_up", "payload 0.25", "reset"]);
     }
 }

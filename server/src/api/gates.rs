@@ -169,14 +169,18 @@ fn is_json(headers: &HeaderMap) -> bool {
 /// Gates 1 to 8, in order; the request goes on with its body read into memory.
 pub async fn gates(State(state): State<AppState>, req: Request, next: Next) -> Response {
     match check(&state, req).await {
-        Ok(req) => next.run(req).await,
+        // The lease a command carries stays alive until its answer is out.
+        Ok((req, _lease)) => next.run(req).await,
         Err(e) => e.into_response(),
     }
 }
 
 /// The gates in order on one request, each returning early with its refusal. One piece: the order
 /// is the policy (docs/api.md lists it), and it reads top to bottom.
-async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
+async fn check(
+    state: &AppState,
+    req: Request,
+) -> Result<(Request, Option<super::operator::LeaseInFlight>), ApiError> {
     let conn = req.extensions().get::<ConnInfo>().cloned();
     let (parts, body) = req.into_parts();
     let path = parts.uri.path().to_owned();
@@ -286,13 +290,15 @@ async fn check(state: &AppState, req: Request) -> Result<Request, ApiError> {
     }
 
     // 8. The lease, for motion and mode commands: `X-Pneumarm-Lease` must be the current lease,
-    //    which the command keeps alive.
-    if super::operator::needs_lease(&parts.method, &path) {
+    //    which the command keeps alive (until its answer is out).
+    let lease = if super::operator::needs_lease(&parts.method, &path) {
         let id = super::operator::header_id(&parts.headers);
-        state.lease_use(id.as_ref())?;
-    }
+        Some(state.lease_begin(id.as_ref())?)
+    } else {
+        None
+    };
 
-    Ok(Request::from_parts(parts, Body::from(bytes)))
+    Ok((Request::from_parts(parts, Body::from(bytes)), lease))
 }
 
 /// A refusal that the gates or the layers around every handler can answer on a route, as the

@@ -105,6 +105,15 @@ struct Held {
     holder: String,
     since_s: f64,
     last_s: f64,
+    /// Requests carrying it whose answer is not out yet ([`Lease::begin`]).
+    in_flight: u32,
+}
+
+impl Held {
+    /// Unused for longer than `timeout_s` with no request of its own still being answered.
+    fn stale(&self, now_s: f64, timeout_s: f64) -> bool {
+        self.in_flight == 0 && now_s - self.last_s > timeout_s
+    }
 }
 
 /// The one operator lease of a server.
@@ -135,7 +144,7 @@ impl Lease {
         let stale = self
             .held
             .as_ref()
-            .is_some_and(|h| now_s - h.last_s > self.timeout_s);
+            .is_some_and(|h| h.stale(now_s, self.timeout_s));
         if !stale {
             return None;
         }
@@ -163,7 +172,12 @@ impl Lease {
                 holder: Some(h.holder.clone()),
                 since_s: Some(h.since_s),
                 epoch: self.epoch,
-                expires_s: Some((h.last_s + self.timeout_s - now_s).max(0.0)),
+                // A request still being answered holds it whole.
+                expires_s: Some(if h.in_flight > 0 {
+                    self.timeout_s
+                } else {
+                    (h.last_s + self.timeout_s - now_s).max(0.0)
+                }),
             },
         }
     }
@@ -172,7 +186,7 @@ impl Lease {
     pub fn holder(&self, now_s: f64) -> Option<&str> {
         self.held
             .as_ref()
-            .filter(|h| now_s - h.last_s <= self.timeout_s)
+            .filter(|h| !h.stale(now_s, self.timeout_s))
             .map(|h| h.holder.as_str())
     }
 
@@ -183,6 +197,7 @@ impl Lease {
             holder: client.to_owned(),
             since_s: now_s,
             last_s: now_s,
+            in_flight: 0,
         });
         LeaseGrant {
             lease_id: id.to_hex(),
@@ -247,6 +262,34 @@ impl Lease {
             _ => Err(Refused::NotHolder(self.info_now(now_s))),
         };
         (r, expired)
+    }
+
+    /// [`Lease::retain`] for a request that is answered later: until its [`Lease::end`] the
+    /// lease cannot go stale, so a command that takes long (a far goal's first workspace)
+    /// never outlives the lease it carried.
+    pub fn begin(
+        &mut self,
+        id: Option<&LeaseId>,
+        now_s: f64,
+    ) -> (Result<LeaseInfo, Refused>, Option<Change>) {
+        let (r, expired) = self.retain(id, now_s);
+        if r.is_ok()
+            && let Some(h) = &mut self.held
+        {
+            h.in_flight += 1;
+        }
+        (r, expired)
+    }
+
+    /// The answer to a request of [`Lease::begin`] is out: the lease is kept alive from `now_s`
+    /// if it is still `id` (a take-over or release in between leaves the new state alone).
+    pub fn end(&mut self, id: &LeaseId, now_s: f64) {
+        if let Some(h) = &mut self.held
+            && h.id.ct_eq(id)
+        {
+            h.in_flight = h.in_flight.saturating_sub(1);
+            h.last_s = now_s;
+        }
     }
 
     /// Returns the lease `id` (its holder leaves): the change, or a refusal if `id` is not the
@@ -387,6 +430,34 @@ mod tests {
         // Free again: the next client acquires, under a new epoch.
         let (g, _) = l.acquire("bob", id(2), c.advance(5.0)).unwrap();
         assert_eq!(g.epoch, 2);
+    }
+
+    #[test]
+    fn a_request_being_answered_keeps_its_lease_and_its_answer_retains_it() {
+        let mut c = Clock(0.0);
+        let mut l = Lease::new(2.0);
+        l.acquire("alice", id(1), c.now()).unwrap();
+        // Two requests carry it; the first takes 5 s to answer.
+        assert!(l.begin(Some(&id(1)), c.advance(0.5)).0.is_ok());
+        assert!(l.begin(Some(&id(1)), c.now()).0.is_ok());
+        l.end(&id(1), c.advance(0.1));
+        assert!(l.expire(c.advance(4.4)).is_none());
+        assert_eq!(l.holder(c.now()), Some("alice"));
+        assert_eq!(l.info(c.now()).0.expires_s, Some(2.0));
+        // Its answer at 5 s keeps it alive 2 s from then, and no longer.
+        l.end(&id(1), c.now());
+        assert!(l.expire(c.advance(2.0)).is_none());
+        assert!(l.expire(c.advance(0.001)).is_some());
+        // A wrong id neither counts nor keeps it; an end for a lease taken meanwhile is ignored.
+        l.acquire("bob", id(2), c.now()).unwrap();
+        assert!(l.begin(Some(&id(9)), c.now()).0.is_err());
+        assert!(l.begin(Some(&id(2)), c.now()).0.is_ok());
+        l.take("carol", id(3), c.advance(0.1));
+        l.end(&id(2), c.advance(0.1));
+        assert!(
+            l.expire(c.advance(2.1)).is_some(),
+            "carol's lease carries no request"
+        );
     }
 
     #[test]

@@ -128,6 +128,23 @@ impl AppState {
         })
     }
 
+    /// [`AppState::lease_use`] for a REST command: the lease cannot go stale until the returned
+    /// guard is dropped (after the answer, or when the request is abandoned), which keeps it
+    /// alive from then.
+    pub fn lease_begin(&self, id: Option<&LeaseId>) -> Result<LeaseInFlight, ApiError> {
+        let (r, expired) = self.lease_lock().begin(id, self.now_s());
+        self.publish(expired);
+        match (r, id) {
+            (Ok(_), Some(id)) => Ok(LeaseInFlight {
+                state: self.clone(),
+                id: *id,
+            }),
+            (Err(Refused::Held(info) | Refused::NotHolder(info)), _) | (Ok(info), None) => {
+                Err(ApiError::lease_required(&info))
+            }
+        }
+    }
+
     /// Returns the lease `id` (409 `lease_required` if it is not the current one).
     pub fn lease_release(
         &self,
@@ -229,4 +246,17 @@ pub async fn release(
         header_id(&headers).as_ref(),
         LeaseReason::Released,
     )?))
+}
+
+/// A REST command carrying the lease, not answered yet ([`AppState::lease_begin`]).
+pub struct LeaseInFlight {
+    state: AppState,
+    id: LeaseId,
+}
+
+impl Drop for LeaseInFlight {
+    fn drop(&mut self) {
+        let now_s = self.state.now_s();
+        self.state.lease_lock().end(&self.id, now_s);
+    }
 }

@@ -344,6 +344,15 @@ async fn the_openapi_document_lists_every_route() {
     );
     assert!(v["components"]["schemas"]["State"].is_object());
     assert!(v["components"]["schemas"]["ErrorBody"].is_object());
+    // The ranges this server's config sets are in the document.
+    let history = paths["/api/history"]["get"]["parameters"]
+        .as_array()
+        .unwrap();
+    let rate = history.iter().find(|p| p["name"] == "rate_hz").unwrap();
+    assert_eq!(
+        rate["schema"]["maximum"], s.state.cfg.control.rate_hz,
+        "{rate}"
+    );
     // The error codes are listed, every one, as their wire names.
     let listed: Vec<&str> = v["components"]["schemas"]["ErrorCode"]["enum"]
         .as_array()

@@ -605,9 +605,13 @@ pub struct CommandAccepted {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct RecordingRequest {
-    /// File name inside `[recording] dir` (letters, digits, `-`, `_`, `.`; `.mcap` added when
-    /// missing); default: `pneumarm-<UTC time>.mcap`.
+    /// File name inside `[recording] dir` (letters, digits, `-`, `_`, `.`, at most 100, not
+    /// starting with `.`; `.mcap` added when missing); default: `pneumarm-<UTC time>.mcap`.
     #[serde(default)]
+    #[cfg_attr(
+        feature = "openapi",
+        schema(pattern = r"^[A-Za-z0-9_-][A-Za-z0-9_.-]{0,99}$")
+    )]
     pub name: Option<String>,
 }
 
@@ -680,7 +684,16 @@ pub struct ReplayStatus {
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct LeaseRequest {
-    /// The name others see as the holder (1-64 printable characters).
+    /// The name others see as the holder: 1-64 characters, no control character, not only
+    /// white space.
+    #[cfg_attr(
+        feature = "openapi",
+        schema(
+            min_length = 1,
+            max_length = 64,
+            pattern = r"^[^\x00-\x1f\x7f-\x9f]*[^\s\x00-\x1f\x7f-\x9f][^\x00-\x1f\x7f-\x9f]*$"
+        )
+    )]
     pub client: String,
 }
 

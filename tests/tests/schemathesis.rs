@@ -1,10 +1,10 @@
 //! Schemathesis (pinned in tests/openapi/requirements.txt, in the venv of scripts/setup.sh)
 //! against the real binary: `pneumarm serve` on loopback, its own `/api/openapi.json`, every
-//! operation, with the checks that hold for this API: no 5xx, every status, content type and
-//! body as the document says. It holds the operator lease, taken first and passed as a header
-//! (kept alive meanwhile, until the run itself takes or returns it: then the motion and mode
-//! commands get the documented 409 `lease_required`). Bounded: a fixed seed and example count,
-//! a few minutes at most.
+//! operation, with every check (`--checks all`; tests/openapi/schemathesis.toml names the
+//! documented answers the document alone cannot state). It holds the operator lease, taken first
+//! and passed as a header, kept alive meanwhile: a first run covers every operation but the
+//! lease's own with it, a second the lease's operations, which take and return it. Bounded: a
+//! fixed seed and example count, a few minutes at most.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
@@ -36,26 +36,31 @@ fn schemathesis_finds_the_api_as_its_openapi_document_says() {
     let lease = pneumarm_tests::take_lease(addr, "schemathesis").expect("the lease");
     let retainer = Retainer::start(addr, &lease);
 
-    let (status, report) = run_schemathesis(addr, &lease, &dir);
+    // Every operation but the lease's own, holding the lease throughout; then the lease's
+    // operations, which take and return it (the motion and mode commands are done by then).
+    let main = run_schemathesis(addr, &lease, &dir, &["--exclude-path-regex", "^/api/lease"]);
+    let lease_ops = run_schemathesis(addr, &lease, &dir, &["--include-path-regex", "^/api/lease"]);
     drop(retainer);
-    assert!(
-        status.is_some(),
-        "schemathesis ran past {DEADLINE:?}:\n{report}"
-    );
-    assert!(status.unwrap().success(), "schemathesis failed:\n{report}");
-    // It tested every operation of the document and generated cases for them.
-    let operations = report
-        .lines()
-        .find_map(|l| l.trim().strip_prefix("Tested:"))
-        .map(str::trim)
-        .unwrap_or_default()
-        .to_owned();
-    let ops: usize = operations.parse().unwrap_or(0);
-    assert!(
-        ops >= 15,
-        "schemathesis tested {operations:?} operations:\n{report}"
-    );
-    assert!(report.contains(" passed"), "{report}");
+    for ((status, report), least) in [(main, 15), (lease_ops, 5)] {
+        assert!(
+            status.is_some(),
+            "schemathesis ran past {DEADLINE:?}:\n{report}"
+        );
+        assert!(status.unwrap().success(), "schemathesis failed:\n{report}");
+        // It tested the operations it was given and generated cases for them.
+        let operations = report
+            .lines()
+            .find_map(|l| l.trim().strip_prefix("Tested:"))
+            .map(str::trim)
+            .unwrap_or_default()
+            .to_owned();
+        let ops: usize = operations.parse().unwrap_or(0);
+        assert!(
+            ops >= least,
+            "schemathesis tested {operations:?} operations:\n{report}"
+        );
+        assert!(report.contains(" passed"), "{report}");
+    }
 
     // The server took all of it and still serves and stops the arm.
     let (code, body) = http(addr, "GET", "/api/health", None);
@@ -108,19 +113,27 @@ impl Drop for Retainer {
     }
 }
 
-/// Runs schemathesis in `dir` against the server at `addr` with `lease` as a header: its exit
-/// status (`None`: killed past [`DEADLINE`]) and its whole output, stdout then stderr.
-fn run_schemathesis(addr: SocketAddr, lease: &str, dir: &Path) -> (Option<ExitStatus>, String) {
+/// Runs schemathesis with every check in `dir` against the server at `addr`, on the operations
+/// `filter` selects, with `lease` as a header: its exit status (`None`: killed past
+/// [`DEADLINE`]) and its whole output, stdout then stderr.
+fn run_schemathesis(
+    addr: SocketAddr,
+    lease: &str,
+    dir: &Path,
+    filter: &[&str],
+) -> (Option<ExitStatus>, String) {
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/openapi/schemathesis.toml");
     let mut cmd = Command::new(pneumarm_tests::venv_python());
     cmd.args([
         "-c",
         "import sys; from schemathesis.cli import schemathesis; \
              sys.argv[0] = 'schemathesis'; sys.exit(schemathesis())",
+        "--config-file",
+        config,
         "run",
         &format!("http://{addr}/api/openapi.json"),
         "--checks",
-        "not_a_server_error,status_code_conformance,content_type_conformance,\
-             response_schema_conformance",
+        "all",
         "--max-examples",
         MAX_EXAMPLES,
         "--seed",
@@ -135,6 +148,7 @@ fn run_schemathesis(addr: SocketAddr, lease: &str, dir: &Path) -> (Option<ExitSt
         &format!("X-Pneumarm-Lease:{lease}"),
         "--no-color",
     ])
+    .args(filter)
     .current_dir(dir);
     let mut st = spawn_capturing(cmd);
     let t0 = Instant::now();

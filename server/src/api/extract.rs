@@ -31,7 +31,8 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     }
 }
 
-/// A JSON body that may be left out (empty: the type's default).
+/// A JSON body that may be left out (empty, blank or `null`: the type's default; the document
+/// gives such a body as optional, `null` allowed).
 #[derive(Debug, Clone)]
 pub struct ApiJsonOrEmpty<T>(pub T);
 
@@ -43,7 +44,7 @@ impl<S: Send + Sync, T: DeserializeOwned + Default> FromRequest<S> for ApiJsonOr
         if bytes.iter().all(u8::is_ascii_whitespace) {
             return Ok(Self(T::default()));
         }
-        parse_json(&bytes).map(ApiJsonOrEmpty)
+        parse_json::<Option<T>>(&bytes).map(|t| ApiJsonOrEmpty(t.unwrap_or_default()))
     }
 }
 

@@ -3,7 +3,10 @@
 //! gates that apply to it ([`super::gates::refusals`]), added to its own answers.
 
 use axum::Json;
+use axum::extract::State;
 use axum::http::Method;
+use pneumarm::config::ArmConfig;
+use utoipa::Number;
 use utoipa::openapi::content::Content;
 use utoipa::openapi::path::Operation;
 use utoipa::openapi::schema::{OneOf, Schema};
@@ -118,6 +121,26 @@ fn add_refusal(op: &mut Operation, r: &gates::Refusal) {
 }
 
 /// `GET /api/openapi.json`.
-pub async fn document() -> Json<utoipa::openapi::OpenApi> {
-    Json(ApiDoc::openapi())
+pub async fn document(State(s): State<super::AppState>) -> Json<utoipa::openapi::OpenApi> {
+    Json(for_config(&s.cfg))
+}
+
+/// The document with the ranges this server's config sets: `GET /api/history`'s `rate_hz` goes
+/// up to the loop rate.
+pub fn for_config(cfg: &ArmConfig) -> utoipa::openapi::OpenApi {
+    let mut doc = ApiDoc::openapi();
+    let history = doc
+        .paths
+        .paths
+        .get_mut("/api/history")
+        .and_then(|item| item.get.as_mut())
+        .and_then(|op| op.parameters.as_mut());
+    for p in history.into_iter().flatten() {
+        if p.name == "rate_hz"
+            && let Some(RefOr::T(Schema::Object(o))) = &mut p.schema
+        {
+            o.maximum = Some(Number::Float(cfg.control.rate_hz));
+        }
+    }
+    doc
 }

@@ -22,7 +22,7 @@ pub async fn status(State(s): State<AppState>) -> Json<RecordingStatus> {
 }
 
 /// Starts recording every cycle, event and command into a new MCAP file in `[recording] dir`.
-#[utoipa::path(post, path = "/api/recording", tag = "recording", request_body = RecordingRequest,
+#[utoipa::path(post, path = "/api/recording", tag = "recording", request_body = Option<RecordingRequest>,
     responses(
         (status = 200, description = "Recording", body = RecordingStatus),
         (status = 409, description = "A recording runs already (`recording_active`), the file exists (`file_exists`) or the server replays (`replay`)", body = pneumarm::protocol::ErrorBody),

@@ -236,7 +236,8 @@ pub struct HistoryQuery {
     /// How far back, s (0-60, default 10).
     #[param(exclusive_minimum = 0, maximum = 60)]
     pub seconds: Option<f64>,
-    /// Sample rate of the answer, Hz (up to the loop rate, default 50).
+    /// Sample rate of the answer, Hz (up to the loop rate, default 50; the served document gives
+    /// the loop rate as its maximum).
     #[param(exclusive_minimum = 0)]
     pub rate_hz: Option<f64>,
 }

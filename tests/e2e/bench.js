@@ -1,6 +1,6 @@
-// The console's figures (issue 6): wasm size raw and gzip, time from page load to the first drawn
-// arm, and the frame rate in headless Chromium while the arm moves. `npm run bench` (after
-// `cargo xtask web` and a release build of the server). Bounded: about a minute.
+// The console's figures (docs/results.md): wasm size raw and gzip, time from page load to the
+// first drawn arm, and the frame rate in headless Chromium while the arm moves. `npm run bench`
+// (after `cargo xtask web` and a release build of the server). Bounded: about a minute.
 "use strict";
 const fs = require("node:fs");
 const path = require("node:path");

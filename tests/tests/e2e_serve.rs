@@ -76,6 +76,9 @@ async fn connect(s: &Served, query: &str) -> Ws {
 }
 
 const T: Duration = Duration::from_secs(5);
+/// How long a reply that needs the workspace may take (its first computation, in a debug build
+/// at a load of 10 or more: tens of seconds).
+const WORKSPACE_T: Duration = Duration::from_secs(120);
 
 /// The next `mode_changed` event within [`T`] (skipping `lease` events and others).
 async fn next_mode_change(ws: &mut Ws) -> Value {
@@ -210,7 +213,9 @@ async fn websocket_hello_state_events_ping_and_errors() {
     send(&mut ws, json!({"type":"subscribe","rate_hz":1000})).await;
     assert_eq!(next_of(&mut ws, "error", T).await["code"], "invalid");
     send(&mut ws, json!({"type":"goal","x_m":2.0,"y_m":0.0,"id":10})).await;
-    let e = next_of(&mut ws, "error", T).await;
+    // The closest point needs the workspace, which the server computes once at start: slowly in
+    // a debug build on a loaded machine, so its answer gets longer than the others.
+    let e = next_of(&mut ws, "error", WORKSPACE_T).await;
     assert_eq!(
         (e["code"].as_str(), e["id"].as_u64()),
         (Some("unreachable"), Some(10))

@@ -68,10 +68,21 @@ pub(crate) fn strictly_inside(q_rad: &[f64], qmax_rad: &[f64]) -> bool {
 /// Moves `q_rad` inside (1 − `margin`)·ξ(q) by clamping and re-evaluating ξ at the clamped pose
 /// until it stays put; false where the limits cannot be given or do not settle.
 pub(crate) fn project_inside(limit_fn: &dyn LimitFn, q_rad: &mut [f64], margin: f64) -> bool {
+    project_inside_with_limits(limit_fn, q_rad, margin).is_some()
+}
+
+/// [`project_inside`], returning ξ at the pose it ends on (the last evaluation, taken at a pose
+/// the clamp then moved by under 1e-12 rad), so a caller that goes on from there need not
+/// evaluate the limits again; `None` where [`project_inside`] gives false.
+pub(crate) fn project_inside_with_limits(
+    limit_fn: &dyn LimitFn,
+    q_rad: &mut [f64],
+    margin: f64,
+) -> Option<JointVec> {
     for _ in 0..16 {
-        let Some(m) = limit_fn.qmax_rad(q_rad).filter(|m| m.len() == q_rad.len()) else {
-            return false;
-        };
+        let m = limit_fn
+            .qmax_rad(q_rad)
+            .filter(|m| m.len() == q_rad.len())?;
         let mut moved: f64 = 0.0;
         for (q, m) in q_rad.iter_mut().zip(&m) {
             let b = m * (1.0 - margin);
@@ -80,11 +91,11 @@ pub(crate) fn project_inside(limit_fn: &dyn LimitFn, q_rad: &mut [f64], margin: 
             *q = c;
         }
         if moved < 1e-12 {
-            return true;
+            return Some(m);
         }
     }
     // Still moving after 16 rounds: accept only if the last pose lies inside its own limits.
     limit_fn
         .qmax_rad(q_rad)
-        .is_some_and(|m| m.len() == q_rad.len() && strictly_inside(q_rad, &m))
+        .filter(|m| m.len() == q_rad.len() && strictly_inside(q_rad, m))
 }

@@ -4,7 +4,7 @@
 
 use nalgebra::{Point2, Vector2};
 
-use super::limit_fn::{LimitFn, project_inside};
+use super::limit_fn::{LimitFn, project_inside_with_limits};
 use crate::kinematics::{Chain, JointMatrix};
 use crate::{JointVec, MAX_JOINTS};
 
@@ -46,11 +46,14 @@ pub fn reach(
     let mut err = chain.forward(&q[..n]) - x;
     let mut mu = 1e-9;
     let mut stalls = 0;
+    // ξ(q) at the current pose: evaluated once here, then taken from the projection of each
+    // accepted trial (the limits are most of what a step costs).
+    let mut xi = limit_fn.qmax_rad(&q[..n])?;
     for _ in 0..iterations {
         if err.norm() <= REACHED_M {
             return Some(q[..n].iter().copied().collect());
         }
-        let mut qmax = limit_fn.qmax_rad(&q[..n])?;
+        let mut qmax = xi.clone();
         qmax.iter_mut().for_each(|m| *m *= 1.0 - margin);
         let at_limit: [bool; MAX_JOINTS] =
             std::array::from_fn(|k| k < n && q[k].abs() >= qmax[k] * (1.0 - NEAR_LIMIT));
@@ -70,9 +73,9 @@ pub fn reach(
         for k in 0..n {
             trial[k] += scale * step[k];
         }
-        let inside = project_inside(limit_fn, &mut trial[..n], margin);
+        let trial_xi = project_inside_with_limits(limit_fn, &mut trial[..n], margin);
         let trial_err = chain.forward(&trial[..n]) - x;
-        if inside && trial_err.norm() < err.norm() {
+        if let Some(trial_xi) = trial_xi.filter(|_| trial_err.norm() < err.norm()) {
             // A full step that gains under 1 % twice running is converging on a point short of
             // the target (it lies beyond the limits from here): give up instead of running out
             // the iterations, which is most of what mapping the workspace costs.
@@ -84,6 +87,7 @@ pub fn reach(
             };
             q = trial;
             err = trial_err;
+            xi = trial_xi;
             mu = (mu / 10.0).max(1e-12);
             if stalls >= 2 && err.norm() > REACHED_M {
                 return None;

@@ -8,6 +8,15 @@
 //! from a neighbour 1 cell away whose pose nearly reaches them already, where the solve is a few
 //! Gauss-Newton steps; a node the first neighbour fails on is tried again from the others. The
 //! tests check both directions (docs/limits.md).
+//!
+//! Where the boundary lies is set by the bisection, not by the grid: each crossing is placed to
+//! within [`WorkspaceOptions::tolerance_m`] on its grid line, and between two crossings one cell
+//! apart the boundary is a chord, off a smooth boundary of radius R by cell²/(8R) (0.16 mm for
+//! the default arm's 8 mm cells where R = 50 mm), and a corner of it is cut by at most a cell's
+//! diagonal, over the few samples next to it. The grid only has to see which cells the boundary
+//! crosses, so its cell is the smallest part of the region (or gap in it) that is sure to be
+//! found, and the cost of the fill grows with the area over the cell squared: the cell is as
+//! coarse as the accuracy tests allow.
 
 use std::collections::{HashMap, VecDeque};
 
@@ -25,7 +34,7 @@ use crate::kinematics::Chain;
 #[derive(Debug, Clone, PartialEq)]
 pub struct WorkspaceOptions {
     /// Grid cells across the disc of the arm's reach (its diameter); the cell is the smallest
-    /// feature the flood is sure to see.
+    /// feature the flood is sure to see (8 mm for the default arm at 150).
     pub cells_across: usize,
     /// The boundary is bisected on each grid line until its bracket is shorter than this, m.
     pub tolerance_m: f64,
@@ -43,8 +52,8 @@ pub struct WorkspaceOptions {
 impl Default for WorkspaceOptions {
     fn default() -> Self {
         Self {
-            cells_across: 300,
-            tolerance_m: 1e-4,
+            cells_across: 150,
+            tolerance_m: 2.5e-4,
             seeds: 64,
             step_iterations: 40,
             tries: 3,

@@ -10,7 +10,7 @@ use std::collections::VecDeque;
 use std::rc::Rc;
 
 use eframe::egui::{self, Color32, RichText};
-use pneumarm::protocol::{ClientMsg, ControllerKind};
+use pneumarm::protocol::{ClientMsg, ControllerKind, Token};
 
 use crate::command::{Command, Sent};
 use crate::draw;
@@ -79,8 +79,10 @@ impl ConsoleApp {
     /// A console that starts connecting at its first frame.
     pub fn new(ctx: &egui::Context) -> Self {
         ctx.set_theme(egui::Theme::Dark);
+        let mut console = Console::new();
+        console.link = crate::link::Link::with_token(web::page_token().map(Token));
         Self {
-            console: Console::new(),
+            console,
             socket: None,
             http: Rc::default(),
             teleop: TeleopThrottle::default(),

@@ -2,7 +2,7 @@
 //! what back-off, when a silent link counts as stale or dead, and the ping/pong latency.
 //! The browser glue owns the socket and reports what happens; this decides what to do next.
 
-use pneumarm::protocol::ClientMsg;
+use pneumarm::protocol::{ClientMsg, Token};
 
 /// First reconnect delay, s.
 pub const BACKOFF_FIRST_S: f64 = 0.25;
@@ -64,6 +64,8 @@ pub struct Link {
     last_ping_s: f64,
     latency_s: Option<f64>,
     connects: u32,
+    /// The server's token, sent first on every connection (the `/ws` URL never carries it).
+    token: Option<Token>,
 }
 
 impl Default for Link {
@@ -88,6 +90,15 @@ impl Link {
             last_ping_s: f64::NEG_INFINITY,
             latency_s: None,
             connects: 0,
+            token: None,
+        }
+    }
+
+    /// A link that authenticates every connection with `token` (the page's `#token=`) first.
+    pub fn with_token(token: Option<Token>) -> Self {
+        Self {
+            token,
+            ..Self::new()
         }
     }
 
@@ -144,16 +155,22 @@ impl Link {
         self.phase = Phase::Connecting { since_s: now_s };
     }
 
-    /// The socket opened: returns what to send first (the subscription), so that a reconnect
-    /// re-subscribes by itself.
+    /// The socket opened: returns what to send first (the token's `auth`, if there is one, then
+    /// the subscription), so that a reconnect authenticates and re-subscribes by itself.
     pub fn opened(&mut self, now_s: f64) -> Vec<ClientMsg> {
         self.phase = Phase::Open { since_s: now_s };
         self.connects += 1;
         self.ping_out = None;
         self.last_ping_s = f64::NEG_INFINITY;
-        vec![ClientMsg::Subscribe {
-            rate_hz: SUBSCRIBE_RATE_HZ,
-        }]
+        let auth = self
+            .token
+            .clone()
+            .map(|token| ClientMsg::Auth { token, id: None });
+        auth.into_iter()
+            .chain([ClientMsg::Subscribe {
+                rate_hz: SUBSCRIBE_RATE_HZ,
+            }])
+            .collect()
     }
 
     /// The socket closed or failed; schedules the next attempt with back-off.
@@ -280,6 +297,22 @@ mod tests {
         l.connecting(2.3);
         assert_eq!(l.opened(2.4).len(), 1, "re-subscribes");
         assert_eq!(l.connects(), 2);
+    }
+
+    #[test]
+    fn every_connection_authenticates_first_when_the_page_has_a_token() {
+        let mut l = Link::with_token(Some(Token("T".into())));
+        let auth = ClientMsg::Auth {
+            token: Token("T".into()),
+            id: None,
+        };
+        for at_s in [0.0, 3.0] {
+            l.connecting(at_s);
+            let first = l.opened(at_s);
+            assert_eq!(first.len(), 2);
+            assert_eq!(first[0], auth, "the token goes first, on every (re)connect");
+            l.closed(at_s + 1.0, "server restarted");
+        }
     }
 
     #[test]

@@ -3,19 +3,22 @@
 
 use serde::Serialize;
 
-/// The WebSocket URL for a page served with `protocol` (`http:`/`https:`), `host` and query
-/// `search` (`?token=..` is passed on, so a token-guarded server accepts the console's commands).
-pub fn ws_url(protocol: &str, host: &str, search: &str) -> String {
+/// The WebSocket URL for a page served with `protocol` (`http:`/`https:`) and `host`. It never
+/// carries the token: that goes in the first message ([`crate::link::Link::with_token`]).
+pub fn ws_url(protocol: &str, host: &str) -> String {
     let scheme = if protocol == "https:" { "wss" } else { "ws" };
-    let token = search
-        .trim_start_matches('?')
+    format!("{scheme}://{host}/ws")
+}
+
+/// The server's token from the page's fragment `hash` (`#token=T`, or `token=T` among
+/// `&`-separated pairs): a fragment never reaches the server, so the token stays out of request
+/// lines, proxy logs and `Referer`s.
+pub fn token_from_hash(hash: &str) -> Option<String> {
+    hash.trim_start_matches('#')
         .split('&')
         .find_map(|kv| kv.strip_prefix("token="))
-        .filter(|t| !t.is_empty());
-    match token {
-        Some(t) => format!("{scheme}://{host}/ws?token={t}"),
-        None => format!("{scheme}://{host}/ws"),
-    }
+        .filter(|t| !t.is_empty())
+        .map(str::to_owned)
 }
 
 /// The URL of the IK preview request for a goal.
@@ -97,16 +100,17 @@ mod tests {
     use super::*;
 
     #[test]
-    fn websocket_urls() {
-        assert_eq!(
-            ws_url("http:", "127.0.0.1:8080", ""),
-            "ws://127.0.0.1:8080/ws"
-        );
-        assert_eq!(
-            ws_url("https:", "arm.lab", "?x=1&token=abc"),
-            "wss://arm.lab/ws?token=abc"
-        );
-        assert_eq!(ws_url("http:", "h:1", "?token="), "ws://h:1/ws");
+    fn websocket_urls_carry_no_token() {
+        assert_eq!(ws_url("http:", "127.0.0.1:8080"), "ws://127.0.0.1:8080/ws");
+        assert_eq!(ws_url("https:", "arm.lab"), "wss://arm.lab/ws");
+    }
+
+    #[test]
+    fn the_token_comes_from_the_fragment() {
+        assert_eq!(token_from_hash("#token=abc").as_deref(), Some("abc"));
+        assert_eq!(token_from_hash("#x=1&token=abc").as_deref(), Some("abc"));
+        assert_eq!(token_from_hash("#token="), None);
+        assert_eq!(token_from_hash(""), None);
     }
 
     #[test]

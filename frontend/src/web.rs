@@ -19,8 +19,7 @@ pub fn now_s() -> f64 {
         .map_or(0.0, |p| p.now() / 1000.0)
 }
 
-/// The WebSocket URL of the server that served this page. A `token` in the page's query (a server
-/// bound beyond loopback needs one for commands) is passed on.
+/// The WebSocket URL of the server that served this page (never with the token).
 pub fn ws_url() -> String {
     let loc = web_sys::window().map(|w| w.location());
     let proto = loc
@@ -31,11 +30,18 @@ pub fn ws_url() -> String {
         .as_ref()
         .and_then(|l| l.host().ok())
         .unwrap_or_else(|| "127.0.0.1:8080".into());
-    let search = loc
-        .as_ref()
-        .and_then(|l| l.search().ok())
+    crate::page::ws_url(&proto, &host)
+}
+
+/// The server's token from the page's `#token=` (a server bound beyond loopback, or started with
+/// `--token`, needs it for commands), kept for the REST requests' `Authorization` header.
+pub fn page_token() -> Option<String> {
+    let hash = web_sys::window()
+        .and_then(|w| w.location().hash().ok())
         .unwrap_or_default();
-    crate::page::ws_url(&proto, &host, &search)
+    let token = crate::page::token_from_hash(&hash);
+    TOKEN.with(|t| t.borrow_mut().clone_from(&token));
+    token
 }
 
 /// Writes the page state for tests into `#console-state`.
@@ -59,6 +65,8 @@ pub fn page_visible() -> bool {
 thread_local! {
     /// The console's operator lease id, sent as `X-Pneumarm-Lease` on every REST request.
     static LEASE: RefCell<Option<String>> = const { RefCell::new(None) };
+    /// The server's token, sent as `Authorization: Bearer` on every REST request.
+    static TOKEN: RefCell<Option<String>> = const { RefCell::new(None) };
 }
 
 /// The lease id REST requests carry from now on (`None`: none).
@@ -214,6 +222,11 @@ pub fn http<T: 'static>(
             }
             if let Some(lease) = LEASE.with(|l| l.borrow().clone()) {
                 request.headers().set("x-pneumarm-lease", &lease)?;
+            }
+            if let Some(token) = TOKEN.with(|t| t.borrow().clone()) {
+                request
+                    .headers()
+                    .set("authorization", &format!("Bearer {token}"))?;
             }
             let response: Response = JsFuture::from(window.fetch_with_request(&request))
                 .await?

@@ -16,8 +16,9 @@ mod error_code;
 
 pub use error_code::ErrorCode;
 
-/// The protocol version in `hello`; bump on any incompatible change.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// The protocol version in `hello`; bump on any incompatible change (2: the token travels in
+/// an `auth` message, never in the `/ws` URL).
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Supervisor mode (docs/design.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -251,7 +252,8 @@ pub enum ServerMsg {
         pitch_m: Vec<f64>,
         /// Base angle, rad.
         base_rad: f64,
-        /// Whether commands need a token on this connection.
+        /// Whether commands on this connection need the server's token first (an `auth`
+        /// message).
         #[serde(default)]
         token_required: bool,
     },
@@ -323,6 +325,16 @@ pub enum ServerMsg {
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ClientMsg {
+    /// The server's token, for commands on this connection (sent first; a `?token=` in the
+    /// `/ws` URL authorizes nothing): acked, or an `error` `unauthorized` and the connection
+    /// stays a watcher.
+    Auth {
+        /// The token the server printed at start or was given with `--token`.
+        token: Token,
+        /// Optional id.
+        #[serde(default)]
+        id: Option<u64>,
+    },
     /// Set the state rate (1-100 Hz).
     Subscribe {
         /// Requested rate, Hz.
@@ -416,6 +428,20 @@ pub enum ClientMsg {
         #[serde(default)]
         id: Option<u64>,
     },
+}
+
+/// The server's token as a client sends it: on the wire a plain string, in `Debug` output
+/// (logs) never shown.
+#[derive(Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(transparent)]
+pub struct Token(pub String);
+
+impl std::fmt::Debug for Token {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Token(..)")
+    }
 }
 
 impl ServerMsg {
@@ -766,6 +792,10 @@ mod tests {
     #[test]
     fn client_messages_round_trip() {
         let msgs = [
+            ClientMsg::Auth {
+                token: Token("s3cret".into()),
+                id: Some(9),
+            },
             ClientMsg::Subscribe { rate_hz: 30.0 },
             ClientMsg::Goal {
                 x_m: 0.1,
@@ -804,6 +834,23 @@ mod tests {
             ClientMsg::Ping { id: 5 }
         );
         assert!(ClientMsg::from_json(r#"{"type":"goal","x_m":"a","y_m":0}"#).is_err());
+        assert_eq!(
+            ClientMsg::from_json(r#"{"type":"auth","token":"T"}"#).unwrap(),
+            ClientMsg::Auth {
+                token: Token("T".into()),
+                id: None
+            }
+        );
+    }
+
+    #[test]
+    fn a_token_never_shows_in_debug_output() {
+        let m = ClientMsg::Auth {
+            token: Token("s3cret".into()),
+            id: None,
+        };
+        assert!(!format!("{m:?}").contains("s3cret"));
+        assert!(m.to_json().contains(r#""token":"s3cret""#));
     }
 
     #[test]

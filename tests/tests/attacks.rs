@@ -6,6 +6,9 @@
 //! bounded, SIGTERM makes the valves safe first while a client holds a half-sent request, and two
 //! operators: the second is refused the lease, a take-over names both, a foreign page can neither
 //! take nor return it, and a lease left alone goes stale, ending teleop (a planned move runs on).
+//! The token never travels in a URL: a `/ws?token=` authorizes nothing, only an `auth` message
+//! with the right token does, a wrong one leaves the connection a watcher, and the token is in
+//! no log line.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test helpers panic on purpose
 
@@ -340,6 +343,83 @@ async fn next_lease(ws: &mut pneumarm_tests::ws::TcpWs, within: Duration) -> Val
             return ev;
         }
     }
+}
+
+/// The WebSocket message `v` refused with `code` for message id `id`: the one error shape.
+fn assert_ws_refusal(v: &Value, code: &str, id: u64) {
+    assert_eq!(v["type"], "error", "{v}");
+    assert_eq!(v["code"], code, "{v}");
+    assert_eq!(v["id"], id, "{v}");
+    assert!(v["message"].as_str().is_some_and(|m| !m.is_empty()), "{v}");
+    let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+    assert_eq!(keys.len(), 4, "only type, code, message and id: {v}");
+}
+
+#[test]
+fn a_token_in_the_url_authorizes_nothing_and_only_the_auth_message_does() {
+    use pneumarm_tests::ws::{connect, next_of, send, take_lease};
+    const TOKEN: &str = "9f3c2a7be1d04c58a6b7e2f190d3c4aa";
+    let (srv, addr) = serve_capturing(&["--plant", "ideal", "--token", TOKEN]);
+    // Where to open the console: the token in the fragment, which never reaches the server.
+    let console_url = srv
+        .lines
+        .recv_timeout(Duration::from_secs(5))
+        .expect("the console's URL after the address");
+    assert_eq!(
+        console_url,
+        format!("the console: http://{addr}/#token={TOKEN}")
+    );
+    let t = Duration::from_secs(5);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        // The upgrade is accepted, as a watcher: the query is ignored.
+        let mut ws = connect(&format!("ws://{addr}/ws?token={TOKEN}")).await;
+        assert_eq!(next_of(&mut ws, "hello", t).await["token_required"], true);
+        send(&mut ws, serde_json::json!({"type":"reset","id":1})).await;
+        assert_ws_refusal(&next_of(&mut ws, "error", t).await, "unauthorized", 1);
+        send(
+            &mut ws,
+            serde_json::json!({"type":"lease_take","client":"url","id":2}),
+        )
+        .await;
+        assert_ws_refusal(&next_of(&mut ws, "error", t).await, "unauthorized", 2);
+        // A wrong token: the one error shape, and the connection stays a watcher.
+        let wrong = format!("{}0", &TOKEN[..31]);
+        send(
+            &mut ws,
+            serde_json::json!({"type":"auth","token":wrong,"id":3}),
+        )
+        .await;
+        assert_ws_refusal(&next_of(&mut ws, "error", t).await, "unauthorized", 3);
+        send(&mut ws, serde_json::json!({"type":"estop","id":4})).await;
+        assert_ws_refusal(&next_of(&mut ws, "error", t).await, "unauthorized", 4);
+        // The right one: acked, and commands count from then on.
+        send(
+            &mut ws,
+            serde_json::json!({"type":"auth","token":TOKEN,"id":5}),
+        )
+        .await;
+        let ack = next_of(&mut ws, "ack", t).await;
+        assert_eq!(ack["id"], 5, "{ack}");
+        take_lease(&mut ws, "operator", 6).await;
+        send(&mut ws, serde_json::json!({"type":"estop","id":7})).await;
+        assert_eq!(next_of(&mut ws, "ack", t).await["id"], 7);
+        send(&mut ws, serde_json::json!({"type":"reset","id":8})).await;
+        assert_eq!(next_of(&mut ws, "ack", t).await["id"], 8);
+    });
+    // REST takes the header only: a token in the query is not one.
+    let (code, body) = http_with(addr, "POST", &format!("/api/stop?token={TOKEN}"), None, "");
+    assert_eq!(
+        (code, code_of(&body)),
+        (401, "unauthorized".into()),
+        "{body}"
+    );
+    let bearer = format!("Authorization: Bearer {TOKEN}\r\n");
+    assert_eq!(http_with(addr, "POST", "/api/stop", None, &bearer).0, 200);
+    // Nothing the server logged holds the token.
+    let log = srv.stderr.as_ref().unwrap().lock().unwrap().clone();
+    assert!(log.contains("serving"), "the info log was captured: {log}");
+    assert!(!log.contains(TOKEN), "the token is in the log: {log}");
 }
 
 #[test]

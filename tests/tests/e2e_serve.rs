@@ -169,7 +169,7 @@ async fn websocket_hello_state_events_ping_and_errors() {
     let s = Served::start(&[]);
     let mut ws = connect(&s, "").await;
     let hello = next_of(&mut ws, "hello", T).await;
-    assert_eq!(hello["protocol"], 1);
+    assert_eq!(hello["protocol"], 2);
     assert_eq!(hello["joints"], 6);
     assert_eq!(hello["token_required"], false);
     send(&mut ws, json!({"type":"subscribe","rate_hz":50})).await;
@@ -330,8 +330,11 @@ async fn with_a_token_commands_need_it_and_watching_stays_open() {
     )
     .await;
     assert_eq!(next_of(&mut anon, "error", T).await["code"], "unauthorized");
-    let mut op = connect(&s, "?token=t0ken").await;
-    assert_eq!(next_of(&mut op, "hello", T).await["token_required"], false);
+    // The token comes in a first `auth` message (a URL never carries it).
+    let mut op = connect(&s, "").await;
+    assert_eq!(next_of(&mut op, "hello", T).await["token_required"], true);
+    send(&mut op, json!({"type":"auth","token":"t0ken","id":5})).await;
+    assert_eq!(next_of(&mut op, "ack", T).await["id"], 5);
     take_lease(&mut op, "operator", 3).await;
     send(&mut op, json!({"type":"reset","id":2})).await;
     assert_eq!(next_of(&mut op, "ack", T).await["id"], 2);

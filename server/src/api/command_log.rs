@@ -1,7 +1,8 @@
 //! The command log: every command received (REST writes and WebSocket commands), with its source,
 //! the request and its outcome, sent to whoever listens ([`AppState::commands`]: a recording,
 //! `/foxglove`). Nothing is done while no one listens. Credentials are never part of a record:
-//! the token and lease travel in headers or the URL, which are not logged.
+//! the token and lease travel in headers, which are not logged, or in fields of WebSocket
+//! messages (`auth`'s `token`), which every record drops (`CommandRecord::new`).
 
 use axum::body::Body;
 use axum::extract::{Request, State};

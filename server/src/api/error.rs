@@ -87,7 +87,7 @@ impl ApiError {
         Self::new(
             StatusCode::UNAUTHORIZED,
             ErrorCode::Unauthorized,
-            "commands need the server's token (Authorization: Bearer TOKEN, or ?token= on /ws)",
+            "commands need the server's token (REST: Authorization: Bearer TOKEN; /ws: an auth message first)",
         )
     }
 

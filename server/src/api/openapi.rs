@@ -19,7 +19,7 @@ use super::gates;
         title = "pneumarm",
         description = "Control of an arm driven by antagonistic pneumatic muscles. \
         Units are SI and in every field name. Errors: {\"error\":{\"code\",\"message\"}}. \
-        The WebSocket at /ws speaks ServerMsg / ClientMsg (tagged by \"type\", protocol 1)."
+        The WebSocket at /ws speaks ServerMsg / ClientMsg (tagged by \"type\", protocol 2)."
     ),
     paths(
         super::rest::health,

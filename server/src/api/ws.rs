@@ -10,17 +10,21 @@
 //! before the payload is read), `[server] commands_per_s` commands a second (an `error`
 //! `rate_limited`; stop and e-stop are never limited). On shutdown every client is closed with
 //! 1001.
+//!
+//! The token never travels in the URL (a `?token=` query is ignored: it would sit in browser
+//! history, proxy logs and `Referer`s). Every connection starts as a watcher; where the server
+//! has a token, an `auth` message with it makes the connection's commands count (compared in
+//! constant time, [`commands::authorize`]).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
+use axum::extract::State;
 use axum::extract::ws::{CloseFrame, Message, WebSocket, WebSocketUpgrade};
-use axum::extract::{Query, State};
 use axum::response::{IntoResponse, Response};
 use futures_util::{SinkExt, StreamExt};
 use pneumarm::protocol::{ClientMsg, ErrorCode, LeaseReason, PROTOCOL_VERSION, ServerMsg};
-use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 use tokio::time::{MissedTickBehavior, interval};
 
@@ -47,19 +51,8 @@ pub const CLOSE_GOING_AWAY: u16 = 1001;
 /// than everything else the server does (measured with `perf` under `bench load`).
 pub const READ_BUFFER: usize = 4096;
 
-/// Query of `/ws`.
-#[derive(Debug, Deserialize)]
-pub struct WsQuery {
-    /// The server's token, needed for commands when one is set.
-    pub token: Option<String>,
-}
-
-/// `GET /ws`: upgrades to a WebSocket.
-pub async fn upgrade(
-    State(state): State<AppState>,
-    Query(q): Query<WsQuery>,
-    ws: WebSocketUpgrade,
-) -> Response {
+/// `GET /ws`: upgrades to a WebSocket (whatever the URL's query says).
+pub async fn upgrade(State(state): State<AppState>, ws: WebSocketUpgrade) -> Response {
     let Some(slot) = WsSlot::take(&state.ws_clients, state.cfg.server.max_ws_clients) else {
         return ApiError::too_many_connections(format!(
             "{} WebSocket clients are connected ([server] max_ws_clients)",
@@ -67,7 +60,6 @@ pub async fn upgrade(
         ))
         .into_response();
     };
-    let authorized = commands::authorize(&state, q.token.as_deref()).is_ok();
     let id = state
         .next_client
         .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -75,7 +67,7 @@ pub async fn upgrade(
         .max_message_size(WS_MESSAGE_LIMIT_BYTES)
         .max_frame_size(WS_MESSAGE_LIMIT_BYTES)
         .on_upgrade(move |socket| async move {
-            client(socket, state, authorized, id).await;
+            client(socket, state, id).await;
             drop(slot);
         })
 }
@@ -148,7 +140,7 @@ fn period(rate_hz: f64) -> tokio::time::Interval {
 /// One `/ws` client: hello, then states at its rate, events and replies until it closes or the
 /// server shuts down. One piece: one `select!` over those sources, whose arms share the socket and
 /// the client's rate.
-async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
+async fn client(socket: WebSocket, state: AppState, id: u64) {
     let (mut tx, mut rx) = socket.split();
     // Subscribe before hello so no event after hello is missed.
     let mut events = state.rt.events();
@@ -158,8 +150,10 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
         joints: state.cfg.n(),
         pitch_m: state.planner.chain().link_m().to_vec(),
         base_rad: state.planner.chain().base_rad(),
-        token_required: state.token.is_some() && !authorized,
+        token_required: state.token.is_some(),
     };
+    // Whether this connection's commands count: at once without a token, else after `auth`.
+    let mut authorized = state.token.is_none();
     macro_rules! send {
         ($m:expr) => {
             match tokio::time::timeout(SEND_TIMEOUT, tx.send($m)).await {
@@ -212,7 +206,7 @@ async fn client(socket: WebSocket, state: AppState, authorized: bool, id: u64) {
             msg = rx.next() => match msg {
                 Some(Ok(Message::Text(t))) => {
                     let (reply, new_rate) =
-                        on_text(&state, authorized, id, &mut rate, &mut lease.id, t.as_str()).await;
+                        on_text(&state, &mut authorized, id, &mut rate, &mut lease.id, t.as_str()).await;
                     if let Some(r) = new_rate {
                         ticker = period(r);
                     }
@@ -264,7 +258,7 @@ impl Drop for BoundLease {
 /// Handles one text message: the reply (if any) and a new state rate (if subscribed).
 async fn on_text(
     state: &AppState,
-    authorized: bool,
+    authorized: &mut bool,
     client: u64,
     rate: &mut RateLimit,
     lease: &mut Option<LeaseId>,
@@ -296,7 +290,7 @@ async fn on_text(
 /// what a client may send.
 async fn answer(
     state: &AppState,
-    authorized: bool,
+    authorized: &mut bool,
     rate: &mut RateLimit,
     lease: &mut Option<LeaseId>,
     msg: ClientMsg,
@@ -310,8 +304,10 @@ async fn answer(
         },
         Err(e) => e.to_ws(id),
     };
+    // As the message found it (an `auth` changes it for the next message).
+    let authorized_now = *authorized;
     let needs_auth = |id| {
-        if authorized {
+        if authorized_now {
             None
         } else {
             Some(ApiError::unauthorized().to_ws(id))
@@ -322,9 +318,11 @@ async fn answer(
     let needs_lease = |id, lease: &Option<LeaseId>| {
         needs_auth(id).or_else(|| state.lease_use(lease.as_ref()).err().map(|e| e.to_ws(id)))
     };
-    // Commands count against the rate; stop, e-stop, pings and subscriptions never do.
+    // Commands and token guesses count against the rate; stop, e-stop, pings and subscriptions
+    // never do.
     let command_id = match &msg {
-        ClientMsg::Goal { id, .. }
+        ClientMsg::Auth { id, .. }
+        | ClientMsg::Goal { id, .. }
         | ClientMsg::TeleopGoal { id, .. }
         | ClientMsg::Reset { id }
         | ClientMsg::SetController { id, .. } => Some(*id),
@@ -337,6 +335,12 @@ async fn answer(
         return (Some(e.to_ws(id)), None);
     }
     match msg {
+        ClientMsg::Auth { token, id } => {
+            // A wrong token leaves the connection as it was.
+            let r = commands::authorize(state, Some(token.0.as_str()));
+            *authorized |= r.is_ok();
+            (Some(ack(id, r)), None)
+        }
         ClientMsg::Ping { id } => (Some(ServerMsg::Pong { id }), None),
         ClientMsg::Subscribe { rate_hz } => match commands::check_subscribe_rate(rate_hz) {
             Ok(r) => (None, Some(r)),

@@ -86,7 +86,10 @@ pub fn run(args: &ServeArgs) -> Result<(), CliError> {
             println!("{load}");
         }
         if let Some(t) = &token {
-            println!("commands need the token: {t}  (Authorization: Bearer {t}; /ws?token={t})");
+            println!("the console: http://{local}/#token={t}");
+            println!(
+                "commands need the token: {t}  (REST: Authorization: Bearer {t}; /ws: an auth message first)"
+            );
         }
         tracing::info!(
             addr = %local,

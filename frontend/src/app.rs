@@ -81,6 +81,7 @@ impl ConsoleApp {
         ctx.set_theme(egui::Theme::Dark);
         let mut console = Console::new();
         console.link = crate::link::Link::with_token(web::page_token().map(Token));
+        console.client = web::console_name();
         Self {
             console,
             socket: None,
@@ -440,7 +441,10 @@ impl ConsoleApp {
     fn control(&mut self, ui: &mut egui::Ui, now_s: f64) {
         let lease = &self.console.lease;
         let (text, colour) = if lease.holds() {
-            ("control: you".to_owned(), Color32::from_rgb(120, 200, 120))
+            (
+                format!("control: you ({})", self.console.client),
+                Color32::from_rgb(120, 200, 120),
+            )
         } else {
             match lease.holder() {
                 Some(h) => (

@@ -21,6 +21,12 @@ pub fn token_from_hash(hash: &str) -> Option<String> {
         .map(str::to_owned)
 }
 
+/// The name a console holds the lease under, from 16 random bits: `console-` and four hex digits,
+/// so that every operator can tell which console has control.
+pub fn console_name(random16: u16) -> String {
+    format!("console-{random16:04x}")
+}
+
 /// The URL of the IK preview request for a goal.
 pub fn ik_url(target_m: [f64; 2]) -> String {
     format!("/api/ik?x_m={:.5}&y_m={:.5}", target_m[0], target_m[1])
@@ -111,6 +117,13 @@ mod tests {
         assert_eq!(token_from_hash("#x=1&token=abc").as_deref(), Some("abc"));
         assert_eq!(token_from_hash("#token="), None);
         assert_eq!(token_from_hash(""), None);
+    }
+
+    #[test]
+    fn console_names_are_distinct_and_plain() {
+        assert_eq!(console_name(0x3fa2), "console-3fa2");
+        assert_eq!(console_name(7), "console-0007");
+        assert_ne!(console_name(1), console_name(2));
     }
 
     #[test]

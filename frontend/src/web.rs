@@ -44,6 +44,27 @@ pub fn page_token() -> Option<String> {
     token
 }
 
+/// The name this console holds the lease under: kept in the tab's `sessionStorage` (a reload
+/// keeps it, another tab gets its own), else drawn once from `Math.random`.
+pub fn console_name() -> String {
+    const KEY: &str = "pneumarm-console-name";
+    let storage = web_sys::window().and_then(|w| w.session_storage().ok().flatten());
+    if let Some(name) = storage
+        .as_ref()
+        .and_then(|s| s.get_item(KEY).ok().flatten())
+        .filter(|n| n.starts_with("console-"))
+    {
+        return name;
+    }
+    // 16 bits from [0, 1): the product is below 65536, so the cast keeps every value.
+    let name = crate::page::console_name((js_sys::Math::random() * 65536.0) as u16);
+    if let Some(s) = &storage {
+        // Without storage (a private window may refuse it) the name lasts as long as the page.
+        let _ = s.set_item(KEY, &name);
+    }
+    name
+}
+
 /// Writes the page state for tests into `#console-state`.
 pub fn set_page_state(json: &str) {
     if let Some(el) = web_sys::window()

@@ -194,18 +194,27 @@ async fn one_operator_commands_the_others_watch() {
     let (_, state) = call(&s, "GET", "/api/state", None, None).await;
     assert_eq!(state["lease_holder"], Value::Null, "{state}");
 
-    // Bad names are refused and change nothing.
+    // Bad names are refused and change nothing; a name outside the charset is told the rule.
     for bad in [
         json!({"client": ""}),
         json!({"client": "x".repeat(65)}),
         json!({}),
+        json!({"client": "bob\u{202e}ecila"}),
+        json!({"client": "<img src=x>"}),
     ] {
-        let (st, v) = call(&s, "POST", "/api/lease", None, Some(bad)).await;
+        let (st, v) = call(&s, "POST", "/api/lease", None, Some(bad.clone())).await;
         assert_eq!(
             (st, code(&v)),
             (StatusCode::UNPROCESSABLE_ENTITY, "invalid"),
             "{v}"
         );
+        if bad["client"]
+            .as_str()
+            .is_some_and(|c| c.len() > 3 && c.len() < 20)
+        {
+            let message = v["error"]["message"].as_str().unwrap_or_default();
+            assert!(message.contains("a letter, a digit"), "{v}");
+        }
     }
     let (_, info) = call(&s, "GET", "/api/lease", None, None).await;
     assert_eq!(

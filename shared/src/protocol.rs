@@ -706,7 +706,8 @@ pub struct ReplayStatus {
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct LeaseRequest {
-    /// The name others see as the holder (1-64 printable characters).
+    /// The name others see as the holder (1-64 characters: letters, digits, spaces and
+    /// `-_.:@()#+/`).
     pub client: String,
 }
 

@@ -69,12 +69,19 @@ impl LeaseId {
     }
 }
 
-/// Whether `name` may name a holder: 1 to [`CLIENT_NAME_MAX_CHARS`] characters, none a control
-/// character, not only spaces.
+/// The characters a client name may hold besides letters and digits. The name is shown to every
+/// other operator as the holder: no control or format characters (a right-to-left override would
+/// make one name read as another), no markup.
+pub const CLIENT_NAME_PUNCTUATION: &str = " -_.:@()#+/";
+
+/// Whether `name` may name a holder: 1 to [`CLIENT_NAME_MAX_CHARS`] characters, each a letter, a
+/// digit or one of [`CLIENT_NAME_PUNCTUATION`], not only spaces.
 pub fn valid_client_name(name: &str) -> bool {
     let n = name.chars().count();
     (1..=CLIENT_NAME_MAX_CHARS).contains(&n)
-        && !name.chars().any(char::is_control)
+        && name
+            .chars()
+            .all(|c| c.is_alphanumeric() || CLIENT_NAME_PUNCTUATION.contains(c))
         && !name.trim().is_empty()
 }
 
@@ -356,10 +363,25 @@ mod tests {
     }
 
     #[test]
-    fn client_names_are_short_and_printable() {
-        assert!(valid_client_name("console"));
-        assert!(valid_client_name(&"x".repeat(64)));
-        for bad in ["", "   ", "a\nb", &"x".repeat(65)] {
+    fn client_names_are_short_and_plain() {
+        for good in [
+            "console",
+            "console-3fa2",
+            "Élodie (bench 2)",
+            "ops@lab:1",
+            &"x".repeat(64),
+        ] {
+            assert!(valid_client_name(good), "{good:?}");
+        }
+        for bad in [
+            "",
+            "   ",
+            "a\nb",
+            &"x".repeat(65),
+            "evil\u{202e}elosnoc",
+            "<b>console</b>",
+            "a\u{200b}b",
+        ] {
             assert!(!valid_client_name(bad), "{bad:?}");
         }
     }

@@ -94,8 +94,9 @@ impl AppState {
     pub fn lease_grant(&self, client: &str, take: bool) -> Result<(LeaseId, LeaseGrant), ApiError> {
         if !valid_client_name(client) {
             return Err(ApiError::invalid(format!(
-                "client must be 1-{} printable characters",
-                super::lease::CLIENT_NAME_MAX_CHARS
+                "client must be 1-{} characters, each a letter, a digit or one of \"{}\"",
+                super::lease::CLIENT_NAME_MAX_CHARS,
+                super::lease::CLIENT_NAME_PUNCTUATION
             )));
         }
         let id = LeaseId::random()

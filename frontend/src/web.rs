@@ -19,8 +19,7 @@ pub fn now_s() -> f64 {
         .map_or(0.0, |p| p.now() / 1000.0)
 }
 
-/// The WebSocket URL of the server that served this page. A `token` in the page's query (a server
-/// bound beyond loopback needs one for commands) is passed on.
+/// The WebSocket URL of the server that served this page (never with the token).
 pub fn ws_url() -> String {
     let loc = web_sys::window().map(|w| w.location());
     let proto = loc
@@ -31,11 +30,39 @@ pub fn ws_url() -> String {
         .as_ref()
         .and_then(|l| l.host().ok())
         .unwrap_or_else(|| "127.0.0.1:8080".into());
-    let search = loc
-        .as_ref()
-        .and_then(|l| l.search().ok())
+    crate::page::ws_url(&proto, &host)
+}
+
+/// The server's token from the page's `#token=` (a server bound beyond loopback, or started with
+/// `--token`, needs it for commands), kept for the REST requests' `Authorization` header.
+pub fn page_token() -> Option<String> {
+    let hash = web_sys::window()
+        .and_then(|w| w.location().hash().ok())
         .unwrap_or_default();
-    crate::page::ws_url(&proto, &host, &search)
+    let token = crate::page::token_from_hash(&hash);
+    TOKEN.with(|t| t.borrow_mut().clone_from(&token));
+    token
+}
+
+/// The name this console holds the lease under: kept in the tab's `sessionStorage` (a reload
+/// keeps it, another tab gets its own), else drawn once from `Math.random`.
+pub fn console_name() -> String {
+    const KEY: &str = "pneumarm-console-name";
+    let storage = web_sys::window().and_then(|w| w.session_storage().ok().flatten());
+    if let Some(name) = storage
+        .as_ref()
+        .and_then(|s| s.get_item(KEY).ok().flatten())
+        .filter(|n| n.starts_with("console-"))
+    {
+        return name;
+    }
+    // 16 bits from [0, 1): the product is below 65536, so the cast keeps every value.
+    let name = crate::page::console_name((js_sys::Math::random() * 65536.0) as u16);
+    if let Some(s) = &storage {
+        // Without storage (a private window may refuse it) the name lasts as long as the page.
+        let _ = s.set_item(KEY, &name);
+    }
+    name
 }
 
 /// Writes the page state for tests into `#console-state`.
@@ -59,6 +86,8 @@ pub fn page_visible() -> bool {
 thread_local! {
     /// The console's operator lease id, sent as `X-Pneumarm-Lease` on every REST request.
     static LEASE: RefCell<Option<String>> = const { RefCell::new(None) };
+    /// The server's token, sent as `Authorization: Bearer` on every REST request.
+    static TOKEN: RefCell<Option<String>> = const { RefCell::new(None) };
 }
 
 /// The lease id REST requests carry from now on (`None`: none).
@@ -214,6 +243,11 @@ pub fn http<T: 'static>(
             }
             if let Some(lease) = LEASE.with(|l| l.borrow().clone()) {
                 request.headers().set("x-pneumarm-lease", &lease)?;
+            }
+            if let Some(token) = TOKEN.with(|t| t.borrow().clone()) {
+                request
+                    .headers()
+                    .set("authorization", &format!("Bearer {token}"))?;
             }
             let response: Response = JsFuture::from(window.fetch_with_request(&request))
                 .await?

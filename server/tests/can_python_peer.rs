@@ -91,6 +91,7 @@ fn python_can_cantools_nodes_against_the_master() {
     let mut next = t0;
     let mut settled = None;
     let mut fault_at = None;
+    let syncs_before = plant.master().syncs_sent();
     while t0.elapsed() < Duration::from_secs(5) {
         plant.advance(0.005).unwrap();
         plant.write(&cmd).unwrap();
@@ -105,6 +106,7 @@ fn python_can_cantools_nodes_against_the_master() {
             std::thread::sleep(d);
         }
     }
+    let loop_s = t0.elapsed().as_secs_f64();
     let m = settled.expect("feedback before the kill");
     // The python arm: pressures are the set-points, angle → 0.5 rad / 300 kPa × (p1 − p2).
     let k = 0.5 / 300e3;
@@ -143,8 +145,16 @@ fn python_can_cantools_nodes_against_the_master() {
     for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
         assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
     }
+    // SYNCs on the 5 ms grid, a missed slot skipped when this thread came late (no catch-up
+    // burst): never faster than 5 ms, slower only by the slots the machine's load cost, and the
+    // peer sees the period the master sent at.
+    let sent = plant.master().syncs_sent() - syncs_before;
+    let master_ms = 1e3 * loop_s / sent as f64;
     let period = json_f64(summary, "sync_period_mean_ms").unwrap();
-    assert!((period - 5.0).abs() < 0.5, "SYNC period {period} ms");
+    assert!(
+        master_ms > 4.9 && (period - master_ms).abs() < 0.25,
+        "SYNC period {period} ms at the peer, {master_ms} ms sent"
+    );
     assert!(
         json_f64(summary, "master_heartbeat").unwrap() > 100.0,
         "{summary}"

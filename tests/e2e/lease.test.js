@@ -1,0 +1,80 @@
+// Take control between two consoles (docs/api.md, "The operator lease"): two Chromium pages on
+// one server. A's first command takes the free lease; B shows A as the holder and is read-only;
+// B's "Take control" takes it; A becomes a watcher whose motion commands are not sent while its
+// E-STOP still works, and the `lease` event names who lost it to whom. Every wait is on a state.
+"use strict";
+const { test, before, after } = require("node:test");
+const assert = require("node:assert/strict");
+const { launch, waitForState } = require("./browser.js");
+const { startServer } = require("./server.js");
+
+let srv, closeBrowser, a, b;
+
+const ready = (s) => s.arm_drawn && s.link === "open" && !s.stale && s.estop_px;
+
+before(async () => {
+  srv = await startServer();
+  const br = await launch();
+  closeBrowser = br.close;
+  // Two tabs: each its own sessionStorage, so each console its own name.
+  a = await br.context.newPage();
+  b = await br.context.newPage();
+  for (const p of [a, b]) {
+    p.on("pageerror", (e) => console.log(`page error: ${e}`));
+    await p.goto(srv.base + "/");
+    await waitForState(p, ready, "the console to be drawn on a live link", 90000);
+  }
+});
+
+after(async () => {
+  if (closeBrowser) await closeBrowser().catch(() => {});
+  if (srv) await srv.stop();
+});
+
+test("B takes control from A: A watches, its motion commands stay home, its E-STOP still works", async () => {
+  // A watcher of the lease events, from B's page (its own origin, so the gates let it in).
+  await b.evaluate((base) => {
+    window.leaseEvents = [];
+    const ws = new WebSocket(base.replace("http", "ws") + "/ws");
+    ws.onmessage = (m) => {
+      const v = JSON.parse(m.data);
+      if (v.type === "event" && v.kind === "lease") window.leaseEvents.push(v);
+    };
+    return new Promise((r) => { ws.onopen = r; });
+  }, srv.base);
+
+  // A's first command (a click on a reachable point) takes the free lease.
+  const s0 = await waitForState(a, ready, "A ready");
+  const goal = [0.12, 0.5];
+  assert.equal((await srv.api("GET", `/api/ik?x_m=${goal[0]}&y_m=${goal[1]}`)).status, 200);
+  await a.mouse.click(s0.origin_px[0] + goal[0] * s0.px_per_m, s0.origin_px[1] - goal[1] * s0.px_per_m);
+  const sa = await waitForState(a, (s) => s.lease_mine && /^console-[0-9a-f]{4}$/.test(s.lease_holder || ""), "A to hold the lease", 30000);
+  const nameA = sa.lease_holder;
+
+  // B shows A as the holder and offers to take control.
+  const sb = await waitForState(b, (s) => s.lease_holder === nameA && !s.lease_mine && s.take_control_px, "B to show A as the holder", 30000);
+  await b.mouse.click(sb.take_control_px[0], sb.take_control_px[1]);
+  const sb2 = await waitForState(b, (s) => s.lease_mine && s.lease_holder && s.lease_holder !== nameA, "B to hold the lease", 30000);
+  const nameB = sb2.lease_holder;
+  assert.match(nameB, /^console-[0-9a-f]{4}$/);
+
+  // A is a watcher now, and says who took control.
+  const sa2 = await waitForState(a, (s) => !s.lease_mine && s.lease_holder === nameB && s.take_control_px, "A to watch B", 30000);
+  assert.ok((sa2.notice || "").includes(`${nameB} took control`), sa2.notice);
+
+  // The lease event names who lost it to whom.
+  await b.waitForFunction(() => window.leaseEvents.some((v) => v.reason === "taken"), null, { timeout: 20000 });
+  const taken = (await b.evaluate(() => window.leaseEvents)).find((v) => v.reason === "taken");
+  assert.equal(taken.previous, nameA);
+  assert.equal(taken.holder, nameB);
+
+  // A's motion commands are not sent...
+  const sa3 = await waitForState(a, ready, "A ready");
+  await a.mouse.click(sa3.origin_px[0] - 0.12 * sa3.px_per_m, sa3.origin_px[1] - 0.5 * sa3.px_per_m);
+  await waitForState(a, (s) => (s.notice || "").includes(`not sent, ${nameB} has control`), "A's click to stay home", 20000);
+  assert.equal((await srv.api("GET", "/api/lease")).json.holder, nameB);
+  // ...while its E-STOP gets through.
+  await a.mouse.click(sa3.estop_px[0], sa3.estop_px[1]);
+  await waitForState(a, (s) => s.mode === "estop", "A's e-stop to latch", 20000);
+  assert.equal((await srv.api("GET", "/api/state")).json.mode, "estop");
+});

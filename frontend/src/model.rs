@@ -298,28 +298,10 @@ impl Console {
         }
         // Motion and mode commands need the lease: a free one is acquired first (the server
         // handles this connection's messages in order); another's is not taken without asking.
-        if !matches!(cmd, Command::Stop | Command::Estop) {
-            match self.lease.gate() {
-                Gate::Send => {}
-                Gate::AcquireFirst => {
-                    let id = self.remember("took the free lease".into());
-                    self.outbox.push(ClientMsg::LeaseAcquire {
-                        client: self.client.clone(),
-                        id: Some(id),
-                    });
-                }
-                Gate::HeldBy(holder) => {
-                    self.note(
-                        now_s,
-                        true,
-                        format!(
-                            "{}: not sent, {holder} has control (Take control to command)",
-                            cmd.describe()
-                        ),
-                    );
-                    return Sent::Watching;
-                }
-            }
+        if !matches!(cmd, Command::Stop | Command::Estop)
+            && let Gate::HeldBy(_) = self.lease_for(&cmd.describe(), now_s)
+        {
+            return Sent::Watching;
         }
         // Teleop goals stream at 20 Hz and carry no id: a refusal is named "command".
         let id = if matches!(cmd, Command::Teleop(_)) {

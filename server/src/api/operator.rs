@@ -124,9 +124,7 @@ impl AppState {
     pub fn lease_use(&self, id: Option<&LeaseId>) -> Result<LeaseInfo, ApiError> {
         let (r, expired) = self.lease_lock().retain(id, self.now_s());
         self.publish(expired);
-        r.map_err(|(Refused::Held(info) | Refused::NotHolder(info))| {
-            ApiError::lease_required(&info)
-        })
+        r.map_err(required)
     }
 
     /// [`AppState::lease_use`] for a REST command: the lease cannot go stale until the returned
@@ -140,9 +138,8 @@ impl AppState {
                 state: self.clone(),
                 id: *id,
             }),
-            (Err(Refused::Held(info) | Refused::NotHolder(info)), _) | (Ok(info), None) => {
-                Err(ApiError::lease_required(&info))
-            }
+            (Err(refused), _) => Err(required(refused)),
+            (Ok(info), None) => Err(ApiError::lease_required(&info)),
         }
     }
 
@@ -159,11 +156,15 @@ impl AppState {
                 self.publish(changes);
                 Ok(self.lease_info())
             }
-            Err(Refused::Held(info) | Refused::NotHolder(info)) => {
-                Err(ApiError::lease_required(&info))
-            }
+            Err(refused) => Err(required(refused)),
         }
     }
+}
+
+/// 409 `lease_required` for a command whose lease is not the current one, naming the holder.
+fn required(r: Refused) -> ApiError {
+    let (Refused::Held(info) | Refused::NotHolder(info)) = r;
+    ApiError::lease_required(&info)
 }
 
 /// Frees the lease when it goes stale, so the `lease` event goes out then, whoever is asking.
@@ -194,7 +195,7 @@ pub async fn status(State(s): State<AppState>) -> Json<LeaseInfo> {
         (status = 200, description = "Granted", body = LeaseGrant),
         (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
         (status = 409, description = "Another client holds it (`lease_held`, with `lease`: the holder and since when)", body = pneumarm::protocol::ErrorBody),
-        (status = 422, description = "A client name that is not 1-64 printable characters", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "A client name that is not 1-64 letters, digits, spaces and `-_.:@()#+/`", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn acquire(
     State(s): State<AppState>,
@@ -209,7 +210,7 @@ pub async fn acquire(
     responses(
         (status = 200, description = "Granted", body = LeaseGrant),
         (status = 400, description = "Body is not JSON", body = pneumarm::protocol::ErrorBody),
-        (status = 422, description = "A client name that is not 1-64 printable characters", body = pneumarm::protocol::ErrorBody),
+        (status = 422, description = "A client name that is not 1-64 letters, digits, spaces and `-_.:@()#+/`", body = pneumarm::protocol::ErrorBody),
     ))]
 pub async fn take(
     State(s): State<AppState>,

@@ -49,7 +49,6 @@ pub struct CanPlant {
     link_errors: u64,
     last_drain_us: u64,
     feedback_window: Duration,
-    start_timeout: Duration,
 }
 
 impl CanPlant {
@@ -66,7 +65,6 @@ impl CanPlant {
             link_errors: 0,
             last_drain_us: 0,
             feedback_window: Duration::from_micros(window_us),
-            start_timeout: START_TIMEOUT,
         }
     }
 
@@ -252,7 +250,7 @@ impl Plant for CanPlant {
     }
 
     fn start_up(&mut self) -> Result<(), PlantError> {
-        self.start(self.start_timeout)
+        self.start(START_TIMEOUT)
     }
     fn health(&self) -> PlantHealth {
         PlantHealth {

@@ -684,7 +684,6 @@ impl eframe::App for ConsoleApp {
             });
         egui::CentralPanel::no_frame().show(ui, |ui| self.arm_panel(ui, now_s));
 
-        self.console.retain_lease(now_s, web::page_visible());
         web::set_lease(self.console.lease.id());
         self.send_deferred(&ctx);
         self.send_outbox();

@@ -2,11 +2,42 @@
 //! whether this console does, when to keep it alive, and what a motion or mode command must do
 //! first. Pure: the console feeds it server messages and the time.
 
-use pneumarm::protocol::LeaseReason;
+use pneumarm::protocol::{ClientMsg, LeaseReason, ServerMsg};
 
 /// How often the console keeps its lease alive while it is open and visible, s (the server's
-/// lease goes stale after `[safety] lease_timeout_ms`, 2 s by default).
+/// lease goes stale after `[safety] lease_timeout_ms`, 2 s by default). A browser timer sends
+/// these retains, not the frame loop: a page whose frames are throttled or stalled (an
+/// unfocused tab, a busy GPU) still keeps control while it is visible.
 pub const RETAIN_PERIOD_S: f64 = 0.5;
+
+/// The message id the keep-alive retains carry: never a command's (those count from 1), so
+/// their answers are told apart and a refused one is handled quietly.
+pub const KEEPALIVE_ID: u64 = 0;
+
+/// The keep-alive a browser timer sends every [`RETAIN_PERIOD_S`]: a `lease_retain` while this
+/// console holds a lease and its page is visible (a hidden page lets it go stale), else nothing.
+pub fn keepalive(holds: bool, visible: bool) -> Option<ClientMsg> {
+    (holds && visible).then_some(ClientMsg::LeaseRetain {
+        id: Some(KEEPALIVE_ID),
+    })
+}
+
+/// The lease id a server message grants, read as it arrives rather than in the next frame: the
+/// keep-alive starts at once, however late that frame comes (a throttled page may draw once a
+/// second, and the lease goes stale 2 s after its grant). Only a `lease_granted` is decoded.
+pub fn granted_id(text: &str) -> Option<String> {
+    if !text.contains("lease_granted") {
+        return None;
+    }
+    match ServerMsg::from_json(text).ok()? {
+        ServerMsg::LeaseGranted { lease_id, .. } => Some(lease_id),
+        _ => None,
+    }
+}
+
+/// What the operator is told when the server freed this console's lease as stale.
+pub const LEASE_WENT_STALE: &str =
+    "control lost: the lease went stale (the next command takes it again)";
 
 /// What a motion or mode command needs before it goes out.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -28,8 +59,6 @@ pub struct LeaseView {
     asked: bool,
     /// Who holds it, as the server last said (state or event).
     holder: Option<String>,
-    /// When the last retain went out, s.
-    retained_s: Option<f64>,
 }
 
 impl LeaseView {
@@ -78,11 +107,10 @@ impl LeaseView {
     }
 
     /// The server granted this console the lease `id`, as `holder`.
-    pub fn granted(&mut self, id: String, holder: String, now_s: f64) {
+    pub fn granted(&mut self, id: String, holder: String) {
         self.id = Some(id);
         self.holder = Some(holder);
         self.asked = false;
-        self.retained_s = Some(now_s);
     }
 
     /// The server refused a lease message or a command for the lease (`lease_held`,
@@ -125,23 +153,8 @@ impl LeaseView {
             (LeaseReason::Taken, Some(h)) => {
                 format!("{h} took control: watching (Take control to command)")
             }
-            _ => "control lost: the lease went stale (the next command takes it again)".into(),
+            _ => LEASE_WENT_STALE.into(),
         })
-    }
-
-    /// Whether to send a `lease_retain` now: every [`RETAIN_PERIOD_S`] while this console holds
-    /// the lease and its page is visible.
-    pub fn retain_due(&mut self, now_s: f64, visible: bool) -> bool {
-        if !self.holds() || !visible {
-            return false;
-        }
-        let due = self
-            .retained_s
-            .is_none_or(|t| now_s - t >= RETAIN_PERIOD_S || now_s < t);
-        if due {
-            self.retained_s = Some(now_s);
-        }
-        due
     }
 
     /// The socket closed: the server returned the lease with it.
@@ -157,21 +170,47 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_free_lease_is_acquired_by_the_first_command_and_kept_alive() {
+    fn a_free_lease_is_acquired_by_the_first_command() {
         let mut l = LeaseView::default();
         assert!(!l.watching());
         assert_eq!(l.gate(), Gate::AcquireFirst);
         // Commands right after it go out behind the acquisition.
         assert_eq!(l.gate(), Gate::Send);
-        l.granted("ab".repeat(16), "console".into(), 1.0);
+        l.granted("ab".repeat(16), "console".into());
         assert!(l.holds() && !l.watching());
         assert_eq!(l.id(), Some("ab".repeat(16).as_str()));
-        assert!(!l.retain_due(1.2, true));
-        assert!(l.retain_due(1.5, true));
-        assert!(!l.retain_due(1.6, true));
-        // Hidden: no retains (the lease goes stale and is freed).
-        assert!(!l.retain_due(3.0, false));
-        assert!(l.retain_due(3.1, true));
+    }
+
+    #[test]
+    fn a_grant_is_read_from_the_text_and_nothing_else_is() {
+        let grant = ServerMsg::LeaseGranted {
+            id: Some(1),
+            lease_id: "ab".repeat(16),
+            epoch: 1,
+            holder: "console".into(),
+            expires_s: 2.0,
+        };
+        assert_eq!(granted_id(&grant.to_json()), Some("ab".repeat(16)));
+        // A state or an event that merely names the message type is not a grant.
+        let ack = ServerMsg::Ack {
+            id: Some(2),
+            goal_m: None,
+            clamped: None,
+            applied_time_s: None,
+        };
+        assert_eq!(granted_id(&ack.to_json()), None);
+        assert_eq!(granted_id(r#"{"type":"lease_granted""#), None);
+    }
+
+    #[test]
+    fn the_keepalive_goes_out_only_for_a_held_lease_on_a_visible_page() {
+        let retain = ClientMsg::LeaseRetain {
+            id: Some(KEEPALIVE_ID),
+        };
+        assert_eq!(keepalive(true, true), Some(retain));
+        // Hidden: no retains (the lease goes stale and is freed); none without a lease.
+        assert_eq!(keepalive(true, false), None);
+        assert_eq!(keepalive(false, true), None);
     }
 
     #[test]
@@ -183,7 +222,7 @@ mod tests {
         l.take();
         assert!(!l.watching());
         assert_eq!(l.gate(), Gate::Send);
-        l.granted("cd".repeat(16), "console".into(), 0.0);
+        l.granted("cd".repeat(16), "console".into());
         // The state still shows the old holder for a moment: ours stands.
         l.holder_seen(Some("script".into()));
         assert_eq!(l.holder(), Some("console"));
@@ -202,12 +241,12 @@ mod tests {
         assert_eq!(l.gate(), Gate::AcquireFirst);
         l.refused();
         assert!(!l.holds());
-        l.granted("ef".repeat(16), "console".into(), 0.0);
+        l.granted("ef".repeat(16), "console".into());
         l.link_lost();
         assert!(!l.holds() && l.holder().is_none());
-        l.granted("ef".repeat(16), "console".into(), 0.0);
+        l.granted("ef".repeat(16), "console".into());
         l.released();
         assert!(!l.holds());
-        assert!(!l.retain_due(10.0, true));
+        assert_eq!(keepalive(l.holds(), true), None);
     }
 }

@@ -17,7 +17,7 @@ use pneumarm::workspace::Region;
 
 use crate::command::{Command, Sent};
 use crate::history::History;
-use crate::lease::{Gate, LeaseView};
+use crate::lease::{Gate, KEEPALIVE_ID, LEASE_WENT_STALE, LeaseView};
 use crate::link::Link;
 use crate::preview::Preview;
 use crate::status::{controller_name, mode_name};
@@ -253,7 +253,7 @@ impl Console {
                 ..
             } => {
                 self.link.message(now_s);
-                self.lease.granted(lease_id, holder, now_s);
+                self.lease.granted(lease_id, holder);
                 let what = id
                     .and_then(|id| self.take_pending(id))
                     .unwrap_or_else(|| "lease".into());
@@ -268,6 +268,15 @@ impl Console {
                 closest_m,
             } => {
                 self.link.message(now_s);
+                if id == Some(KEEPALIVE_ID) {
+                    // A keep-alive crossed the `lease` event that ended this console's lease,
+                    // which said so already; only a lease lost without one is news.
+                    if matches!(code, ErrorCode::LeaseRequired) && self.lease.holds() {
+                        self.lease.refused();
+                        self.note(now_s, true, LEASE_WENT_STALE.into());
+                    }
+                    return;
+                }
                 if matches!(code, ErrorCode::LeaseHeld | ErrorCode::LeaseRequired) {
                     self.lease.refused();
                 }
@@ -394,13 +403,6 @@ impl Console {
         let id = self.remember("release".into());
         self.outbox.push(ClientMsg::LeaseRelease { id: Some(id) });
         self.note(now_s, false, "released control: watching".into());
-    }
-
-    /// Keeps this console's lease alive while its page is `visible` (call every frame).
-    pub fn retain_lease(&mut self, now_s: f64, visible: bool) {
-        if self.link.is_open() && self.lease.retain_due(now_s, visible) {
-            self.outbox.push(ClientMsg::LeaseRetain { id: None });
-        }
     }
 
     /// Queues a message the link wants sent (subscription, ping).

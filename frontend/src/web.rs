@@ -90,7 +90,8 @@ thread_local! {
     static TOKEN: RefCell<Option<String>> = const { RefCell::new(None) };
 }
 
-/// The lease id REST requests carry from now on (`None`: none).
+/// The lease id REST requests carry from now on (`None`: none); while there is one, the socket's
+/// timer keeps it alive.
 pub fn set_lease(id: Option<&str>) {
     LEASE.with(|l| *l.borrow_mut() = id.map(str::to_owned));
 }
@@ -114,11 +115,15 @@ pub enum SocketEvent {
 
 type Queue<T> = Rc<RefCell<VecDeque<T>>>;
 
-/// A browser WebSocket whose callbacks queue events for the next frame. Dropping it closes the
-/// socket and detaches the callbacks, so a replaced socket can never report into the new one.
+/// A browser WebSocket whose callbacks queue events for the next frame, and whose timer keeps the
+/// console's lease alive ([`crate::lease::keepalive`]) whether or not frames run. Dropping it
+/// stops the timer, closes the socket and detaches the callbacks, so a replaced socket can never
+/// report into the new one.
 pub struct Socket {
     ws: WebSocket,
     events: Queue<SocketEvent>,
+    keepalive: i32,
+    _on_keepalive: Closure<dyn FnMut()>,
     _on_open: Closure<dyn FnMut()>,
     _on_message: Closure<dyn FnMut(MessageEvent)>,
     _on_close: Closure<dyn FnMut(CloseEvent)>,
@@ -146,6 +151,9 @@ impl Socket {
             Closure::<dyn FnMut(MessageEvent)>::new(move |e: MessageEvent| {
                 // The protocol is JSON text; a binary frame is not ours and is ignored.
                 if let Some(text) = e.data().as_string() {
+                    if let Some(lease) = crate::lease::granted_id(&text) {
+                        set_lease(Some(&lease));
+                    }
                     push(SocketEvent::Text(text, now_s()));
                 }
             })
@@ -171,9 +179,31 @@ impl Socket {
         ws.set_onmessage(Some(on_message.as_ref().unchecked_ref()));
         ws.set_onclose(Some(on_close.as_ref().unchecked_ref()));
         ws.set_onerror(Some(on_error.as_ref().unchecked_ref()));
+        let on_keepalive = {
+            let ws = ws.clone();
+            Closure::<dyn FnMut()>::new(move || {
+                let holds = LEASE.with(|l| l.borrow().is_some());
+                if let Some(msg) = crate::lease::keepalive(holds, page_visible())
+                    && ws.ready_state() == WebSocket::OPEN
+                    && let Ok(text) = serde_json::to_string(&msg)
+                {
+                    // A retain that fails to go out is the same as one not sent: the lease
+                    // goes stale and the next command takes it again.
+                    let _ = ws.send_with_str(&text);
+                }
+            })
+        };
+        let keepalive = web_sys::window()
+            .ok_or_else(|| JsValue::from_str("no window"))?
+            .set_interval_with_callback_and_timeout_and_arguments_0(
+                on_keepalive.as_ref().unchecked_ref(),
+                (crate::lease::RETAIN_PERIOD_S * 1000.0) as i32,
+            )?;
         Ok(Self {
             ws,
             events,
+            keepalive,
+            _on_keepalive: on_keepalive,
             _on_open: on_open,
             _on_message: on_message,
             _on_close: on_close,
@@ -194,6 +224,9 @@ impl Socket {
 
 impl Drop for Socket {
     fn drop(&mut self) {
+        if let Some(w) = web_sys::window() {
+            w.clear_interval_with_handle(self.keepalive);
+        }
         self.ws.set_onopen(None);
         self.ws.set_onmessage(None);
         self.ws.set_onclose(None);

@@ -12,6 +12,19 @@ let srv, closeBrowser, a, b;
 
 const ready = (s) => s.arm_drawn && s.link === "open" && !s.stale && s.estop_px;
 
+// `waitForState`, and on a timeout the lease events seen so far and the other page's state too:
+// a lease that changed hands unexpectedly shows there.
+async function waitLease(page, pred, what, timeoutMs) {
+  try {
+    return await waitForState(page, pred, what, timeoutMs);
+  } catch (e) {
+    const events = await b.evaluate(() => window.leaseEvents).catch(() => null);
+    const other = await (page === a ? b : a).locator("#console-state").textContent().catch(() => null);
+    const t = await b.evaluate(() => performance.now()).catch(() => null);
+    throw new Error(`${e.message}; lease events (page time ${t} ms): ${JSON.stringify(events)}; the other page: ${other}`);
+  }
+}
+
 before(async () => {
   srv = await startServer();
   const br = await launch();
@@ -38,7 +51,7 @@ test("B takes control from A: A watches, its motion commands stay home, its E-ST
     const ws = new WebSocket(base.replace("http", "ws") + "/ws");
     ws.onmessage = (m) => {
       const v = JSON.parse(m.data);
-      if (v.type === "event" && v.kind === "lease") window.leaseEvents.push(v);
+      if (v.type === "event" && v.kind === "lease") window.leaseEvents.push({ ...v, page_ms: performance.now() });
     };
     return new Promise((r) => { ws.onopen = r; });
   }, srv.base);
@@ -48,18 +61,18 @@ test("B takes control from A: A watches, its motion commands stay home, its E-ST
   const goal = [0.12, 0.5];
   assert.equal((await srv.api("GET", `/api/ik?x_m=${goal[0]}&y_m=${goal[1]}`)).status, 200);
   await a.mouse.click(s0.origin_px[0] + goal[0] * s0.px_per_m, s0.origin_px[1] - goal[1] * s0.px_per_m);
-  const sa = await waitForState(a, (s) => s.lease_mine && /^console-[0-9a-f]{4}$/.test(s.lease_holder || ""), "A to hold the lease", 30000);
+  const sa = await waitLease(a, (s) => s.lease_mine && /^console-[0-9a-f]{4}$/.test(s.lease_holder || ""), "A to hold the lease", 30000);
   const nameA = sa.lease_holder;
 
   // B shows A as the holder and offers to take control.
-  const sb = await waitForState(b, (s) => s.lease_holder === nameA && !s.lease_mine && s.take_control_px, "B to show A as the holder", 30000);
+  const sb = await waitLease(b, (s) => s.lease_holder === nameA && !s.lease_mine && s.take_control_px, "B to show A as the holder", 30000);
   await b.mouse.click(sb.take_control_px[0], sb.take_control_px[1]);
-  const sb2 = await waitForState(b, (s) => s.lease_mine && s.lease_holder && s.lease_holder !== nameA, "B to hold the lease", 30000);
+  const sb2 = await waitLease(b, (s) => s.lease_mine && s.lease_holder && s.lease_holder !== nameA, "B to hold the lease", 30000);
   const nameB = sb2.lease_holder;
   assert.match(nameB, /^console-[0-9a-f]{4}$/);
 
   // A is a watcher now, and says who took control.
-  const sa2 = await waitForState(a, (s) => !s.lease_mine && s.lease_holder === nameB && s.take_control_px, "A to watch B", 30000);
+  const sa2 = await waitLease(a, (s) => !s.lease_mine && s.lease_holder === nameB && s.take_control_px, "A to watch B", 30000);
   assert.ok((sa2.notice || "").includes(`${nameB} took control`), sa2.notice);
 
   // The lease event names who lost it to whom.

@@ -15,7 +15,7 @@ fn hello() -> ServerMsg {
 /// A console connected, said hello to, holding the operator lease.
 fn open_console() -> Console {
     let mut c = watching_console();
-    c.lease.granted("ab".repeat(16), "console".into(), 0.0);
+    c.lease.granted("ab".repeat(16), "console".into());
     c
 }
 
@@ -69,13 +69,17 @@ fn the_first_command_takes_a_free_lease_and_says_so() {
         c.notice.as_ref().unwrap().text,
         "took the free lease: you have control; goal (100, 200) mm: accepted"
     );
-    // Kept alive while visible, every half second.
-    c.retain_lease(0.3, true);
-    assert!(c.take_outbox().is_empty());
-    c.retain_lease(0.7, true);
-    assert_eq!(c.take_outbox(), vec![ClientMsg::LeaseRetain { id: None }]);
-    c.retain_lease(2.0, false);
-    assert!(c.take_outbox().is_empty(), "hidden: no retain");
+    // A keep-alive's answer says nothing.
+    c.handle(
+        ServerMsg::Ack {
+            id: Some(KEEPALIVE_ID),
+            goal_m: None,
+            clamped: None,
+            applied_time_s: None,
+        },
+        0.5,
+    );
+    assert!(c.notice.as_ref().unwrap().text.ends_with("accepted"));
     // Released: watching, with the lease free.
     c.release_control(2.1);
     assert!(matches!(
@@ -130,18 +134,7 @@ fn a_watcher_is_read_only_but_for_estop_and_stop_and_may_take_control() {
         0.42,
     );
     // Taken back: said, and the console watches again.
-    c.handle(
-        ServerMsg::Event {
-            seq: 9,
-            time_s: 1.0,
-            kind: EventKind::Lease {
-                holder: Some("script".into()),
-                previous: Some("console".into()),
-                reason: LeaseReason::Taken,
-            },
-        },
-        0.5,
-    );
+    c.handle(taken_by_script(9), 0.5);
     assert!(c.lease.watching());
     assert!(
         c.notice
@@ -154,6 +147,45 @@ fn a_watcher_is_read_only_but_for_estop_and_stop_and_may_take_control() {
         c.events.back().unwrap(),
         "control: script took it from console"
     );
+}
+
+/// The `lease` event of "script" taking the lease from this console.
+fn taken_by_script(seq: u64) -> ServerMsg {
+    ServerMsg::Event {
+        seq,
+        time_s: 1.0,
+        kind: EventKind::Lease {
+            holder: Some("script".into()),
+            previous: Some("console".into()),
+            reason: LeaseReason::Taken,
+        },
+    }
+}
+
+/// A refused keep-alive, as the server answers one that carried a lease no longer current.
+fn keepalive_refused() -> ServerMsg {
+    ServerMsg::Error {
+        code: ErrorCode::LeaseRequired,
+        message: "no lease".into(),
+        id: Some(KEEPALIVE_ID),
+        closest_m: None,
+    }
+}
+
+#[test]
+fn a_refused_keepalive_after_the_lease_event_is_quiet_and_one_without_it_says_control_was_lost() {
+    // The keep-alive crossed the event that gave the lease to another: the event's notice stands.
+    let mut c = open_console();
+    c.handle(taken_by_script(3), 0.5);
+    c.handle(keepalive_refused(), 0.51);
+    assert!(c.lease.watching());
+    let text = &c.notice.as_ref().unwrap().text;
+    assert!(text.contains("script took control"), "{text}");
+    // No event came: the lease is gone all the same, and the operator is told.
+    let mut c = open_console();
+    c.handle(keepalive_refused(), 0.6);
+    assert!(!c.lease.holds());
+    assert_eq!(c.notice.as_ref().unwrap().text, LEASE_WENT_STALE);
 }
 
 fn state(q: Vec<f64>) -> State {

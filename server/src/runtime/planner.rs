@@ -1,9 +1,10 @@
 //! Planning off the loop thread, on `pneumarm`'s own solvers: IK for tool goals with the
 //! load-dependent limits (`pneumarm::ik::adaptive`, the continuation of eq. 18: the solution lies
 //! inside the limits at itself), limit checks for joint goals, and the move itself
-//! (`pneumarm::control::trajectory::joint_move`: a synchronised trapezoid within the speed and
-//! acceleration limits, checked against the current limits along the way). The loop receives
-//! finished plans ([`Plan`]) and only samples them.
+//! (`pneumarm::control::trajectory::path_move`: one trapezoid within the speed and acceleration
+//! limits, checked against the current limits along the way). A tool goal moves straight in
+//! joint space, or along the tool's straight line where the joint line would leave the limits.
+//! The loop receives finished plans ([`Plan`]) and only samples them.
 
 use std::sync::{Arc, Mutex};
 
@@ -11,7 +12,7 @@ use arc_swap::ArcSwap;
 
 use pneumarm::JointVec;
 use pneumarm::config::MotionLimits;
-use pneumarm::control::trajectory::{Trajectory, TrajectoryError, joint_move};
+use pneumarm::control::trajectory::{Trajectory, TrajectoryError, path_move, pulled_in_path};
 use pneumarm::ik::IkError;
 use pneumarm::ik::adaptive::{
     AdaptiveFailure, AdaptiveOptions, AdaptiveSolution, continue_from, solve_adaptive_attempt,
@@ -24,6 +25,10 @@ use pneumarm::nominal::NominalModel;
 pub const MIN_DURATION_S: f64 = 0.2;
 /// Longest move accepted, s.
 pub const MAX_DURATION_S: f64 = 60.0;
+/// How far apart the tool-line waypoints lie, m.
+pub const TOOL_LINE_STEP_M: f64 = 0.01;
+/// Most pieces a tool line is solved in (a longer line gets longer pieces).
+pub const TOOL_LINE_STEPS: usize = 100;
 
 /// An IK answer.
 #[derive(Debug, Clone, PartialEq)]
@@ -146,7 +151,9 @@ impl Planner {
         result.map(solution).map_err(PlanError::from)
     }
 
-    /// Plans a move of the tool to `target_m` from the reference `q_ref_rad`.
+    /// Plans a move of the tool to `target_m` from the reference `q_ref_rad`: straight in joint
+    /// space to the IK solution when that path stays inside the current limits, else along the
+    /// tool's straight line ([`Planner::tool_line`]); refused if neither does.
     pub fn plan_goal(
         &self,
         target_m: [f64; 2],
@@ -154,7 +161,33 @@ impl Planner {
         q_ref_rad: &[f64],
     ) -> Result<Plan, PlanError> {
         let sol = self.ik(target_m)?;
-        self.plan_joints(&sol.q_rad, duration_s, q_ref_rad)
+        let model = self.model.load_full();
+        self.check_goal(&model, &sol.q_rad, duration_s)?;
+        let straight = vec![q_ref_rad.iter().copied().collect(), sol.q_rad.clone()];
+        let joint_path = match self.timed(&model, straight, duration_s) {
+            Err(
+                e @ (TrajectoryError::OutsideLimits { .. } | TrajectoryError::Unreachable { .. }),
+            ) => e,
+            r => return r.map_err(PlanError::from),
+        };
+        // The straight joint path leaves the load-dependent limits (they are not a box, so the
+        // line between two poses inside them may leave them): first the same line with its
+        // poses pulled inside, then the tool's straight line, every pose an IK solution inside
+        // its own limits.
+        let pulled = pulled_in_path(&model, q_ref_rad, &sol.q_rad)
+            .and_then(|waypoints| self.timed(&model, waypoints, duration_s));
+        let Err(pulled) = pulled else {
+            return Ok(pulled?);
+        };
+        let line = self
+            .tool_line(&model, target_m, q_ref_rad)
+            .and_then(|waypoints| self.timed(&model, waypoints, duration_s));
+        line.map_err(|e| {
+            PlanError::Invalid(format!(
+                "the move is refused: in joint space {joint_path}; pulled inside the limits \
+                 {pulled}; along the tool's straight line {e}"
+            ))
+        })
     }
 
     /// Plans a joint move to `q_goal_rad` from `q_ref_rad`: checks length and limits, makes the
@@ -167,6 +200,22 @@ impl Planner {
         q_ref_rad: &[f64],
     ) -> Result<Plan, PlanError> {
         let model = self.model.load_full();
+        self.check_goal(&model, q_goal_rad, duration_s)?;
+        let straight = vec![
+            q_ref_rad.iter().copied().collect(),
+            q_goal_rad.iter().copied().collect(),
+        ];
+        Ok(self.timed(&model, straight, duration_s)?)
+    }
+
+    /// Whether `q_goal_rad` and `duration_s` can be a goal: the arm's length, inside the limits
+    /// at itself, a duration in (0, [`MAX_DURATION_S`]].
+    fn check_goal(
+        &self,
+        model: &NominalModel,
+        q_goal_rad: &[f64],
+        duration_s: Option<f64>,
+    ) -> Result<(), PlanError> {
         let n = model.n();
         if q_goal_rad.len() != n {
             return Err(PlanError::Invalid(format!(
@@ -174,7 +223,7 @@ impl Planner {
                 q_goal_rad.len()
             )));
         }
-        let limits = self.limits_rad(q_goal_rad);
+        let limits = model.limits_rad(q_goal_rad);
         for (i, (q, [lo, hi])) in q_goal_rad.iter().zip(&limits).enumerate() {
             if !q.is_finite() || q < lo || q > hi {
                 return Err(PlanError::Invalid(format!(
@@ -189,8 +238,20 @@ impl Planner {
                 "duration_s = {d} must be in (0, {MAX_DURATION_S}]"
             )));
         }
+        Ok(())
+    }
+
+    /// The move through `waypoints` (the first is the reference), checked against the current
+    /// limits and stretched to `duration_s` when that is longer than the motion limits need.
+    fn timed(
+        &self,
+        model: &NominalModel,
+        waypoints: Vec<JointVec>,
+        duration_s: Option<f64>,
+    ) -> Result<Plan, TrajectoryError> {
+        let q_goal_rad = waypoints.last().cloned().unwrap_or_default();
         // The controllers keep their own margin inside the limits; the path only has to stay in.
-        let fastest = joint_move(&model, q_ref_rad, q_goal_rad, self.motion, 0.0)?;
+        let fastest = path_move(model, waypoints.clone(), self.motion, 0.0)?;
         let shortest_s = fastest.duration_s();
         let want_s = duration_s
             .map_or(shortest_s, |d| d.max(shortest_s))
@@ -202,15 +263,48 @@ impl Planner {
                 max_velocity_rad_s: self.motion.max_velocity_rad_s / k,
                 max_acceleration_rad_s2: self.motion.max_acceleration_rad_s2 / (k * k),
             };
-            joint_move(&model, q_ref_rad, q_goal_rad, slower, 0.0)?
+            path_move(model, waypoints, slower, 0.0)?
         } else {
             fastest
         };
         Ok(Plan {
-            q_goal_rad: q_goal_rad.iter().copied().collect(),
+            q_goal_rad,
             duration_s: want_s,
             trajectory,
         })
+    }
+
+    /// Joint waypoints from `q_ref_rad` along the tool's straight line to `target_m`: the line
+    /// solved every [`TOOL_LINE_STEP_M`] (at most [`TOOL_LINE_STEPS`] pieces), each solution
+    /// continued (eq. 18) from the one before, so each lies inside its own limits and next to
+    /// its neighbours. The last is the goal.
+    fn tool_line(
+        &self,
+        model: &NominalModel,
+        target_m: [f64; 2],
+        q_ref_rad: &[f64],
+    ) -> Result<Vec<JointVec>, TrajectoryError> {
+        let chain = model.chain();
+        let start = chain.forward(q_ref_rad);
+        let (dx, dy) = (target_m[0] - start.x, target_m[1] - start.y);
+        let pieces = ((dx.hypot(dy) / TOOL_LINE_STEP_M).ceil() as usize).clamp(1, TOOL_LINE_STEPS);
+        let mut waypoints: Vec<JointVec> = vec![q_ref_rad.iter().copied().collect()];
+        // The reference's multipliers are not known; the continuation starts from zero ones.
+        let mut lambda = [0.0; 2];
+        for k in 1..=pieces {
+            let f = k as f64 / pieces as f64;
+            let x = [start.x + f * dx, start.y + f * dy];
+            let from = waypoints.last().cloned().unwrap_or_default();
+            let r = continue_from(chain, model, x, &from, lambda, &self.opts).map_err(|e| {
+                TrajectoryError::Unreachable {
+                    at: 100.0 * f,
+                    reason: e.error.to_string(),
+                }
+            })?;
+            lambda = r.solution.lambda;
+            waypoints.push(r.solution.q_rad);
+        }
+        Ok(waypoints)
     }
 
     /// Plans one teleop target, continued from the previous one (the solutions of a stream of
@@ -247,6 +341,7 @@ mod tests {
     use super::*;
 
     use pneumarm::config::ArmConfig;
+    use pneumarm::control::trajectory::joint_move;
 
     fn planner_for(cfg: &ArmConfig) -> Planner {
         Planner::new(NominalModel::from_config(cfg).unwrap(), cfg.control.motion)
@@ -381,5 +476,127 @@ mod tests {
         // No move at all still takes the shortest duration.
         let still = p.plan_joints(&q0, None, &q0).unwrap();
         assert_eq!(still.duration_s, MIN_DURATION_S);
+    }
+
+    /// A pseudo-random sequence in [0, 1) (a fixed seed: the same cases every run).
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// The plan sampled every 5 ms stays inside the limits at each sample and ends on the target.
+    fn stays_inside_and_arrives(p: &Planner, plan: &Plan, target: [f64; 2]) -> Result<(), String> {
+        let steps = (plan.trajectory.duration_s() / 5e-3).ceil() as usize;
+        for k in 0..=steps {
+            let q = plan.trajectory.sample(k as f64 * 5e-3);
+            if !inside(p, &q) {
+                return Err(format!(
+                    "at {k} × 5 ms: {q:?} outside {:?}",
+                    p.limits_rad(&q)
+                ));
+            }
+        }
+        let end = p
+            .chain()
+            .forward(&plan.trajectory.sample(plan.trajectory.duration_s()));
+        let miss = (end.x - target[0]).hypot(end.y - target[1]);
+        if miss > 1e-6 {
+            return Err(format!("ends {miss} m from the target"));
+        }
+        Ok(())
+    }
+
+    #[test]
+    fn goals_whose_straight_joint_path_leaves_the_limits_are_planned_inside_them() {
+        let p = planner();
+        let model = p.model();
+        let mut rnd = uniform(12345);
+        let mut goals = vec![];
+        while goals.len() < 30 {
+            let t = [-0.4 + 0.8 * rnd(), 0.1 + 0.5 * rnd()];
+            if let Ok(s) = p.ik(t) {
+                goals.push((t, s.q_rad));
+            }
+        }
+        // From poses near each goal's solution (inside the limits) to every other goal.
+        let (mut tried, mut refused) = (0, 0);
+        for (a, qa) in &goals {
+            for _ in 0..10 {
+                let q: JointVec = qa.iter().map(|x| x + 0.2 * (rnd() - 0.5)).collect();
+                if !q
+                    .iter()
+                    .zip(p.limits_rad(&q))
+                    .all(|(x, [lo, hi])| *x > lo && *x < hi)
+                {
+                    continue;
+                }
+                for (b, qb) in &goals {
+                    if a == b {
+                        continue;
+                    }
+                    tried += 1;
+                    if joint_move(&model, &q, qb, p.motion, 0.0).is_ok() {
+                        continue;
+                    }
+                    refused += 1;
+                    let plan = p.plan_goal(*b, None, &q).unwrap_or_else(|e| {
+                        panic!("{a:?} → {b:?} from {q:?}: {e}");
+                    });
+                    stays_inside_and_arrives(&p, &plan, *b)
+                        .unwrap_or_else(|e| panic!("{a:?} → {b:?}: {e}"));
+                }
+            }
+        }
+        // The case is covered: some straight paths among these leave the limits.
+        assert!(refused >= 2, "{refused} of {tried} straight paths refused");
+        eprintln!(
+            "figure: {refused} of {tried} straight paths refused, each planned inside the limits"
+        );
+    }
+
+    #[test]
+    fn the_tool_line_is_solved_inside_the_limits_in_small_steps() {
+        let p = planner();
+        let model = p.model();
+        let (from, to) = ([0.02, 0.53], [0.16, 0.46]);
+        let q0 = p.ik(from).unwrap().q_rad;
+        let w = p.tool_line(&model, to, &q0).unwrap();
+        let pieces = w.len() - 1;
+        let length = (to[0] - from[0]).hypot(to[1] - from[1]);
+        assert_eq!(pieces, (length / TOOL_LINE_STEP_M).ceil() as usize);
+        for (k, q) in w.iter().enumerate() {
+            assert!(inside(&p, q), "waypoint {k}: {q:?}");
+            // On the line, where it should be.
+            let f = k as f64 / pieces as f64;
+            let x = p.chain().forward(q);
+            let want = [
+                from[0] + f * (to[0] - from[0]),
+                from[1] + f * (to[1] - from[1]),
+            ];
+            assert!((x.x - want[0]).hypot(x.y - want[1]) < 1e-6, "waypoint {k}");
+        }
+        let step = w
+            .windows(2)
+            .map(|s| {
+                s[0].iter()
+                    .zip(&s[1])
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(0.0, f64::max);
+        assert!(step < 0.1, "a 1 cm step moved a joint {step} rad");
+        let plan = p.timed(&model, w, None).unwrap();
+        stays_inside_and_arrives(&p, &plan, to).unwrap();
+        // A line through the region the arm cannot reach is refused, and says where.
+        let q0 = p.ik([0.0, 0.55]).unwrap().q_rad;
+        assert!(matches!(
+            p.tool_line(&model, [0.0, 0.15], &q0),
+            Err(TrajectoryError::Unreachable { .. })
+        ));
     }
 }

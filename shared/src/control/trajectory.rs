@@ -178,7 +178,8 @@ fn check_limits(
     Ok(())
 }
 
-/// Poses checked along a joint-space move.
+/// Poses checked along a move: at least this many, evenly spread over its length, and every
+/// waypoint.
 const CHECK_SAMPLES: usize = 50;
 
 /// A joint-space move from `from` to `to`, every joint on the same synchronised trapezoid,
@@ -190,19 +191,118 @@ pub fn joint_move(
     limits: MotionLimits,
     margin_rad: f64,
 ) -> Result<Trajectory, TrajectoryError> {
-    check_input(model, from, &limits)?;
-    check_input(model, to, &limits)?;
     let a: JointVec = from.iter().copied().collect();
     let b: JointVec = to.iter().copied().collect();
-    check_limits(
-        model,
-        margin_rad,
-        (0..=CHECK_SAMPLES).map(|k| {
-            let f = k as f64 / CHECK_SAMPLES as f64;
-            (f, a.iter().zip(&b).map(|(x, y)| x + f * (y - x)).collect())
-        }),
-    )?;
-    Ok(Trajectory::new(vec![a, b], limits))
+    path_move(model, vec![a, b], limits, margin_rad)
+}
+
+/// How far inside the limits [`pulled_in_path`] puts a pose it moves, rad (0.1°).
+pub const PULL_IN_MARGIN_RAD: f64 = 0.1 * std::f64::consts::PI / 180.0;
+
+/// Rounds of clamping a pose into the limits at itself (the limits move with the pose).
+const PULL_IN_ROUNDS: usize = 8;
+
+/// Waypoints for a joint move from `from` to `to` that stays inside the current limits where the
+/// straight line between them leaves them: the line sampled [`CHECK_SAMPLES`] times and each
+/// sample outside clamped into the limits at itself, [`PULL_IN_MARGIN_RAD`] inside (the
+/// load-dependent limits are not a box, so the line between two poses inside them can leave them
+/// by a little). Refused where a sample cannot be brought inside.
+pub fn pulled_in_path(
+    model: &NominalModel,
+    from: &[f64],
+    to: &[f64],
+) -> Result<Vec<JointVec>, TrajectoryError> {
+    let mut waypoints: Vec<JointVec> = Vec::with_capacity(CHECK_SAMPLES + 1);
+    for k in 0..=CHECK_SAMPLES {
+        let f = k as f64 / CHECK_SAMPLES as f64;
+        let mut q: JointVec = from.iter().zip(to).map(|(x, y)| x + f * (y - x)).collect();
+        if k > 0 && k < CHECK_SAMPLES {
+            pull_in(model, &mut q, 100.0 * f)?;
+        }
+        waypoints.push(q);
+    }
+    Ok(waypoints)
+}
+
+/// Clamps `q` into the limits at itself, [`PULL_IN_MARGIN_RAD`] inside; `at` (% of the way)
+/// names it in a refusal.
+fn pull_in(model: &NominalModel, q: &mut JointVec, at: f64) -> Result<(), TrajectoryError> {
+    let m = PULL_IN_MARGIN_RAD;
+    for _ in 0..PULL_IN_ROUNDS {
+        let limits = model
+            .current_limits_rad(q)
+            .map_err(|e| TrajectoryError::Unreachable {
+                at,
+                reason: e.to_string(),
+            })?;
+        if q.iter()
+            .zip(&limits)
+            .all(|(x, [lo, hi])| *x >= lo + 0.5 * m && *x <= hi - 0.5 * m)
+        {
+            return Ok(());
+        }
+        for (x, [lo, hi]) in q.iter_mut().zip(&limits) {
+            if lo + m < hi - m {
+                *x = x.clamp(lo + m, hi - m);
+            }
+        }
+    }
+    // Not settled after the rounds: inside the limits is enough, else the first joint out.
+    check_limits(model, 0.0, std::iter::once((at / 100.0, q.clone())))
+}
+
+/// A move through `waypoints` (straight in joint space between them) on one trapezoid of the
+/// path length, refused if any pose along it leaves the current limits less `margin_rad`. The
+/// profile is continuous in position and bounded in speed; at a waypoint the direction turns,
+/// so waypoints close together (a tool line solved every few mm) keep the turns small.
+pub fn path_move(
+    model: &NominalModel,
+    waypoints: Vec<JointVec>,
+    limits: MotionLimits,
+    margin_rad: f64,
+) -> Result<Trajectory, TrajectoryError> {
+    if waypoints.len() < 2 {
+        return Err(TrajectoryError::BadInput(format!(
+            "a move needs a start and an end; got {} poses",
+            waypoints.len()
+        )));
+    }
+    for w in &waypoints {
+        check_input(model, w, &limits)?;
+    }
+    let trajectory = Trajectory::new(waypoints, limits);
+    let total = trajectory.arc_rad.last().copied().unwrap_or(0.0);
+    let spacing = total / CHECK_SAMPLES as f64;
+    let path = trajectory
+        .waypoints
+        .windows(2)
+        .zip(trajectory.arc_rad.windows(2));
+    let poses = path.flat_map(|(w, arc)| {
+        let pieces = if spacing > 0.0 {
+            ((arc[1] - arc[0]) / spacing).ceil().max(1.0) as usize
+        } else {
+            1
+        };
+        // The segment's start only for the first segment; every later one starts at the
+        // previous end.
+        let first = usize::from(arc[0] > 0.0);
+        (first..=pieces).map(move |k| {
+            let f = k as f64 / pieces as f64;
+            let at = if total > 0.0 {
+                (arc[0] + f * (arc[1] - arc[0])) / total
+            } else {
+                1.0
+            };
+            let q: JointVec = w[0]
+                .iter()
+                .zip(&w[1])
+                .map(|(x, y)| x + f * (y - x))
+                .collect();
+            (at, q)
+        })
+    });
+    check_limits(model, margin_rad, poses)?;
+    Ok(trajectory)
 }
 
 #[cfg(test)]
@@ -272,5 +372,55 @@ mod tests {
             "{e}"
         );
         assert!(joint_move(&m, &[0.0; 5], &[0.0; 6], MotionLimits::default(), 0.0).is_err());
+    }
+
+    #[test]
+    fn a_path_passes_its_waypoints_within_the_speed_limit_and_is_checked_all_along() {
+        let m = model();
+        let lim = MotionLimits {
+            max_velocity_rad_s: 0.4,
+            max_acceleration_rad_s2: 1.5,
+        };
+        let w: Vec<JointVec> = [
+            [0.0, 0.1, 0.0, -0.1, 0.0, 0.0],
+            [0.1, 0.0, 0.1, 0.0, -0.1, 0.05],
+            [0.3, -0.1, 0.2, 0.1, -0.2, 0.1],
+        ]
+        .iter()
+        .map(|q| q.iter().copied().collect())
+        .collect();
+        let t = path_move(&m, w.clone(), lim, 0.01).unwrap();
+        let (v, _) = max_rates(&t, 1e-3);
+        assert!(v <= 0.4 * 1.001 && v > 0.35, "v {v}");
+        // The middle waypoint is on the path: some sample comes within a step of it.
+        let dt = 1e-3;
+        let closest = (0..=(t.duration_s() / dt) as usize)
+            .map(|k| {
+                let q = t.sample(k as f64 * dt);
+                q.iter()
+                    .zip(&w[1])
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max)
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(closest < 0.4 * dt * 1.01, "closest {closest}");
+        let end = t.sample(t.duration_s() + 1.0);
+        assert!(end.iter().zip(&w[2]).all(|(x, y)| (x - y).abs() < 1e-12));
+        // A detour through a pose outside the limits is refused, and says where.
+        let mut out = w.clone();
+        out[1][0] = 0.9;
+        let e = path_move(&m, out, lim, 0.01).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                TrajectoryError::OutsideLimits { joint: 1, .. }
+                    | TrajectoryError::Unreachable { .. }
+            ),
+            "{e}"
+        );
+        assert!(matches!(
+            path_move(&m, w[..1].to_vec(), lim, 0.0),
+            Err(TrajectoryError::BadInput(_))
+        ));
     }
 }

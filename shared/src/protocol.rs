@@ -803,6 +803,23 @@ mod tests {
     use super::*;
 
     #[test]
+    fn numbers_survive_the_json_round_trip_exactly() {
+        // Times and their differences as a replay seek sends them: every one parses back to
+        // the same f64 (a value one unit in the last place off lands a seek on the state before).
+        let mut state = 7u64;
+        for _ in 0..20_000 {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            let t0 = 1000.0 * (state >> 11) as f64 / (1u64 << 53) as f64;
+            let t = t0 + 0.002 * f64::from((state % 5000) as u32);
+            let x = t - t0;
+            let back: f64 = serde_json::from_str(&serde_json::to_string(&x).unwrap()).unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{x:?} came back as {back:?}");
+        }
+    }
+
+    #[test]
     fn client_messages_round_trip() {
         let msgs = [
             ClientMsg::Auth {

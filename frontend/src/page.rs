@@ -21,6 +21,21 @@ pub fn token_from_hash(hash: &str) -> Option<String> {
         .map(str::to_owned)
 }
 
+/// The fragment `hash` without its `token=` pair (the rest kept, `""` if nothing is left): what
+/// the address bar shows once the console has read the token.
+pub fn hash_without_token(hash: &str) -> String {
+    let rest: Vec<&str> = hash
+        .trim_start_matches('#')
+        .split('&')
+        .filter(|kv| !kv.is_empty() && !kv.starts_with("token="))
+        .collect();
+    if rest.is_empty() {
+        String::new()
+    } else {
+        format!("#{}", rest.join("&"))
+    }
+}
+
 /// The name a console holds the lease under, from 16 random bits: `console-` and four hex digits,
 /// so that every operator can tell which console has control.
 pub fn console_name(random16: u16) -> String {
@@ -117,6 +132,10 @@ mod tests {
         assert_eq!(token_from_hash("#x=1&token=abc").as_deref(), Some("abc"));
         assert_eq!(token_from_hash("#token="), None);
         assert_eq!(token_from_hash(""), None);
+        // What the address bar keeps once the token is read.
+        assert_eq!(hash_without_token("#token=abc"), "");
+        assert_eq!(hash_without_token("#x=1&token=abc&y=2"), "#x=1&y=2");
+        assert_eq!(hash_without_token(""), "");
     }
 
     #[test]

@@ -34,12 +34,44 @@ pub fn ws_url() -> String {
 }
 
 /// The server's token from the page's `#token=` (a server bound beyond loopback, or started with
-/// `--token`, needs it for commands), kept for the REST requests' `Authorization` header.
+/// `--token`, needs it for commands), kept for the REST requests' `Authorization` header. Once
+/// read it leaves the address bar (and the tab's history entry) for the tab's `sessionStorage`,
+/// so a reload keeps it and a screenshot or a shared URL does not carry it.
 pub fn page_token() -> Option<String> {
-    let hash = web_sys::window()
-        .and_then(|w| w.location().hash().ok())
+    const KEY: &str = "pneumarm-token";
+    let window = web_sys::window();
+    let location = window.as_ref().map(web_sys::Window::location);
+    let hash = location
+        .as_ref()
+        .and_then(|l| l.hash().ok())
         .unwrap_or_default();
-    let token = crate::page::token_from_hash(&hash);
+    let storage = window
+        .as_ref()
+        .and_then(|w| w.session_storage().ok().flatten());
+    let token = match crate::page::token_from_hash(&hash) {
+        Some(token) => {
+            if let Some(s) = &storage {
+                // Without storage (a private window may refuse it) a reload needs the URL again.
+                let _ = s.set_item(KEY, &token);
+            }
+            if let (Some(w), Some(l)) = (&window, &location)
+                && let Ok(history) = w.history()
+            {
+                let url = format!(
+                    "{}{}{}",
+                    l.pathname().unwrap_or_default(),
+                    l.search().unwrap_or_default(),
+                    crate::page::hash_without_token(&hash)
+                );
+                // If the browser refuses, the token stays visible; nothing else changes.
+                let _ = history.replace_state_with_url(&JsValue::NULL, "", Some(&url));
+            }
+            Some(token)
+        }
+        None => storage
+            .and_then(|s| s.get_item(KEY).ok().flatten())
+            .filter(|t| !t.is_empty()),
+    };
     TOKEN.with(|t| t.borrow_mut().clone_from(&token));
     token
 }

@@ -8,8 +8,8 @@ runs="${1:-10}"
 export PNEUMARM_CAN_PEER_REQUIRED=1
 cargo build --release --locked -p pneumarm-server
 # The server's own timing tests (real-time loop, CAN over UDP, the Python CAN peer, the stop lane,
-# the lease, faults, the hold) and the system tests that start the binary.
-server_tests=(runtime can_runtime can_udp can_lockstep can_python_peer stop_lane lease ws_queue faults gates hold)
+# the lease, faults, the hold, recording and replay) and the system tests that start the binary.
+server_tests=(runtime can_runtime can_udp can_lockstep can_python_peer stop_lane lease ws_queue faults gates hold recording)
 args=()
 for t in "${server_tests[@]}"; do args+=(--test "$t"); done
 cargo test --locked -p pneumarm-server "${args[@]}" --no-run

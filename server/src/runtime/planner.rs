@@ -152,8 +152,9 @@ impl Planner {
     }
 
     /// Plans a move of the tool to `target_m` from the reference `q_ref_rad`: straight in joint
-    /// space to the IK solution when that path stays inside the current limits, else along the
-    /// tool's straight line ([`Planner::tool_line`]); refused if neither does.
+    /// space to the IK solution when that path stays inside the current limits, else on that line
+    /// pulled inside them ([`pulled_in_path`]), else along the tool's straight line
+    /// ([`Planner::tool_line`]); refused if none does.
     pub fn plan_goal(
         &self,
         target_m: [f64; 2],
@@ -174,10 +175,11 @@ impl Planner {
         // line between two poses inside them may leave them): first the same line with its
         // poses pulled inside, then the tool's straight line, every pose an IK solution inside
         // its own limits.
-        let pulled = pulled_in_path(&model, q_ref_rad, &sol.q_rad)
-            .and_then(|waypoints| self.timed(&model, waypoints, duration_s));
-        let Err(pulled) = pulled else {
-            return Ok(pulled?);
+        let pulled = match pulled_in_path(&model, q_ref_rad, &sol.q_rad)
+            .and_then(|waypoints| self.timed(&model, waypoints, duration_s))
+        {
+            Ok(plan) => return Ok(plan),
+            Err(e) => e,
         };
         let line = self
             .tool_line(&model, target_m, q_ref_rad)

@@ -16,7 +16,6 @@
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::PathBuf;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use pneumarm_tests::{
@@ -642,14 +641,9 @@ fn sigterm_makes_the_valves_safe_first_while_a_client_holds_a_half_sent_request(
         .unwrap();
     let (ok, _) = wait_state(addr, 5.0, |s| s["mode"] == "moving");
     assert!(ok);
-    let pid = srv.child.id().to_string();
-    assert!(
-        Command::new("kill")
-            .args(["-TERM", &pid])
-            .status()
-            .unwrap()
-            .success()
-    );
+    let pid = rustix::process::Pid::from_raw(i32::try_from(srv.child.id()).unwrap()).unwrap();
+    let signalled = seconds_of_day(std::time::SystemTime::now());
+    rustix::process::kill_process(pid, rustix::process::Signal::TERM).unwrap();
     let status = pneumarm_tests::wait_exit(&mut srv, Duration::from_secs(6));
     assert!(status.success(), "{status}");
     // The half-open client is still connected: the server left without waiting for it.
@@ -666,4 +660,46 @@ fn sigterm_makes_the_valves_safe_first_while_a_client_holds_a_half_sent_request(
         at("SIGTERM: draining connections"),
     );
     assert!(signal < safe && safe < drain, "{log}");
+    // How long after the signal the valves were safe, by the log's own UTC timestamps (the
+    // target is 50 ms; a figure, not a timed assertion: docs/results.md).
+    let since = |what: &str| {
+        let t = logged_seconds_of_day(&log, what);
+        (t - signalled).rem_euclid(86_400.0) * 1e3
+    };
+    let (heard_ms, after_ms) = (
+        since("SIGTERM: valves to the safe state"),
+        since("SIGTERM: valves in the safe state"),
+    );
+    eprintln!(
+        "figure: valves in the safe state {after_ms:.1} ms after SIGTERM was sent (the signal \
+         handled at {heard_ms:.1} ms)"
+    );
+    assert!(after_ms < 2_000.0, "{after_ms} ms: {log}");
+}
+
+/// Seconds since midnight UTC of `t`.
+fn seconds_of_day(t: std::time::SystemTime) -> f64 {
+    let unix = t.duration_since(std::time::UNIX_EPOCH).unwrap();
+    (unix.as_secs() % 86_400) as f64 + f64::from(unix.subsec_nanos()) * 1e-9
+}
+
+/// Seconds since midnight UTC of the log line holding `what` (its RFC 3339 timestamp, with
+/// or without colour codes around it).
+fn logged_seconds_of_day(log: &str, what: &str) -> f64 {
+    let line = log
+        .lines()
+        .find(|l| l.contains(what))
+        .unwrap_or_else(|| panic!("no `{what}` in {log}"));
+    let at = line
+        .find('T')
+        .unwrap_or_else(|| panic!("no timestamp in {line}"));
+    let hms: Vec<f64> = line[at + 1..]
+        .split(['Z', ' ', '\u{1b}'])
+        .next()
+        .unwrap_or_default()
+        .split(':')
+        .map(|x| x.parse().unwrap_or_else(|e| panic!("{x} in {line}: {e}")))
+        .collect();
+    assert_eq!(hms.len(), 3, "{line}");
+    hms[0] * 3600.0 + hms[1] * 60.0 + hms[2]
 }

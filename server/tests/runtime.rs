@@ -243,11 +243,26 @@ fn references_never_leave_the_limits() {
     }
 }
 
-/// A plant that reports a fault on demand.
+/// A plant that reports a fault on demand (`fail`: its reads; `link_down`: its start-up), and
+/// counts the cycles it is given.
 struct FaultyPlant {
     inner: IdealPlant,
     fail: Arc<std::sync::atomic::AtomicBool>,
+    link_down: bool,
     safe: Arc<std::sync::Mutex<Option<SafeState>>>,
+    cycles: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+impl FaultyPlant {
+    fn new(n: usize) -> Self {
+        Self {
+            inner: IdealPlant::new(n),
+            fail: Arc::default(),
+            link_down: false,
+            safe: Arc::default(),
+            cycles: Arc::default(),
+        }
+    }
 }
 
 impl Plant for FaultyPlant {
@@ -255,6 +270,8 @@ impl Plant for FaultyPlant {
         self.inner.joints()
     }
     fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
+        self.cycles
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         self.inner.advance(dt_s)
     }
     fn read(&mut self) -> Result<Measurement, PlantError> {
@@ -273,48 +290,22 @@ impl Plant for FaultyPlant {
     fn health(&self) -> PlantHealth {
         PlantHealth::default()
     }
-}
-
-/// A plant whose link never comes up; counts the cycles it is given.
-struct NoLink {
-    inner: IdealPlant,
-    cycles: Arc<std::sync::atomic::AtomicUsize>,
-}
-
-impl Plant for NoLink {
-    fn joints(&self) -> usize {
-        self.inner.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.cycles
-            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        self.inner.advance(dt_s)
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.inner.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.inner.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.inner.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        PlantHealth::default()
-    }
     fn start_up(&mut self) -> Result<(), PlantError> {
-        Err(PlantError::Link("no node answers".into()))
+        if self.link_down {
+            return Err(PlantError::Link("no node answers".into()));
+        }
+        self.inner.start_up()
     }
 }
 
 #[test]
 fn a_link_that_does_not_come_up_fails_the_start_and_runs_no_cycle() {
     let cfg = cfg();
-    let cycles = Arc::new(std::sync::atomic::AtomicUsize::new(0));
-    let plant = NoLink {
-        inner: IdealPlant::new(cfg.n()),
-        cycles: cycles.clone(),
+    let plant = FaultyPlant {
+        link_down: true,
+        ..FaultyPlant::new(cfg.n())
     };
+    let cycles = plant.cycles.clone();
     let clock = Arc::new(pneumarm_server::runtime::clock::MonotonicClock::new());
     let Err(e) = Runtime::start(&cfg, Box::new(plant), clock) else {
         panic!("the runtime started without its link");
@@ -327,13 +318,8 @@ fn a_link_that_does_not_come_up_fails_the_start_and_runs_no_cycle() {
 fn a_plant_failure_latches_fault_and_safe_state() {
     let mut cfg = cfg();
     cfg.safety.safe_state = SafeState::Vent;
-    let fail = Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let safe = Arc::new(std::sync::Mutex::new(None));
-    let plant = FaultyPlant {
-        inner: IdealPlant::new(6),
-        fail: fail.clone(),
-        safe: safe.clone(),
-    };
+    let plant = FaultyPlant::new(6);
+    let (fail, safe) = (plant.fail.clone(), plant.safe.clone());
     let (tx, rx) = sync_channel(COMMAND_QUEUE);
     let (mut core, h) = Runtime::build(&cfg, Box::new(plant), tx, rx).unwrap();
     let mut t = 0.0;

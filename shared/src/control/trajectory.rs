@@ -127,12 +127,13 @@ impl Trajectory {
         } else {
             1.0
         };
-        self.waypoints[k - 1]
-            .iter()
-            .zip(&self.waypoints[k])
-            .map(|(p, q)| p + f * (q - p))
-            .collect()
+        between(&self.waypoints[k - 1], &self.waypoints[k], f)
     }
+}
+
+/// The pose a fraction `f` of the way from `a` to `b`, straight in joint space.
+fn between(a: &[f64], b: &[f64], f: f64) -> JointVec {
+    a.iter().zip(b).map(|(x, y)| x + f * (y - x)).collect()
 }
 
 fn check_input(model: &NominalModel, q: &[f64], lim: &MotionLimits) -> Result<(), TrajectoryError> {
@@ -215,7 +216,7 @@ pub fn pulled_in_path(
     let mut waypoints: Vec<JointVec> = Vec::with_capacity(CHECK_SAMPLES + 1);
     for k in 0..=CHECK_SAMPLES {
         let f = k as f64 / CHECK_SAMPLES as f64;
-        let mut q: JointVec = from.iter().zip(to).map(|(x, y)| x + f * (y - x)).collect();
+        let mut q = between(from, to, f);
         if k > 0 && k < CHECK_SAMPLES {
             pull_in(model, &mut q, 100.0 * f)?;
         }
@@ -293,12 +294,7 @@ pub fn path_move(
             } else {
                 1.0
             };
-            let q: JointVec = w[0]
-                .iter()
-                .zip(&w[1])
-                .map(|(x, y)| x + f * (y - x))
-                .collect();
-            (at, q)
+            (at, between(&w[0], &w[1], f))
         })
     });
     check_limits(model, margin_rad, poses)?;

@@ -48,7 +48,9 @@ fn one_short_hold_on_each_path_prints_every_figure() {
     ] {
         assert!(stdout.contains(line), "no `{line}` in {stdout}");
     }
-    // At loop rate: about 500 samples in 1 s in-process, 200 over CAN.
+    // At loop rate: about 500 samples in 1 s in-process, 200 over CAN. Over CAN they count the
+    // arm's time behind the nodes, which catches up after a late wake-up (up to 50 ms at once):
+    // a window that opens while the arm is behind holds more.
     let samples: Vec<u64> = stdout
         .lines()
         .filter(|l| l.starts_with("  goal 1 ") && l.contains("goal_reached"))
@@ -56,7 +58,7 @@ fn one_short_hold_on_each_path_prints_every_figure() {
         .collect();
     assert_eq!(samples.len(), 2, "{stdout}");
     assert!((400..=510).contains(&samples[0]), "{samples:?}");
-    assert!((160..=205).contains(&samples[1]), "{samples:?}");
+    assert!((160..=260).contains(&samples[1]), "{samples:?}");
 }
 
 #[test]

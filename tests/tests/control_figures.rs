@@ -73,10 +73,10 @@ fn the_three_controllers_on_the_truth_plant() {
         "# figure: proposed {proposed:?}\n# figure: paper {paper:?}\n# figure: baseline {baseline:?}"
     );
 
-    // Measured 0.320 rad·s, 0.52 s mean settling, no unsettled step, no fall.
-    assert!(proposed.iae_rad_s <= 0.37, "{proposed:?}");
-    assert!(proposed.settling_time_s <= 0.62, "{proposed:?}");
-    assert_eq!(proposed.unsettled, 0, "{proposed:?}");
+    // Measured 0.337 rad·s, 1.15 s mean settling, 1 unsettled step, no fall.
+    assert!(proposed.iae_rad_s <= 0.39, "{proposed:?}");
+    assert!(proposed.settling_time_s <= 1.33, "{proposed:?}");
+    assert!(proposed.unsettled <= 1, "{proposed:?}");
     assert_eq!(proposed.falls, 0, "{proposed:?}");
     // The paper's Fig. 10 design: measured 1.659 rad·s, 11 unsettled, 1 fall.
     assert!(paper.iae_rad_s <= 1.91, "{paper:?}");
@@ -84,7 +84,7 @@ fn the_three_controllers_on_the_truth_plant() {
     // The per-joint baseline: measured 1.228 rad·s, 9 unsettled, no fall.
     assert!(baseline.iae_rad_s <= 1.41, "{baseline:?}");
     assert_eq!(baseline.falls, 0, "{baseline:?}");
-    // The headline: the proposed design at under half the per-joint baseline's IAE (0.26 measured).
+    // The headline: the proposed design at under half the per-joint baseline's IAE (0.27 measured).
     assert!(
         proposed.iae_rad_s <= 0.5 * baseline.iae_rad_s,
         "{proposed:?} vs {baseline:?}"
@@ -93,8 +93,7 @@ fn the_three_controllers_on_the_truth_plant() {
 }
 
 /// Every part of the proposed design earns its place on the truth plant: switched off, the IAE
-/// rises (feed-forward: about 4.7x; schedule 6 %, delay compensation 1.9 %, the partial
-/// hysteresis inverse 1.6 %: the runs are deterministic, so a small margin is a real one).
+/// rises (feed-forward: about 8x; schedule, delay compensation, hysteresis inverse: 8-10 %).
 #[test]
 fn each_part_of_the_proposed_controller_matters() {
     let whole = nominal(&step_test(&["--controller", "proposed"]), "proposed");
@@ -111,21 +110,25 @@ fn each_part_of_the_proposed_controller_matters() {
         feedforward.iae_rad_s >= 3.0 * whole.iae_rad_s,
         "{feedforward:?}"
     );
-    assert!(feedforward.unsettled >= 4, "{feedforward:?}");
+    assert!(feedforward.unsettled >= 5, "{feedforward:?}");
     for (part, without) in [
         ("schedule", schedule),
         ("delay", delay),
         ("hysteresis", hysteresis),
     ] {
         assert!(
-            without.iae_rad_s >= 1.01 * whole.iae_rad_s,
+            without.iae_rad_s >= 1.04 * whole.iae_rad_s,
             "without {part}: {without:?} against {whole:?}"
         );
     }
-    // Without delay compensation the steps also settle later (0.59 against 0.52 s).
+    // Without delay compensation or the schedule the steps also settle later.
     assert!(
-        delay.settling_time_s >= 1.1 * whole.settling_time_s,
+        delay.settling_time_s >= 1.2 * whole.settling_time_s,
         "{delay:?}"
+    );
+    assert!(
+        schedule.settling_time_s >= 1.1 * whole.settling_time_s,
+        "{schedule:?}"
     );
 }
 

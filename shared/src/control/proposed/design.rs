@@ -9,14 +9,10 @@ use crate::kinematics::JointMatrix;
 /// for: the rest stays for the rate term to brake with, so a large step does not run into the
 /// target at full torque behind the valves' delay.
 const P_HEADROOM_SHARE: f64 = 0.5;
-/// Damping ratio the predictor's joint model assumes for the bare joint. The nominal model has
-/// no damping term; the real muscle's is not known to it (braid friction, air flow, and on the
-/// truth plant the Maxwell-slip elements, which dissipate at every small reversal). A model
-/// damped less than the arm rings on its own, and the predictor feeds that ringing back: at
-/// poses where every joint leans one way the whole-arm sway (period ≈ 1.2 s) then lingers after
-/// a move for seconds (≈ 3.5 mm at the tool with 0.2). Checked on the training steps
-/// (`assets/tuning_steps.json`: IAE 0.315 / 0.304 / 0.302 / 0.305 rad·s at 0.2 / 0.6 / 1.2 / 2.0).
-pub(super) const MODEL_DAMPING: f64 = 1.2;
+/// Damping ratio the predictor's joint model assumes for the bare joint (braid friction and
+/// air flow; the nominal model has no damping term, a light one keeps the model's free
+/// oscillation from outliving the real joint's).
+pub(super) const MODEL_DAMPING: f64 = 0.2;
 
 /// The arm's feedback design at a working point, from three dimensionless gains: every joint
 /// gets the loop bandwidth ω = `bandwidth` / (dead time + lag) and damping ratio `damping`

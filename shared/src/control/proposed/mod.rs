@@ -41,12 +41,10 @@ use reference_model::RefModel;
 /// The reference model's natural frequency as a share of the loop bandwidth.
 const REF_MODEL_SHARE: f64 = 1.0;
 /// While a joint holds still at its reference, its integral gain is this many times the
-/// transient's: the integral zero moves from `integral` × ω (≈ 0.017 ω with the tuned gains) to
-/// ≈ 0.25 ω, fast enough to take a static error of a few mrad out within a few tenths of a
-/// second, and slow enough for the loop to stay damped. Chosen on the training steps
-/// (`assets/tuning_steps.json`): mean settling 0.29 s at 12× and 0.29 s at 25×, degrading
-/// past 25× (0.51 s at 30×); 15× sits inside that flat range.
-const HOLD_INTEGRAL_GAIN: f64 = 15.0;
+/// transient's: the integral zero moves from `integral` × ω up towards ω/2 (with the tuned
+/// `integral` ≈ 0.04: ≈ 0.4 ω), fast enough to take a static error of a few mrad out within a
+/// second or two, and slow enough for the loop to stay damped.
+const HOLD_INTEGRAL_GAIN: f64 = 10.0;
 /// A joint whose measured rate is below this holds still, rad/s (≈ 3°/s: well above the rate
 /// estimate's noise from the encoder's 0.01° steps, well below any planned move's speed).
 const HOLD_STILL_RAD_S: f64 = 0.05;
@@ -164,7 +162,7 @@ impl ProposedController {
         }
         if self.hyst_inv.len() <= i {
             // Not taken over yet: the muscle is assumed at rest at the first command.
-            let offset = self.hysteresis_offset_pa();
+            let offset = self.model.joint().muscle().hysteresis_pa();
             self.hyst_inv.push((
                 [
                     PlayStack::new(offset, pair[0]),
@@ -194,12 +192,6 @@ impl ProposedController {
                 stacks[m].update(lagged[m]);
             }
         }
-    }
-
-    /// The half-width of the hysteresis band the inverse compensates: the nominal muscle's,
-    /// times the gains' share, Pa.
-    fn hysteresis_offset_pa(&self) -> f64 {
-        self.model.joint().muscle().hysteresis_pa() * self.gains.hysteresis_share
     }
 
     /// The gains in use.
@@ -459,7 +451,7 @@ impl Controller for ProposedController {
         // The muscles have been held at `last`: the copy of their hysteresis starts at rest
         // there (as the plant's is), and the fading offset carries the difference between `last`
         // and what the inverse asks for now.
-        let offset = self.hysteresis_offset_pa();
+        let offset = self.model.joint().muscle().hysteresis_pa();
         self.hyst_inv = last
             .pressure_pa
             .iter()

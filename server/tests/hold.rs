@@ -6,9 +6,9 @@
 //! in the loop's thread at the configured rate, and behind the emulated CANopen nodes at the bus
 //! rate (feedback taken in the synchronous window, set-points applied at the next SYNC).
 //! Each run prints a `# figure:` line per goal and whether it meets the targets (mean <= 0.5 mm
-//! and max <= 2 mm at every goal, `goal_reached` at every goal). On the default truth plant the
-//! mean target is met at every goal but the max is not at the two goals where the arm leans one
-//! way all along (docs/results.md, "The hold on the truth plant"): the test guards the measured
+//! and max <= 2 mm at every goal, `goal_reached` at every goal). On the default truth plant every
+//! target is met in-process; over CAN the max is not, at the two goals where the arm leans one way
+//! all along (docs/results.md, "The hold on the truth plant"): the test guards the measured
 //! figures against regression, at a margin above them (the run is deterministic).
 #![allow(clippy::expect_used, clippy::unwrap_used)] // a test crate: panics are the failures
 
@@ -48,9 +48,9 @@ const TARGET_MEAN_M: f64 = 0.5e-3;
 const TARGET_MAX_M: f64 = 2.0e-3;
 /// Regression bounds per path (in-process, over CAN): the worst goal's mean and max true tool
 /// error, m, about 20 % above the figures measured on the default truth plant (worst mean
-/// 0.37 / 0.51 mm, worst max 3.5 / 5.7 mm).
-const BOUND_MEAN_M: [f64; 2] = [0.45e-3, 0.6e-3];
-const BOUND_MAX_M: [f64; 2] = [4.3e-3, 6.8e-3];
+/// 0.093 / 0.268 mm, worst max 1.91 / 3.55 mm).
+const BOUND_MEAN_M: [f64; 2] = [0.12e-3, 0.33e-3];
+const BOUND_MAX_M: [f64; 2] = [2.3e-3, 4.3e-3];
 
 type Truth = Arc<Mutex<JointVec>>;
 

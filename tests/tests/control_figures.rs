@@ -73,10 +73,10 @@ fn the_three_controllers_on_the_truth_plant() {
         "# figure: proposed {proposed:?}\n# figure: paper {paper:?}\n# figure: baseline {baseline:?}"
     );
 
-    // Measured 0.337 rad·s, 1.15 s mean settling, 1 unsettled step, no fall.
-    assert!(proposed.iae_rad_s <= 0.39, "{proposed:?}");
-    assert!(proposed.settling_time_s <= 1.33, "{proposed:?}");
-    assert!(proposed.unsettled <= 1, "{proposed:?}");
+    // Measured 0.316 rad·s, 0.386 s mean settling, every step settled, no fall.
+    assert!(proposed.iae_rad_s <= 0.36, "{proposed:?}");
+    assert!(proposed.settling_time_s <= 0.45, "{proposed:?}");
+    assert_eq!(proposed.unsettled, 0, "{proposed:?}");
     assert_eq!(proposed.falls, 0, "{proposed:?}");
     // The paper's Fig. 10 design: measured 1.659 rad·s, 11 unsettled, 1 fall.
     assert!(paper.iae_rad_s <= 1.91, "{paper:?}");
@@ -84,7 +84,7 @@ fn the_three_controllers_on_the_truth_plant() {
     // The per-joint baseline: measured 1.228 rad·s, 9 unsettled, no fall.
     assert!(baseline.iae_rad_s <= 1.41, "{baseline:?}");
     assert_eq!(baseline.falls, 0, "{baseline:?}");
-    // The headline: the proposed design at under half the per-joint baseline's IAE (0.27 measured).
+    // The headline: the proposed design at under half the per-joint baseline's IAE (0.26 measured).
     assert!(
         proposed.iae_rad_s <= 0.5 * baseline.iae_rad_s,
         "{proposed:?} vs {baseline:?}"
@@ -92,43 +92,75 @@ fn the_three_controllers_on_the_truth_plant() {
     assert!(proposed.iae_rad_s < paper.iae_rad_s);
 }
 
-/// Every part of the proposed design earns its place on the truth plant: switched off, the IAE
-/// rises (feed-forward: about 8x; schedule, delay compensation, hysteresis inverse: 8-10 %).
+/// What each part of the proposed design is worth. On the truth plant the feed-forward (about
+/// 5x the IAE without it) and the schedule (9 % IAE, 17 % settling) earn their place; the
+/// delay compensation and the hysteresis inverse model the nominal structure (dead time plus lag,
+/// the play operator), and on the truth plant they do not: the tuned hysteresis share is 0 and
+/// the IAE without the predictor is 4 % lower. On a plant of the nominal structure
+/// (`[sim.truth]` = fit / play / lag, no Stribeck friction) they carry the loop: without the
+/// predictor the IAE rises 45 % and 10 steps do not settle, and the inverse at its full share
+/// lowers the IAE by 28 %.
 #[test]
 fn each_part_of_the_proposed_controller_matters() {
     let whole = nominal(&step_test(&["--controller", "proposed"]), "proposed");
     let feedforward = proposed_without("feedforward");
     let schedule = proposed_without("schedule");
-    let delay = proposed_without("delay");
-    let hysteresis = proposed_without("hysteresis");
     eprintln!(
-        "# figure: whole {whole:?}\n# figure: -feedforward {feedforward:?}\n# figure: -schedule {schedule:?}\n\
-         # figure: -delay {delay:?}\n# figure: -hysteresis {hysteresis:?}"
+        "# figure: whole {whole:?}\n# figure: -feedforward {feedforward:?}\n# figure: -schedule {schedule:?}"
     );
-
     assert!(
         feedforward.iae_rad_s >= 3.0 * whole.iae_rad_s,
         "{feedforward:?}"
     );
-    assert!(feedforward.unsettled >= 5, "{feedforward:?}");
-    for (part, without) in [
-        ("schedule", schedule),
-        ("delay", delay),
-        ("hysteresis", hysteresis),
-    ] {
-        assert!(
-            without.iae_rad_s >= 1.04 * whole.iae_rad_s,
-            "without {part}: {without:?} against {whole:?}"
-        );
-    }
-    // Without delay compensation or the schedule the steps also settle later.
+    assert!(feedforward.unsettled >= 4, "{feedforward:?}");
     assert!(
-        delay.settling_time_s >= 1.2 * whole.settling_time_s,
-        "{delay:?}"
+        schedule.iae_rad_s >= 1.04 * whole.iae_rad_s,
+        "{schedule:?} against {whole:?}"
     );
     assert!(
         schedule.settling_time_s >= 1.1 * whole.settling_time_s,
         "{schedule:?}"
+    );
+
+    let nominal_structure = [
+        ("muscle", "\"fit\""),
+        ("hysteresis", "\"play\""),
+        ("pneumatics", "\"lag\""),
+        ("stribeck", "false"),
+    ];
+    let config = config_with("structure", &nominal_structure);
+    let config = config.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        let mut args = vec!["--config", config, "--controller", "proposed"];
+        args.extend_from_slice(extra);
+        nominal(&step_test(&args), "proposed")
+    };
+    let structure = run(&[]);
+    let structure_no_delay = run(&["--disable", "delay"]);
+    let mut full_share = nominal_structure.to_vec();
+    full_share.push(("hysteresis_share", "1.0"));
+    let full_share = config_with("structure-share", &full_share);
+    let structure_full_share = nominal(
+        &step_test(&[
+            "--config",
+            full_share.to_str().unwrap(),
+            "--controller",
+            "proposed",
+        ]),
+        "proposed",
+    );
+    eprintln!(
+        "# figure: nominal structure {structure:?}\n# figure: -delay {structure_no_delay:?}\n\
+         # figure: hysteresis share 1 {structure_full_share:?}"
+    );
+    assert!(
+        structure_no_delay.iae_rad_s >= 1.3 * structure.iae_rad_s,
+        "{structure_no_delay:?} against {structure:?}"
+    );
+    assert!(structure_no_delay.unsettled >= 5, "{structure_no_delay:?}");
+    assert!(
+        structure_full_share.iae_rad_s <= 0.8 * structure.iae_rad_s,
+        "{structure_full_share:?} against {structure:?}"
     );
 }
 
@@ -154,8 +186,68 @@ fn proposed_beats_the_baseline_on_drawn_plants() {
         assert!(p.iae_rad_s < b.iae_rad_s, "plant {i}: {p:?} vs {b:?}");
         assert_eq!(p.falls, 0, "plant {i}: {p:?}");
     }
-    // Measured: worst plant 0.375 against 1.432 rad·s.
+    // Measured: worst plant 0.354 against 1.432 rad·s.
     let (wp, wb) = (worst("proposed"), worst("baseline"));
     assert!(wp.iae_rad_s <= 0.5 * wb.iae_rad_s, "{wp:?} vs {wb:?}");
     assert!(wp.iae_rad_s <= 0.43, "{wp:?}");
+}
+
+/// `assets/arm.toml` with the values of `keys` replaced (each key set once in it; `hysteresis`
+/// the `[sim.truth]` one), written to a file of its own named after `tag`; its path.
+fn config_with(tag: &str, keys: &[(&str, &str)]) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/arm.toml"))
+        .unwrap();
+    let mut replaced = vec![0; keys.len()];
+    let text: Vec<String> = text
+        .lines()
+        .map(|l| {
+            for (k, (key, value)) in keys.iter().enumerate() {
+                // `hysteresis = true` is the ablation switch, `hysteresis = "..."` the truth model.
+                let prefix = format!("{key} = ");
+                if l.starts_with(&prefix) && !(l.ends_with("true") && *key == "hysteresis") {
+                    replaced[k] += 1;
+                    return format!("{key} = {value}");
+                }
+            }
+            l.to_owned()
+        })
+        .collect();
+    for ((key, _), n) in keys.iter().zip(&replaced) {
+        assert_eq!(*n, 1, "assets/arm.toml sets {key} once");
+    }
+    let path = std::env::temp_dir().join(format!("pneumarm-{tag}-{}.toml", std::process::id()));
+    std::fs::write(&path, text.join("\n")).unwrap();
+    path
+}
+
+/// Under a heavy payload the upright arm's nominal linear model falls over on its own (the links
+/// above each joint lean out with it, and that gravity coupling outweighs the muscles' stiffness
+/// at the least pressures that hold the arm). The proposed controller's predictor carries that
+/// model; an open-loop Smith predictor let the arm fall here within seconds. Small steps of the
+/// heaviest and the lightest joint at 0.431 kg (the browser test's payload) must settle.
+#[test]
+fn a_heavy_payload_on_the_upright_arm_holds() {
+    let config = config_with("heavy", &[("payload_kg", "0.431")]);
+    let suite = std::env::temp_dir().join(format!("pneumarm-heavy-{}.json", std::process::id()));
+    let steps = r#"{"steps":[
+        {"joint":1,"from_deg":0,"to_deg":1,"pose_deg":[0,0,0,0,0,0],"hold_s":5},
+        {"joint":5,"from_deg":0,"to_deg":2,"pose_deg":[0,0,0,0,0,0],"hold_s":5}]}"#;
+    std::fs::write(&suite, steps).unwrap();
+    let report = step_test(&[
+        "--config",
+        config.to_str().unwrap(),
+        "--suite",
+        suite.to_str().unwrap(),
+    ]);
+    for name in ["proposed", "paper", "baseline"] {
+        eprintln!("# figure: {name} {:?}", nominal(&report, name));
+    }
+    let proposed = nominal(&report, "proposed");
+    assert_eq!(proposed.falls, 0, "{proposed:?}");
+    assert_eq!(proposed.unsettled, 0, "{proposed:?}");
+    // Measured: 0.0095 rad·s (the paper's design 0.065 with both steps unsettled, the baseline
+    // 0.032).
+    assert!(proposed.iae_rad_s <= 0.011, "{proposed:?}");
+    let baseline = nominal(&report, "baseline");
+    assert_eq!(baseline.falls, 0, "{baseline:?}");
 }

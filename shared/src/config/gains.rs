@@ -185,6 +185,15 @@ pub struct ProposedGains {
     pub damping: f64,
     /// Integral zero as a fraction of the loop bandwidth.
     pub integral: f64,
+    /// Share of the nominal pressure hysteresis the inverse compensates, 0-1 (1: the nominal
+    /// play operator's whole band; a muscle whose hysteresis is not that operator is served
+    /// better by less).
+    #[serde(default = "full_share")]
+    pub hysteresis_share: f64,
+}
+
+fn full_share() -> f64 {
+    1.0
 }
 
 impl Default for ProposedGains {
@@ -193,6 +202,7 @@ impl Default for ProposedGains {
             bandwidth: 0.5,
             damping: 0.7,
             integral: 0.3,
+            hysteresis_share: 1.0,
         }
     }
 }
@@ -250,7 +260,13 @@ impl ProposedGains {
     pub fn validate(&self) -> Result<(), ConfigError> {
         check("control.proposed.bandwidth", self.bandwidth, 1e-3, 5.0)?;
         check("control.proposed.damping", self.damping, 0.0, 10.0)?;
-        check("control.proposed.integral", self.integral, 0.0, 10.0)
+        check("control.proposed.integral", self.integral, 0.0, 10.0)?;
+        check(
+            "control.proposed.hysteresis_share",
+            self.hysteresis_share,
+            0.0,
+            1.0,
+        )
     }
 }
 

@@ -90,8 +90,8 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
                 g.kp, g.ki_per_s
             )),
             Gains::Proposed(g) => out.push_str(&format!(
-                "[control.{prefix}proposed]\nbandwidth = {:.6}\ndamping = {:.6}\nintegral = {:.6}\n",
-                g.bandwidth, g.damping, g.integral
+                "[control.{prefix}proposed]\nbandwidth = {:.6}\ndamping = {:.6}\nintegral = {:.6}\nhysteresis_share = {:.6}\n",
+                g.bandwidth, g.damping, g.integral, g.hysteresis_share
             )),
         }
     }

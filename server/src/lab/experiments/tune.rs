@@ -60,8 +60,8 @@ pub fn cost(
     Ok(j)
 }
 
-/// The gain vector a controller is tuned in (logarithms of its gains); the baseline's for
-/// joint `joint`.
+/// The gain vector a controller is tuned in (logarithms of its gains, the proposed
+/// controller's hysteresis share as it is: a share in [0, 1]); the baseline's for joint `joint`.
 fn to_log(g: Gains, joint: usize) -> Vec<f64> {
     match g {
         Gains::Baseline(b) => {
@@ -77,6 +77,7 @@ fn to_log(g: Gains, joint: usize) -> Vec<f64> {
             p.bandwidth.ln(),
             p.damping.max(KD_FLOOR_S).ln(),
             p.integral.max(KD_FLOOR_S).ln(),
+            p.hysteresis_share,
         ],
     }
 }
@@ -103,6 +104,7 @@ fn from_log(start: Gains, n: usize, joint: usize, x: &[f64], max_bandwidth: f64)
             bandwidth: x[0].exp().clamp(1e-3, max_bandwidth),
             damping: x[1].exp().min(10.0),
             integral: x[2].exp().min(10.0),
+            hysteresis_share: x[3].clamp(0.0, 1.0),
         }),
     }
 }

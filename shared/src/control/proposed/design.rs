@@ -52,6 +52,11 @@ pub struct LoopDesign {
     pub q_ref_rad: JointVec,
     /// A bound on the predictor model's fastest rate (Gershgorin on M⁻¹K and M⁻¹C), 1/s.
     pub model_rate_max_per_s: f64,
+    /// The growth rate of the predictor model's fastest-growing mode without damping,
+    /// √(−μ_min) for the smallest eigenvalue μ_min of M⁻¹(K + G_c) (0 when none is negative: the
+    /// model is stable), 1/s. Where the links above a joint lean out under a heavy payload, the
+    /// gravity coupling outweighs the muscles and the upright arm's model falls over on its own.
+    pub model_growth_per_s: f64,
 }
 
 impl LoopDesign {
@@ -116,7 +121,9 @@ impl LoopDesign {
                 ]
             })
             .collect();
+        let model_growth_per_s = growth_rate_per_s(&mass, &stiffness, &gravity_coupling, n);
         Self {
+            model_growth_per_s,
             error_cap_rad,
             gravity_coupling,
             q_ref_rad: JointVec::new(),
@@ -129,4 +136,30 @@ impl LoopDesign {
             ki_nm_per_rad_s: ki,
         }
     }
+}
+
+/// √(−μ_min) for the smallest eigenvalue μ_min of M⁻¹(K + G_c) on the n × n block, or 0 when it
+/// is not negative. M is symmetric positive definite and K + G_c symmetric (G_c is part of the
+/// Hessian of the potential energy), so with M = L Lᵀ the eigenvalues are those of the symmetric
+/// L⁻¹ (K + G_c) L⁻ᵀ.
+fn growth_rate_per_s(mass: &JointMatrix, k: &[f64], coupling: &JointMatrix, n: usize) -> f64 {
+    let mut m = JointMatrix::identity();
+    let mut s = JointMatrix::identity();
+    for i in 0..n {
+        for j in 0..n {
+            m[(i, j)] = mass[(i, j)];
+            s[(i, j)] = 0.5 * (coupling[(i, j)] + coupling[(j, i)]);
+        }
+        s[(i, i)] = k[i];
+    }
+    let Some(chol) = m.cholesky() else {
+        return 0.0;
+    };
+    let Some(l_inv) = chol.l().try_inverse() else {
+        return 0.0;
+    };
+    let sym = l_inv * s * l_inv.transpose();
+    let sym = 0.5 * (sym + sym.transpose());
+    let mu_min = sym.symmetric_eigenvalues().min();
+    if mu_min < 0.0 { (-mu_min).sqrt() } else { 0.0 }
 }

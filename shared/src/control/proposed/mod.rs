@@ -9,9 +9,9 @@
 //!   gravity coupling at the working point and the valves' delay ([`LoopDesign`]), from three
 //!   dimensionless gains;
 //! - delay compensation: a Smith predictor on the whole arm with the nominal linear model (valve
-//!   lag, then M ẍ = K∘(w − x) − G_c (x − q_ref)) and the measured dead times, one for the
-//!   filling and one for the exhausting muscle, so the feedback acts on the predicted, undelayed
-//!   angle and rate;
+//!   lag, then M ẍ = K∘(w − x) − G_c (x − q_ref)), its impulse response windowed so that an
+//!   unstable model stays bounded, and the measured dead times, one for the filling and one for
+//!   the exhausting muscle, so the feedback acts on the predicted, undelayed angle and rate;
 //! - hysteresis: the inverse of the muscles' nominal Prandtl-Ishlinskii operator
 //!   (`muscle::hysteresis`), kept in step with the commands through the valves' lag;
 //! - integral action on the deviation from the designed response (a reference model), only
@@ -44,7 +44,7 @@ const REF_MODEL_SHARE: f64 = 1.0;
 /// transient's: the integral zero moves from `integral` × ω up towards ω/2 (with the tuned
 /// `integral` ≈ 0.04: ≈ 0.4 ω), fast enough to take a static error of a few mrad out within a
 /// second or two, and slow enough for the loop to stay damped.
-const HOLD_INTEGRAL_GAIN: f64 = 10.0;
+const HOLD_INTEGRAL_GAIN: f64 = 15.0;
 /// A joint whose measured rate is below this holds still, rad/s (≈ 3°/s: well above the rate
 /// estimate's noise from the encoder's 0.01° steps, well below any planned move's speed).
 const HOLD_STILL_RAD_S: f64 = 0.05;
@@ -162,7 +162,7 @@ impl ProposedController {
         }
         if self.hyst_inv.len() <= i {
             // Not taken over yet: the muscle is assumed at rest at the first command.
-            let offset = self.model.joint().muscle().hysteresis_pa();
+            let offset = self.hysteresis_offset_pa();
             self.hyst_inv.push((
                 [
                     PlayStack::new(offset, pair[0]),
@@ -194,6 +194,12 @@ impl ProposedController {
         }
     }
 
+    /// The half-width of the hysteresis band the inverse compensates: the nominal muscle's,
+    /// times the gains' share, Pa.
+    fn hysteresis_offset_pa(&self) -> f64 {
+        self.model.joint().muscle().hysteresis_pa() * self.gains.hysteresis_share
+    }
+
     /// The gains in use.
     pub fn gains(&self) -> ProposedGains {
         self.gains
@@ -201,6 +207,11 @@ impl ProposedController {
 
     /// Replaces the gains.
     pub fn set_gains(&mut self, gains: ProposedGains) {
+        if gains.hysteresis_share != self.gains.hysteresis_share {
+            // The copy of the muscles' hysteresis starts again at the next command, at the new
+            // band.
+            self.hyst_inv.clear();
+        }
         self.gains = gains;
         self.cached_ref.clear();
     }
@@ -371,16 +382,21 @@ impl Controller for ProposedController {
         let steps = self.delay_steps(dt_s);
         let mut ahead = [[0.0; 2]; crate::MAX_JOINTS];
         if self.features.delay {
-            // Prediction from the last step's model input (the output is not known yet).
+            // The last step's command joins the ones on their way (this step's is not known
+            // yet).
             let w: JointVec = (0..n)
                 .map(|i| self.ff_equilibrium(&q_ref, i) + self.last_v_rad[i])
                 .collect();
             self.predictor
                 .advance(dt_s, &w, alpha, &self.design, steps, &mut ahead[..n]);
         }
-        let filtered = self.rate.update(dt_s, &meas.q_rad);
-        let measured_rate: JointVec = filtered.iter().copied().collect();
-        let rate: JointVec = (0..n).map(|i| filtered[i] + ahead[i][1]).collect();
+        let measured_rate: JointVec = self
+            .rate
+            .update(dt_s, &meas.q_rad)
+            .iter()
+            .copied()
+            .collect();
+        let rate: JointVec = (0..n).map(|i| measured_rate[i] + ahead[i][1]).collect();
         let e: JointVec = (0..n)
             .map(|i| q_ref[i] - (meas.q_rad[i] + ahead[i][0]))
             .collect();
@@ -451,7 +467,7 @@ impl Controller for ProposedController {
         // The muscles have been held at `last`: the copy of their hysteresis starts at rest
         // there (as the plant's is), and the fading offset carries the difference between `last`
         // and what the inverse asks for now.
-        let offset = self.model.joint().muscle().hysteresis_pa();
+        let offset = self.hysteresis_offset_pa();
         self.hyst_inv = last
             .pressure_pa
             .iter()
@@ -477,28 +493,7 @@ impl Controller for ProposedController {
             let sent = self.compensate(i, pair);
             offsets.push([p1 - sent[0], p2 - sent[1]]);
         }
-        // The model at rest under w: K∘(w − x) = G_c (x − q_ref).
-        let d = &self.design;
-        let mut a = JointMatrix::identity();
-        let mut b = crate::kinematics::JointMatrix::zeros();
-        for i in 0..n {
-            for j in 0..n {
-                a[(i, j)] = d.gravity_coupling[(i, j)];
-            }
-            a[(i, i)] = d.stiffness_nm_per_rad[i];
-            let mut r = d.stiffness_nm_per_rad[i] * w[i];
-            for j in 0..n {
-                r += d.gravity_coupling[(i, j)] * q_ref[j];
-            }
-            b[(i, 0)] = r;
-        }
-        let x_eq: JointVec = match a.try_inverse() {
-            Some(inv) => (0..n)
-                .map(|i| (0..n).map(|j| inv[(i, j)] * b[(j, 0)]).sum())
-                .collect(),
-            None => w.clone(),
-        };
-        self.predictor.fill(&x_eq, &w);
+        self.predictor.fill(&w);
         self.ref_model.reset(&q_ref);
         self.fade.set(offsets);
     }
@@ -510,7 +505,7 @@ impl ProposedController {
         self.integral_nm.iter_mut().for_each(|x| *x = 0.0);
         self.last_v_rad.iter_mut().for_each(|x| *x = 0.0);
         let zeros = self.last_v_rad.clone();
-        self.predictor.fill(&zeros, &zeros);
+        self.predictor.fill(&zeros);
         self.ref_model = RefModel::default();
         self.hyst_inv.clear();
         self.cached_ref.clear();

@@ -3,10 +3,14 @@
 
 use crate::JointVec;
 
-/// The reference model is at rest when it is this close to the reference, rad, and this slow,
-/// rad/s.
-const REF_AT_REST_RAD: f64 = 1e-4;
-const REF_AT_REST_RAD_S: f64 = 1e-3;
+/// The reference model has come to rest when it is this close to the reference, rad (0.29°:
+/// within the last few percent of any step the suites make), and this slow, rad/s (the measured
+/// joint's own stillness threshold, so the designed response and the joint are judged alike).
+/// From then on what is left of the error is static, and the integral may act on it at the
+/// holding rate; the choice between these and the stricter 0.1 mrad / 1 mrad/s was made on the
+/// training steps (`assets/tuning_steps.json`: mean settling 0.29 s against 0.34 s).
+const REF_AT_REST_RAD: f64 = 5e-3;
+const REF_AT_REST_RAD_S: f64 = super::HOLD_STILL_RAD_S;
 
 /// A critically damped second-order response to the reference, per joint: what the loop would
 /// do with an exact model. Starts at the first reference it sees.

@@ -240,6 +240,9 @@ pub fn run(
             if next_step <= now {
                 next_step = now + step_us;
             }
+            // What the drain produced (the feedback to a SYNC that came queued behind another
+            // frame) goes out now, not after the wait.
+            send_all(transport, &mut out)?;
         }
         let wait = Duration::from_micros(next_step.saturating_sub(now_us(clock)).max(1));
         match transport.recv(wait) {
@@ -247,14 +250,22 @@ pub fn run(
             Ok(None) | Err(TransportError::Malformed(_)) => {}
             Err(e) => return Err(e),
         }
-        for f in out.drain(..) {
-            transport.send(&f)?;
-        }
-        transport.flush()?;
+        send_all(transport, &mut out)?;
         for e in set.take_events() {
             report(&e);
         }
     }
+}
+
+/// Sends `out` (emptying it) in one flush.
+fn send_all(
+    transport: &mut dyn CanTransport,
+    out: &mut Vec<CanFrame>,
+) -> Result<(), TransportError> {
+    for f in out.drain(..) {
+        transport.send(&f)?;
+    }
+    transport.flush()
 }
 
 #[cfg(test)]

@@ -5,11 +5,18 @@
 use std::collections::VecDeque;
 use std::io::ErrorKind;
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use super::cannelloni::{self, HEADER_LEN, MAX_DATAGRAM, MAX_FRAME_BYTES};
 use super::frame::CanFrame;
 use super::transport::{CanTransport, TransportError};
+
+/// Waits shorter than this poll the socket in short sleeps instead of setting its receive
+/// timeout: a socket timeout counts in kernel ticks (a 0.1-2 ms `SO_RCVTIMEO` blocks about 8 ms
+/// on the machine of docs/results.md), far longer than the emulated nodes' 1 ms step.
+const COARSE_WAIT: Duration = Duration::from_millis(20);
+/// Longest sleep between looks at the socket in a short wait.
+const POLL_SLICE: Duration = Duration::from_micros(100);
 
 /// One end of a UDP tunnel: frames go to `remote`, frames come from it.
 pub struct UdpTransport {
@@ -83,6 +90,32 @@ impl UdpTransport {
         Ok(())
     }
 
+    /// Waits up to `timeout` (the socket's receive timeout; zero: no wait) for one datagram and
+    /// returns its first frame, the rest queued.
+    fn recv_datagram(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
+        self.set_wait(timeout)?;
+        let mut buf = [0u8; 2048];
+        let n = match self.socket.recv(&mut buf) {
+            Ok(n) => n,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::ConnectionRefused
+                ) =>
+            {
+                return Ok(None);
+            }
+            Err(e) => return Err(e.into()),
+        };
+        self.decoded.clear();
+        if let Err(e) = cannelloni::decode(&buf[..n], &mut self.decoded) {
+            self.malformed += 1;
+            return Err(TransportError::Malformed(e.to_string()));
+        }
+        self.inbox.extend(self.decoded.drain(..));
+        Ok(self.inbox.pop_front())
+    }
+
     fn set_wait(&mut self, timeout: Duration) -> std::io::Result<()> {
         if timeout.is_zero() {
             if !self.nonblocking {
@@ -133,27 +166,20 @@ impl CanTransport for UdpTransport {
         if let Some(f) = self.inbox.pop_front() {
             return Ok(Some(f));
         }
-        self.set_wait(timeout)?;
-        let mut buf = [0u8; 2048];
-        let n = match self.socket.recv(&mut buf) {
-            Ok(n) => n,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::ConnectionRefused
-                ) =>
-            {
+        if timeout.is_zero() || timeout >= COARSE_WAIT {
+            return self.recv_datagram(timeout);
+        }
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(f) = self.recv_datagram(Duration::ZERO)? {
+                return Ok(Some(f));
+            }
+            let now = Instant::now();
+            if now >= deadline {
                 return Ok(None);
             }
-            Err(e) => return Err(e.into()),
-        };
-        self.decoded.clear();
-        if let Err(e) = cannelloni::decode(&buf[..n], &mut self.decoded) {
-            self.malformed += 1;
-            return Err(TransportError::Malformed(e.to_string()));
+            std::thread::sleep((deadline - now).min(POLL_SLICE));
         }
-        self.inbox.extend(self.decoded.drain(..));
-        Ok(self.inbox.pop_front())
     }
 
     fn describe(&self) -> String {
@@ -192,6 +218,35 @@ mod tests {
         }
         assert_eq!(got, frames, "200 frames need two datagrams, order kept");
         assert_eq!(b.recv(Duration::ZERO).unwrap(), None);
+    }
+
+    #[test]
+    fn a_wait_shorter_than_a_kernel_tick_ends_on_time_or_at_the_frame() {
+        let mut a = UdpTransport::loopback(0, 9).unwrap();
+        let mut b = UdpTransport::loopback(0, 9).unwrap();
+        a.set_remote(b.local_addr().unwrap()).unwrap();
+        b.set_remote(a.local_addr().unwrap()).unwrap();
+        // Nothing comes: a 1 ms wait takes about 1 ms (a socket timeout would take a tick or
+        // two, 4-8 ms on a 250 Hz kernel). The median of 21, so one late wake-up of a loaded
+        // machine does not decide.
+        let mut waited_us: Vec<u128> = (0..21)
+            .map(|_| {
+                let t0 = Instant::now();
+                assert_eq!(b.recv(Duration::from_millis(1)).unwrap(), None);
+                t0.elapsed().as_micros()
+            })
+            .collect();
+        waited_us.sort_unstable();
+        assert!(
+            (1_000..3_000).contains(&waited_us[10]),
+            "median wait {} µs for 1 ms: {waited_us:?}",
+            waited_us[10]
+        );
+        // A frame that is there is taken within the wait.
+        let f = CanFrame::new(0x181, &[1, 2]).unwrap();
+        a.send(&f).unwrap();
+        a.flush().unwrap();
+        assert_eq!(b.recv(Duration::from_millis(10)).unwrap(), Some(f));
     }
 
     #[test]

@@ -16,6 +16,7 @@ use super::error::CliError;
 use super::http;
 use crate::api::AppState;
 use crate::plant::spec::PlantSpec;
+use crate::plant::{Plant, PlantError};
 use crate::runtime::clock::{MonotonicClock, WakeStats};
 use crate::runtime::payload::Payloads;
 use crate::runtime::planner::Planner;
@@ -154,21 +155,8 @@ pub(crate) fn start(
 ) -> Result<Started, CliError> {
     // The one nominal model (its limits fitted once), shared by the planner and the controllers.
     let model = NominalModel::from_config(cfg).map_err(|e| CliError::usage(e.to_string()))?;
-    let parts = RuntimeParts::for_plant(cfg, plant, &model);
-    let planner = Planner::new(model, cfg.control.motion);
-    let opened = plant
-        .open(cfg, seed)
-        .map_err(|e| CliError::usage(format!("--plant {plant}: {e}")))?;
-    let start = Instant::now();
-    let mut clock = MonotonicClock::for_loop(start, &cfg.control);
-    if let Some(w) = wake {
-        clock = clock.with_wake_stats(w);
-    }
-    let rt = Runtime::start_with(cfg, opened, Arc::new(clock), parts).map_err(|e| match e {
-        // The link's start-up fails as opening it does: the plant named, exit 2.
-        StartError::Plant(e) => CliError::usage(format!("--plant {plant}: {e}")),
-        e => CliError::Failed(anyhow::Error::new(e).context("starting the control loop")),
-    })?;
+    let Loop { rt, planner, start } =
+        start_loop(cfg, plant, &model, wake, || plant.open(cfg, seed))?;
     let mut state = AppState::new(
         rt.handle(),
         Arc::new(planner),
@@ -180,6 +168,43 @@ pub(crate) fn start(
     state.payloads = Arc::new(Payloads::new(cfg, plant.model_controllers()));
     crate::api::commands::warm_workspace(state.payloads.clone(), cfg.masses.payload_kg);
     Ok(Started { rt, state })
+}
+
+/// A running control loop without the API around it: what `serve` starts and `bench hold`
+/// measures.
+pub(crate) struct Loop {
+    /// The control thread.
+    pub rt: Runtime,
+    /// The planner on the loop's nominal model.
+    pub planner: Planner,
+    /// The loop's time base (its clock's zero).
+    pub start: Instant,
+}
+
+/// The loop of [`start`]: controllers and planner on `model` (the parts built before the plant
+/// opens), the plant `open` returns (a `plant` backend, or the bench's wrapper of one), the clock
+/// `cfg.control` asks for.
+pub(crate) fn start_loop(
+    cfg: &ArmConfig,
+    plant: &PlantSpec,
+    model: &NominalModel,
+    wake: Option<Arc<WakeStats>>,
+    open: impl FnOnce() -> Result<Box<dyn Plant>, PlantError>,
+) -> Result<Loop, CliError> {
+    let parts = RuntimeParts::for_plant(cfg, plant, model);
+    let planner = Planner::new(model.clone(), cfg.control.motion);
+    let opened = open().map_err(|e| CliError::usage(format!("--plant {plant}: {e}")))?;
+    let start = Instant::now();
+    let mut clock = MonotonicClock::for_loop(start, &cfg.control);
+    if let Some(w) = wake {
+        clock = clock.with_wake_stats(w);
+    }
+    let rt = Runtime::start_with(cfg, opened, Arc::new(clock), parts).map_err(|e| match e {
+        // The link's start-up fails as opening it does: the plant named, exit 2.
+        StartError::Plant(e) => CliError::usage(format!("--plant {plant}: {e}")),
+        e => CliError::Failed(anyhow::Error::new(e).context("starting the control loop")),
+    })?;
+    Ok(Loop { rt, planner, start })
 }
 
 /// `web-dist/` next to the workspace, if the binary runs from a checkout; else `./web-dist`.

@@ -6,6 +6,7 @@ use clap::{Args, Subcommand};
 use crate::cli::error::CliError;
 
 pub mod estop;
+pub mod hold;
 pub mod ik;
 pub mod limits;
 pub mod load;
@@ -32,6 +33,9 @@ pub enum BenchWhat {
     /// The e-stop bench's load generator (started by `bench estop`, at lower priority).
     #[command(hide = true)]
     EstopClients(estop::EstopClientsArgs),
+    /// The hold in real time at the goals of `tests/data/hold_goals.csv`, in-process and over
+    /// CAN (UDP): true tool error from 1 s after `goal_reached`, per goal and over runs.
+    Hold(hold::HoldBenchArgs),
     /// IK on the `tests/data` sets: time per solve, share reached and at the best optimum.
     Ik(ik::IkBenchArgs),
     /// Load-dependent limits: fit build time and error, q ↦ q_max(q), pressure pairs.
@@ -54,6 +58,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     match &args.what {
         BenchWhat::Estop(a) => estop::run(a),
         BenchWhat::EstopClients(a) => estop::run_clients(a),
+        BenchWhat::Hold(a) => hold::run(a),
         BenchWhat::Ik(a) => ik::run(a),
         BenchWhat::Limits(a) => limits::run(a),
         BenchWhat::Load(a) => load::run(a),

@@ -4,12 +4,12 @@
 //! queue, 10 frames by default, is full) retried with bounded backoff.
 
 use std::io::ErrorKind;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use socketcan::{CanDataFrame, CanSocket, EmbeddedFrame, ExtendedId, Frame, Socket, SocketOptions};
 
 use super::frame::{CanFrame, FrameKind};
-use super::transport::{Backoff, CanTransport, TransportError};
+use super::transport::{Backoff, CanTransport, TransportError, wait_readable};
 
 /// `ENOBUFS` on Linux.
 const ENOBUFS: i32 = 105;
@@ -32,7 +32,6 @@ pub struct SocketCanTransport {
     socket: CanSocket,
     iface: String,
     backoff: Backoff,
-    nonblocking: Option<bool>,
 }
 
 impl SocketCanTransport {
@@ -49,11 +48,16 @@ impl SocketCanTransport {
         socket
             .set_error_filter(ERR_MASK_ALL)
             .map_err(setup("enable CAN error frames"))?;
+        // Neither reads nor writes block: a full transmit queue is retried in `send`'s backoff,
+        // a wait for a frame is `poll` with a nanosecond timeout ([`wait_readable`]; the
+        // socket's own timed read rounds a sub-millisecond wait down to none).
+        socket
+            .set_nonblocking(true)
+            .map_err(setup("make the CAN socket non-blocking"))?;
         Ok(Self {
             socket,
             iface: iface.to_string(),
             backoff: Backoff::default(),
-            nonblocking: None,
         })
     }
 
@@ -101,20 +105,18 @@ impl CanTransport for SocketCanTransport {
     }
 
     fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
-        let nb = timeout.is_zero();
-        if self.nonblocking != Some(nb) {
-            self.socket.set_nonblocking(nb)?;
-            self.nonblocking = Some(nb);
-        }
-        let got = if nb {
-            self.socket.read_frame()
-        } else {
-            self.socket.read_frame_timeout(timeout)
-        };
-        match got {
-            Ok(f) => Self::from_socketcan(&f).map(Some),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => Ok(None),
-            Err(e) => Err(e.into()),
+        let deadline = Instant::now() + timeout;
+        loop {
+            match self.socket.read_frame() {
+                Ok(f) => return Self::from_socketcan(&f).map(Some),
+                Err(e) if e.kind() == ErrorKind::WouldBlock => {}
+                Err(e) => return Err(e.into()),
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            wait_readable(&self.socket, left)?;
         }
     }
 

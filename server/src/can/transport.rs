@@ -2,8 +2,11 @@
 //! SocketCAN backends live in `udp.rs` and `socketcan.rs`.
 
 use std::collections::VecDeque;
+use std::os::fd::AsFd;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::time::Duration;
+
+use rustix::event::{PollFd, PollFlags, Timespec};
 
 use super::frame::CanFrame;
 
@@ -51,6 +54,21 @@ pub trait CanTransport: Send {
     fn recv(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError>;
     /// A description for logs (`can0`, `udp 127.0.0.1:5000 → :5001`, `memory`).
     fn describe(&self) -> String;
+}
+
+/// Blocks until `fd` has something to read or `timeout` has passed, whichever is first, using
+/// no CPU meanwhile: `poll` (`ppoll` on Linux, with a nanosecond timeout) sleeps on a
+/// high-resolution timer, so a 0.1-2 ms wait ends on time. A socket receive timeout
+/// (`SO_RCVTIMEO`) counts in kernel ticks instead and blocks about 8 ms for those (docs/can.md).
+/// A signal ends the wait early; callers loop to their deadline.
+pub(crate) fn wait_readable(fd: &impl AsFd, timeout: Duration) -> Result<(), TransportError> {
+    let ts = Timespec::try_from(timeout)
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidInput, "wait beyond time_t"))?;
+    let mut fds = [PollFd::new(fd, PollFlags::IN)];
+    match rustix::event::poll(&mut fds, Some(&ts)) {
+        Ok(_) | Err(rustix::io::Errno::INTR) => Ok(()),
+        Err(e) => Err(std::io::Error::from(e).into()),
+    }
 }
 
 /// One end of an in-memory bus between exactly two parties (the master and the node set).

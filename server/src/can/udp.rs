@@ -9,14 +9,7 @@ use std::time::{Duration, Instant};
 
 use super::cannelloni::{self, HEADER_LEN, MAX_DATAGRAM, MAX_FRAME_BYTES};
 use super::frame::CanFrame;
-use super::transport::{CanTransport, TransportError};
-
-/// Waits shorter than this poll the socket in short sleeps instead of setting its receive
-/// timeout: a socket timeout counts in kernel ticks (a 0.1-2 ms `SO_RCVTIMEO` blocks about 8 ms
-/// on the machine of docs/results.md), far longer than the emulated nodes' 1 ms step.
-const COARSE_WAIT: Duration = Duration::from_millis(20);
-/// Longest sleep between looks at the socket in a short wait.
-const POLL_SLICE: Duration = Duration::from_micros(100);
+use super::transport::{CanTransport, TransportError, wait_readable};
 
 /// One end of a UDP tunnel: frames go to `remote`, frames come from it.
 pub struct UdpTransport {
@@ -27,7 +20,6 @@ pub struct UdpTransport {
     inbox: VecDeque<CanFrame>,
     datagram: Vec<u8>,
     decoded: Vec<CanFrame>,
-    nonblocking: bool,
     /// Datagrams that were not valid cannelloni (skipped).
     pub malformed: u64,
 }
@@ -54,17 +46,16 @@ impl UdpTransport {
                 });
             }
         }
-        let socket = UdpSocket::bind(local).map_err(|source| TransportError::Setup {
-            what: format!("bind UDP {local}"),
-            source,
-        })?;
+        let setup = |what: String| move |source| TransportError::Setup { what, source };
+        let socket = UdpSocket::bind(local).map_err(setup(format!("bind UDP {local}")))?;
         // Only datagrams from the peer get through a connected socket.
         socket
             .connect(remote)
-            .map_err(|source| TransportError::Setup {
-                what: format!("connect UDP {remote}"),
-                source,
-            })?;
+            .map_err(setup(format!("connect UDP {remote}")))?;
+        // Reads never block; a wait is `poll` on the socket ([`wait_readable`]).
+        socket
+            .set_nonblocking(true)
+            .map_err(setup(format!("non-blocking UDP {local}")))?;
         Ok(Self {
             socket,
             remote,
@@ -73,7 +64,6 @@ impl UdpTransport {
             inbox: VecDeque::with_capacity(64),
             datagram: Vec::with_capacity(MAX_DATAGRAM),
             decoded: Vec::with_capacity(64),
-            nonblocking: false,
             malformed: 0,
         })
     }
@@ -90,17 +80,18 @@ impl UdpTransport {
         Ok(())
     }
 
-    /// Waits up to `timeout` (the socket's receive timeout; zero: no wait) for one datagram and
-    /// returns its first frame, the rest queued.
-    fn recv_datagram(&mut self, timeout: Duration) -> Result<Option<CanFrame>, TransportError> {
-        self.set_wait(timeout)?;
+    /// Takes one datagram if one is queued (no waiting) and returns its first frame, the rest
+    /// queued; `Ok(None)` when none is there.
+    fn take_datagram(&mut self) -> Result<Option<CanFrame>, TransportError> {
         let mut buf = [0u8; 2048];
         let n = match self.socket.recv(&mut buf) {
             Ok(n) => n,
+            // Nothing queued; or the ICMP "port unreachable" of an earlier send to a peer not
+            // listening yet (taking the error clears it).
             Err(e)
                 if matches!(
                     e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::ConnectionRefused
+                    ErrorKind::WouldBlock | ErrorKind::ConnectionRefused
                 ) =>
             {
                 return Ok(None);
@@ -114,22 +105,6 @@ impl UdpTransport {
         }
         self.inbox.extend(self.decoded.drain(..));
         Ok(self.inbox.pop_front())
-    }
-
-    fn set_wait(&mut self, timeout: Duration) -> std::io::Result<()> {
-        if timeout.is_zero() {
-            if !self.nonblocking {
-                self.socket.set_nonblocking(true)?;
-                self.nonblocking = true;
-            }
-        } else {
-            if self.nonblocking {
-                self.socket.set_nonblocking(false)?;
-                self.nonblocking = false;
-            }
-            self.socket.set_read_timeout(Some(timeout))?;
-        }
-        Ok(())
     }
 }
 
@@ -166,19 +141,16 @@ impl CanTransport for UdpTransport {
         if let Some(f) = self.inbox.pop_front() {
             return Ok(Some(f));
         }
-        if timeout.is_zero() || timeout >= COARSE_WAIT {
-            return self.recv_datagram(timeout);
-        }
         let deadline = Instant::now() + timeout;
         loop {
-            if let Some(f) = self.recv_datagram(Duration::ZERO)? {
+            if let Some(f) = self.take_datagram()? {
                 return Ok(Some(f));
             }
-            let now = Instant::now();
-            if now >= deadline {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
                 return Ok(None);
             }
-            std::thread::sleep((deadline - now).min(POLL_SLICE));
+            wait_readable(&self.socket, left)?;
         }
     }
 
@@ -196,12 +168,18 @@ impl CanTransport for UdpTransport {
 mod tests {
     use super::*;
 
-    #[test]
-    fn two_ends_exchange_batched_frames() {
+    /// Two ends on free loopback ports, each pointed at the other.
+    fn pair() -> (UdpTransport, UdpTransport) {
         let mut a = UdpTransport::loopback(0, 9).unwrap();
         let mut b = UdpTransport::loopback(0, 9).unwrap();
         a.set_remote(b.local_addr().unwrap()).unwrap();
         b.set_remote(a.local_addr().unwrap()).unwrap();
+        (a, b)
+    }
+
+    #[test]
+    fn two_ends_exchange_batched_frames() {
+        let (mut a, mut b) = pair();
         let frames: Vec<CanFrame> = (1..=200u16)
             .map(|i| CanFrame::new(0x180 + (i % 6), &i.to_le_bytes()).unwrap())
             .collect();
@@ -222,10 +200,7 @@ mod tests {
 
     #[test]
     fn a_wait_shorter_than_a_kernel_tick_ends_on_time_or_at_the_frame() {
-        let mut a = UdpTransport::loopback(0, 9).unwrap();
-        let mut b = UdpTransport::loopback(0, 9).unwrap();
-        a.set_remote(b.local_addr().unwrap()).unwrap();
-        b.set_remote(a.local_addr().unwrap()).unwrap();
+        let (mut a, mut b) = pair();
         // Nothing comes: a 1 ms wait takes about 1 ms (a socket timeout would take a tick or
         // two, 4-8 ms on a 250 Hz kernel). The median of 21, so one late wake-up of a loaded
         // machine does not decide.
@@ -247,6 +222,34 @@ mod tests {
         a.send(&f).unwrap();
         a.flush().unwrap();
         assert_eq!(b.recv(Duration::from_millis(10)).unwrap(), Some(f));
+    }
+
+    /// This thread's voluntary context switches so far (each time it went to sleep).
+    fn sleeps_so_far() -> u64 {
+        let status = std::fs::read_to_string("/proc/thread-self/status").unwrap();
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap()
+    }
+
+    #[test]
+    fn a_wait_sleeps_once_instead_of_polling() {
+        // The master's control thread waits in here for the nodes' feedback: a wait that wakes
+        // up to look (every 100 µs, 10 times a millisecond) takes CPU from the nodes it waits
+        // for on a 2-core machine. A blocking wait goes to sleep once.
+        let (_a, mut b) = pair();
+        let waits = 20;
+        let before = sleeps_so_far();
+        for _ in 0..waits {
+            assert_eq!(b.recv(Duration::from_millis(1)).unwrap(), None);
+        }
+        let slept = sleeps_so_far() - before;
+        assert!(
+            (waits..2 * waits).contains(&slept),
+            "{slept} sleeps in {waits} waits of 1 ms"
+        );
     }
 
     #[test]

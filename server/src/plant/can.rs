@@ -25,8 +25,6 @@ const MAX_RX_PER_CYCLE: usize = 256;
 const FEEDBACK_WINDOW_SHARE: f64 = 0.4;
 /// How long [`Plant::start_up`] gives the NMT start-up.
 const START_TIMEOUT: Duration = Duration::from_secs(5);
-/// Longest sleep between looks at the transport inside the window, µs.
-const WINDOW_POLL_US: u64 = 100;
 
 /// What one look at the transport gave.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,8 +74,8 @@ impl CanPlant {
     }
 
     /// Takes in frames until every node has answered the last SYNC or `window` has passed.
-    /// Waits in short sleeps, not in the transport's receive timeout: a socket timeout counts
-    /// in kernel ticks (4 ms at HZ = 250), longer than the window itself.
+    /// Blocks in the transport's wait (`poll` on a socket), so the control thread uses no CPU
+    /// while the nodes answer and wakes when a frame comes.
     pub fn collect_feedback(&mut self, window: Duration) {
         let deadline = now_us(self.clock.as_ref()) + window.as_micros() as u64;
         for _ in 0..MAX_RX_PER_CYCLE {
@@ -85,15 +83,19 @@ impl CanPlant {
                 break;
             }
             let now = now_us(self.clock.as_ref());
-            match self.receive_one(now, now) {
-                Received::Frame => continue,
-                Received::Nothing => {}
-                Received::LinkError => break,
+            let wait = Duration::from_micros(deadline.saturating_sub(now));
+            match self.transport.recv(wait) {
+                Ok(Some(frame)) => {
+                    let at = now_us(self.clock.as_ref());
+                    self.master.on_frame(at, &frame, &mut self.out);
+                }
+                Ok(None) => break,
+                Err(crate::can::transport::TransportError::Malformed(_)) => self.link_errors += 1,
+                Err(e) => {
+                    self.link_error(now, &e.to_string());
+                    break;
+                }
             }
-            if now >= deadline {
-                break;
-            }
-            std::thread::sleep(Duration::from_micros((deadline - now).min(WINDOW_POLL_US)));
         }
         if !self.out.is_empty() {
             self.send_out();

@@ -606,9 +606,9 @@ impl ControlLoop {
 }
 
 /// The fixed-rate thread body: absolute deadlines `t_k = t_0 + k·period`; an overrun starts the
-/// next cycle at once and re-bases the deadlines (no burst catch-up).
+/// next cycle at once and re-bases the deadlines (no burst catch-up). The caller has raised the
+/// thread to real-time priority (`Runtime::start_with`, before the plant's start-up).
 pub fn run(mut core: ControlLoop, clock: &dyn Clock, period: Duration, stop: &AtomicBool) {
-    super::qos::raise_priority("control thread");
     let period_s = period.as_secs_f64();
     let mut deadline = clock.now();
     let mut last_start: Option<Duration> = None;

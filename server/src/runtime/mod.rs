@@ -445,6 +445,10 @@ impl Runtime {
                 let _running = running;
                 // Held exactly as long as the loop runs; released when it ends.
                 let _qos = qos::CpuLatencyQos::hold(qos_us);
+                // Real-time priority before the link comes up: from the NMT start on, the nodes
+                // time out a master silent for 60 ms, so the start-up and the step to the first
+                // cycle must not wait behind the machine's other work.
+                qos::raise_priority("control thread");
                 // The link comes up here, so the first cycle follows its start-up at once.
                 let started = link.start_up();
                 let up = started.is_ok();

@@ -45,6 +45,39 @@ fn python() -> Option<PathBuf> {
     None
 }
 
+/// Waits for the peer's first line, `started`, printed once its imports are done and its socket
+/// is bound: the master's start-up gives the nodes 2 s to boot, and starting python with cantools
+/// on a loaded machine alone can take longer than that.
+fn wait_started(peer: &common::Proc) {
+    let first = peer
+        .lines
+        .recv_timeout(Duration::from_secs(60))
+        .expect("the python peer started");
+    assert!(first.contains("\"started\""), "{first}");
+}
+
+/// The peer's own account of when it did not run (its summary's `stalls_s_ms`: loop gaps longer
+/// than a heartbeat period, `[start s, length ms]`), for a fault message: a heartbeat the master
+/// declared lost on a node the test did not silence is either the master's mistake or a stall
+/// of the peer process of 40 ms or more (two periods unsent, the third due) on the shared machine.
+fn stalls(summary: &str) -> String {
+    let k = "\"stalls_s_ms\": ";
+    let list = summary
+        .find(k)
+        .map(|i| &summary[i + k.len()..])
+        .map(|rest| {
+            if rest.starts_with("[]") {
+                "[]"
+            } else {
+                rest.find("]]").map_or(rest, |j| &rest[..j + 2])
+            }
+        });
+    format!(
+        "the peer's own stalls [start s, length ms]: {}",
+        list.unwrap_or("(not reported)")
+    )
+}
+
 fn json_f64(line: &str, key: &str) -> Option<f64> {
     let k = format!("\"{key}\": ");
     let i = line.find(&k)? + k.len();
@@ -77,6 +110,7 @@ fn python_can_cantools_nodes_against_the_master() {
         "2@3.5",
     ]);
     let mut peer = common::spawn(cmd);
+    wait_started(&peer);
 
     // This thread is the master's control loop: the same real-time priority the server asks for.
     pneumarm_server::runtime::qos::raise_priority("test master");
@@ -122,13 +156,6 @@ fn python_can_cantools_nodes_against_the_master() {
         assert!((m.q_rad[i] - k * 200e3).abs() < 0.01, "{:?}", m.q_rad);
     }
     let faults = plant.health().faults;
-    assert_eq!(faults.len(), 1, "{faults:?}");
-    assert_eq!(faults[0].code, ErrorCode::CanHeartbeatLost);
-    assert!(
-        faults[0].message.contains("node 2"),
-        "{}",
-        faults[0].message
-    );
 
     let status = peer.child.wait().unwrap();
     // The reader ends at the peer's EOF, which disconnects the channel.
@@ -142,6 +169,14 @@ fn python_can_cantools_nodes_against_the_master() {
         .find(|l| l.contains("\"summary\""))
         .expect("summary line");
     eprintln!("python peer: {summary}");
+    assert_eq!(faults.len(), 1, "{faults:?}; {}", stalls(summary));
+    assert_eq!(faults[0].code, ErrorCode::CanHeartbeatLost);
+    assert!(
+        faults[0].message.contains("node 2"),
+        "{}; {}",
+        faults[0].message,
+        stalls(summary)
+    );
     for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
         assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
     }
@@ -187,6 +222,7 @@ fn python_nodes_drive_the_real_server_to_a_goal_and_into_fault() {
         "6@9",
     ]);
     let peer = common::spawn(cmd);
+    wait_started(&peer);
     let (srv, addr) = common::serve(&["--plant", &format!("can-udp:{a}:{b}")]);
     let load = srv.lines.recv_timeout(Duration::from_secs(5)).unwrap();
     assert!(load.contains("CAN bus load at 200 Hz"), "{load}");
@@ -223,7 +259,6 @@ fn python_nodes_drive_the_real_server_to_a_goal_and_into_fault() {
     );
     let (ok, s) = common::wait_state(addr, 10.0, |s| s["mode"] == "fault");
     assert!(ok, "{s}");
-    assert!(s["faults"].to_string().contains("node 6"), "{s}");
     let mut lines = Vec::new();
     while let Ok(l) = peer.lines.recv_timeout(Duration::from_secs(8)) {
         let done = l.contains("\"summary\"");
@@ -237,6 +272,12 @@ fn python_nodes_drive_the_real_server_to_a_goal_and_into_fault() {
         .find(|l| l.contains("\"summary\""))
         .expect("summary");
     eprintln!("python peer: {summary}");
+    assert!(
+        s["faults"].to_string().contains("node 6"),
+        "{}; {}",
+        s["faults"],
+        stalls(summary)
+    );
     for key in ["undecodable", "clamp_violations", "malformed_datagrams"] {
         assert_eq!(json_f64(summary, key), Some(0.0), "{key}: {summary}");
     }

@@ -192,8 +192,16 @@ def main():
         for node in nodes:
             node.on_message(now, name, sig, out)
 
+    # Gaps between two turns of the loop longer than a heartbeat period: this process did not
+    # run (the machine's load), so its nodes' heartbeats stopped meanwhile.
+    last_turn, stalls, longest_turn = t0, [], 0.0
     try:
         while time.monotonic() - t0 < args.duration:
+            turn = time.monotonic()
+            longest_turn = max(longest_turn, turn - last_turn)
+            if turn - last_turn > HEARTBEAT_S:
+                stalls.append([round(last_turn - t0, 3), round(1e3 * (turn - last_turn), 1)])
+            last_turn = turn
             out = []
             # Take in everything that has arrived before the timers run: after a stall of this
             # process the socket holds the master's heartbeats and SYNCs.
@@ -228,6 +236,8 @@ def main():
         periods = [b - a for a, b in zip(sync_times, sync_times[1:])]
         stats["sync_period_mean_ms"] = 1e3 * sum(periods) / len(periods) if periods else None
         stats["malformed_datagrams"] = bus.malformed
+        stats["stalls_s_ms"] = stalls
+        stats["longest_turn_ms"] = round(1e3 * longest_turn, 1)
         stats["angles_deg"] = [round(n.angle_deg, 3) for n in nodes]
         stats["pressures_kpa"] = [[round(p, 1) for p in n.p_kpa] for n in nodes]
         emit(event="summary", **stats)

@@ -5,11 +5,11 @@
 use std::collections::VecDeque;
 use std::io::ErrorKind;
 use std::net::{Ipv4Addr, SocketAddr, UdpSocket};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use super::cannelloni::{self, HEADER_LEN, MAX_DATAGRAM, MAX_FRAME_BYTES};
 use super::frame::CanFrame;
-use super::transport::{CanTransport, TransportError};
+use super::transport::{CanTransport, TransportError, wait_readable};
 
 /// One end of a UDP tunnel: frames go to `remote`, frames come from it.
 pub struct UdpTransport {
@@ -20,7 +20,6 @@ pub struct UdpTransport {
     inbox: VecDeque<CanFrame>,
     datagram: Vec<u8>,
     decoded: Vec<CanFrame>,
-    nonblocking: bool,
     /// Datagrams that were not valid cannelloni (skipped).
     pub malformed: u64,
 }
@@ -47,17 +46,16 @@ impl UdpTransport {
                 });
             }
         }
-        let socket = UdpSocket::bind(local).map_err(|source| TransportError::Setup {
-            what: format!("bind UDP {local}"),
-            source,
-        })?;
+        let setup = |what: String| move |source| TransportError::Setup { what, source };
+        let socket = UdpSocket::bind(local).map_err(setup(format!("bind UDP {local}")))?;
         // Only datagrams from the peer get through a connected socket.
         socket
             .connect(remote)
-            .map_err(|source| TransportError::Setup {
-                what: format!("connect UDP {remote}"),
-                source,
-            })?;
+            .map_err(setup(format!("connect UDP {remote}")))?;
+        // Reads never block; a wait is `poll` on the socket ([`wait_readable`]).
+        socket
+            .set_nonblocking(true)
+            .map_err(setup(format!("non-blocking UDP {local}")))?;
         Ok(Self {
             socket,
             remote,
@@ -66,7 +64,6 @@ impl UdpTransport {
             inbox: VecDeque::with_capacity(64),
             datagram: Vec::with_capacity(MAX_DATAGRAM),
             decoded: Vec::with_capacity(64),
-            nonblocking: false,
             malformed: 0,
         })
     }
@@ -83,20 +80,31 @@ impl UdpTransport {
         Ok(())
     }
 
-    fn set_wait(&mut self, timeout: Duration) -> std::io::Result<()> {
-        if timeout.is_zero() {
-            if !self.nonblocking {
-                self.socket.set_nonblocking(true)?;
-                self.nonblocking = true;
+    /// Takes one datagram if one is queued (no waiting) and returns its first frame, the rest
+    /// queued; `Ok(None)` when none is there.
+    fn take_datagram(&mut self) -> Result<Option<CanFrame>, TransportError> {
+        let mut buf = [0u8; 2048];
+        let n = match self.socket.recv(&mut buf) {
+            Ok(n) => n,
+            // Nothing queued; or the ICMP "port unreachable" of an earlier send to a peer not
+            // listening yet (taking the error clears it).
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::ConnectionRefused
+                ) =>
+            {
+                return Ok(None);
             }
-        } else {
-            if self.nonblocking {
-                self.socket.set_nonblocking(false)?;
-                self.nonblocking = false;
-            }
-            self.socket.set_read_timeout(Some(timeout))?;
+            Err(e) => return Err(e.into()),
+        };
+        self.decoded.clear();
+        if let Err(e) = cannelloni::decode(&buf[..n], &mut self.decoded) {
+            self.malformed += 1;
+            return Err(TransportError::Malformed(e.to_string()));
         }
-        Ok(())
+        self.inbox.extend(self.decoded.drain(..));
+        Ok(self.inbox.pop_front())
     }
 }
 
@@ -133,27 +141,17 @@ impl CanTransport for UdpTransport {
         if let Some(f) = self.inbox.pop_front() {
             return Ok(Some(f));
         }
-        self.set_wait(timeout)?;
-        let mut buf = [0u8; 2048];
-        let n = match self.socket.recv(&mut buf) {
-            Ok(n) => n,
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::ConnectionRefused
-                ) =>
-            {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(f) = self.take_datagram()? {
+                return Ok(Some(f));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
                 return Ok(None);
             }
-            Err(e) => return Err(e.into()),
-        };
-        self.decoded.clear();
-        if let Err(e) = cannelloni::decode(&buf[..n], &mut self.decoded) {
-            self.malformed += 1;
-            return Err(TransportError::Malformed(e.to_string()));
+            wait_readable(&self.socket, left)?;
         }
-        self.inbox.extend(self.decoded.drain(..));
-        Ok(self.inbox.pop_front())
     }
 
     fn describe(&self) -> String {
@@ -170,12 +168,18 @@ impl CanTransport for UdpTransport {
 mod tests {
     use super::*;
 
-    #[test]
-    fn two_ends_exchange_batched_frames() {
+    /// Two ends on free loopback ports, each pointed at the other.
+    fn pair() -> (UdpTransport, UdpTransport) {
         let mut a = UdpTransport::loopback(0, 9).unwrap();
         let mut b = UdpTransport::loopback(0, 9).unwrap();
         a.set_remote(b.local_addr().unwrap()).unwrap();
         b.set_remote(a.local_addr().unwrap()).unwrap();
+        (a, b)
+    }
+
+    #[test]
+    fn two_ends_exchange_batched_frames() {
+        let (mut a, mut b) = pair();
         let frames: Vec<CanFrame> = (1..=200u16)
             .map(|i| CanFrame::new(0x180 + (i % 6), &i.to_le_bytes()).unwrap())
             .collect();
@@ -192,6 +196,60 @@ mod tests {
         }
         assert_eq!(got, frames, "200 frames need two datagrams, order kept");
         assert_eq!(b.recv(Duration::ZERO).unwrap(), None);
+    }
+
+    #[test]
+    fn a_wait_shorter_than_a_kernel_tick_ends_on_time_or_at_the_frame() {
+        let (mut a, mut b) = pair();
+        // Nothing comes: a 1 ms wait takes about 1 ms (a socket timeout would take a tick or
+        // two, 4-8 ms on a 250 Hz kernel). The median of 21, so one late wake-up of a loaded
+        // machine does not decide.
+        let mut waited_us: Vec<u128> = (0..21)
+            .map(|_| {
+                let t0 = Instant::now();
+                assert_eq!(b.recv(Duration::from_millis(1)).unwrap(), None);
+                t0.elapsed().as_micros()
+            })
+            .collect();
+        waited_us.sort_unstable();
+        assert!(
+            (1_000..3_000).contains(&waited_us[10]),
+            "median wait {} µs for 1 ms: {waited_us:?}",
+            waited_us[10]
+        );
+        // A frame that is there is taken within the wait.
+        let f = CanFrame::new(0x181, &[1, 2]).unwrap();
+        a.send(&f).unwrap();
+        a.flush().unwrap();
+        assert_eq!(b.recv(Duration::from_millis(10)).unwrap(), Some(f));
+    }
+
+    /// This thread's voluntary context switches so far (each time it went to sleep).
+    fn sleeps_so_far() -> u64 {
+        let status = std::fs::read_to_string("/proc/thread-self/status").unwrap();
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap()
+    }
+
+    #[test]
+    fn a_wait_sleeps_once_instead_of_polling() {
+        // The master's control thread waits in here for the nodes' feedback: a wait that wakes
+        // up to look (every 100 µs, 10 times a millisecond) takes CPU from the nodes it waits
+        // for on a 2-core machine. A blocking wait goes to sleep once.
+        let (_a, mut b) = pair();
+        let waits = 20;
+        let before = sleeps_so_far();
+        for _ in 0..waits {
+            assert_eq!(b.recv(Duration::from_millis(1)).unwrap(), None);
+        }
+        let slept = sleeps_so_far() - before;
+        assert!(
+            (waits..2 * waits).contains(&slept),
+            "{slept} sleeps in {waits} waits of 1 ms"
+        );
     }
 
     #[test]

@@ -4,7 +4,7 @@
 // and play the replay, which the server's `GET /api/replay` and `GET /api/state` confirm and the
 // page's drawn state follows.
 //
-// Needs what console.test.js needs (server.js: PNEUMARM_BIN, PNEUMARM_WEB_DIR).
+// Needs what console.test.js needs (server.js: PNEUMARM_BIN, PNEUMARM_WEB_DIR, PNEUMARM_E2E_PLANT).
 "use strict";
 const { test, before, after } = require("node:test");
 const assert = require("node:assert/strict");
@@ -12,7 +12,7 @@ const fs = require("node:fs");
 const os = require("node:os");
 const path = require("node:path");
 const { launch, pageState, waitForState } = require("./browser.js");
-const { startServer, until } = require("./server.js");
+const { startServer, until, PLANT } = require("./server.js");
 
 const OUT_DIR = path.join(__dirname, "out");
 
@@ -21,7 +21,7 @@ const logs = [];
 
 // Records about 10 s (5000 cycles at 500 Hz) of the arm moving to a goal and holding into `file`.
 async function record(file) {
-  const live = await startServer({ command: ["serve", "--plant", "ideal", "--record", file] });
+  const live = await startServer({ command: ["serve", "--plant", PLANT, "--record", file] });
   try {
     const from = (await live.api("GET", "/api/state")).json.cycle;
     const goal = await live.api("POST", "/api/goal", { x_m: 0.1, y_m: 0.5 });

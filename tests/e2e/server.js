@@ -9,11 +9,11 @@ const ROOT = path.resolve(__dirname, "../..");
 // A debug build cannot hold the 500 Hz loop, and the simulated arm then shakes: use release.
 const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
-// The plant behind the server: `ideal` (a first-order stand-in the server ships for tests) by
-// default. The simulated arm passes these tests in most runs, but its hold is not yet inside the
-// click test's 5 mm every time (a clean CI run measured 6.8 mm): docs/results.md, "Console".
-// PNEUMARM_E2E_PLANT=sim runs the same tests on the simulator.
-const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
+// The plant behind the server: `sim` (the simulated arm, on the truth plant of assets/arm.toml
+// [sim.truth]; what `pneumarm serve` runs by default) unless PNEUMARM_E2E_PLANT names another:
+// `ideal`, the first-order stand-in the server ships for tests, tells a console or API fault from
+// a control one (it reaches every goal exactly and never falls).
+const PLANT = process.env.PNEUMARM_E2E_PLANT || "sim";
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 // A sleep for the losing side of a race: it does not keep node alive once the race is decided

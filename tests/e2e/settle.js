@@ -1,11 +1,11 @@
 // How long the arm behind `pneumarm serve` takes to bring the tool to the goals the browser test
-// clicks: the figure that decides which plant the e2e runs on (docs/results.md, "Console").
-// `npm run settle` (PNEUMARM_E2E_PLANT=sim|ideal, default sim here); a release server build first.
+// clicks (docs/results.md, "Console").
+// `npm run settle` (PNEUMARM_E2E_PLANT=sim|ideal, default sim as for the tests); a release server
+// build first.
 // Prints, per goal, the distance left after 1, 2, 4 and 8 s, and the time after which the tool
 // stays within 3 mm of the goal with the server in `holding` (what the click test waits for).
 // Each goal is watched for 10 s: about a minute in all.
 "use strict";
-process.env.PNEUMARM_E2E_PLANT = process.env.PNEUMARM_E2E_PLANT || "sim";
 const { startServer, sleep, PLANT } = require("./server.js");
 
 // The click test's first candidates, and back to the upright arm's side.

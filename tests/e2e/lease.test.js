@@ -6,9 +6,17 @@
 const { test, before, after } = require("node:test");
 const assert = require("node:assert/strict");
 const { launch, waitForState } = require("./browser.js");
-const { startServer } = require("./server.js");
+const { startServer, armConfig } = require("./server.js");
 
-let srv, closeBrowser, a, b;
+let srv, closeBrowser, a, b, config;
+
+// The default arm with a 6 s lease timeout instead of 2 s. Each console keeps its lease with a
+// browser timer every 0.5 s; two consoles drawing on SwiftShader on this shared machine under load
+// (≈ 9 on 2 cores) starve their pages' timers for over 2 s at times (the main thread waits for the
+// renderer), and B's lease then goes stale between retains, so that A's click takes the free lease
+// instead of staying home. What this test checks is who holds the lease and what a watcher may
+// send, not how often a starved page's timers fire.
+const SLOW_LEASE = { lease_timeout_ms: 6000 };
 
 const ready = (s) => s.arm_drawn && s.link === "open" && !s.stale && s.estop_px;
 
@@ -26,7 +34,8 @@ async function waitLease(page, pred, what, timeoutMs) {
 }
 
 before(async () => {
-  srv = await startServer();
+  config = armConfig(SLOW_LEASE);
+  srv = await startServer({ args: ["--config", config.file] });
   const br = await launch();
   closeBrowser = br.close;
   // Two tabs: each its own sessionStorage, so each console its own name.
@@ -42,6 +51,7 @@ before(async () => {
 after(async () => {
   if (closeBrowser) await closeBrowser().catch(() => {});
   if (srv) await srv.stop();
+  if (config) config.remove();
 });
 
 test("B takes control from A: A watches, its motion commands stay home, its E-STOP still works", async () => {
@@ -84,7 +94,7 @@ test("B takes control from A: A watches, its motion commands stay home, its E-ST
   // A's motion commands are not sent...
   const sa3 = await waitForState(a, ready, "A ready");
   await a.mouse.click(sa3.origin_px[0] - 0.12 * sa3.px_per_m, sa3.origin_px[1] - 0.5 * sa3.px_per_m);
-  await waitForState(a, (s) => (s.notice || "").includes(`not sent, ${nameB} has control`), "A's click to stay home", 20000);
+  await waitLease(a, (s) => (s.notice || "").includes(`not sent, ${nameB} has control`), "A's click to stay home", 20000);
   assert.equal((await srv.api("GET", "/api/lease")).json.holder, nameB);
   // ...while its E-STOP gets through.
   await a.mouse.click(sa3.estop_px[0], sa3.estop_px[1]);

@@ -3,6 +3,7 @@
 "use strict";
 const { spawn } = require("node:child_process");
 const fs = require("node:fs");
+const os = require("node:os");
 const path = require("node:path");
 
 const ROOT = path.resolve(__dirname, "../..");
@@ -100,4 +101,20 @@ async function startServer({ addr = "127.0.0.1:0", command = ["serve", "--plant"
   return srv;
 }
 
-module.exports = { startServer, until, sleep, ROOT, WEB_DIR, PLANT };
+// A copy of assets/arm.toml with the `key = value` lines of `values` ({ key: value }) set, in a new
+// temporary directory (pass `--config FILE` to the server): { file, remove }. Throws when a key has
+// no line of its own.
+function armConfig(values) {
+  let text = fs.readFileSync(path.join(ROOT, "assets/arm.toml"), "utf8");
+  for (const [key, value] of Object.entries(values)) {
+    const line = new RegExp(`^${key} = .*$`, "m");
+    if (!line.test(text)) throw new Error(`assets/arm.toml has no ${key} line`);
+    text = text.replace(line, `${key} = ${value}`);
+  }
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), "pneumarm-e2e-config-"));
+  const file = path.join(dir, "arm.toml");
+  fs.writeFileSync(file, text);
+  return { file, remove: () => fs.rmSync(dir, { recursive: true, force: true }) };
+}
+
+module.exports = { startServer, armConfig, until, sleep, ROOT, WEB_DIR, PLANT };

@@ -14,16 +14,16 @@ const { describe, test, before, after } = require("node:test");
 const assert = require("node:assert/strict");
 const fs = require("node:fs");
 const path = require("node:path");
-const { openConsole, waitForState } = require("./browser.js");
+const { openConsole, pageState, waitForState } = require("./browser.js");
 const { analyse } = require("./pixels.js");
-const { startServer, until, sleep, ROOT } = require("./server.js");
+const { startServer, armConfig, until, sleep } = require("./server.js");
 
 const OUT_DIR = path.join(__dirname, "out");
 // The console's colours (frontend/src/draw.rs): the region's shade and the background.
 const REGION = [32, 62, 54];
 const BACKGROUND = [24, 26, 30];
 
-let srv, closeBrowser, page, configDir;
+let srv, closeBrowser, page, config;
 const api = (...a) => srv.api(...a);
 
 const dist = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1]);
@@ -70,25 +70,15 @@ function grid(reach_m) {
 // for the renderer), so with 250 ms the watchdog holds the arm between frames of a drag that
 // never stopped; what the drag test checks is that a drag out of the region stays in teleop and
 // is tracked along the boundary instead of being refused, not how fast the page draws.
-function slowWatchdogConfig() {
-  configDir = fs.mkdtempSync(path.join(require("node:os").tmpdir(), "pneumarm-workspace-e2e-"));
-  const text = fs.readFileSync(path.join(ROOT, "assets/arm.toml"), "utf8");
-  // The operator lease must outlive the teleop watchdog ([safety] lease_timeout_ms is validated
-  // so): it goes with it.
-  const changed = text
-    .replace(/^teleop_watchdog_ms = .*$/m, "teleop_watchdog_ms = 3000")
-    .replace(/^lease_timeout_ms = .*$/m, "lease_timeout_ms = 6000");
-  assert.ok(/^teleop_watchdog_ms = 3000$/m.test(changed) && /^lease_timeout_ms = 6000$/m.test(changed),
-    "assets/arm.toml has no teleop_watchdog_ms or lease_timeout_ms line");
-  const file = path.join(configDir, "arm.toml");
-  fs.writeFileSync(file, changed);
-  return file;
-}
+// The operator lease must outlive the teleop watchdog ([safety] lease_timeout_ms is validated so):
+// it goes with it.
+const SLOW_WATCHDOG = { teleop_watchdog_ms: 3000, lease_timeout_ms: 6000 };
 
 // A server on the slow-watchdog config and a console on it, for the tests that follow.
 async function open() {
   fs.mkdirSync(OUT_DIR, { recursive: true });
-  srv = await startServer({ args: ["--config", slowWatchdogConfig()] });
+  config = armConfig(SLOW_WATCHDOG);
+  srv = await startServer({ args: ["--config", config.file] });
   ({ page, close: closeBrowser } = await openConsole(srv, (s) => s.workspace_payload_kg !== null, "the arm and the region to be drawn"));
 }
 
@@ -99,8 +89,8 @@ async function close(log) {
     await srv.stop();
     fs.writeFileSync(path.join(OUT_DIR, log), srv.log);
   }
-  if (configDir) fs.rmSync(configDir, { recursive: true, force: true });
-  srv = closeBrowser = page = configDir = undefined;
+  if (config) config.remove();
+  srv = closeBrowser = page = config = undefined;
 }
 
 // Screen points of arm points `pts` that are at least `clear_px` from the drawn arm, so the arm
@@ -284,14 +274,19 @@ describe("a payload change", () => {
     const tPut = Date.now();
     const w1 = (await api("GET", "/api/workspace")).json;
     assert.equal(w1.payload_kg, pay.max_kg);
-    s = await waitForState(page, (p) => p.workspace_payload_kg === pay.max_kg, "the page to fetch the new region", 20000);
-    const gone = clearOfArm(s, PTS.filter((p) => offLines(p) && inside(w0.polygons, p) && !inside(w1.polygons, p) &&
-      boundaryDist(w0.polygons, p) > 0.008 && boundaryDist(w1.polygons, p) > 0.008));
-    const kept = clearOfArm(s, PTS.filter((p) => offLines(p) && inside(w1.polygons, p) && boundaryDist(w1.polygons, p) > 0.008));
-    assert.ok(gone.length > 20 && kept.length > 20, `${gone.length} points leave the region, ${kept.length} stay`);
-    // The page draws a frame or two after the fetch: wait for the picture, not for time.
-    let goneBare = 0, keptShaded = 0;
+    await waitForState(page, (p) => p.workspace_payload_kg === pay.max_kg, "the page to fetch the new region", 20000);
+    const goneAll = PTS.filter((p) => offLines(p) && inside(w0.polygons, p) && !inside(w1.polygons, p) &&
+      boundaryDist(w0.polygons, p) > 0.008 && boundaryDist(w1.polygons, p) > 0.008);
+    const keptAll = PTS.filter((p) => offLines(p) && inside(w1.polygons, p) && boundaryDist(w1.polygons, p) > 0.008);
+    // The page draws a frame or two after the fetch: wait for the picture, not for time. The
+    // points the arm covers are left out as it is drawn in each picture (the check stays about
+    // the shading, whatever the arm does; the arm's stillness is checked below).
+    let goneBare = 0, keptShaded = 0, gone = [], kept = [];
     await until("the new region to be drawn", async () => {
+      s = await pageState(page);
+      gone = clearOfArm(s, goneAll);
+      kept = clearOfArm(s, keptAll);
+      assert.ok(gone.length > 20 && kept.length > 20, `${gone.length} points leave the region, ${kept.length} stay`);
       const shown = await shownAt(s, [...gone, ...kept]);
       goneBare = shown.colours.slice(0, gone.length).filter((c) => near(c, BACKGROUND)).length / gone.length;
       keptShaded = shown.colours.slice(gone.length).filter((c) => near(c, REGION)).length / kept.length;

@@ -7,7 +7,7 @@ const { test, before, after } = require("node:test");
 const assert = require("node:assert/strict");
 const crypto = require("node:crypto");
 const { launch, waitForState } = require("./browser.js");
-const { startServer } = require("./server.js");
+const { startServer, until } = require("./server.js");
 
 const TOKEN = crypto.randomBytes(16).toString("hex");
 let srv, closeBrowser, br;
@@ -60,6 +60,12 @@ test("a console opened without the token is refused unauthorized and says so", a
   await waitForState(page, ready, "the console to be drawn on a live link", 90000);
   // The first console's socket closed with its page, and its lease with it.
   await waitForState(page, (st) => st.lease_holder === null, "the lease to be free", 30000);
+  // The first test's last goal may still be under way (on the simulated arm a move takes ~3 s):
+  // from an arm at rest, a moving one afterwards would be this console's doing.
+  await until("the arm at rest", async () => {
+    const mode = (await srv.api("GET", "/api/state")).json.mode;
+    return { ok: mode === "holding" || mode === "idle", mode };
+  }, 30000);
   await clickGoal(page, [0.05, 0.5]);
   const s = await waitForState(page, (st) => (st.notice || "").includes("unauthorized"), "the refusal to be shown", 30000);
   console.log(`# notice shown: ${s.notice}`);

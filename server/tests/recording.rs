@@ -300,24 +300,48 @@ fn replay_serves_the_recorded_states_and_refuses_arm_commands() {
     let (code, b) = post(addr, "/api/recording", json!({}));
     assert_eq!((code, b["error"]["code"].clone()), (409, json!("replay")));
     assert_eq!(http(addr, "GET", "/api/ik?x_m=0.1&y_m=0.5", None).0, 200);
-    // Paused at a recorded state's time, the server shows exactly that state.
+    // Paused at a recorded state's time, the server shows exactly that state, and already when
+    // the seek answers: the first `GET /api/state` after it is the state sought.
     let t0 = rec.states[0].1.time_s;
-    for k in [0, rec.states.len() / 2, rec.states.len() - 1] {
+    let (code, st) = post(addr, "/api/replay", json!({"action": "pause"}));
+    assert_eq!(code, 200, "{st}");
+    let n = rec.states.len();
+    for k in [0, n / 2, n - 1]
+        .into_iter()
+        .chain((0..40).map(|j| (j * 7919) % n))
+    {
         let want = &rec.states[k].1;
-        let (code, st) = post(addr, "/api/replay", json!({"action": "pause"}));
-        assert_eq!(code, 200, "{st}");
         let (code, st) = post(
             addr,
             "/api/replay",
             json!({"action": "seek", "t_s": want.time_s - t0}),
         );
         assert_eq!((code, st["playing"].clone()), (200, json!(false)), "{st}");
-        let (ok, got) = wait_state(addr, 10.0, |s| s["cycle"] == want.cycle);
-        assert!(ok, "replay shows cycle {} not {}", got["cycle"], want.cycle);
+        let (_, body) = http(addr, "GET", "/api/state", None);
+        let got = json_of(&body);
+        assert_eq!(
+            got["cycle"], want.cycle,
+            "the state right after a seek to state {k}"
+        );
         // The recorded state, but for who holds this server's lease now.
         let mut want = serde_json::to_value(want).unwrap();
         want["lease_holder"] = json!("tests");
         assert_eq!(got, want);
+    }
+    // A pause while playing: the first state after it is the one due where the replay stands.
+    for _ in 0..10 {
+        let (code, st) = post(addr, "/api/replay", json!({"action": "play", "speed": 4.0}));
+        assert_eq!(code, 200, "{st}");
+        let (code, st) = post(addr, "/api/replay", json!({"action": "pause"}));
+        assert_eq!((code, st["playing"].clone()), (200, json!(false)), "{st}");
+        let at_s = st["t_s"].as_f64().unwrap();
+        let due = rec.states.partition_point(|(_, s)| s.time_s - t0 <= at_s) - 1;
+        let (_, body) = http(addr, "GET", "/api/state", None);
+        assert_eq!(
+            json_of(&body)["cycle"],
+            rec.states[due].1.cycle,
+            "the state right after a pause at {at_s} s"
+        );
     }
     // Playing moves on through the recorded cycles.
     let (_, st) = post(addr, "/api/replay", json!({"action": "seek", "t_s": 0.0}));

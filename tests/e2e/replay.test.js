@@ -92,7 +92,8 @@ async function playPause(playing) {
 }
 
 // After a seek while paused: the server stands near `want_s`, the page shows that position, and
-// the state the page draws is the one the server serves there.
+// the state the page draws is the one the server serves there (once `GET /api/replay` shows a
+// position, `GET /api/state` serves the state due there: docs/api.md, `POST /api/replay`).
 async function expectAt(want_s, tolerance_s) {
   const st = await until(`the server at ${want_s.toFixed(2)} s`, async () => {
     const r = await server();

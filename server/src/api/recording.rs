@@ -78,7 +78,7 @@ pub async fn replay_status(State(s): State<AppState>) -> Result<Json<ReplayStatu
 /// Plays, pauses or seeks the replay (`pneumarm replay`), optionally at a new speed.
 #[utoipa::path(post, path = "/api/replay", tag = "recording", request_body = ReplayRequest,
     responses(
-        (status = 200, description = "Replay status after the request", body = ReplayStatus),
+        (status = 200, description = "Replay status after the request; `GET /api/state` already serves the state due there", body = ReplayStatus),
         (status = 404, description = "Not replaying", body = pneumarm::protocol::ErrorBody),
         (status = 422, description = "A speed outside 0.01-100 or a seek outside the recording", body = pneumarm::protocol::ErrorBody),
     ))]

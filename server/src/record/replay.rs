@@ -2,6 +2,12 @@
 //! [`RuntimeHandle`] no loop runs behind ([`RuntimeHandle::detached`]), at the recorded pace times
 //! `speed`, so the REST API, `/ws`, `/foxglove` and the console work on recorded data. Play,
 //! pause and seek come from `POST /api/replay`; the position is seconds from the first state.
+//!
+//! The clock and the published state change together, under one lock: a request that moves the
+//! clock publishes the state due at the new position before it answers, and the player's tick
+//! reads the clock and publishes under the same lock. So once `POST /api/replay` has answered,
+//! or `GET /api/replay` shows a position, `GET /api/state` serves the state due there (never one
+//! from before a seek, which a tick publishing later would show).
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -9,7 +15,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use pneumarm::protocol::{ReplayAction, ReplayStatus, State};
+use pneumarm::protocol::{Fault, ReplayAction, ReplayStatus, State};
 use tokio::sync::broadcast;
 
 use super::channels::CommandRecord;
@@ -57,11 +63,49 @@ impl Clock {
     }
 }
 
+/// The recorded states and where they start and end.
+struct Track {
+    states: Vec<(u64, State)>,
+    /// The first state's time, s.
+    t0_s: f64,
+    /// From the first state to the last, s.
+    duration_s: f64,
+}
+
+/// The clock and what is published, changed only together (see the module's doc).
+struct Shown {
+    clock: Clock,
+    feed: Feed,
+    /// Index of the state published last (`usize::MAX`: none yet).
+    state: usize,
+    faults: Vec<Fault>,
+}
+
+impl Shown {
+    /// Publishes the state due at `now` if another one is shown; returns the position, s.
+    fn show(&mut self, track: &Track, now: Instant) -> f64 {
+        let t = self.clock.position(now, track.duration_s);
+        let i = index_at(&track.states, track.t0_s, t);
+        if i != self.state {
+            let s = &track.states[i].1;
+            self.feed
+                .state
+                .publish(|snap| *snap = Snapshot::from_state(s));
+            if s.faults != self.faults {
+                self.faults.clone_from(&s.faults);
+                self.feed.faults.store(Arc::new(s.faults.clone()));
+            }
+            self.state = i;
+        }
+        t
+    }
+}
+
 /// A running replay.
 pub struct Player {
     path: PathBuf,
-    duration_s: f64,
-    clock: Arc<Mutex<Clock>>,
+    track: Arc<Track>,
+    shown: Arc<Mutex<Shown>>,
     stop: Arc<AtomicBool>,
     thread: Mutex<Option<JoinHandle<()>>>,
 }
@@ -84,53 +128,57 @@ impl Player {
     pub fn start(
         rec: Recording,
         speed: f64,
-        mut feed: Feed,
+        feed: Feed,
         commands: broadcast::Sender<CommandRecord>,
     ) -> Result<Self, ReplayError> {
         check_speed(speed)?;
-        let t0_s = rec.states.first().map_or(0.0, |(_, s)| s.time_s);
-        let duration_s = rec.states.last().map_or(0.0, |(_, s)| s.time_s - t0_s);
-        let clock = Arc::new(Mutex::new(Clock {
-            playing: true,
-            speed,
-            at_s: 0.0,
-            anchor: Instant::now(),
+        let Recording {
+            path,
+            states,
+            events,
+            commands: recorded_commands,
+            ..
+        } = rec;
+        let t0_s = states.first().map_or(0.0, |(_, s)| s.time_s);
+        let duration_s = states.last().map_or(0.0, |(_, s)| s.time_s - t0_s);
+        let track = Arc::new(Track {
+            states,
+            t0_s,
+            duration_s,
+        });
+        let events_tx = feed.events_tx.clone();
+        let shown = Arc::new(Mutex::new(Shown {
+            clock: Clock {
+                playing: true,
+                speed,
+                at_s: 0.0,
+                anchor: Instant::now(),
+            },
+            feed,
+            state: usize::MAX,
+            faults: Vec::new(),
         }));
         let stop = Arc::new(AtomicBool::new(false));
-        let (c, st) = (clock.clone(), stop.clone());
-        let path = rec.path.clone();
+        let (tr, sh, st) = (track.clone(), shown.clone(), stop.clone());
         let thread = std::thread::Builder::new()
             .name("replay".into())
             .spawn(move || {
-                let mut shown = usize::MAX;
                 let mut last_t = -1.0;
-                let mut faults_shown = Vec::new();
                 while !st.load(Ordering::Relaxed) {
-                    let now = Instant::now();
-                    let t = c.lock().map_or(0.0, |k| k.position(now, duration_s));
-                    let i = index_at(&rec.states, t0_s, t);
-                    if i != shown {
-                        let s = &rec.states[i].1;
-                        feed.state.publish(|snap| *snap = Snapshot::from_state(s));
-                        if s.faults != faults_shown {
-                            faults_shown.clone_from(&s.faults);
-                            feed.faults.store(Arc::new(s.faults.clone()));
-                        }
-                        shown = i;
-                    }
+                    let Ok(t) = sh.lock().map(|mut k| k.show(&tr, Instant::now())) else {
+                        break;
+                    };
                     // Events and commands between the last position and this one, when moving
                     // forward; a seek back shows them again as it passes them.
                     if t > last_t {
                         let (from, to) = (t0_s + last_t, t0_s + t);
-                        for (_, e) in rec
-                            .events
+                        for (_, e) in events
                             .iter()
                             .filter(|(_, e)| e.time_s > from && e.time_s <= to)
                         {
-                            let _ = feed.events_tx.send(e.clone().into());
+                            let _ = events_tx.send(e.clone().into());
                         }
-                        for (_, cmd) in rec
-                            .commands
+                        for (_, cmd) in recorded_commands
                             .iter()
                             .filter(|(_, c)| c.time_s > from && c.time_s <= to)
                         {
@@ -144,8 +192,8 @@ impl Player {
             .map_err(|_| ReplayError::Speed(speed))?;
         Ok(Self {
             path,
-            duration_s,
-            clock,
+            track,
+            shown,
             stop,
             thread: Mutex::new(Some(thread)),
         })
@@ -153,19 +201,25 @@ impl Player {
 
     /// Where it stands.
     pub fn status(&self) -> ReplayStatus {
-        let k = self.clock.lock().map(|k| *k).ok();
+        let k = self.shown.lock().map(|k| k.clock).ok();
+        self.status_of(k.as_ref(), Instant::now())
+    }
+
+    /// The status of clock `k` at `now` (`None`: the clock's lock was poisoned).
+    fn status_of(&self, k: Option<&Clock>, now: Instant) -> ReplayStatus {
+        let duration_s = self.track.duration_s;
+        let t_s = k.map_or(0.0, |k| k.position(now, duration_s));
         ReplayStatus {
             path: self.path.display().to_string(),
-            playing: k.is_some_and(|k| {
-                k.playing && k.position(Instant::now(), self.duration_s) < self.duration_s
-            }),
-            t_s: k.map_or(0.0, |k| k.position(Instant::now(), self.duration_s)),
-            duration_s: self.duration_s,
+            playing: k.is_some_and(|k| k.playing && t_s < duration_s),
+            t_s,
+            duration_s,
             speed: k.map_or(1.0, |k| k.speed),
         }
     }
 
-    /// Plays, pauses or seeks, and sets the speed if given.
+    /// Plays, pauses or seeks, and sets the speed if given; the state due at the new position is
+    /// published before this returns.
     pub fn control(
         &self,
         action: ReplayAction,
@@ -175,34 +229,35 @@ impl Player {
         if let Some(v) = speed {
             check_speed(v)?;
         }
+        let duration_s = self.track.duration_s;
         if action == ReplayAction::Seek
-            && !t_s.is_some_and(|t| t.is_finite() && (0.0..=self.duration_s).contains(&t))
+            && !t_s.is_some_and(|t| t.is_finite() && (0.0..=duration_s).contains(&t))
         {
-            return Err(ReplayError::Seek {
-                t_s,
-                duration_s: self.duration_s,
-            });
+            return Err(ReplayError::Seek { t_s, duration_s });
         }
-        if let Ok(mut k) = self.clock.lock() {
-            let now = Instant::now();
-            let at = k.position(now, self.duration_s);
-            k.at_s = match action {
-                ReplayAction::Seek => t_s.unwrap_or(at),
-                // Play at the end starts over.
-                ReplayAction::Play if at >= self.duration_s => 0.0,
-                _ => at,
-            };
-            k.anchor = now;
-            k.playing = match action {
-                ReplayAction::Play => true,
-                ReplayAction::Pause => false,
-                ReplayAction::Seek => k.playing,
-            };
-            if let Some(v) = speed {
-                k.speed = v;
-            }
+        let now = Instant::now();
+        let Ok(mut shown) = self.shown.lock() else {
+            return Ok(self.status_of(None, now));
+        };
+        let k = &mut shown.clock;
+        let at = k.position(now, duration_s);
+        k.at_s = match action {
+            ReplayAction::Seek => t_s.unwrap_or(at),
+            // Play at the end starts over.
+            ReplayAction::Play if at >= duration_s => 0.0,
+            _ => at,
+        };
+        k.anchor = now;
+        k.playing = match action {
+            ReplayAction::Play => true,
+            ReplayAction::Pause => false,
+            ReplayAction::Seek => k.playing,
+        };
+        if let Some(v) = speed {
+            k.speed = v;
         }
-        Ok(self.status())
+        shown.show(&self.track, now);
+        Ok(self.status_of(Some(&shown.clock), now))
     }
 }
 

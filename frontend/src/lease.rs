@@ -59,6 +59,9 @@ pub struct LeaseView {
     asked: bool,
     /// Who holds it, as the server last said (state or event).
     holder: Option<String>,
+    /// The name this console held its lease as, when a refused keep-alive ended it before the
+    /// `lease` event that says why arrived.
+    lost: Option<String>,
 }
 
 impl LeaseView {
@@ -111,6 +114,19 @@ impl LeaseView {
         self.id = Some(id);
         self.holder = Some(holder);
         self.asked = false;
+        self.lost = None;
+    }
+
+    /// The server refused a keep-alive (`lease_required`): this console holds none. Nothing to
+    /// tell yet: the `lease` event that ended the lease says why (taken, or stale), and it may
+    /// arrive after the refusal (the event passes the control loop and the event relay on its
+    /// way, the refusal is answered at once), so [`LeaseView::changed`] still counts it as lost.
+    pub fn keepalive_refused(&mut self) {
+        if self.holds() {
+            self.lost.clone_from(&self.holder);
+        }
+        self.id = None;
+        self.asked = false;
     }
 
     /// The server refused a lease message or a command for the lease (`lease_held`,
@@ -140,15 +156,20 @@ impl LeaseView {
         previous: Option<&str>,
         reason: LeaseReason,
     ) -> Option<String> {
-        let lost = self.holds()
-            && previous.is_some()
-            && previous == self.holder.as_deref()
+        let mine = if self.holds() {
+            self.holder.as_deref()
+        } else {
+            self.lost.as_deref()
+        };
+        let lost = mine.is_some()
+            && previous == mine
             && matches!(reason, LeaseReason::Taken | LeaseReason::Expired);
         self.holder = holder.clone();
         if !lost {
             return None;
         }
         self.id = None;
+        self.lost = None;
         Some(match (reason, holder) {
             (LeaseReason::Taken, Some(h)) => {
                 format!("{h} took control: watching (Take control to command)")
@@ -162,6 +183,7 @@ impl LeaseView {
         self.id = None;
         self.asked = false;
         self.holder = None;
+        self.lost = None;
     }
 }
 
@@ -233,6 +255,40 @@ mod tests {
         // It goes stale at the script: free again, the next command acquires it.
         assert_eq!(l.changed(None, Some("script"), LeaseReason::Expired), None);
         assert_eq!(l.gate(), Gate::AcquireFirst);
+    }
+
+    #[test]
+    fn a_keepalive_refused_before_the_lease_event_leaves_the_event_to_say_why() {
+        for (holder, reason, says) in [
+            (Some("script"), LeaseReason::Taken, "script took control"),
+            (None, LeaseReason::Expired, LEASE_WENT_STALE),
+        ] {
+            let mut l = LeaseView::default();
+            l.granted("ab".repeat(16), "console".into());
+            l.keepalive_refused();
+            assert!(!l.holds());
+            // The state shows the new holder before the event comes.
+            l.holder_seen(holder.map(String::from));
+            let said = l.changed(holder.map(String::from), Some("console"), reason);
+            assert!(
+                said.as_deref().is_some_and(|t| t.contains(says)),
+                "{said:?}"
+            );
+            // Said once: a later event about the same lease is not this console's loss.
+            assert_eq!(l.changed(None, Some("console"), LeaseReason::Expired), None);
+        }
+        // A keep-alive refused after the event: the event said it, the refusal adds nothing.
+        let mut l = LeaseView::default();
+        l.granted("ab".repeat(16), "console".into());
+        assert!(
+            l.changed(Some("script".into()), Some("console"), LeaseReason::Taken)
+                .is_some()
+        );
+        l.keepalive_refused();
+        assert_eq!(
+            l.changed(Some("b".into()), Some("script"), LeaseReason::Taken),
+            None
+        );
     }
 
     #[test]

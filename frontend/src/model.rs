@@ -17,7 +17,7 @@ use pneumarm::workspace::Region;
 
 use crate::command::{Command, Sent};
 use crate::history::History;
-use crate::lease::{Gate, KEEPALIVE_ID, LEASE_WENT_STALE, LeaseView};
+use crate::lease::{Gate, KEEPALIVE_ID, LeaseView};
 use crate::link::Link;
 use crate::preview::Preview;
 use crate::status::{controller_name, mode_name};
@@ -269,11 +269,10 @@ impl Console {
             } => {
                 self.link.message(now_s);
                 if id == Some(KEEPALIVE_ID) {
-                    // A keep-alive crossed the `lease` event that ended this console's lease,
-                    // which said so already; only a lease lost without one is news.
-                    if matches!(code, ErrorCode::LeaseRequired) && self.lease.holds() {
-                        self.lease.refused();
-                        self.note(now_s, true, LEASE_WENT_STALE.into());
+                    // A keep-alive crossed the `lease` event that ended this console's lease;
+                    // that event, before or after this refusal, tells the operator why.
+                    if matches!(code, ErrorCode::LeaseRequired) {
+                        self.lease.keepalive_refused();
                     }
                     return;
                 }

@@ -1,4 +1,5 @@
 use super::*;
+use crate::lease::LEASE_WENT_STALE;
 use pneumarm::protocol::{Fault, Mode};
 
 fn hello() -> ServerMsg {
@@ -173,7 +174,7 @@ fn keepalive_refused() -> ServerMsg {
 }
 
 #[test]
-fn a_refused_keepalive_after_the_lease_event_is_quiet_and_one_without_it_says_control_was_lost() {
+fn a_refused_keepalive_leaves_the_lease_event_to_say_why_before_or_after_it() {
     // The keep-alive crossed the event that gave the lease to another: the event's notice stands.
     let mut c = open_console();
     c.handle(taken_by_script(3), 0.5);
@@ -181,10 +182,28 @@ fn a_refused_keepalive_after_the_lease_event_is_quiet_and_one_without_it_says_co
     assert!(c.lease.watching());
     let text = &c.notice.as_ref().unwrap().text;
     assert!(text.contains("script took control"), "{text}");
-    // No event came: the lease is gone all the same, and the operator is told.
+    // The refusal came first (the event passes the loop and the relay): the lease is gone at
+    // once, and the event that follows says it was taken, not that it went stale.
     let mut c = open_console();
     c.handle(keepalive_refused(), 0.6);
     assert!(!c.lease.holds());
+    assert!(c.notice.as_ref().is_none_or(|n| n.text != LEASE_WENT_STALE));
+    c.handle(taken_by_script(4), 0.61);
+    let text = &c.notice.as_ref().unwrap().text;
+    assert!(text.contains("script took control"), "{text}");
+    // Or that it went stale.
+    let mut c = open_console();
+    c.handle(keepalive_refused(), 0.7);
+    let stale = ServerMsg::Event {
+        seq: 5,
+        time_s: 1.0,
+        kind: EventKind::Lease {
+            holder: None,
+            previous: Some("console".into()),
+            reason: LeaseReason::Expired,
+        },
+    };
+    c.handle(stale, 0.71);
     assert_eq!(c.notice.as_ref().unwrap().text, LEASE_WENT_STALE);
 }
 

@@ -3,17 +3,18 @@
 "use strict";
 const { spawn } = require("node:child_process");
 const fs = require("node:fs");
+const os = require("node:os");
 const path = require("node:path");
 
 const ROOT = path.resolve(__dirname, "../..");
 // A debug build cannot hold the 500 Hz loop, and the simulated arm then shakes: use release.
 const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
-// The plant behind the server: `ideal` (a first-order stand-in the server ships for tests) by
-// default. The simulated arm passes these tests in most runs, but its hold is not yet inside the
-// click test's 5 mm every time (a clean CI run measured 6.8 mm): docs/results.md, "Console".
-// PNEUMARM_E2E_PLANT=sim runs the same tests on the simulator.
-const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
+// The plant behind the server: `sim` (the simulated arm, on the truth plant of assets/arm.toml
+// [sim.truth]; what `pneumarm serve` runs by default) unless PNEUMARM_E2E_PLANT names another:
+// `ideal`, the first-order stand-in the server ships for tests, tells a console or API fault from
+// a control one (it reaches every goal exactly and never falls).
+const PLANT = process.env.PNEUMARM_E2E_PLANT || "sim";
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 // A sleep for the losing side of a race: it does not keep node alive once the race is decided
@@ -100,4 +101,20 @@ async function startServer({ addr = "127.0.0.1:0", command = ["serve", "--plant"
   return srv;
 }
 
-module.exports = { startServer, until, sleep, ROOT, WEB_DIR, PLANT };
+// A copy of assets/arm.toml with the `key = value` lines of `values` ({ key: value }) set, in a new
+// temporary directory (pass `--config FILE` to the server): { file, remove }. Throws when a key has
+// no line of its own.
+function armConfig(values) {
+  let text = fs.readFileSync(path.join(ROOT, "assets/arm.toml"), "utf8");
+  for (const [key, value] of Object.entries(values)) {
+    const line = new RegExp(`^${key} = .*$`, "m");
+    if (!line.test(text)) throw new Error(`assets/arm.toml has no ${key} line`);
+    text = text.replace(line, `${key} = ${value}`);
+  }
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), "pneumarm-e2e-config-"));
+  const file = path.join(dir, "arm.toml");
+  fs.writeFileSync(file, text);
+  return { file, remove: () => fs.rmSync(dir, { recursive: true, force: true }) };
+}
+
+module.exports = { startServer, armConfig, until, sleep, ROOT, WEB_DIR, PLANT };

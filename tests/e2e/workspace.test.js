@@ -16,7 +16,7 @@ const fs = require("node:fs");
 const path = require("node:path");
 const { openConsole, pageState, waitForState } = require("./browser.js");
 const { analyse } = require("./pixels.js");
-const { startServer, armConfig, until, sleep } = require("./server.js");
+const { startServer, armConfig, until, sleep, PLANT } = require("./server.js");
 
 const OUT_DIR = path.join(__dirname, "out");
 // The console's colours (frontend/src/draw.rs): the region's shade and the background.
@@ -74,11 +74,12 @@ function grid(reach_m) {
 // it goes with it.
 const SLOW_WATCHDOG = { teleop_watchdog_ms: 3000, lease_timeout_ms: 6000 };
 
-// A server on the slow-watchdog config and a console on it, for the tests that follow.
-async function open() {
+// A server on the slow-watchdog config with the arm `plant` and a console on it, for the tests that
+// follow.
+async function open(plant = PLANT) {
   fs.mkdirSync(OUT_DIR, { recursive: true });
   config = armConfig(SLOW_WATCHDOG);
-  srv = await startServer({ args: ["--config", config.file] });
+  srv = await startServer({ command: ["serve", "--plant", plant], args: ["--config", config.file] });
   ({ page, close: closeBrowser } = await openConsole(srv, (s) => s.workspace_payload_kg !== null, "the arm and the region to be drawn"));
 }
 
@@ -259,7 +260,9 @@ describe("at the default payload", () => {
 });
 
 describe("a payload change", () => {
-  before(open);
+  // On the simulated arm: whether the controller holds an arm at rest through a load change is
+  // the point, and the stand-in would hold any load.
+  before(() => open("sim"));
   after(() => close("workspace-payload-server.log"));
 
   test("the region is shaded anew when the payload changes, and the arm at rest stays put", async () => {

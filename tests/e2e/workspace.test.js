@@ -150,7 +150,7 @@ async function atRest(payload_kg) {
 }
 
 describe("at the default payload", () => {
-  before(open);
+  before(() => open());
   after(() => close("workspace-server.log"));
 
   test("the reachable region is shaded under the arm", async () => {

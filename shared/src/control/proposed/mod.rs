@@ -41,9 +41,9 @@ use reference_model::RefModel;
 /// The reference model's natural frequency as a share of the loop bandwidth.
 const REF_MODEL_SHARE: f64 = 1.0;
 /// While a joint holds still at its reference, its integral gain is this many times the
-/// transient's: the integral zero moves from `integral` × ω up towards ω/2 (with the tuned
-/// `integral` ≈ 0.04: ≈ 0.4 ω), fast enough to take a static error of a few mrad out within a
-/// second or two, and slow enough for the loop to stay damped.
+/// transient's: the integral zero moves from `integral` × ω (≈ 0.019 ω with the tuned gains) to
+/// ≈ 0.28 ω, fast enough to take a static error of a few mrad out within a second or two, and
+/// slow enough for the loop to stay damped.
 const HOLD_INTEGRAL_GAIN: f64 = 15.0;
 /// A joint whose measured rate is below this holds still, rad/s (≈ 3°/s: well above the rate
 /// estimate's noise from the encoder's 0.01° steps, well below any planned move's speed).

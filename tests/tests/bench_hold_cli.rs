@@ -3,11 +3,10 @@
 //! its bad arguments.
 #![allow(clippy::unwrap_used)]
 
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn hold(args: &[&str]) -> Output {
-    Command::new(pneumarm_tests::pneumarm_bin())
-        .args(["bench", "hold"])
+    pneumarm_tests::pneumarm(&["bench", "hold"])
         .args(args)
         .env("RUST_LOG", "warn")
         .output()

@@ -190,11 +190,20 @@ pub struct ProposedGains {
     /// better by less).
     #[serde(default = "full_share")]
     pub hysteresis_share: f64,
+    /// Share of the valves' lag (`[sim.fast]` / `[sim.slow]`, measured on 1 bar steps) the
+    /// predictor assumes, 0.05-1: a proportional regulator closes a small pressure error
+    /// faster than it completes a large step, and the hold is a loop of small errors
+    /// (docs/control.md, "Valve lag"). The bandwidth stays in units of the measured lag.
+    #[serde(default = "full_share")]
+    pub lag_share: f64,
 }
 
 fn full_share() -> f64 {
     1.0
 }
+
+/// The smallest [`ProposedGains::lag_share`].
+pub const MIN_LAG_SHARE: f64 = 0.05;
 
 impl Default for ProposedGains {
     fn default() -> Self {
@@ -203,6 +212,7 @@ impl Default for ProposedGains {
             damping: 0.7,
             integral: 0.3,
             hysteresis_share: 1.0,
+            lag_share: 1.0,
         }
     }
 }
@@ -265,6 +275,12 @@ impl ProposedGains {
             "control.proposed.hysteresis_share",
             self.hysteresis_share,
             0.0,
+            1.0,
+        )?;
+        check(
+            "control.proposed.lag_share",
+            self.lag_share,
+            MIN_LAG_SHARE,
             1.0,
         )
     }

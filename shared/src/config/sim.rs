@@ -450,6 +450,19 @@ fn check(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
 }
 
 impl TruthConfig {
+    /// The same parameters with the nominal model's own structure: the force fit, the play
+    /// operators, dead time plus lag and no Stribeck friction (the second family of plants
+    /// the figures and the tuner use, docs/control.md).
+    pub fn nominal_structure(&self) -> Self {
+        Self {
+            muscle: MuscleModel::Fit,
+            hysteresis: HysteresisModel::Play,
+            pneumatics: PneumaticsModel::Lag,
+            stribeck: false,
+            ..*self
+        }
+    }
+
     /// Checks every parameter against a physically meaningful range.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let t = &self.tondu;

@@ -121,6 +121,32 @@ fn feedforward_alone_at_zero_error() {
 }
 
 #[test]
+fn the_lag_share_moves_the_predictor_and_not_the_loop_bandwidth() {
+    let (cfg, model) = setup();
+    let run = |lag_share: f64| {
+        let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);
+        p.set_gains(crate::config::gains::ProposedGains {
+            lag_share,
+            ..cfg.control.proposed
+        });
+        let q = [0.0; 6];
+        let target = reference(&[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let mut last = PressureCommand::default();
+        for _ in 0..20 {
+            last = p.step(0.002, &meas(&q), &target);
+        }
+        (p.design().omega_rad_s, last.pressure_pa[0])
+    };
+    let (w_full, p_full) = run(1.0);
+    let (w_short, p_short) = run(0.3);
+    // The bandwidth gain is in units of the measured lag: the loop's ω is the same.
+    assert_eq!(w_full, w_short);
+    // The predictor, running a shorter lag, expects the commands on their way to act sooner:
+    // after the same 40 ms its command differs.
+    assert_ne!(p_full, p_short);
+}
+
+#[test]
 fn schedule_and_gains_move_the_right_muscle() {
     let (cfg, model) = setup();
     let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);

@@ -8,7 +8,36 @@ use super::step_test::{Valves, Which, kinds, name};
 use crate::cli::error::CliError;
 use crate::lab::experiments::tune::{DEFAULT_BUDGET, tune};
 use crate::lab::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
-use clap::Args;
+use clap::{Args, ValueEnum};
+use pneumarm::config::ArmConfig;
+
+/// The plant structure(s) the training cost is summed over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Structure {
+    /// The config's truth plant (`[sim.truth]`).
+    Truth,
+    /// The nominal model's own structure: force fit, play operators, dead time plus lag, no
+    /// Stribeck friction (`[sim.truth]`'s parameters otherwise).
+    Nominal,
+    /// Both, the cost summed (one gain set for an arm of either kind).
+    Both,
+}
+
+impl Structure {
+    /// The plants of this choice for `cfg`.
+    fn plants(self, cfg: &ArmConfig) -> Vec<ArmConfig> {
+        let nominal = || {
+            let mut c = cfg.clone();
+            c.sim.truth = c.sim.truth.nominal_structure();
+            c
+        };
+        match self {
+            Structure::Truth => vec![cfg.clone()],
+            Structure::Nominal => vec![nominal()],
+            Structure::Both => vec![cfg.clone(), nominal()],
+        }
+    }
+}
 
 /// Arguments of `pneumarm tune`.
 #[derive(Debug, Args)]
@@ -31,6 +60,10 @@ pub struct TuneArgs {
     /// Controller(s) to tune (a second round of one of them from its first round's result).
     #[arg(long, value_enum, default_value = "all")]
     pub controller: Which,
+    /// Plant structure(s) the training cost is summed over (the gains of assets/arm.toml are
+    /// tuned on the truth plant; docs/control.md says why not on both).
+    #[arg(long, value_enum, default_value = "truth")]
+    pub structure: Structure,
 }
 
 /// Runs `pneumarm tune`.
@@ -59,12 +92,13 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         pneumarm::config::sim::ValvePreset::Fast => "",
         pneumarm::config::sim::ValvePreset::Slow => "slow.",
     };
+    let plants = args.structure.plants(&cfg);
     let mut order = kinds(args.controller);
     // Baseline first (the order does not change any result).
     order.reverse();
     for kind in order {
         let start = Gains::configured(&cfg, kind, &opts);
-        let t = tune(&cfg, start, &training, &opts, args.budget).map_err(anyhow::Error::from)?;
+        let t = tune(&plants, start, &training, &opts, args.budget).map_err(anyhow::Error::from)?;
         eprintln!(
             "{}: training cost {:.4} → {:.4} in {} evaluations",
             name(kind),
@@ -90,11 +124,40 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
                 g.kp, g.ki_per_s
             )),
             Gains::Proposed(g) => out.push_str(&format!(
-                "[control.{prefix}proposed]\nbandwidth = {:.6}\ndamping = {:.6}\nintegral = {:.6}\nhysteresis_share = {:.6}\n",
-                g.bandwidth, g.damping, g.integral, g.hysteresis_share
+                "[control.{prefix}proposed]\nbandwidth = {:.6}\ndamping = {:.6}\nintegral = {:.6}\nhysteresis_share = {:.6}\nlag_share = {:.6}\n",
+                g.bandwidth, g.damping, g.integral, g.hysteresis_share, g.lag_share
             )),
         }
     }
     print!("{out}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pneumarm::config::sim::{HysteresisModel, MuscleModel, PneumaticsModel};
+
+    #[test]
+    fn both_structures_are_the_truth_plant_and_the_nominal_models_own() {
+        let cfg = ArmConfig::builtin().unwrap();
+        let plants = Structure::Both.plants(&cfg);
+        assert_eq!(plants.len(), 2);
+        assert_eq!(plants[0], cfg);
+        let t = plants[1].sim.truth;
+        assert_eq!(
+            (t.muscle, t.hysteresis, t.pneumatics, t.stribeck),
+            (
+                MuscleModel::Fit,
+                HysteresisModel::Play,
+                PneumaticsModel::Lag,
+                false
+            )
+        );
+        // Only the structure differs: the parameters and everything else stay.
+        assert_eq!(t.tondu, cfg.sim.truth.tondu);
+        assert_eq!(plants[1].control, cfg.control);
+        assert_eq!(Structure::Nominal.plants(&cfg), vec![plants[1].clone()]);
+        assert_eq!(Structure::Truth.plants(&cfg), vec![cfg]);
+    }
 }

@@ -418,12 +418,8 @@ mod tests {
     /// Stribeck friction), only mismatched in mass, force and hysteresis scale: the structure
     /// the controller's own parts are designed against.
     fn nominal_structure() -> ArmConfig {
-        use pneumarm::config::sim::{HysteresisModel, MuscleModel, PneumaticsModel};
         let mut cfg = ArmConfig::builtin().unwrap();
-        cfg.sim.truth.muscle = MuscleModel::Fit;
-        cfg.sim.truth.hysteresis = HysteresisModel::Play;
-        cfg.sim.truth.pneumatics = PneumaticsModel::Lag;
-        cfg.sim.truth.stribeck = false;
+        cfg.sim.truth = cfg.sim.truth.nominal_structure();
         cfg
     }
 

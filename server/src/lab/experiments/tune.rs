@@ -7,10 +7,12 @@
 //! gets about the same simulated time as the others.
 //!
 //! Cost per step, in seconds: IAE/|step| + settling time (the hold if it never settles) / 2 +
-//! overshoot/100; summed over the training steps.
+//! overshoot/100; summed over the training steps and over the plants tuned on (`pneumarm tune
+//! --structure`: the truth plant, the plant of the nominal model's own structure, or both; each
+//! plant's steps on a thread of their own).
 
 use pneumarm::config::ArmConfig;
-use pneumarm::config::gains::{BaselineGains, PaperGains, ProposedGains};
+use pneumarm::config::gains::{BaselineGains, MIN_LAG_SHARE, PaperGains, ProposedGains};
 use pneumarm::protocol::ControllerKind;
 
 use super::{ExperimentError, Gains, RunOptions, StepOutcome, Suite, run_suite};
@@ -39,8 +41,8 @@ pub fn max_bandwidth(cfg: &ArmConfig, opts: &RunOptions) -> f64 {
 /// Cost evaluations each controller gets.
 pub const DEFAULT_BUDGET: usize = 60;
 
-/// The training cost of one set of gains.
-pub fn cost(
+/// The training cost of one set of gains on one plant.
+fn cost_on(
     cfg: &ArmConfig,
     kind: ControllerKind,
     gains: Gains,
@@ -60,8 +62,34 @@ pub fn cost(
     Ok(j)
 }
 
-/// The gain vector a controller is tuned in (logarithms of its gains, the proposed
-/// controller's hysteresis share as it is: a share in [0, 1]); the baseline's for joint `joint`.
+/// The training cost of one set of gains: the sum over `plants` (arm configs that differ in
+/// their simulated plant), each plant's steps on a thread of their own.
+pub fn cost(
+    plants: &[ArmConfig],
+    kind: ControllerKind,
+    gains: Gains,
+    training: &Suite,
+    opts: &RunOptions,
+) -> Result<f64, ExperimentError> {
+    std::thread::scope(|scope| {
+        let runs: Vec<_> = plants
+            .iter()
+            .map(|cfg| scope.spawn(move || cost_on(cfg, kind, gains, training, opts)))
+            .collect();
+        let mut total = 0.0;
+        for run in runs {
+            total += run
+                .join()
+                .unwrap_or_else(|p| std::panic::resume_unwind(p))?;
+        }
+        Ok(total)
+    })
+}
+
+/// The gain vector a controller is tuned in: logarithms of its gains; the proposed
+/// controller's hysteresis share as it is (a share in [0, 1], which may be 0) and its lag share
+/// as −ln (it starts at its upper bound 1, and the search's first steps are towards larger
+/// coordinates); the baseline's for joint `joint`.
 fn to_log(g: Gains, joint: usize) -> Vec<f64> {
     match g {
         Gains::Baseline(b) => {
@@ -78,6 +106,7 @@ fn to_log(g: Gains, joint: usize) -> Vec<f64> {
             p.damping.max(KD_FLOOR_S).ln(),
             p.integral.max(KD_FLOOR_S).ln(),
             p.hysteresis_share,
+            -p.lag_share.max(MIN_LAG_SHARE).ln(),
         ],
     }
 }
@@ -105,6 +134,7 @@ fn from_log(start: Gains, n: usize, joint: usize, x: &[f64], max_bandwidth: f64)
             damping: x[1].exp().min(10.0),
             integral: x[2].exp().min(10.0),
             hysteresis_share: x[3].clamp(0.0, 1.0),
+            lag_share: (-x[4]).exp().clamp(MIN_LAG_SHARE, 1.0),
         }),
     }
 }
@@ -122,20 +152,26 @@ pub struct Tuned {
     pub evaluations: usize,
 }
 
-/// Tunes one controller from `start` (its kind is `start`'s) with `budget` cost evaluations;
-/// the baseline joint by joint, `budget` for each joint's search. The costs reported are
-/// those of the whole training set.
+/// Tunes one controller from `start` (its kind is `start`'s) with `budget` cost evaluations
+/// on `plants` (at least one; the first's valve timing sets the bandwidth cap); the baseline
+/// joint by joint, `budget` for each joint's search. The costs reported are those of the whole
+/// training set.
 pub fn tune(
-    cfg: &ArmConfig,
+    plants: &[ArmConfig],
     start: Gains,
     training: &Suite,
     opts: &RunOptions,
     budget: usize,
 ) -> Result<Tuned, ExperimentError> {
     let kind = start.kind();
+    let Some(cfg) = plants.first() else {
+        return Err(ExperimentError::Sim(pneumarm::sim::SimError::BadInput(
+            "no plant to tune on".into(),
+        )));
+    };
     let cap = max_bandwidth(cfg, opts);
     let n = cfg.n();
-    let start_cost = cost(cfg, kind, start, training, opts)?;
+    let start_cost = cost(plants, kind, start, training, opts)?;
     let mut evals = 1usize;
     // Each search: (the joint whose gains it moves, the steps it is scored on).
     let searches: Vec<(usize, Suite)> = match start {
@@ -158,14 +194,14 @@ pub fn tune(
         let from = best_gains;
         let mut f = |x: &[f64]| -> Result<f64, ExperimentError> {
             evals += 1;
-            let c = cost(cfg, kind, from_log(from, n, *joint, x, cap), steps, opts)?;
+            let c = cost(plants, kind, from_log(from, n, *joint, x, cap), steps, opts)?;
             Ok(if c.is_finite() { c } else { f64::MAX })
         };
         let x0 = to_log(from, *joint);
         let (best, _, _) = nelder_mead(&mut f, &x0, 0.7, budget)?;
         best_gains = from_log(from, n, *joint, &best, cap);
     }
-    let best_cost = cost(cfg, kind, best_gains, training, opts)?;
+    let best_cost = cost(plants, kind, best_gains, training, opts)?;
     evals += 1;
     Ok(Tuned {
         gains: best_gains,
@@ -270,6 +306,48 @@ mod tests {
         assert!((fast - 0.6).abs() < 0.02, "fast {fast}");
         assert!(slow > 4.5 * fast && slow < 5.5 * fast, "slow {slow}");
         assert!((fast / 0.0275 - MAX_OMEGA_RAD_S).abs() < 1.0);
+    }
+
+    #[test]
+    fn the_cost_over_two_plants_is_the_sum_of_their_costs() {
+        let cfg = ArmConfig::builtin().unwrap();
+        let mut other = cfg.clone();
+        other.sim.truth = other.sim.truth.nominal_structure();
+        let suite = Suite::from_json(
+            r#"{"steps": [{"joint": 1, "from_deg": 0, "to_deg": 6, "pose_deg": [0, 0, 0, 0, 0, 0], "hold_s": 0.6}]}"#,
+            cfg.n(),
+        )
+        .unwrap();
+        let opts = RunOptions {
+            valves: pneumarm::config::sim::ValvePreset::Fast,
+            features: Default::default(),
+            seed: 3,
+            record: false,
+            plant: None,
+        };
+        let kind = ControllerKind::Proposed;
+        let gains = Gains::configured(&cfg, kind, &opts);
+        let one =
+            |c: &ArmConfig| cost(std::slice::from_ref(c), kind, gains, &suite, &opts).unwrap();
+        let (a, b) = (one(&cfg), one(&other));
+        let both = cost(&[cfg, other], kind, gains, &suite, &opts).unwrap();
+        assert!(a > 0.0 && b > 0.0 && a != b, "{a} {b}");
+        assert!((both - (a + b)).abs() < 1e-12, "{both} vs {a} + {b}");
+    }
+
+    #[test]
+    fn tuning_on_no_plant_is_an_error() {
+        let cfg = ArmConfig::builtin().unwrap();
+        let opts = RunOptions {
+            valves: pneumarm::config::sim::ValvePreset::Fast,
+            features: Default::default(),
+            seed: 0,
+            record: false,
+            plant: None,
+        };
+        let start = Gains::configured(&cfg, ControllerKind::Proposed, &opts);
+        let suite = Suite { steps: Vec::new() };
+        assert!(tune(&[], start, &suite, &opts, 10).is_err());
     }
 
     #[test]

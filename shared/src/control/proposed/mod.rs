@@ -88,6 +88,10 @@ pub struct ProposedController {
     model: NominalModel,
     gains: ProposedGains,
     features: Features,
+    /// The valves' measured timing with the loop's own latency.
+    measured: ValveTiming,
+    /// The timing the predictor and the hysteresis copy assume: `measured` with its lags at
+    /// the gains' lag share.
     timing: ValveTiming,
     /// Slopes, net stiffness of the unloaded arm at q = 0, and its mass matrix (schedule off).
     fixed: arrayvec::ArrayVec<([f64; 2], f64), { crate::MAX_JOINTS }>,
@@ -132,11 +136,13 @@ impl ProposedController {
             .collect();
         let fixed_mass = model.mass_matrix(&zeros);
         let k0: JointVec = fixed.iter().map(|f| f.1).collect();
+        let timing = design_timing(valves, &cfg.proposed);
         let t = valves.mean_delay_s() + valves.mean_lag_s();
         Self {
             gains: cfg.proposed,
             features: Features::default(),
-            timing: valves,
+            measured: valves,
+            timing,
             design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, &[], None, t),
             fixed,
             fixed_mass,
@@ -213,6 +219,7 @@ impl ProposedController {
             self.hyst_inv.clear();
         }
         self.gains = gains;
+        self.timing = design_timing(self.measured, &gains);
         self.cached_ref.clear();
     }
 
@@ -281,7 +288,9 @@ impl ProposedController {
         } else {
             self.fixed_mass
         };
-        let t = self.timing.mean_delay_s() + self.timing.mean_lag_s();
+        // The bandwidth gain is in units of the measured delay and lag, whatever share of the
+        // lag the predictor assumes.
+        let t = self.measured.mean_delay_s() + self.measured.mean_lag_s();
         let jac = if self.features.schedule {
             self.model.gravity_jacobian(q_ref)
         } else {
@@ -520,6 +529,15 @@ pub fn loop_latency_s(rate_hz: f64, periods: f64) -> f64 {
         periods / rate_hz
     } else {
         0.0
+    }
+}
+
+/// The valve timing the predictor assumes: `measured` with its lags at `gains.lag_share`.
+fn design_timing(measured: ValveTiming, gains: &ProposedGains) -> ValveTiming {
+    ValveTiming {
+        inflate_lag_s: measured.inflate_lag_s * gains.lag_share,
+        deflate_lag_s: measured.deflate_lag_s * gains.lag_share,
+        ..measured
     }
 }
 

@@ -1,9 +1,12 @@
 //! The codec against `assets/arm.dbc`, the single source of truth: every message the DBC defines
 //! is one the codec knows (same id, same length) and vice versa, and every signal decoded the
-//! DBC way (start bit, size, sign, factor, offset, read by `can-dbc`) equals the codec's field.
+//! DBC way (start bit, size, sign, factor, offset, read by `can-dbc`) equals the codec's field;
+//! and the simulated arm's sensors step as the DBC's feedback signals do.
 #![allow(clippy::expect_used, clippy::unwrap_used)] // a test crate: panics are the failures
 
 use can_dbc::{ByteOrder, Dbc, MessageId, Signal, ValueType};
+use pneumarm::config::ArmConfig;
+use pneumarm::sim::sensors::quantise;
 use pneumarm_server::can::ARM_DBC;
 use pneumarm_server::can::codec::{
     DecodeError, Emergency, Feedback, Message, NmtCommand, NmtState, Setpoint, ValveMode,
@@ -250,5 +253,44 @@ fn the_codec_knows_exactly_the_dbc_ids_and_lengths() {
             assert_eq!(used & mask, 0, "{} {} overlaps", m.name, s.name);
             used |= mask;
         }
+    }
+}
+
+/// Every angle and pressure the simulated sensors report (`[sim]` of `assets/arm.toml`) crosses
+/// the bus unchanged: their steps are the wire's 0.01° and 0.1 kPa. An encoder step a hair off
+/// 0.01° (0.0001745 rad is 190 ppm short of it) has the master read every angle scaled by that
+/// much, a whole step off beyond 26°, and the loop holds the scaled angle: a static tool error
+/// on the CAN path only, 0.06-0.07 mm of the hold's mean at the outstretched goals of
+/// `tests/data/hold_goals.csv` (server/tests/hold.rs).
+#[test]
+fn the_simulated_sensors_step_as_the_wire_does() {
+    let sim = ArmConfig::builtin().unwrap().sim;
+    let mut rng = Rng(0x2545_F491_4F6C_DD1D);
+    for _ in 0..2000 {
+        let angle_rad = quantise((rng.unit() - 0.5) * 2.0, sim.angle_resolution_rad);
+        let pressure_pa = quantise(rng.unit() * 700e3, sim.pressure_resolution_pa);
+        let fb = Feedback {
+            pressure_pa: [pressure_pa, 0.0],
+            angle_rad,
+            valve: ValveMode::Track,
+            sensor_fault: false,
+            master_timeout: false,
+            counter: 0,
+        };
+        let Message::Feedback { fb: back, .. } =
+            Message::decode(&Message::Feedback { node: 1, fb }.encode(600e3)).unwrap()
+        else {
+            panic!("not feedback")
+        };
+        assert!(
+            (back.angle_rad - angle_rad).abs() < 1e-12,
+            "the simulated encoder reads {angle_rad} rad, the master {} rad",
+            back.angle_rad
+        );
+        assert!(
+            (back.pressure_pa[0] - pressure_pa).abs() < 1e-6,
+            "the simulated sensor reads {pressure_pa} Pa, the master {} Pa",
+            back.pressure_pa[0]
+        );
     }
 }

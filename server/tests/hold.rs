@@ -6,10 +6,11 @@
 //! in the loop's thread at the configured rate, and behind the emulated CANopen nodes at the bus
 //! rate (feedback taken in the synchronous window, set-points applied at the next SYNC).
 //! Each run prints a `# figure:` line per goal and whether it meets the targets (mean <= 0.5 mm
-//! and max <= 2 mm at every goal, `goal_reached` at every goal). On the default truth plant every
-//! target is met in-process; over CAN the max is not, at the two goals where the arm leans one way
-//! all along (docs/results.md, "The hold on the truth plant"): the test guards the measured
-//! figures against regression, at a margin above them (the run is deterministic).
+//! and max <= 2 mm at every goal, `goal_reached` at every goal). In-process every target is met
+//! and asserted; over CAN the max is not, at the two goals where the arm leans one way all along
+//! (docs/results.md, "The hold on the truth plant": the loop's 7.5 ms of bus latency lowers the
+//! proposed controller's bandwidth), and the test guards the measured figures against
+//! regression, at a margin above them (the run is deterministic).
 #![allow(clippy::expect_used, clippy::unwrap_used)] // a test crate: panics are the failures
 
 use std::sync::mpsc::sync_channel;
@@ -46,11 +47,12 @@ const MOVE_TIMEOUT_S: f64 = 20.0;
 /// Targets, m.
 const TARGET_MEAN_M: f64 = 0.5e-3;
 const TARGET_MAX_M: f64 = 2.0e-3;
-/// Regression bounds per path (in-process, over CAN): the worst goal's mean and max true tool
-/// error, m, about 20 % above the figures measured on the default truth plant (worst mean
-/// 0.093 / 0.268 mm, worst max 1.91 / 3.55 mm).
-const BOUND_MEAN_M: [f64; 2] = [0.12e-3, 0.33e-3];
-const BOUND_MAX_M: [f64; 2] = [2.3e-3, 4.3e-3];
+/// Bounds per path (in-process, over CAN) on the worst goal's mean and max true tool error, m:
+/// the regression bounds about 20 % above the figures measured on the default truth plant (worst
+/// mean 0.102 / 0.219 mm, worst max 1.95 / 3.63 mm), except the in-process max, which meets its
+/// target and is held to it.
+const BOUND_MEAN_M: [f64; 2] = [0.13e-3, 0.27e-3];
+const BOUND_MAX_M: [f64; 2] = [TARGET_MAX_M, 4.3e-3];
 
 type Truth = Arc<Mutex<JointVec>>;
 
@@ -374,13 +376,16 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
                     );
                     worst_mean = worst_mean.max(h.mean_m);
                     worst_max = worst_max.max(h.max_m);
+                    if !h.reached {
+                        misses.push(format!("{name}: no goal_reached at {g:?}"));
+                    }
                 }
                 Err(e) => misses.push(format!("{name}: {e}")),
             }
         }
         if worst_mean > BOUND_MEAN_M[p] || worst_max > BOUND_MAX_M[p] {
             misses.push(format!(
-                "{name}: worst mean {:.3} mm (bound {:.1}), worst max {:.3} mm (bound {:.1})",
+                "{name}: worst mean {:.3} mm (bound {:.2}), worst max {:.3} mm (bound {:.2})",
                 1e3 * worst_mean,
                 1e3 * BOUND_MEAN_M[p],
                 1e3 * worst_max,

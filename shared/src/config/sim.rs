@@ -154,7 +154,7 @@ impl Default for SimConfig {
             viscous_nm_s_rad: 0.05,
             coulomb_nm: 0.005,
             muscle_damping_n_s_m: 300.0,
-            angle_resolution_rad: 1.745e-4,
+            angle_resolution_rad: 0.01f64.to_radians(),
             angle_noise_rad: 5e-5,
             pressure_resolution_pa: 100.0,
             pressure_noise_pa: 300.0,

@@ -18,10 +18,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use pneumarm::JointVec;
-use pneumarm::config::SafeState;
 use pneumarm::config::{ArmConfig, IN_PROCESS_LATENCY_PERIODS};
 use pneumarm::nominal::NominalModel;
-use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::{EventKind, Mode};
 use pneumarm_server::can::canopen::node::NodeConfig;
 use pneumarm_server::can::frame::CanFrame;
@@ -30,7 +28,7 @@ use pneumarm_server::can::transport::{CanTransport, MemoryTransport};
 use pneumarm_server::plant::can::{CanPlant, CanSpec};
 use pneumarm_server::plant::sim::SimPlant;
 use pneumarm_server::plant::spec::CAN_LATENCY_PERIODS;
-use pneumarm_server::plant::{Plant, PlantError};
+use pneumarm_server::plant::{Observed, Plant};
 use pneumarm_server::runtime::clock::{Clock, FakeClock};
 use pneumarm_server::runtime::planner::Planner;
 use pneumarm_server::runtime::{CommandKind, Runtime, RuntimeParts};
@@ -57,50 +55,18 @@ const BOUND_MAX_M: [f64; 2] = [TARGET_MAX_M, 4.3e-3];
 type Truth = Arc<Mutex<JointVec>>;
 
 /// The simulated arm, publishing its true angles after every step.
-struct Watched {
-    sim: SimPlant,
-    truth: Truth,
-}
-
-impl Watched {
-    fn new(cfg: &ArmConfig) -> (Self, Truth) {
-        let sim = SimPlant::new(cfg, 1).unwrap();
-        let truth: Truth = Arc::new(Mutex::new(
-            sim.simulator().true_angles_rad().iter().copied().collect(),
-        ));
-        (
-            Self {
-                sim,
-                truth: truth.clone(),
-            },
-            truth,
-        )
-    }
-}
-
-impl Plant for Watched {
-    fn joints(&self) -> usize {
-        self.sim.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.sim.advance(dt_s)?;
-        let mut t = self.truth.lock().unwrap();
+fn watched(cfg: &ArmConfig) -> (impl Plant + 'static, Truth) {
+    let sim = SimPlant::new(cfg, 1).unwrap();
+    let truth: Truth = Arc::new(Mutex::new(
+        sim.simulator().true_angles_rad().iter().copied().collect(),
+    ));
+    let published = truth.clone();
+    let arm = Observed::new(sim, move |sim: &mut SimPlant, _took| {
+        let mut t = published.lock().unwrap();
         t.clear();
-        t.extend(self.sim.simulator().true_angles_rad().iter().copied());
-        Ok(())
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.sim.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.sim.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.sim.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        self.sim.health()
-    }
+        t.extend(sim.simulator().true_angles_rad().iter().copied());
+    });
+    (arm, truth)
 }
 
 /// The node side of the bus: six emulated nodes in front of the watched arm, on the fake clock.
@@ -132,33 +98,11 @@ impl Nodes {
 
 /// The CAN plant as the loop sees it: `advance` sends the SYNC, lets the nodes answer within one
 /// node step and takes their feedback in (the synchronous window of `serve --plant can-…`).
-struct OverCan {
-    plant: CanPlant,
-    nodes: Arc<Mutex<Nodes>>,
-}
-
-impl Plant for OverCan {
-    fn joints(&self) -> usize {
-        self.plant.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.plant.advance(dt_s)?;
-        self.nodes.lock().unwrap().tick();
-        self.plant.collect_feedback(Duration::ZERO);
-        Ok(())
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.plant.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.plant.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.plant.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        self.plant.health()
-    }
+fn over_the_bus(plant: CanPlant, nodes: Arc<Mutex<Nodes>>) -> impl Plant + 'static {
+    Observed::new(plant, move |plant: &mut CanPlant, _took| {
+        nodes.lock().unwrap().tick();
+        plant.collect_feedback(Duration::ZERO);
+    })
 }
 
 /// The hold at one goal.
@@ -282,7 +226,7 @@ fn goals() -> Vec<[f64; 2]> {
 fn in_process(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, String> {
     let mut cfg = cfg.clone();
     cfg.control.io_latency_periods = IN_PROCESS_LATENCY_PERIODS;
-    let (plant, truth) = Watched::new(&cfg);
+    let (plant, truth) = watched(&cfg);
     hold_at(&cfg, model, Box::new(plant), &truth, g, || {})
 }
 
@@ -299,7 +243,7 @@ fn over_can(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, 
         spec.master_config(&cfg),
     )
     .with_feedback_window(Duration::ZERO);
-    let (arm, truth) = Watched::new(&cfg);
+    let (arm, truth) = watched(&cfg);
     let set = NodeSet::new(Box::new(arm), |id| NodeConfig {
         safe_state: cfg.safety.safe_state,
         p_max_pa: cfg.muscle.p_max_pa,
@@ -315,7 +259,7 @@ fn over_can(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, 
     }));
     let period_ticks = (1e6 / spec.rate_hz) as u64 / NODE_STEP_US;
     let side = nodes.clone();
-    let mut rig = OverCan { plant, nodes };
+    let mut rig = over_the_bus(plant, nodes);
     // Boot-up: the bus cycles until every node's feedback is in (what `CanPlant::start` waits
     // for in real time).
     let dt = 1.0 / spec.rate_hz;

@@ -12,7 +12,7 @@ use pneumarm::config::{ArmConfig, SafeState};
 use pneumarm::nominal::NominalModel;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::{EventKind, Mode};
-use pneumarm_server::plant::{IdealPlant, Plant, PlantError};
+use pneumarm_server::plant::{IdealPlant, Observed, Plant, PlantError};
 use pneumarm_server::runtime::clock::{Clock, FakeClock};
 use pneumarm_server::runtime::planner::Planner;
 use pneumarm_server::runtime::{
@@ -359,50 +359,21 @@ fn a_full_command_queue_refuses_instead_of_blocking() {
     assert_eq!(last, Err(SendError::Busy));
 }
 
-/// A plant that makes every tenth cycle take 3 ms on a fake clock.
-struct SlowPlant {
-    inner: IdealPlant,
-    clock: FakeClock,
-    k: u32,
-}
-
-impl Plant for SlowPlant {
-    fn joints(&self) -> usize {
-        self.inner.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.k += 1;
-        self.clock
-            .advance(Duration::from_micros(if self.k.is_multiple_of(10) {
-                3000
-            } else {
-                100
-            }));
-        self.inner.advance(dt_s)
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.inner.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.inner.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.inner.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        PlantHealth::default()
-    }
+/// A plant that makes every tenth cycle take 3 ms on a fake clock (100 µs the others).
+fn slow_plant(clock: FakeClock) -> impl Plant + 'static {
+    let mut k = 0u32;
+    Observed::new(IdealPlant::new(6), move |_: &mut IdealPlant, _took| {
+        k += 1;
+        let us = if k.is_multiple_of(10) { 3000 } else { 100 };
+        clock.advance(Duration::from_micros(us));
+    })
 }
 
 #[test]
 fn the_thread_counts_overruns_without_catching_up() {
     let cfg = cfg();
     let clock = FakeClock::new();
-    let plant = SlowPlant {
-        inner: IdealPlant::new(6),
-        clock: clock.clone(),
-        k: 0,
-    };
+    let plant = slow_plant(clock.clone());
     let rt = Runtime::start(&cfg, Box::new(plant), Arc::new(clock.clone())).unwrap();
     let h = rt.handle();
     // Let it run a few simulated seconds (reading the state as the API does meanwhile).

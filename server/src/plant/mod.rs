@@ -2,8 +2,11 @@
 //! Backends: [`IdealPlant`] (a stand-in for tests), the simulator and, later, CAN.
 
 pub mod can;
+pub mod observed;
 pub mod sim;
 pub mod spec;
+
+pub use observed::Observed;
 
 use pneumarm::config::SafeState;
 use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};

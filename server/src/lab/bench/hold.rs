@@ -27,10 +27,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use pneumarm::config::{ArmConfig, SafeState};
+use pneumarm::config::ArmConfig;
 use pneumarm::kinematics::Chain;
 use pneumarm::nominal::NominalModel;
-use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::{EventKind, Mode};
 
 use super::machine::machine_load;
@@ -40,9 +39,10 @@ use crate::can::nodeset::{self, NodeSet, RunOptions};
 use crate::can::udp::UdpTransport;
 use crate::cli::error::CliError;
 use crate::cli::serve::{Loop, start_loop};
+use crate::plant::can::CanPlant;
 use crate::plant::sim::SimPlant;
 use crate::plant::spec::PlantSpec;
-use crate::plant::{Plant, PlantError};
+use crate::plant::{Observed, Plant};
 use crate::runtime::CommandKind;
 use crate::runtime::clock::MonotonicClock;
 
@@ -109,49 +109,21 @@ struct Window {
 
 type SharedWindow = Arc<Mutex<Window>>;
 
-/// The simulated arm, sampling its true tool error into the window every `every` steps.
-struct Watched {
-    sim: SimPlant,
-    window: SharedWindow,
-}
-
-impl Plant for Watched {
-    fn joints(&self) -> usize {
-        self.sim.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.sim.advance(dt_s)?;
-        if let Ok(mut w) = self.window.lock() {
+/// The simulated arm, sampling its true tool error into `window` every `every` steps.
+fn watched(sim: SimPlant, window: SharedWindow) -> impl Plant + 'static {
+    Observed::new(sim, move |sim: &mut SimPlant, _took| {
+        if let Ok(mut w) = window.lock() {
             w.steps += 1;
             if w.steps >= w.every {
                 w.steps = 0;
                 if w.on {
-                    let p = w.chain.forward(self.sim.simulator().true_angles_rad());
+                    let p = w.chain.forward(sim.simulator().true_angles_rad());
                     let e = (p.x - w.goal_m[0]).hypot(p.y - w.goal_m[1]);
                     w.errors_m.push(e);
                 }
             }
         }
-        Ok(())
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.sim.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.sim.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.sim.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        self.sim.health()
-    }
-    fn reset(&mut self) -> Result<(), PlantError> {
-        self.sim.reset()
-    }
-    fn set_payload_kg(&mut self, payload_kg: f64) {
-        self.sim.set_payload_kg(payload_kg);
-    }
+    })
 }
 
 /// What the master saw of the nodes' feedback, per goal.
@@ -170,47 +142,21 @@ struct LinkCounts {
 
 /// The master plant of `serve --plant can-udp:…`, counting how often the synchronous window
 /// closes without every node's feedback to its SYNC; the bus path is unchanged.
-struct LinkWatch {
-    plant: crate::plant::can::CanPlant,
+fn link_watch(
+    plant: CanPlant,
     window: SharedWindow,
     counts: Arc<Mutex<LinkCounts>>,
-}
-
-impl Plant for LinkWatch {
-    fn joints(&self) -> usize {
-        self.plant.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        let t0 = Instant::now();
-        let r = self.plant.advance(dt_s);
-        let took_us = t0.elapsed().as_secs_f64() * 1e6;
-        let on = self.window.lock().is_ok_and(|w| w.on);
-        if on && let Ok(mut c) = self.counts.lock() {
+) -> impl Plant + 'static {
+    Observed::new(plant, move |plant: &mut CanPlant, took: Duration| {
+        let took_us = took.as_secs_f64() * 1e6;
+        let on = window.lock().is_ok_and(|w| w.on);
+        if on && let Ok(mut c) = counts.lock() {
             c.cycles += 1;
-            c.stale += u64::from(!self.plant.master().feedback_fresh());
+            c.stale += u64::from(!plant.master().feedback_fresh());
             c.advance_max_us = c.advance_max_us.max(took_us);
             c.advance_us.push(took_us);
         }
-        r
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.plant.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.plant.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.plant.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        self.plant.health()
-    }
-    fn start_up(&mut self) -> Result<(), PlantError> {
-        self.plant.start_up()
-    }
-    fn reset(&mut self) -> Result<(), PlantError> {
-        self.plant.reset()
-    }
+    })
 }
 
 /// The emulated nodes on a thread of their own, over the UDP tunnel, until dropped.
@@ -221,7 +167,12 @@ struct Nodes {
 
 impl Nodes {
     /// Binds `local`, talks to `remote`, and runs the six nodes in front of `arm`.
-    fn start(cfg: &ArmConfig, arm: Watched, local: u16, remote: u16) -> anyhow::Result<Self> {
+    fn start(
+        cfg: &ArmConfig,
+        arm: impl Plant + 'static,
+        local: u16,
+        remote: u16,
+    ) -> anyhow::Result<Self> {
         let mut transport = UdpTransport::loopback(local, remote).context("the nodes' UDP end")?;
         let (safe_state, p_max_pa) = (cfg.safety.safe_state, cfg.muscle.p_max_pa);
         let mut set = NodeSet::new(Box::new(arm), |id| NodeConfig {
@@ -324,10 +275,10 @@ fn hold_at(
         steps: 0,
         errors_m: Vec::new(),
     }));
-    let arm = Watched {
-        sim: SimPlant::new(cfg, seed).map_err(|e| CliError::Failed(e.into()))?,
-        window: window.clone(),
-    };
+    let arm = watched(
+        SimPlant::new(cfg, seed).map_err(|e| CliError::Failed(e.into()))?,
+        window.clone(),
+    );
     let mut cfg = cfg.clone();
     // In-process the loop steps the arm; over CAN the nodes do, and the loop opens the master.
     let (spec, mut in_loop, nodes) = if path == HoldPath::CanUdp {
@@ -355,11 +306,11 @@ fn hold_at(
     let Loop { rt, planner, start } =
         start_loop(&cfg, &spec, model, None, || match (in_loop.take(), &spec) {
             (Some(arm), _) => Ok(Box::new(arm) as Box<dyn Plant>),
-            (None, PlantSpec::Can(can)) => Ok(Box::new(LinkWatch {
-                plant: can.open(&cfg)?.0,
-                window: window.clone(),
-                counts: counts.clone(),
-            })),
+            (None, PlantSpec::Can(can)) => Ok(Box::new(link_watch(
+                can.open(&cfg)?.0,
+                window.clone(),
+                counts.clone(),
+            ))),
             (None, other) => other.open(&cfg, seed),
         })?;
     let handle = rt.handle();

@@ -1,5 +1,6 @@
 //! The hardware boundary: [`Plant`] reads sensors, writes valve set-points and reports health.
-//! Backends: [`IdealPlant`] (a stand-in for tests), the simulator and, later, CAN.
+//! Backends: [`IdealPlant`] (a stand-in for tests), the simulator and CAN; [`Observed`] wraps any
+//! of them with a hook after each step (benches and tests watching what the loop cannot see).
 
 pub mod can;
 pub mod observed;

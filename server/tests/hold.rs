@@ -2,9 +2,11 @@
 //! control loop (`ControlLoop::cycle`, planner, supervisor, the proposed controller) moves the
 //! simulated arm (the default truth plant) to each goal of `tests/data/hold_goals.csv`, and from
 //! 1 s after `goal_reached` for 15 s the true tool position (forward kinematics of the plant's
-//! true angles, not of the measured ones) is sampled every cycle. Twice: with the arm stepped
-//! in the loop's thread at the configured rate, and behind the emulated CANopen nodes at the bus
-//! rate (feedback taken in the synchronous window, set-points applied at the next SYNC).
+//! true angles, not of the measured ones) is sampled every cycle. Three times: with the arm
+//! stepped in the loop's thread at the configured rate; behind the emulated CANopen nodes at the
+//! bus rate (feedback taken in the synchronous window, set-points applied at the next SYNC); and
+//! in-process with the loop told the bus's rate and latency, which the CAN path must match goal
+//! by goal (the bus adds nothing the loop is not told about).
 //! Each run prints a `# figure:` line per goal and whether it meets the targets (mean <= 0.5 mm
 //! and max <= 2 mm at every goal, `goal_reached` at every goal). In-process every target is met
 //! and asserted; over CAN the max is not, at the two goals where the arm leans one way all along
@@ -51,6 +53,13 @@ const TARGET_MAX_M: f64 = 2.0e-3;
 /// target and is held to it.
 const BOUND_MEAN_M: [f64; 2] = [0.13e-3, 0.27e-3];
 const BOUND_MAX_M: [f64; 2] = [TARGET_MAX_M, 4.3e-3];
+
+/// How far apart, per goal, the CAN path's mean and max true tool error may be from those of the
+/// loop in-process at the bus's rate and latency, m: what the bus itself adds (its frames'
+/// rounding, the nodes' timing, the real latency against the declared one; measured 0.011 mm
+/// and 0.11 mm at most). An encoder step 190 ppm off the wire's made the means 0.07 mm apart.
+const BUS_MEAN_M: f64 = 0.03e-3;
+const BUS_MAX_M: f64 = 0.25e-3;
 
 type Truth = Arc<Mutex<JointVec>>;
 
@@ -230,8 +239,27 @@ fn in_process(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold
     hold_at(&cfg, model, Box::new(plant), &truth, g, || {})
 }
 
+/// The bus the CAN path runs on (its rate is the loop's).
+fn bus() -> CanSpec {
+    CanSpec::parse("can-udp:1:2").unwrap().unwrap()
+}
+
+/// In-process, with the loop told exactly what it is told over CAN (the bus's rate and
+/// latency): the same controller design and predictor, without the bus.
+fn in_process_as_on_the_bus(
+    cfg: &ArmConfig,
+    model: &NominalModel,
+    g: [f64; 2],
+) -> Result<Hold, String> {
+    let mut cfg = cfg.clone();
+    cfg.control.rate_hz = bus().rate_hz;
+    cfg.control.io_latency_periods = CAN_LATENCY_PERIODS;
+    let (plant, truth) = watched(&cfg);
+    hold_at(&cfg, model, Box::new(plant), &truth, g, || {})
+}
+
 fn over_can(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, String> {
-    let spec = CanSpec::parse("can-udp:1:2").unwrap().unwrap();
+    let spec = bus();
     let mut cfg = cfg.clone();
     cfg.control.rate_hz = spec.rate_hz;
     cfg.control.io_latency_periods = CAN_LATENCY_PERIODS;
@@ -287,8 +315,12 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
     let model = NominalModel::from_config(&cfg).unwrap();
     let goals = goals();
     type Run = fn(&ArmConfig, &NominalModel, [f64; 2]) -> Result<Hold, String>;
-    let runs: [(&str, Run); 2] = [("in-process", in_process), ("over CAN", over_can)];
-    // One thread per path (two cores).
+    let runs: [(&str, Run); 3] = [
+        ("in-process", in_process),
+        ("over CAN", over_can),
+        ("in-process as on the bus", in_process_as_on_the_bus),
+    ];
+    // One thread per path.
     let results: Vec<(&str, Vec<Result<Hold, String>>)> = std::thread::scope(|s| {
         let handles: Vec<_> = runs
             .iter()
@@ -301,7 +333,7 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
     });
     let mut misses = Vec::new();
     let mut target_misses = 0;
-    for (p, (name, holds)) in results.iter().enumerate() {
+    for (p, (name, holds)) in results.iter().enumerate().take(BOUND_MAX_M.len()) {
         let (mut worst_mean, mut worst_max) = (0.0f64, 0.0f64);
         for (g, h) in goals.iter().zip(holds) {
             match h {
@@ -343,5 +375,38 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
         1e3 * TARGET_MAX_M,
         2 * goals.len()
     );
+    // The bus adds nothing the loop is not told about: over CAN the hold is the in-process one
+    // at the bus's rate and latency, goal by goal.
+    for (g, (can, twin)) in goals.iter().zip(results[1].1.iter().zip(&results[2].1)) {
+        let (Ok(can), Ok(twin)) = (can, twin) else {
+            misses.push(format!(
+                "in-process as on the bus at {g:?}: {twin:?}",
+                twin = twin.as_ref().err()
+            ));
+            continue;
+        };
+        eprintln!(
+            "# figure: hold in-process as on the bus at ({:.4}, {:.4}) m: true tool mean {:.3} mm, max {:.3} mm (over CAN {:+.3} / {:+.3} mm)",
+            g[0],
+            g[1],
+            1e3 * twin.mean_m,
+            1e3 * twin.max_m,
+            1e3 * (can.mean_m - twin.mean_m),
+            1e3 * (can.max_m - twin.max_m)
+        );
+        if (can.mean_m - twin.mean_m).abs() > BUS_MEAN_M
+            || (can.max_m - twin.max_m).abs() > BUS_MAX_M
+        {
+            misses.push(format!(
+                "over CAN at {g:?}: mean {:.3} / max {:.3} mm against {:.3} / {:.3} mm in-process at the bus's rate and latency (allowed {:.2} / {:.2} mm apart)",
+                1e3 * can.mean_m,
+                1e3 * can.max_m,
+                1e3 * twin.mean_m,
+                1e3 * twin.max_m,
+                1e3 * BUS_MEAN_M,
+                1e3 * BUS_MAX_M
+            ));
+        }
+    }
     assert!(misses.is_empty(), "the hold regressed: {misses:#?}");
 }

@@ -2,14 +2,17 @@
 //! control loop (`ControlLoop::cycle`, planner, supervisor, the proposed controller) moves the
 //! simulated arm (the default truth plant) to each goal of `tests/data/hold_goals.csv`, and from
 //! 1 s after `goal_reached` for 15 s the true tool position (forward kinematics of the plant's
-//! true angles, not of the measured ones) is sampled every cycle. Twice: with the arm stepped
-//! in the loop's thread at the configured rate, and behind the emulated CANopen nodes at the bus
-//! rate (feedback taken in the synchronous window, set-points applied at the next SYNC).
+//! true angles, not of the measured ones) is sampled every cycle. Three times: with the arm
+//! stepped in the loop's thread at the configured rate; behind the emulated CANopen nodes at the
+//! bus rate (feedback taken in the synchronous window, set-points applied at the next SYNC); and
+//! in-process with the loop told the bus's rate and latency, which the CAN path must match goal
+//! by goal (the bus adds nothing the loop is not told about).
 //! Each run prints a `# figure:` line per goal and whether it meets the targets (mean <= 0.5 mm
-//! and max <= 2 mm at every goal, `goal_reached` at every goal). On the default truth plant every
-//! target is met in-process; over CAN the max is not, at the two goals where the arm leans one way
-//! all along (docs/results.md, "The hold on the truth plant"): the test guards the measured
-//! figures against regression, at a margin above them (the run is deterministic).
+//! and max <= 2 mm at every goal, `goal_reached` at every goal). In-process every target is met
+//! and asserted; over CAN the max is not, at the two goals where the arm leans one way all along
+//! (docs/results.md, "The hold on the truth plant": the loop's 7.5 ms of bus latency lowers the
+//! proposed controller's bandwidth), and the test guards the measured figures against
+//! regression, at a margin above them (the run is deterministic).
 #![allow(clippy::expect_used, clippy::unwrap_used)] // a test crate: panics are the failures
 
 use std::sync::mpsc::sync_channel;
@@ -17,10 +20,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use pneumarm::JointVec;
-use pneumarm::config::SafeState;
 use pneumarm::config::{ArmConfig, IN_PROCESS_LATENCY_PERIODS};
 use pneumarm::nominal::NominalModel;
-use pneumarm::plant::{Measurement, PlantHealth, PressureCommand};
 use pneumarm::protocol::{EventKind, Mode};
 use pneumarm_server::can::canopen::node::NodeConfig;
 use pneumarm_server::can::frame::CanFrame;
@@ -29,7 +30,7 @@ use pneumarm_server::can::transport::{CanTransport, MemoryTransport};
 use pneumarm_server::plant::can::{CanPlant, CanSpec};
 use pneumarm_server::plant::sim::SimPlant;
 use pneumarm_server::plant::spec::CAN_LATENCY_PERIODS;
-use pneumarm_server::plant::{Plant, PlantError};
+use pneumarm_server::plant::{Observed, Plant};
 use pneumarm_server::runtime::clock::{Clock, FakeClock};
 use pneumarm_server::runtime::planner::Planner;
 use pneumarm_server::runtime::{CommandKind, Runtime, RuntimeParts};
@@ -46,59 +47,35 @@ const MOVE_TIMEOUT_S: f64 = 20.0;
 /// Targets, m.
 const TARGET_MEAN_M: f64 = 0.5e-3;
 const TARGET_MAX_M: f64 = 2.0e-3;
-/// Regression bounds per path (in-process, over CAN): the worst goal's mean and max true tool
-/// error, m, about 20 % above the figures measured on the default truth plant (worst mean
-/// 0.093 / 0.268 mm, worst max 1.91 / 3.55 mm).
-const BOUND_MEAN_M: [f64; 2] = [0.12e-3, 0.33e-3];
-const BOUND_MAX_M: [f64; 2] = [2.3e-3, 4.3e-3];
+/// Bounds per path (in-process, over CAN) on the worst goal's mean and max true tool error, m:
+/// the regression bounds about 20 % above the figures measured on the default truth plant (worst
+/// mean 0.102 / 0.219 mm, worst max 1.95 / 3.63 mm), except the in-process max, which meets its
+/// target and is held to it.
+const BOUND_MEAN_M: [f64; 2] = [0.13e-3, 0.27e-3];
+const BOUND_MAX_M: [f64; 2] = [TARGET_MAX_M, 4.3e-3];
+
+/// How far apart, per goal, the CAN path's mean and max true tool error may be from those of the
+/// loop in-process at the bus's rate and latency, m: what the bus itself adds (its frames'
+/// rounding, the nodes' timing, the real latency against the declared one; measured 0.011 mm
+/// and 0.11 mm at most). An encoder step 190 ppm off the wire's made the means 0.07 mm apart.
+const BUS_MEAN_M: f64 = 0.03e-3;
+const BUS_MAX_M: f64 = 0.25e-3;
 
 type Truth = Arc<Mutex<JointVec>>;
 
 /// The simulated arm, publishing its true angles after every step.
-struct Watched {
-    sim: SimPlant,
-    truth: Truth,
-}
-
-impl Watched {
-    fn new(cfg: &ArmConfig) -> (Self, Truth) {
-        let sim = SimPlant::new(cfg, 1).unwrap();
-        let truth: Truth = Arc::new(Mutex::new(
-            sim.simulator().true_angles_rad().iter().copied().collect(),
-        ));
-        (
-            Self {
-                sim,
-                truth: truth.clone(),
-            },
-            truth,
-        )
-    }
-}
-
-impl Plant for Watched {
-    fn joints(&self) -> usize {
-        self.sim.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.sim.advance(dt_s)?;
-        let mut t = self.truth.lock().unwrap();
+fn watched(cfg: &ArmConfig) -> (impl Plant + 'static, Truth) {
+    let sim = SimPlant::new(cfg, 1).unwrap();
+    let truth: Truth = Arc::new(Mutex::new(
+        sim.simulator().true_angles_rad().iter().copied().collect(),
+    ));
+    let published = truth.clone();
+    let arm = Observed::new(sim, move |sim: &mut SimPlant, _took| {
+        let mut t = published.lock().unwrap();
         t.clear();
-        t.extend(self.sim.simulator().true_angles_rad().iter().copied());
-        Ok(())
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.sim.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.sim.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.sim.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        self.sim.health()
-    }
+        t.extend(sim.simulator().true_angles_rad().iter().copied());
+    });
+    (arm, truth)
 }
 
 /// The node side of the bus: six emulated nodes in front of the watched arm, on the fake clock.
@@ -130,33 +107,11 @@ impl Nodes {
 
 /// The CAN plant as the loop sees it: `advance` sends the SYNC, lets the nodes answer within one
 /// node step and takes their feedback in (the synchronous window of `serve --plant can-…`).
-struct OverCan {
-    plant: CanPlant,
-    nodes: Arc<Mutex<Nodes>>,
-}
-
-impl Plant for OverCan {
-    fn joints(&self) -> usize {
-        self.plant.joints()
-    }
-    fn advance(&mut self, dt_s: f64) -> Result<(), PlantError> {
-        self.plant.advance(dt_s)?;
-        self.nodes.lock().unwrap().tick();
-        self.plant.collect_feedback(Duration::ZERO);
-        Ok(())
-    }
-    fn read(&mut self) -> Result<Measurement, PlantError> {
-        self.plant.read()
-    }
-    fn write(&mut self, cmd: &PressureCommand) -> Result<(), PlantError> {
-        self.plant.write(cmd)
-    }
-    fn safe_state(&mut self, state: SafeState) -> Result<(), PlantError> {
-        self.plant.safe_state(state)
-    }
-    fn health(&self) -> PlantHealth {
-        self.plant.health()
-    }
+fn over_the_bus(plant: CanPlant, nodes: Arc<Mutex<Nodes>>) -> impl Plant + 'static {
+    Observed::new(plant, move |plant: &mut CanPlant, _took| {
+        nodes.lock().unwrap().tick();
+        plant.collect_feedback(Duration::ZERO);
+    })
 }
 
 /// The hold at one goal.
@@ -280,12 +235,31 @@ fn goals() -> Vec<[f64; 2]> {
 fn in_process(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, String> {
     let mut cfg = cfg.clone();
     cfg.control.io_latency_periods = IN_PROCESS_LATENCY_PERIODS;
-    let (plant, truth) = Watched::new(&cfg);
+    let (plant, truth) = watched(&cfg);
+    hold_at(&cfg, model, Box::new(plant), &truth, g, || {})
+}
+
+/// The bus the CAN path runs on (its rate is the loop's).
+fn bus() -> CanSpec {
+    CanSpec::parse("can-udp:1:2").unwrap().unwrap()
+}
+
+/// In-process, with the loop told exactly what it is told over CAN (the bus's rate and
+/// latency): the same controller design and predictor, without the bus.
+fn in_process_as_on_the_bus(
+    cfg: &ArmConfig,
+    model: &NominalModel,
+    g: [f64; 2],
+) -> Result<Hold, String> {
+    let mut cfg = cfg.clone();
+    cfg.control.rate_hz = bus().rate_hz;
+    cfg.control.io_latency_periods = CAN_LATENCY_PERIODS;
+    let (plant, truth) = watched(&cfg);
     hold_at(&cfg, model, Box::new(plant), &truth, g, || {})
 }
 
 fn over_can(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, String> {
-    let spec = CanSpec::parse("can-udp:1:2").unwrap().unwrap();
+    let spec = bus();
     let mut cfg = cfg.clone();
     cfg.control.rate_hz = spec.rate_hz;
     cfg.control.io_latency_periods = CAN_LATENCY_PERIODS;
@@ -297,7 +271,7 @@ fn over_can(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, 
         spec.master_config(&cfg),
     )
     .with_feedback_window(Duration::ZERO);
-    let (arm, truth) = Watched::new(&cfg);
+    let (arm, truth) = watched(&cfg);
     let set = NodeSet::new(Box::new(arm), |id| NodeConfig {
         safe_state: cfg.safety.safe_state,
         p_max_pa: cfg.muscle.p_max_pa,
@@ -313,7 +287,7 @@ fn over_can(cfg: &ArmConfig, model: &NominalModel, g: [f64; 2]) -> Result<Hold, 
     }));
     let period_ticks = (1e6 / spec.rate_hz) as u64 / NODE_STEP_US;
     let side = nodes.clone();
-    let mut rig = OverCan { plant, nodes };
+    let mut rig = over_the_bus(plant, nodes);
     // Boot-up: the bus cycles until every node's feedback is in (what `CanPlant::start` waits
     // for in real time).
     let dt = 1.0 / spec.rate_hz;
@@ -341,8 +315,12 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
     let model = NominalModel::from_config(&cfg).unwrap();
     let goals = goals();
     type Run = fn(&ArmConfig, &NominalModel, [f64; 2]) -> Result<Hold, String>;
-    let runs: [(&str, Run); 2] = [("in-process", in_process), ("over CAN", over_can)];
-    // One thread per path (two cores).
+    let runs: [(&str, Run); 3] = [
+        ("in-process", in_process),
+        ("over CAN", over_can),
+        ("in-process as on the bus", in_process_as_on_the_bus),
+    ];
+    // One thread per path.
     let results: Vec<(&str, Vec<Result<Hold, String>>)> = std::thread::scope(|s| {
         let handles: Vec<_> = runs
             .iter()
@@ -355,7 +333,7 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
     });
     let mut misses = Vec::new();
     let mut target_misses = 0;
-    for (p, (name, holds)) in results.iter().enumerate() {
+    for (p, (name, holds)) in results.iter().enumerate().take(BOUND_MAX_M.len()) {
         let (mut worst_mean, mut worst_max) = (0.0f64, 0.0f64);
         for (g, h) in goals.iter().zip(holds) {
             match h {
@@ -374,13 +352,16 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
                     );
                     worst_mean = worst_mean.max(h.mean_m);
                     worst_max = worst_max.max(h.max_m);
+                    if !h.reached {
+                        misses.push(format!("{name}: no goal_reached at {g:?}"));
+                    }
                 }
                 Err(e) => misses.push(format!("{name}: {e}")),
             }
         }
         if worst_mean > BOUND_MEAN_M[p] || worst_max > BOUND_MAX_M[p] {
             misses.push(format!(
-                "{name}: worst mean {:.3} mm (bound {:.1}), worst max {:.3} mm (bound {:.1})",
+                "{name}: worst mean {:.3} mm (bound {:.2}), worst max {:.3} mm (bound {:.2})",
                 1e3 * worst_mean,
                 1e3 * BOUND_MEAN_M[p],
                 1e3 * worst_max,
@@ -394,5 +375,38 @@ fn the_arm_holds_every_goal_in_process_and_over_can() {
         1e3 * TARGET_MAX_M,
         2 * goals.len()
     );
+    // The bus adds nothing the loop is not told about: over CAN the hold is the in-process one
+    // at the bus's rate and latency, goal by goal.
+    for (g, (can, twin)) in goals.iter().zip(results[1].1.iter().zip(&results[2].1)) {
+        let (Ok(can), Ok(twin)) = (can, twin) else {
+            misses.push(format!(
+                "in-process as on the bus at {g:?}: {twin:?}",
+                twin = twin.as_ref().err()
+            ));
+            continue;
+        };
+        eprintln!(
+            "# figure: hold in-process as on the bus at ({:.4}, {:.4}) m: true tool mean {:.3} mm, max {:.3} mm (over CAN {:+.3} / {:+.3} mm)",
+            g[0],
+            g[1],
+            1e3 * twin.mean_m,
+            1e3 * twin.max_m,
+            1e3 * (can.mean_m - twin.mean_m),
+            1e3 * (can.max_m - twin.max_m)
+        );
+        if (can.mean_m - twin.mean_m).abs() > BUS_MEAN_M
+            || (can.max_m - twin.max_m).abs() > BUS_MAX_M
+        {
+            misses.push(format!(
+                "over CAN at {g:?}: mean {:.3} / max {:.3} mm against {:.3} / {:.3} mm in-process at the bus's rate and latency (allowed {:.2} / {:.2} mm apart)",
+                1e3 * can.mean_m,
+                1e3 * can.max_m,
+                1e3 * twin.mean_m,
+                1e3 * twin.max_m,
+                1e3 * BUS_MEAN_M,
+                1e3 * BUS_MAX_M
+            ));
+        }
+    }
     assert!(misses.is_empty(), "the hold regressed: {misses:#?}");
 }

@@ -14,8 +14,9 @@ const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
 // reaches every goal exactly and never falls, so a failure is a console or API fault) unless
 // PNEUMARM_E2E_PLANT names another. On `sim` (the simulated arm on the truth plant of
 // assets/arm.toml [sim.truth], what `pneumarm serve` runs) every test passes but the drag out of
-// the region, whose tool comes to rest 5.2 mm from the boundary against the test's 5 mm
-// (docs/results.md, "Console"). The payload-change test runs on `sim` whatever this says.
+// the region, whose tool comes to rest 4.8-5.2 mm from the boundary against the test's 5 mm (the
+// `proposed` controller holds joint 1 there 22-25 mrad short of its reference; docs/results.md,
+// "Console"). The payload-change test runs on `sim` whatever this says.
 const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));

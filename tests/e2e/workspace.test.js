@@ -214,7 +214,7 @@ describe("at the default payload", () => {
     const sampler = (async () => {
       while (sampling) {
         const st = (await api("GET", "/api/state")).json;
-        samples.push({ t: Date.now(), mode: st.mode, tool_m: st.tool_m });
+        samples.push({ t: Date.now(), mode: st.mode, tool_m: st.tool_m, goal_m: st.goal_m, q_ref_rad: st.q_ref_rad, q_rad: st.q_rad });
         await sleep(50);
       }
     })();
@@ -235,9 +235,15 @@ describe("at the default payload", () => {
         const recent = samples.slice(-10);
         const still = recent.length === 10 && Math.max(...recent.map((x) => dist(x.tool_m, recent[9].tool_m))) < 0.001;
         const tool = recent.length ? recent[recent.length - 1].tool_m : [0, 0];
-        return { ok: still && boundaryDist(w.polygons, tool) < 0.005, tool_m: tool, d: boundaryDist(w.polygons, tool) };
+        const last = recent.length ? recent[recent.length - 1] : {};
+        return { ok: still && boundaryDist(w.polygons, tool) < 0.005, tool_m: tool, d: boundaryDist(w.polygons, tool), goal_m: last.goal_m, q_ref_rad: last.q_ref_rad, q_rad: last.q_rad };
       }, 30000);
-      ends.push({ stop, t: Date.now(), tool_m: settled.tool_m, d: settled.d });
+      // Where the server aims (the clamped goal, the reference) against where the arm is: a tool
+      // short of the boundary is either a reference short of the goal or a joint short of it.
+      const last = samples[samples.length - 1];
+      const lag = last.q_rad.map((q, i) => q - last.q_ref_rad[i]);
+      const worst = lag.reduce((w, e, i) => (Math.abs(e) > Math.abs(lag[w]) ? i : w), 0);
+      ends.push({ stop, t: Date.now(), tool_m: settled.tool_m, d: settled.d, goal_m: last.goal_m, joint: worst + 1, lag_rad: lag[worst] });
     }
     const tUp = Date.now();
     await page.mouse.up();
@@ -249,7 +255,10 @@ describe("at the default payload", () => {
     assert.ok(first >= 0, "the server never went into teleop");
     const during = samples.slice(first).filter((x) => x.t < tUp - 100);
     const teleop = during.filter((x) => x.mode === "teleop").length;
-    for (const e of ends) console.log(`# figure: pointer at (${e.stop}) m outside the region: the tool settled ${(e.d * 1e3).toFixed(2)} mm from the boundary at (${e.tool_m.map((v) => v.toFixed(4))})`);
+    for (const e of ends) {
+      const toGoal = e.goal_m ? `${(dist(e.tool_m, e.goal_m) * 1e3).toFixed(2)} mm from the server's goal (${e.goal_m.map((v) => v.toFixed(4))})` : "no goal";
+      console.log(`# figure: pointer at (${e.stop}) m outside the region: the tool settled ${(e.d * 1e3).toFixed(2)} mm from the boundary at (${e.tool_m.map((v) => v.toFixed(4))}), ${toGoal}; largest joint error to the reference: joint ${e.joint} ${(e.lag_rad * 1e3).toFixed(1)} mrad`);
+    }
     console.log(`# figure: mode teleop in ${teleop} of ${during.length} samples from the first teleop one to the button going up`);
     assert.equal(teleop, during.length, `left teleop during the drag: ${JSON.stringify(during.map((x) => x.mode))}`);
     for (const e of ends) assert.ok(e.d < 0.005, `the tool is ${(e.d * 1e3).toFixed(1)} mm from the boundary`);

@@ -446,9 +446,12 @@ impl Controller for ProposedController {
             // would take many seconds to remove. It is removed at the holding rate.
             let holding =
                 self.ref_model.at_rest(i, &q_ref) && measured_rate[i].abs() < HOLD_STILL_RAD_S;
+            // A static error above the P cap (a pose near the limits, where the truth muscle
+            // needs more than the nominal headroom) is one too: the integrator takes it out
+            // while the arm holds still, up to the saturation of the output.
             let boost = if holding { HOLD_INTEGRAL_GAIN } else { 1.0 };
             let ki = self.design.ki_nm_per_rad_s[i] * boost;
-            if (in_linear || unwinds) && !(saturated && v.signum() == e_i.signum()) {
+            if (in_linear || unwinds || holding) && !(saturated && v.signum() == e_i.signum()) {
                 self.integral_nm[i] += ki * e_i * dt_s;
             }
             let pair = self.compensate(i, pair);

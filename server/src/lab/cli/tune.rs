@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use super::step_test::{Valves, Which, kinds, name};
 use crate::cli::error::CliError;
-use crate::lab::experiments::tune::{DEFAULT_BUDGET, tune};
+use crate::lab::experiments::tune::{DEFAULT_BUDGET, TrainingPlant, tune};
 use crate::lab::experiments::{Gains, RunOptions, Suite, TUNING_SUITE_JSON};
 use clap::{Args, ValueEnum};
 use pneumarm::config::ArmConfig;
@@ -24,7 +24,7 @@ pub enum Structure {
 }
 
 impl Structure {
-    /// The plants of this choice for `cfg`.
+    /// The arm configs of this choice for `cfg` (one per structure).
     fn plants(self, cfg: &ArmConfig) -> Vec<ArmConfig> {
         let nominal = || {
             let mut c = cfg.clone();
@@ -64,6 +64,14 @@ pub struct TuneArgs {
     /// tuned on the truth plant; docs/control.md says why not on both).
     #[arg(long, value_enum, default_value = "truth")]
     pub structure: Structure,
+    /// Train on N plants drawn from `[sim.uncertainty]` around each structure's plant instead
+    /// of on the plant itself (0: the plant itself).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub plants: usize,
+    /// Seed of the first drawn training plant (plant i uses S + i); keep the seeds apart from
+    /// those of the figures (`step-test --plant-seed`, 1000 by default).
+    #[arg(long, default_value_t = 2000, value_name = "S")]
+    pub plant_seed: u64,
 }
 
 /// Runs `pneumarm tune`.
@@ -92,7 +100,21 @@ pub fn run(args: &TuneArgs) -> Result<(), CliError> {
         pneumarm::config::sim::ValvePreset::Fast => "",
         pneumarm::config::sim::ValvePreset::Slow => "slow.",
     };
-    let plants = args.structure.plants(&cfg);
+    if args.plants > 100 {
+        return Err(CliError::usage(format!(
+            "--plants {}: must be in 0..=100",
+            args.plants
+        )));
+    }
+    let plants: Vec<TrainingPlant> = args
+        .structure
+        .plants(&cfg)
+        .into_iter()
+        .flat_map(|c| match args.plants {
+            0 => vec![TrainingPlant::configured(c)],
+            k => TrainingPlant::drawn(&c, k, args.plant_seed),
+        })
+        .collect();
     let mut order = kinds(args.controller);
     // Baseline first (the order does not change any result).
     order.reverse();

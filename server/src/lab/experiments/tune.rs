@@ -15,7 +15,37 @@ use pneumarm::config::ArmConfig;
 use pneumarm::config::gains::{BaselineGains, MIN_LAG_SHARE, PaperGains, ProposedGains};
 use pneumarm::protocol::ControllerKind;
 
+use pneumarm::sim::uncertainty::PlantDraw;
+
 use super::{ExperimentError, Gains, RunOptions, StepOutcome, Suite, run_suite};
+
+/// One plant of the training set: an arm config (its `[sim.truth]` gives the structure) and,
+/// for a plant drawn from its `[sim.uncertainty]`, the draw.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainingPlant {
+    /// The arm and its truth plant.
+    pub cfg: ArmConfig,
+    /// The drawn factors, or `None` for the configured plant itself.
+    pub draw: Option<PlantDraw>,
+}
+
+impl TrainingPlant {
+    /// The configured plant of `cfg`.
+    pub fn configured(cfg: ArmConfig) -> Self {
+        Self { cfg, draw: None }
+    }
+
+    /// `count` plants drawn around `cfg`'s, seeds `seed0`, `seed0 + 1`, … (the figures' draws
+    /// start at 1000: a training set must use other seeds).
+    pub fn drawn(cfg: &ArmConfig, count: usize, seed0: u64) -> Vec<Self> {
+        (0..count as u64)
+            .map(|i| Self {
+                draw: Some(cfg.sim.uncertainty.draw(cfg.n(), seed0.wrapping_add(i))),
+                cfg: cfg.clone(),
+            })
+            .collect()
+    }
+}
 
 /// Smallest rate gain the log-space search starts from (a zero has no logarithm), Pa·s/rad.
 const KD_FLOOR_PA: f64 = 1.0;
@@ -62,10 +92,10 @@ fn cost_on(
     Ok(j)
 }
 
-/// The training cost of one set of gains: the sum over `plants` (arm configs that differ in
-/// their simulated plant), each plant's steps on a thread of their own.
+/// The training cost of one set of gains: the sum over `plants`, each plant's steps on a thread
+/// of their own.
 pub fn cost(
-    plants: &[ArmConfig],
+    plants: &[TrainingPlant],
     kind: ControllerKind,
     gains: Gains,
     training: &Suite,
@@ -74,7 +104,15 @@ pub fn cost(
     std::thread::scope(|scope| {
         let runs: Vec<_> = plants
             .iter()
-            .map(|cfg| scope.spawn(move || cost_on(cfg, kind, gains, training, opts)))
+            .map(|p| {
+                scope.spawn(move || {
+                    let opts = RunOptions {
+                        plant: p.draw.clone(),
+                        ..opts.clone()
+                    };
+                    cost_on(&p.cfg, kind, gains, training, &opts)
+                })
+            })
             .collect();
         let mut total = 0.0;
         for run in runs {
@@ -157,14 +195,14 @@ pub struct Tuned {
 /// joint by joint, `budget` for each joint's search. The costs reported are those of the whole
 /// training set.
 pub fn tune(
-    plants: &[ArmConfig],
+    plants: &[TrainingPlant],
     start: Gains,
     training: &Suite,
     opts: &RunOptions,
     budget: usize,
 ) -> Result<Tuned, ExperimentError> {
     let kind = start.kind();
-    let Some(cfg) = plants.first() else {
+    let Some(TrainingPlant { cfg, .. }) = plants.first() else {
         return Err(ExperimentError::Sim(pneumarm::sim::SimError::BadInput(
             "no plant to tune on".into(),
         )));
@@ -309,7 +347,7 @@ mod tests {
     }
 
     #[test]
-    fn the_cost_over_two_plants_is_the_sum_of_their_costs() {
+    fn the_cost_over_several_plants_is_the_sum_of_their_costs() {
         let cfg = ArmConfig::builtin().unwrap();
         let mut other = cfg.clone();
         other.sim.truth = other.sim.truth.nominal_structure();
@@ -327,12 +365,21 @@ mod tests {
         };
         let kind = ControllerKind::Proposed;
         let gains = Gains::configured(&cfg, kind, &opts);
+        let drawn = TrainingPlant::drawn(&cfg, 1, 2000).remove(0);
+        let plants = [
+            TrainingPlant::configured(cfg),
+            TrainingPlant::configured(other),
+            drawn,
+        ];
         let one =
-            |c: &ArmConfig| cost(std::slice::from_ref(c), kind, gains, &suite, &opts).unwrap();
-        let (a, b) = (one(&cfg), one(&other));
-        let both = cost(&[cfg, other], kind, gains, &suite, &opts).unwrap();
-        assert!(a > 0.0 && b > 0.0 && a != b, "{a} {b}");
-        assert!((both - (a + b)).abs() < 1e-12, "{both} vs {a} + {b}");
+            |p: &TrainingPlant| cost(std::slice::from_ref(p), kind, gains, &suite, &opts).unwrap();
+        let each: Vec<f64> = plants.iter().map(one).collect();
+        let all = cost(&plants, kind, gains, &suite, &opts).unwrap();
+        assert!(each.iter().all(|&c| c > 0.0), "{each:?}");
+        // Three different plants: three different costs (the drawn one is not the configured).
+        assert!(each[0] != each[1] && each[0] != each[2], "{each:?}");
+        let sum: f64 = each.iter().sum();
+        assert!((all - sum).abs() < 1e-12, "{all} vs {each:?}");
     }
 
     #[test]

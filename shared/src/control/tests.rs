@@ -147,6 +147,32 @@ fn the_lag_share_moves_the_predictor_and_not_the_loop_bandwidth() {
 }
 
 #[test]
+fn the_loop_latency_moves_the_predictor_and_not_the_loop_bandwidth() {
+    let (cfg, model) = setup();
+    let run = |periods: f64| {
+        let mut control = cfg.control.clone();
+        control.io_latency_periods = periods;
+        let mut p = ProposedController::new(model.clone(), &control, cfg.sim.fast);
+        let q = [0.0; 6];
+        let target = reference(&[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let mut last = PressureCommand::default();
+        for _ in 0..20 {
+            last = p.step(0.002, &meas(&q), &target);
+        }
+        (p.design().omega_rad_s, last.pressure_pa[0])
+    };
+    let (w_in_process, p_in_process) = run(0.5);
+    let (w_bus, p_bus) = run(1.5);
+    // ω = bandwidth / (the valves' mean dead time + mean lag): the latency is not in it, so a
+    // loop over CAN runs at the bandwidth tuned in-process.
+    let t = cfg.sim.fast.mean_delay_s() + cfg.sim.fast.mean_lag_s();
+    assert!((w_in_process - cfg.control.proposed.bandwidth / t).abs() < 1e-9);
+    assert_eq!(w_in_process, w_bus);
+    // The predictor bridges the longer latency: after the same 40 ms its command differs.
+    assert_ne!(p_in_process, p_bus);
+}
+
+#[test]
 fn schedule_and_gains_move_the_right_muscle() {
     let (cfg, model) = setup();
     let mut p = ProposedController::new(model.clone(), &cfg.control, cfg.sim.fast);

@@ -54,18 +54,15 @@ const KD_FLOOR_S: f64 = 1e-6;
 
 /// Largest loop bandwidth the search may choose, rad/s: a delay the design does not know (a CAN
 /// bus's, ≈ 15 ms) then costs at most 0.33 rad of phase at the crossover. On the fast valves
-/// (27.5 ms of delay and lag) that is a bandwidth gain of 0.6 (the cap used before, in those
-/// units, for both presets); on the slow rig (≈ 140 ms) the same margin allows 3.
+/// (26.5 ms of dead time and lag) that is a bandwidth gain of 0.58; on the slow rig (137 ms)
+/// the same margin allows 3.
 pub const MAX_OMEGA_RAD_S: f64 = 22.0;
 
-/// The largest dimensionless bandwidth gain (ω × (dead time + lag)) for the valves of `opts`.
+/// The largest dimensionless bandwidth gain (ω × the valves' mean dead time + mean lag) for the
+/// valves of `opts`.
 pub fn max_bandwidth(cfg: &ArmConfig, opts: &RunOptions) -> f64 {
     let t = cfg.sim.timing(opts.valves);
-    let loop_s = pneumarm::control::proposed::loop_latency_s(
-        cfg.control.rate_hz,
-        cfg.control.io_latency_periods,
-    );
-    MAX_OMEGA_RAD_S * (t.mean_delay_s() + loop_s + t.mean_lag_s())
+    MAX_OMEGA_RAD_S * (t.mean_delay_s() + t.mean_lag_s())
 }
 
 /// Cost evaluations each controller gets.
@@ -339,11 +336,11 @@ mod tests {
         };
         let fast = max_bandwidth(&cfg, &opts(pneumarm::config::sim::ValvePreset::Fast));
         let slow = max_bandwidth(&cfg, &opts(pneumarm::config::sim::ValvePreset::Slow));
-        // The fast valves keep the cap they had in these units; the slow rig, 5× slower, may
-        // go 5× further in delay phase for the same phase cost of 15 ms more delay.
-        assert!((fast - 0.6).abs() < 0.02, "fast {fast}");
+        // The slow rig, 5× slower, may go 5× further in delay phase for the same phase cost of
+        // 15 ms more delay.
+        assert!((fast - 0.583).abs() < 0.001, "fast {fast}");
         assert!(slow > 4.5 * fast && slow < 5.5 * fast, "slow {slow}");
-        assert!((fast / 0.0275 - MAX_OMEGA_RAD_S).abs() < 1.0);
+        assert!((fast / 0.0265 - MAX_OMEGA_RAD_S).abs() < 1e-9);
     }
 
     #[test]

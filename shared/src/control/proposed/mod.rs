@@ -90,6 +90,10 @@ pub struct ProposedController {
     features: Features,
     /// The valves' measured timing with the loop's own latency.
     measured: ValveTiming,
+    /// The valves' own mean dead time + mean lag, without the loop's latency: the time the
+    /// bandwidth gain is in units of, so a loop whose latency the predictor knows (over CAN)
+    /// runs at the bandwidth tuned in-process.
+    bandwidth_base_s: f64,
     /// The timing the predictor and the hysteresis copy assume: `measured` with its lags at
     /// the gains' lag share.
     timing: ValveTiming,
@@ -116,8 +120,10 @@ pub struct ProposedController {
 impl ProposedController {
     /// A controller for `model` with the gains of `cfg` and the valves' measured timing; the
     /// loop's own latency ([`loop_latency_s`] of `cfg.io_latency_periods`) counts as dead time
-    /// on top of the valves'.
+    /// on top of the valves' in the predictor, while the bandwidth gain stays in units of the
+    /// valves' own timing.
     pub fn new(model: NominalModel, cfg: &ControlConfig, valves: ValveTiming) -> Self {
+        let bandwidth_base_s = valves.mean_delay_s() + valves.mean_lag_s();
         let valves = with_loop_latency(valves, cfg);
         let n = model.n();
         // The unloaded arm at q = 0: what a fixed-gain design would be tuned around.
@@ -137,13 +143,13 @@ impl ProposedController {
         let fixed_mass = model.mass_matrix(&zeros);
         let k0: JointVec = fixed.iter().map(|f| f.1).collect();
         let timing = design_timing(valves, &cfg.proposed);
-        let t = valves.mean_delay_s() + valves.mean_lag_s();
         Self {
             gains: cfg.proposed,
             features: Features::default(),
             measured: valves,
+            bandwidth_base_s,
             timing,
-            design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, &[], None, t),
+            design: LoopDesign::new(&cfg.proposed, fixed_mass, &k0, &[], None, bandwidth_base_s),
             fixed,
             fixed_mass,
             integral_nm: std::iter::repeat_n(0.0, n).collect(),
@@ -288,9 +294,9 @@ impl ProposedController {
         } else {
             self.fixed_mass
         };
-        // The bandwidth gain is in units of the measured delay and lag, whatever share of the
-        // lag the predictor assumes.
-        let t = self.measured.mean_delay_s() + self.measured.mean_lag_s();
+        // The bandwidth gain is in units of the valves' measured delay and lag, whatever share
+        // of the lag the predictor assumes and whatever latency the loop adds.
+        let t = self.bandwidth_base_s;
         let jac = if self.features.schedule {
             self.model.gravity_jacobian(q_ref)
         } else {

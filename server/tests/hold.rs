@@ -48,16 +48,15 @@ const MOVE_TIMEOUT_S: f64 = 20.0;
 const TARGET_MEAN_M: f64 = 0.5e-3;
 const TARGET_MAX_M: f64 = 2.0e-3;
 /// Bounds per path (in-process, over CAN) on the worst goal's mean and max true tool error, m:
-/// the regression bounds about 20 % above the figures measured on the default truth plant (worst
-/// mean 0.102 / 0.219 mm, worst max 1.95 / 3.63 mm), except the in-process max, which meets its
-/// target and is held to it.
-const BOUND_MEAN_M: [f64; 2] = [0.13e-3, 0.27e-3];
-const BOUND_MAX_M: [f64; 2] = [TARGET_MAX_M, 4.3e-3];
+/// the means about 20 % above the figures measured on the default truth plant (worst mean 0.118
+/// / 0.155 mm); the max on both paths at its target, which both meet (worst 1.78 / 1.98 mm).
+const BOUND_MEAN_M: [f64; 2] = [0.14e-3, 0.19e-3];
+const BOUND_MAX_M: [f64; 2] = [TARGET_MAX_M, TARGET_MAX_M];
 
 /// How far apart, per goal, the CAN path's mean and max true tool error may be from those of the
 /// loop in-process at the bus's rate and latency, m: what the bus itself adds (its frames'
-/// rounding, the nodes' timing, the real latency against the declared one; measured 0.011 mm
-/// and 0.11 mm at most). An encoder step 190 ppm off the wire's made the means 0.07 mm apart.
+/// rounding, the nodes' timing, the real latency against the declared one; measured 0.012 mm
+/// and 0.12 mm at most). An encoder step 190 ppm off the wire's made the means 0.07 mm apart.
 const BUS_MEAN_M: f64 = 0.03e-3;
 const BUS_MAX_M: f64 = 0.25e-3;
 

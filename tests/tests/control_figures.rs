@@ -1,8 +1,8 @@
 //! The control figures of docs/results.md ("The three controllers") guarded: `pneumarm step-test`
 //! on the default truth plant with the gains of `assets/arm.toml`, the proposed controller with
 //! each of its parts switched off (`--disable`), and the three controllers on plants drawn from
-//! `[sim.uncertainty]` with seeds that neither the tuning (which sees only the nominal truth
-//! plant) nor the figures (seeds 1000-1029) use.
+//! `[sim.uncertainty]` with seeds that neither the tuning (seeds 2000-2002) nor the figures
+//! (seeds 1000-1029) use.
 //!
 //! The step test runs in simulated time with seeded draws, so these figures are the same on every
 //! machine and at any load. The bounds sit about 15 % above the measured figures: a change that
@@ -73,18 +73,18 @@ fn the_three_controllers_on_the_truth_plant() {
         "# figure: proposed {proposed:?}\n# figure: paper {paper:?}\n# figure: baseline {baseline:?}"
     );
 
-    // Measured 0.316 rad·s, 0.386 s mean settling, every step settled, no fall.
-    assert!(proposed.iae_rad_s <= 0.36, "{proposed:?}");
-    assert!(proposed.settling_time_s <= 0.45, "{proposed:?}");
+    // Measured 0.365 rad·s, 0.504 s mean settling, every step settled, no fall.
+    assert!(proposed.iae_rad_s <= 0.42, "{proposed:?}");
+    assert!(proposed.settling_time_s <= 0.58, "{proposed:?}");
     assert_eq!(proposed.unsettled, 0, "{proposed:?}");
     assert_eq!(proposed.falls, 0, "{proposed:?}");
-    // The paper's Fig. 10 design: measured 1.659 rad·s, 11 unsettled, 1 fall.
-    assert!(paper.iae_rad_s <= 1.91, "{paper:?}");
+    // The paper's Fig. 10 design: measured 2.010 rad·s, 11 unsettled, 1 fall.
+    assert!(paper.iae_rad_s <= 2.31, "{paper:?}");
     assert!(paper.falls <= 1, "{paper:?}");
-    // The per-joint baseline: measured 1.228 rad·s, 9 unsettled, no fall.
-    assert!(baseline.iae_rad_s <= 1.41, "{baseline:?}");
+    // The per-joint baseline: measured 1.355 rad·s, 1 unsettled, no fall.
+    assert!(baseline.iae_rad_s <= 1.56, "{baseline:?}");
     assert_eq!(baseline.falls, 0, "{baseline:?}");
-    // The headline: the proposed design at under half the per-joint baseline's IAE (0.26 measured).
+    // The headline: the proposed design at under half the per-joint baseline's IAE (0.27 measured).
     assert!(
         proposed.iae_rad_s <= 0.5 * baseline.iae_rad_s,
         "{proposed:?} vs {baseline:?}"
@@ -92,21 +92,24 @@ fn the_three_controllers_on_the_truth_plant() {
     assert!(proposed.iae_rad_s < paper.iae_rad_s);
 }
 
-/// What each part of the proposed design is worth. On the truth plant the feed-forward (about
-/// 5x the IAE without it) and the schedule (9 % IAE, 17 % settling) earn their place; the
-/// delay compensation and the hysteresis inverse model the nominal structure (dead time plus lag,
-/// the play operator), and on the truth plant they do not: the tuned hysteresis share is 0 and
-/// the IAE without the predictor is 4 % lower. On a plant of the nominal structure
-/// (`[sim.truth]` = fit / play / lag, no Stribeck friction) they carry the loop: without the
-/// predictor the IAE rises 45 % and 10 steps do not settle, and the inverse at its full share
-/// lowers the IAE by 28 %.
+/// What each part of the proposed design is worth, on the nominal plant of each structure. The
+/// feed-forward carries both (3.6x / 3.9x the IAE without it). The delay compensation and the
+/// hysteresis inverse model the nominal structure (dead time plus lag, the play operator): on a
+/// plant of that structure (`[sim.truth]` = fit / play / lag, no Stribeck friction) the IAE
+/// without the predictor is 82 % higher with 15 steps unsettled, and without the inverse 12 %
+/// higher with 43 % longer settling; the inverse at its full share instead of the tuned 0.23
+/// lowers the IAE by 7 % and leaves 3 steps unsettled. On the truth plant the predictor is worth
+/// 3 % of IAE and one unsettled step (and 20 unsettled steps over the 30 drawn plants of
+/// docs/results.md). The schedule is worth nothing on this suite at these gains: without it the
+/// IAE is 3-4 % lower on both plants.
 #[test]
 fn each_part_of_the_proposed_controller_matters() {
     let whole = nominal(&step_test(&["--controller", "proposed"]), "proposed");
     let feedforward = proposed_without("feedforward");
     let schedule = proposed_without("schedule");
+    let delay = proposed_without("delay");
     eprintln!(
-        "# figure: whole {whole:?}\n# figure: -feedforward {feedforward:?}\n# figure: -schedule {schedule:?}"
+        "# figure: whole {whole:?}\n# figure: -feedforward {feedforward:?}\n# figure: -schedule {schedule:?}\n# figure: -delay {delay:?}"
     );
     assert!(
         feedforward.iae_rad_s >= 3.0 * whole.iae_rad_s,
@@ -114,12 +117,16 @@ fn each_part_of_the_proposed_controller_matters() {
     );
     assert!(feedforward.unsettled >= 4, "{feedforward:?}");
     assert!(
-        schedule.iae_rad_s >= 1.04 * whole.iae_rad_s,
-        "{schedule:?} against {whole:?}"
+        (schedule.iae_rad_s - whole.iae_rad_s).abs() <= 0.1 * whole.iae_rad_s,
+        "{schedule:?} against {whole:?}: the schedule's worth changed (docs/results.md)"
     );
     assert!(
-        schedule.settling_time_s >= 1.1 * whole.settling_time_s,
-        "{schedule:?}"
+        delay.iae_rad_s > whole.iae_rad_s,
+        "{delay:?} against {whole:?}"
+    );
+    assert!(
+        delay.unsettled > whole.unsettled,
+        "{delay:?} against {whole:?}"
     );
 
     let nominal_structure = [
@@ -137,8 +144,9 @@ fn each_part_of_the_proposed_controller_matters() {
     };
     let structure = run(&[]);
     let structure_no_delay = run(&["--disable", "delay"]);
+    let structure_no_hysteresis = run(&["--disable", "hysteresis"]);
     let mut full_share = nominal_structure.to_vec();
-    full_share.push(("hysteresis_share", "1.0"));
+    full_share.push(("control.proposed.hysteresis_share", "1.0"));
     let full_share = config_with("structure-share", &full_share);
     let structure_full_share = nominal(
         &step_test(&[
@@ -151,15 +159,28 @@ fn each_part_of_the_proposed_controller_matters() {
     );
     eprintln!(
         "# figure: nominal structure {structure:?}\n# figure: -delay {structure_no_delay:?}\n\
+         # figure: -hysteresis {structure_no_hysteresis:?}\n\
          # figure: hysteresis share 1 {structure_full_share:?}"
     );
     assert!(
-        structure_no_delay.iae_rad_s >= 1.3 * structure.iae_rad_s,
+        structure_no_delay.iae_rad_s >= 1.5 * structure.iae_rad_s,
         "{structure_no_delay:?} against {structure:?}"
     );
-    assert!(structure_no_delay.unsettled >= 5, "{structure_no_delay:?}");
+    assert!(structure_no_delay.unsettled >= 10, "{structure_no_delay:?}");
     assert!(
-        structure_full_share.iae_rad_s <= 0.8 * structure.iae_rad_s,
+        structure_no_hysteresis.iae_rad_s >= 1.05 * structure.iae_rad_s,
+        "{structure_no_hysteresis:?} against {structure:?}"
+    );
+    assert!(
+        structure_no_hysteresis.settling_time_s >= 1.25 * structure.settling_time_s,
+        "{structure_no_hysteresis:?} against {structure:?}"
+    );
+    assert!(
+        structure_full_share.iae_rad_s < structure.iae_rad_s,
+        "{structure_full_share:?} against {structure:?}"
+    );
+    assert!(
+        structure_full_share.unsettled > structure.unsettled,
         "{structure_full_share:?} against {structure:?}"
     );
 }
@@ -186,27 +207,39 @@ fn proposed_beats_the_baseline_on_drawn_plants() {
         assert!(p.iae_rad_s < b.iae_rad_s, "plant {i}: {p:?} vs {b:?}");
         assert_eq!(p.falls, 0, "plant {i}: {p:?}");
     }
-    // Measured: worst plant 0.354 against 1.432 rad·s.
+    // Measured: worst plant 0.417 against 1.522 rad·s.
     let (wp, wb) = (worst("proposed"), worst("baseline"));
     assert!(wp.iae_rad_s <= 0.5 * wb.iae_rad_s, "{wp:?} vs {wb:?}");
-    assert!(wp.iae_rad_s <= 0.43, "{wp:?}");
+    assert!(wp.iae_rad_s <= 0.48, "{wp:?}");
 }
 
-/// `assets/arm.toml` with the values of `keys` replaced (each key set once in it; `hysteresis`
-/// the `[sim.truth]` one), written to a file of its own named after `tag`; its path.
+/// `assets/arm.toml` with the values of `keys` replaced, written to a file of its own named after
+/// `tag`; its path. A key is a name set once in the file (`hysteresis` the `[sim.truth]` one) or
+/// `section.name` for a name that more sections set (`control.proposed.hysteresis_share`).
 fn config_with(tag: &str, keys: &[(&str, &str)]) -> std::path::PathBuf {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../assets/arm.toml"))
         .unwrap();
     let mut replaced = vec![0; keys.len()];
+    let mut section = String::new();
     let text: Vec<String> = text
         .lines()
         .map(|l| {
+            if let Some(name) = l.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+                section = name.to_owned();
+            }
             for (k, (key, value)) in keys.iter().enumerate() {
+                let (in_section, name) = match key.rsplit_once('.') {
+                    Some((sec, name)) => (sec == section, name),
+                    None => (true, *key),
+                };
                 // `hysteresis = true` is the ablation switch, `hysteresis = "..."` the truth model.
-                let prefix = format!("{key} = ");
-                if l.starts_with(&prefix) && !(l.ends_with("true") && *key == "hysteresis") {
+                let prefix = format!("{name} = ");
+                if in_section
+                    && l.starts_with(&prefix)
+                    && !(l.ends_with("true") && name == "hysteresis")
+                {
                     replaced[k] += 1;
-                    return format!("{key} = {value}");
+                    return format!("{name} = {value}");
                 }
             }
             l.to_owned()
@@ -245,9 +278,9 @@ fn a_heavy_payload_on_the_upright_arm_holds() {
     let proposed = nominal(&report, "proposed");
     assert_eq!(proposed.falls, 0, "{proposed:?}");
     assert_eq!(proposed.unsettled, 0, "{proposed:?}");
-    // Measured: 0.0095 rad·s (the paper's design 0.065 with both steps unsettled, the baseline
-    // 0.032).
-    assert!(proposed.iae_rad_s <= 0.011, "{proposed:?}");
+    // Measured: 0.0166 rad·s, the joint-1 step settling at 4.99 s of its 5 s hold (the paper's
+    // design 0.091 with both steps unsettled, the baseline 0.030 with one).
+    assert!(proposed.iae_rad_s <= 0.019, "{proposed:?}");
     let baseline = nominal(&report, "baseline");
     assert_eq!(baseline.falls, 0, "{baseline:?}");
 }

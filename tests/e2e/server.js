@@ -10,14 +10,11 @@ const ROOT = path.resolve(__dirname, "../..");
 // A debug build cannot hold the 500 Hz loop, and the simulated arm then shakes: use release.
 const BIN = process.env.PNEUMARM_BIN || path.join(ROOT, "target/release/pneumarm");
 const WEB_DIR = process.env.PNEUMARM_WEB_DIR || path.join(ROOT, "web-dist");
-// The plant behind the server: `ideal` (the first-order stand-in the server ships for tests: it
-// reaches every goal exactly and never falls, so a failure is a console or API fault) unless
-// PNEUMARM_E2E_PLANT names another. On `sim` (the simulated arm on the truth plant of
-// assets/arm.toml [sim.truth], what `pneumarm serve` runs) every test passes but the drag out of
-// the region, whose tool comes to rest 4.8-5.2 mm from the boundary against the test's 5 mm (the
-// `proposed` controller holds joint 1 there 22-25 mrad short of its reference; docs/results.md,
-// "Console"). The payload-change test runs on `sim` whatever this says.
-const PLANT = process.env.PNEUMARM_E2E_PLANT || "ideal";
+// The plant behind the server: `sim` (the simulated arm on the truth plant of assets/arm.toml
+// [sim.truth], what `pneumarm serve` runs, under its default controller) unless
+// PNEUMARM_E2E_PLANT names another: `ideal` (the first-order stand-in the server ships for tests:
+// it reaches every goal exactly and never falls) tells a console or API fault from the arm's.
+const PLANT = process.env.PNEUMARM_E2E_PLANT || "sim";
 
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 // A sleep for the losing side of a race: it does not keep node alive once the race is decided

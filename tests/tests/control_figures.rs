@@ -99,8 +99,8 @@ fn the_three_controllers_on_the_truth_plant() {
 /// without the predictor is 82 % higher with 15 steps unsettled, and without the inverse 12 %
 /// higher with 43 % longer settling; the inverse at its full share instead of the tuned 0.23
 /// lowers the IAE by 7 % and leaves 3 steps unsettled. On the truth plant the predictor is worth
-/// 3 % of IAE and one unsettled step (and 20 unsettled steps over the 30 drawn plants of
-/// docs/results.md). The schedule is worth nothing on this suite at these gains: without it the
+/// 3 % of IAE and one unsettled step (over the 30 drawn plants of docs/results.md 21 unsettled
+/// steps without it, 1 with it). The schedule is worth nothing on this suite at these gains: without it the
 /// IAE is 3-4 % lower on both plants.
 #[test]
 fn each_part_of_the_proposed_controller_matters() {

@@ -120,6 +120,18 @@ fn feedforward_alone_at_zero_error() {
     }
 }
 
+/// A 0.05 rad joint-1 step from rest at q = 0, 20 periods of 2 ms: the loop's ω and joint 1's
+/// last command.
+fn omega_and_joint_1_command_after_40_ms(p: &mut ProposedController) -> (f64, [f64; 2]) {
+    let q = [0.0; 6];
+    let target = reference(&[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    let mut last = PressureCommand::default();
+    for _ in 0..20 {
+        last = p.step(0.002, &meas(&q), &target);
+    }
+    (p.design().omega_rad_s, last.pressure_pa[0])
+}
+
 #[test]
 fn the_lag_share_moves_the_predictor_and_not_the_loop_bandwidth() {
     let (cfg, model) = setup();
@@ -129,13 +141,7 @@ fn the_lag_share_moves_the_predictor_and_not_the_loop_bandwidth() {
             lag_share,
             ..cfg.control.proposed
         });
-        let q = [0.0; 6];
-        let target = reference(&[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]);
-        let mut last = PressureCommand::default();
-        for _ in 0..20 {
-            last = p.step(0.002, &meas(&q), &target);
-        }
-        (p.design().omega_rad_s, last.pressure_pa[0])
+        omega_and_joint_1_command_after_40_ms(&mut p)
     };
     let (w_full, p_full) = run(1.0);
     let (w_short, p_short) = run(0.3);
@@ -153,13 +159,7 @@ fn the_loop_latency_moves_the_predictor_and_not_the_loop_bandwidth() {
         let mut control = cfg.control.clone();
         control.io_latency_periods = periods;
         let mut p = ProposedController::new(model.clone(), &control, cfg.sim.fast);
-        let q = [0.0; 6];
-        let target = reference(&[0.05, 0.0, 0.0, 0.0, 0.0, 0.0]);
-        let mut last = PressureCommand::default();
-        for _ in 0..20 {
-            last = p.step(0.002, &meas(&q), &target);
-        }
-        (p.design().omega_rad_s, last.pressure_pa[0])
+        omega_and_joint_1_command_after_40_ms(&mut p)
     };
     let (w_in_process, p_in_process) = run(0.5);
     let (w_bus, p_bus) = run(1.5);
